@@ -1,0 +1,46 @@
+//! Crash-safe file writes: temporary file, fsync, rename, fsync of the directory.
+
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::{CacheError, Result};
+
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A name for a temporary file that no other thread or process uses.
+pub(crate) fn unique_name(prefix: &str) -> String {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    format!("{prefix}-{}-{n}", std::process::id())
+}
+
+/// Fsyncs a directory so that a rename inside it is durable.
+pub fn fsync_dir(dir: &Path) -> Result<()> {
+    let f = File::open(dir).map_err(CacheError::io("opening directory", dir))?;
+    f.sync_all().map_err(CacheError::io("syncing directory", dir))
+}
+
+/// Writes `bytes` to `dest` atomically: readers see the old file or the whole new one.
+/// `tmp_dir` must be on the same file system as `dest`.
+pub fn write_atomic(tmp_dir: &Path, dest: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = tmp_dir.join(unique_name("w"));
+    let result = (|| {
+        let mut f = File::create(&tmp).map_err(CacheError::io("creating", &tmp))?;
+        f.write_all(bytes).map_err(CacheError::io("writing", &tmp))?;
+        f.sync_all().map_err(CacheError::io("syncing", &tmp))?;
+        drop(f);
+        if let Some(parent) = dest.parent() {
+            fs::create_dir_all(parent).map_err(CacheError::io("creating directory", parent))?;
+        }
+        fs::rename(&tmp, dest).map_err(CacheError::io("renaming into", dest))?;
+        if let Some(parent) = dest.parent() {
+            fsync_dir(parent)?;
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result
+}

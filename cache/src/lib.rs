@@ -1,0 +1,37 @@
+//! Content-addressed store for dragflow.
+//!
+//! Layout of a store directory (default `.dragflow/` beside the pipeline file):
+//!
+//! ```text
+//! objects/ab/cdef…   immutable blobs named by their blake3 hash (trees are blobs too)
+//! actions/ab/cdef…   action entries: node key -> output tree hashes (written last)
+//! locks/ab/cdef…     per-key lock files (flock), so two processes never compute one key twice
+//! stat/ab/cdef…      stat cache: (device, inode, size, mtime, ctime) -> content hash
+//! runs/              run records written by the engine
+//! roots/             registered lockfiles that garbage collection must keep alive
+//! tmp/               scratch space; everything is created here and renamed into place
+//! store.lock         shared by runs, exclusive for gc
+//! ```
+//!
+//! Every write goes to a temporary file under `tmp/`, is fsynced and then renamed into
+//! place, and the directory is fsynced, so a crash or `kill -9` at any moment leaves
+//! either the old state or the new one, never half of an entry. Every read of an object
+//! verifies its hash; a corrupt object is deleted and reported so the caller recomputes it.
+
+mod atomic;
+mod error;
+mod hash;
+mod lock;
+mod maintenance;
+mod stat;
+mod store;
+mod tree;
+
+pub use atomic::{fsync_dir, write_atomic};
+pub use error::{CacheError, Result};
+pub use hash::{Hash, hash_bytes, hash_file};
+pub use lock::{KeyLock, StoreGuard};
+pub use maintenance::{DuReport, GcReport, VerifyReport};
+pub use stat::FileSignature;
+pub use store::{ActionEntry, ObjectStamp, Scratch, Store};
+pub use tree::{Tree, TreeEntry};

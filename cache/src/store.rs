@@ -1,0 +1,493 @@
+//! The store: objects, trees, action entries, locks and the stat cache.
+
+use std::collections::BTreeMap;
+use std::fs::{self, File};
+use std::io::{Read, Write};
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::atomic::{fsync_dir, unique_name, write_atomic};
+use crate::lock::{KeyLock, StoreGuard};
+use crate::stat::{FileSignature, StatEntry, now_ns};
+use crate::{CacheError, Hash, Result, Tree, hash_bytes, hash_file};
+
+/// What an object file looked like right after it was stored. If `stat` still says the
+/// same on a later cache hit, the object was not touched since and need not be rehashed;
+/// any write to it (even one that restores the mtime) changes its ctime.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ObjectStamp {
+    /// Inode number.
+    pub ino: u64,
+    /// Size in bytes.
+    pub size: u64,
+    /// Modification time, ns.
+    pub mtime_ns: i128,
+    /// Status change time, ns.
+    pub ctime_ns: i128,
+}
+
+impl ObjectStamp {
+    fn of(meta: &fs::Metadata) -> ObjectStamp {
+        let s = FileSignature::of(meta);
+        ObjectStamp {
+            ino: s.ino,
+            size: s.size,
+            mtime_ns: s.mtime_ns,
+            ctime_ns: s.ctime_ns,
+        }
+    }
+}
+
+/// An action entry: the result of computing one node key.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActionEntry {
+    /// Output port name -> tree hash.
+    pub outputs: BTreeMap<String, Hash>,
+    /// Every object the outputs need (trees and blobs) with its stamp at write time.
+    pub objects: BTreeMap<Hash, ObjectStamp>,
+    /// Free-form information from the engine (kind, seconds, ...).
+    #[serde(default)]
+    pub meta: serde_json::Value,
+}
+
+/// A content-addressed store rooted at a directory.
+#[derive(Clone, Debug)]
+pub struct Store {
+    root: PathBuf,
+}
+
+const SUBDIRS: [&str; 7] = ["objects", "actions", "locks", "stat", "runs", "roots", "tmp"];
+
+impl Store {
+    /// Opens (creating if needed) the store at `root`.
+    pub fn open(root: impl Into<PathBuf>) -> Result<Store> {
+        let root = root.into();
+        for d in SUBDIRS {
+            let p = root.join(d);
+            fs::create_dir_all(&p).map_err(CacheError::io("creating directory", &p))?;
+        }
+        let root = root
+            .canonicalize()
+            .map_err(CacheError::io("resolving", &root))?;
+        Ok(Store { root })
+    }
+
+    /// The store directory.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The temporary directory (same file system as the objects, so renames are atomic).
+    pub fn tmp_root(&self) -> PathBuf {
+        self.root.join("tmp")
+    }
+
+    /// Directory of run records.
+    pub fn runs_dir(&self) -> PathBuf {
+        self.root.join("runs")
+    }
+
+    /// Directory of registered lockfiles.
+    pub fn roots_dir(&self) -> PathBuf {
+        self.root.join("roots")
+    }
+
+    /// A fresh scratch directory under `tmp/`, removed when the returned guard drops.
+    pub fn scratch(&self, label: &str) -> Result<Scratch> {
+        let safe: String = label
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+            .take(40)
+            .collect();
+        let path = self.tmp_root().join(unique_name(&safe));
+        fs::create_dir_all(&path).map_err(CacheError::io("creating directory", &path))?;
+        Ok(Scratch { path })
+    }
+
+    /// Hold shared for the length of a run; garbage collection waits for it.
+    pub fn run_guard(&self) -> Result<StoreGuard> {
+        StoreGuard::shared(&self.root.join("store.lock"))
+    }
+
+    /// Exclusive hold for garbage collection.
+    pub fn gc_guard(&self) -> Result<StoreGuard> {
+        StoreGuard::exclusive(&self.root.join("store.lock"))
+    }
+
+    fn sharded(&self, dir: &str, h: &Hash) -> PathBuf {
+        let hex = h.to_hex();
+        self.root.join(dir).join(&hex[..2]).join(&hex[2..])
+    }
+
+    /// Where the object `h` lives.
+    pub fn object_path(&self, h: &Hash) -> PathBuf {
+        self.sharded("objects", h)
+    }
+
+    /// Whether the object exists (its content is not checked).
+    pub fn has_object(&self, h: &Hash) -> bool {
+        self.object_path(h).is_file()
+    }
+
+    // ----- objects -------------------------------------------------------------------
+
+    /// Moves the file at `path` (on the store's file system, e.g. in a scratch directory)
+    /// into the store under its hash, and returns the hash, size and stamp.
+    pub fn put_file(&self, path: &Path) -> Result<(Hash, u64, ObjectStamp)> {
+        let f = File::open(path).map_err(CacheError::io("opening", path))?;
+        f.sync_all().map_err(CacheError::io("syncing", path))?;
+        drop(f);
+        let h = hash_file(path)?;
+        let dest = self.object_path(&h);
+        self.install(path, &dest)?;
+        let meta = fs::metadata(&dest).map_err(CacheError::io("reading metadata of", &dest))?;
+        Ok((h, meta.size(), ObjectStamp::of(&meta)))
+    }
+
+    /// Stores bytes as an object.
+    pub fn put_bytes(&self, bytes: &[u8]) -> Result<(Hash, ObjectStamp)> {
+        let h = hash_bytes(bytes);
+        let dest = self.object_path(&h);
+        write_atomic(&self.tmp_root(), &dest, bytes)?;
+        let meta = fs::metadata(&dest).map_err(CacheError::io("reading metadata of", &dest))?;
+        Ok((h, ObjectStamp::of(&meta)))
+    }
+
+    /// Renames a synced file into place. An existing object is replaced: the new bytes
+    /// are known good, the old ones might have been damaged.
+    fn install(&self, src: &Path, dest: &Path) -> Result<()> {
+        let parent = dest.parent().unwrap_or(&self.root);
+        fs::create_dir_all(parent).map_err(CacheError::io("creating directory", parent))?;
+        fs::rename(src, dest).map_err(CacheError::io("renaming into", dest))?;
+        fsync_dir(parent)
+    }
+
+    /// Reads an object and verifies its hash. A corrupt object is deleted.
+    pub fn read_object(&self, h: &Hash) -> Result<Vec<u8>> {
+        let path = self.object_path(h);
+        let bytes = match fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(CacheError::Missing(*h));
+            }
+            Err(e) => return Err(CacheError::io("reading", &path)(e)),
+        };
+        let actual = hash_bytes(&bytes);
+        if actual != *h {
+            self.discard_object(h);
+            return Err(CacheError::Corrupt { hash: *h, actual });
+        }
+        Ok(bytes)
+    }
+
+    /// Rehashes an object file; a corrupt one is deleted.
+    pub fn verify_object(&self, h: &Hash) -> Result<()> {
+        let path = self.object_path(h);
+        if !path.is_file() {
+            return Err(CacheError::Missing(*h));
+        }
+        let actual = hash_file(&path)?;
+        if actual != *h {
+            self.discard_object(h);
+            return Err(CacheError::Corrupt { hash: *h, actual });
+        }
+        Ok(())
+    }
+
+    /// Cheap check for a cache hit: if the object's stat still equals the stamp taken when
+    /// it was written, it is untouched; otherwise it is rehashed.
+    pub fn check_object(&self, h: &Hash, stamp: &ObjectStamp) -> Result<()> {
+        let path = self.object_path(h);
+        match fs::metadata(&path) {
+            Ok(meta) if ObjectStamp::of(&meta) == *stamp => Ok(()),
+            Ok(_) => self.verify_object(h),
+            Err(_) => Err(CacheError::Missing(*h)),
+        }
+    }
+
+    /// Copies an object to `dest`, hashing while copying; on a mismatch `dest` and the
+    /// object are deleted and [`CacheError::Corrupt`] is returned.
+    pub fn copy_object(&self, h: &Hash, dest: &Path) -> Result<()> {
+        let path = self.object_path(h);
+        let mut src = match File::open(&path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(CacheError::Missing(*h));
+            }
+            Err(e) => return Err(CacheError::io("opening", &path)(e)),
+        };
+        if let Some(parent) = dest.parent() {
+            fs::create_dir_all(parent).map_err(CacheError::io("creating directory", parent))?;
+        }
+        let mut out = File::create(dest).map_err(CacheError::io("creating", dest))?;
+        let mut hasher = blake3::Hasher::new();
+        let mut buf = vec![0u8; 1 << 16];
+        loop {
+            let n = src.read(&mut buf).map_err(CacheError::io("reading", &path))?;
+            if n == 0 {
+                break;
+            }
+            hasher.update(&buf[..n]);
+            out.write_all(&buf[..n])
+                .map_err(CacheError::io("writing", dest))?;
+        }
+        let actual: Hash = hasher.finalize().into();
+        if actual != *h {
+            drop(out);
+            let _ = fs::remove_file(dest);
+            self.discard_object(h);
+            return Err(CacheError::Corrupt { hash: *h, actual });
+        }
+        Ok(())
+    }
+
+    /// Deletes an object (used for corrupt ones).
+    pub fn discard_object(&self, h: &Hash) {
+        let _ = fs::remove_file(self.object_path(h));
+    }
+
+    /// Stores a tree (as an object) and returns its hash and stamp.
+    pub fn put_tree(&self, tree: &Tree) -> Result<(Hash, ObjectStamp)> {
+        self.put_bytes(&tree.encode())
+    }
+
+    /// Reads and verifies a tree.
+    pub fn read_tree(&self, h: &Hash) -> Result<Tree> {
+        let bytes = self.read_object(h)?;
+        Tree::decode(&bytes).map_err(|reason| CacheError::Damaged {
+            path: self.object_path(h),
+            reason,
+        })
+    }
+
+    // ----- action entries ------------------------------------------------------------
+
+    /// Path of the action entry for `key`.
+    pub fn action_path(&self, key: &Hash) -> PathBuf {
+        self.sharded("actions", key)
+    }
+
+    /// Reads the action entry for `key`. A damaged entry is deleted and reported.
+    pub fn get_action(&self, key: &Hash) -> Result<Option<ActionEntry>> {
+        let path = self.action_path(key);
+        let bytes = match fs::read(&path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(CacheError::io("reading", &path)(e)),
+        };
+        match decode_entry(&bytes) {
+            Ok(entry) => Ok(Some(entry)),
+            Err(reason) => {
+                let _ = fs::remove_file(&path);
+                Err(CacheError::Damaged { path, reason })
+            }
+        }
+    }
+
+    /// Writes the action entry for `key`. Call it last, after every object it names is
+    /// stored: the entry's appearance is what makes the result visible.
+    pub fn put_action(&self, key: &Hash, entry: &ActionEntry) -> Result<()> {
+        write_atomic(&self.tmp_root(), &self.action_path(key), &encode_entry(entry))
+    }
+
+    /// Removes an action entry (e.g. after one of its objects turned out corrupt).
+    pub fn remove_action(&self, key: &Hash) {
+        let _ = fs::remove_file(self.action_path(key));
+    }
+
+    /// Blocks until this process holds the lock for `key`.
+    pub fn lock_key(&self, key: &Hash) -> Result<KeyLock> {
+        KeyLock::acquire(&self.sharded("locks", key))
+    }
+
+    /// Takes the lock for `key` if it is free.
+    pub fn try_lock_key(&self, key: &Hash) -> Result<Option<KeyLock>> {
+        KeyLock::try_acquire(&self.sharded("locks", key))
+    }
+
+    // ----- stat cache ----------------------------------------------------------------
+
+    /// Content hash of an external file, through the stat cache.
+    pub fn hash_external(&self, path: &Path) -> Result<(Hash, u64)> {
+        let abs = path
+            .canonicalize()
+            .map_err(CacheError::io("resolving", path))?;
+        let meta = fs::metadata(&abs).map_err(CacheError::io("reading metadata of", &abs))?;
+        let sig = FileSignature::of(&meta);
+        let key_str = abs.to_string_lossy().to_string();
+        let entry_path = self.sharded("stat", &hash_bytes(key_str.as_bytes()));
+        if let Ok(bytes) = fs::read(&entry_path)
+            && let Ok(entry) = serde_json::from_slice::<StatEntry>(&bytes)
+            && entry.trusted_for(&key_str, &sig)
+        {
+            return Ok((entry.hash, sig.size));
+        }
+        let h = hash_file(&abs)?;
+        // Only record the hash if the file did not change while we read it.
+        if FileSignature::read(&abs).ok() == Some(sig) {
+            let entry = StatEntry {
+                path: key_str,
+                sig,
+                hash: h,
+                recorded_ns: now_ns(),
+            };
+            if let Ok(bytes) = serde_json::to_vec(&entry) {
+                // A failed stat-cache write only costs a rehash next time.
+                let _ = write_atomic(&self.tmp_root(), &entry_path, &bytes);
+            }
+        }
+        Ok((h, sig.size))
+    }
+}
+
+/// A scratch directory under the store's `tmp/`, deleted on drop.
+#[derive(Debug)]
+pub struct Scratch {
+    path: PathBuf,
+}
+
+impl Scratch {
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.path);
+    }
+}
+
+/// Entry format: a line with the blake3 of the JSON that follows, then the JSON. A torn
+/// or edited entry fails the check and is treated as absent.
+fn encode_entry(entry: &ActionEntry) -> Vec<u8> {
+    let json = serde_json::to_vec(entry).unwrap_or_default();
+    let mut out = hash_bytes(&json).to_hex().into_bytes();
+    out.push(b'\n');
+    out.extend_from_slice(&json);
+    out
+}
+
+fn decode_entry(bytes: &[u8]) -> std::result::Result<ActionEntry, String> {
+    let nl = bytes
+        .iter()
+        .position(|&b| b == b'\n')
+        .ok_or("no checksum line")?;
+    let want: Hash = std::str::from_utf8(&bytes[..nl])
+        .map_err(|e| e.to_string())?
+        .parse()
+        .map_err(|e: CacheError| e.to_string())?;
+    let json = &bytes[nl + 1..];
+    if hash_bytes(json) != want {
+        return Err("checksum mismatch".into());
+    }
+    serde_json::from_slice(json).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TreeEntry;
+
+    fn store() -> (tempfile::TempDir, Store) {
+        let d = tempfile::tempdir().unwrap();
+        let s = Store::open(d.path().join("c")).unwrap();
+        (d, s)
+    }
+
+    #[test]
+    fn objects_round_trip_and_corruption_is_detected() {
+        let (_d, s) = store();
+        let (h, stamp) = s.put_bytes(b"hello").unwrap();
+        assert_eq!(s.read_object(&h).unwrap(), b"hello");
+        s.check_object(&h, &stamp).unwrap();
+        fs::write(s.object_path(&h), b"hellp").unwrap();
+        assert!(matches!(
+            s.check_object(&h, &stamp),
+            Err(CacheError::Corrupt { .. })
+        ));
+        assert!(!s.has_object(&h), "corrupt object must be discarded");
+        assert!(matches!(s.read_object(&h), Err(CacheError::Missing(_))));
+    }
+
+    #[test]
+    fn copy_object_verifies() {
+        let (d, s) = store();
+        let (h, _) = s.put_bytes(b"payload").unwrap();
+        let dest = d.path().join("out/x");
+        s.copy_object(&h, &dest).unwrap();
+        assert_eq!(fs::read(&dest).unwrap(), b"payload");
+        fs::write(s.object_path(&h), b"paylo4d").unwrap();
+        assert!(matches!(
+            s.copy_object(&h, &dest),
+            Err(CacheError::Corrupt { .. })
+        ));
+        assert!(!dest.exists());
+    }
+
+    #[test]
+    fn put_file_moves_into_store() {
+        let (_d, s) = store();
+        let scratch = s.scratch("t").unwrap();
+        let p = scratch.path().join("f");
+        fs::write(&p, b"abc").unwrap();
+        let (h, size, _) = s.put_file(&p).unwrap();
+        assert_eq!(size, 3);
+        assert_eq!(h, hash_bytes(b"abc"));
+        assert!(!p.exists());
+        assert_eq!(s.read_object(&h).unwrap(), b"abc");
+    }
+
+    #[test]
+    fn action_entries_round_trip_and_damage_is_detected() {
+        let (_d, s) = store();
+        let mut tree = Tree::new("FileSet");
+        let (bh, bstamp) = s.put_bytes(b"x").unwrap();
+        tree.insert("x", TreeEntry { hash: bh, size: 1 }).unwrap();
+        let (th, tstamp) = s.put_tree(&tree).unwrap();
+        let key = hash_bytes(b"key");
+        assert!(s.get_action(&key).unwrap().is_none());
+        let entry = ActionEntry {
+            outputs: [("out".to_string(), th)].into(),
+            objects: [(bh, bstamp), (th, tstamp)].into(),
+            meta: serde_json::json!({"kind": "exec"}),
+        };
+        s.put_action(&key, &entry).unwrap();
+        assert_eq!(s.get_action(&key).unwrap().unwrap(), entry);
+        assert_eq!(s.read_tree(&th).unwrap(), tree);
+        // A torn write (truncated entry) is detected and removed.
+        let path = s.action_path(&key);
+        let bytes = fs::read(&path).unwrap();
+        fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
+        assert!(matches!(s.get_action(&key), Err(CacheError::Damaged { .. })));
+        assert!(s.get_action(&key).unwrap().is_none());
+    }
+
+    #[test]
+    fn key_locks_exclude_each_other() {
+        let (_d, s) = store();
+        let key = hash_bytes(b"k");
+        let held = s.lock_key(&key).unwrap();
+        assert!(s.try_lock_key(&key).unwrap().is_none());
+        drop(held);
+        assert!(s.try_lock_key(&key).unwrap().is_some());
+    }
+
+    #[test]
+    fn stat_cache_detects_changes() {
+        let (d, s) = store();
+        let p = d.path().join("input.bin");
+        fs::write(&p, b"one").unwrap();
+        assert_eq!(s.hash_external(&p).unwrap().0, hash_bytes(b"one"));
+        fs::write(&p, b"two").unwrap();
+        assert_eq!(s.hash_external(&p).unwrap().0, hash_bytes(b"two"));
+        // Same size, same content length: still detected through mtime/ctime.
+        std::thread::sleep(std::time::Duration::from_millis(60));
+        fs::write(&p, b"tw0").unwrap();
+        assert_eq!(s.hash_external(&p).unwrap().0, hash_bytes(b"tw0"));
+        assert_eq!(s.hash_external(&p).unwrap().0, hash_bytes(b"tw0"));
+    }
+}
