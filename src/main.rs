@@ -1,1 +1,182 @@
-fn main(){}
+//! The `dragflow` command line. All logic lives in the library crates; this is argument
+//! parsing, reporting and exit codes: 0 success, 1 a node failed, 2 bad input.
+
+mod cli;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+/// Declarative, cached pipelines for drag and lift coefficients of falling particles.
+#[derive(Parser)]
+#[command(name = "dragflow", version, about, propagate_version = true)]
+struct Cli {
+    /// Cache directory (default: `.dragflow/` beside the pipeline file; env DRAGFLOW_CACHE).
+    #[arg(long, global = true, env = "DRAGFLOW_CACHE")]
+    cache: Option<PathBuf>,
+    /// Print nothing but errors (and the JSON of --json).
+    #[arg(long, short, global = true)]
+    quiet: bool,
+    /// More log output (-v info, -vv debug).
+    #[arg(long, short, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Args, Clone)]
+struct PipelineArgs {
+    /// The pipeline file.
+    pipeline: PathBuf,
+    /// Override a parameter: ID.PARAM=VALUE (VALUE is TOML; `params.NAME=VALUE` for
+    /// pipeline parameters). Repeatable.
+    #[arg(long = "set", value_name = "ID.PARAM=VALUE")]
+    set: Vec<String>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a pipeline: compute what is not cached.
+    Run {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Parallel jobs (default: all cores).
+        #[arg(short = 'j', long = "jobs")]
+        jobs: Option<usize>,
+        /// Recompute this node (all its instances) or instance even if cached. Repeatable.
+        #[arg(long, value_name = "ID")]
+        force: Vec<String>,
+        /// After a failure, keep running everything that does not depend on it.
+        #[arg(long)]
+        keep_going: bool,
+        /// Print one JSON object describing the run on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Write a lockfile (`<pipeline>.lock.json`) with every key and output hash.
+        #[arg(long)]
+        lock: bool,
+        /// Fail unless every output equals the lockfile's (bit-for-bit reproduction).
+        #[arg(long, conflicts_with = "lock")]
+        locked: bool,
+    },
+    /// Dry run: what would run, and why.
+    Plan {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Compare the key of a node now with its last run, field by field.
+    Why {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Node or instance id.
+        id: String,
+    },
+    /// Print the pipeline graph.
+    Dag {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "dot")]
+        format: DagFormat,
+    },
+    /// Summarise an artifact, or write it out as ordinary files.
+    Show {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// ID or ID.PORT (instances: `track[particle=p017].out`).
+        target: String,
+        /// Write the files into this directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// List node kinds, or describe one.
+    Nodes {
+        /// A kind name.
+        kind: Option<String>,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Inspect and maintain the cache.
+    Cache {
+        #[command(subcommand)]
+        command: CacheCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum CacheCommand {
+    /// Rehash every object; remove corrupt ones and the entries that need them.
+    Verify {
+        /// Use the cache beside this pipeline file.
+        pipeline: Option<PathBuf>,
+    },
+    /// Remove everything the last N runs and the registered lockfiles do not reference.
+    Gc {
+        /// Use the cache beside this pipeline file.
+        pipeline: Option<PathBuf>,
+        /// How many recent runs to keep.
+        #[arg(long, default_value_t = 10)]
+        keep_runs: usize,
+        /// Only report what would be removed.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// Disk usage of the cache.
+    Du {
+        /// Use the cache beside this pipeline file.
+        pipeline: Option<PathBuf>,
+    },
+}
+
+/// `dag --format`.
+#[derive(Clone, Copy, ValueEnum)]
+enum DagFormat {
+    /// Graphviz.
+    Dot,
+    /// Mermaid flowchart.
+    Mermaid,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    cli::init_logging(cli.verbose, cli.quiet);
+    let ctx = cli::Ctx {
+        cache: cli.cache.clone(),
+        quiet: cli.quiet,
+    };
+    let result = match cli.command {
+        Command::Run { p, jobs, force, keep_going, json, lock, locked } => cli::run::run(
+            &ctx,
+            &p.pipeline,
+            &p.set,
+            cli::run::RunArgs { jobs, force, keep_going, json, lock, locked },
+        ),
+        Command::Plan { p, json } => cli::run::plan(&ctx, &p.pipeline, &p.set, json),
+        Command::Why { p, id } => cli::run::why(&ctx, &p.pipeline, &p.set, &id),
+        Command::Dag { p, format } => cli::dag::dag(&p.pipeline, &p.set, matches!(format, DagFormat::Mermaid)),
+        Command::Show { p, target, out } => cli::show::show(&ctx, &p.pipeline, &p.set, &target, out.as_deref()),
+        Command::Nodes { kind, json } => cli::nodes::nodes(kind.as_deref(), json),
+        Command::Cache { command } => match command {
+            CacheCommand::Verify { pipeline } => cli::cache::verify(&ctx, pipeline.as_deref()),
+            CacheCommand::Gc { pipeline, keep_runs, dry_run } => {
+                cli::cache::gc(&ctx, pipeline.as_deref(), keep_runs, dry_run)
+            }
+            CacheCommand::Du { pipeline } => cli::cache::du(&ctx, pipeline.as_deref()),
+        },
+    };
+    match result {
+        Ok(code) => ExitCode::from(code),
+        Err(e) => {
+            eprint!("{}", e.message);
+            if !e.message.ends_with('\n') {
+                eprintln!();
+            }
+            ExitCode::from(e.code)
+        }
+    }
+}

@@ -1,1 +1,23 @@
-pub fn x(){}
+//! dragflow's engine: pipeline files, the node-kind registry, typed ports, the instance
+//! graph, cache keys, planning and scheduling. It knows nothing of computer vision; the
+//! node kinds live in `dragflow-nodes`.
+//!
+//! The flow is: [`pipeline::load`] (parse, overrides, structural checks) →
+//! [`graph::build`] (expand fan-outs, wire instances, check types, cycles and values) →
+//! [`run::plan`] (dry run) or [`run::execute`] (on an [`run::Executor`]) → a
+//! [`record::RunRecord`].
+
+pub mod artifact;
+pub mod context;
+pub mod diag;
+pub mod graph;
+pub mod key;
+pub mod pipeline;
+pub mod record;
+pub mod run;
+pub mod spec;
+
+pub use artifact::{Artifact, InputItem};
+pub use context::{NodeContext, ScanContext};
+pub use diag::Diagnostic;
+pub use spec::{KindSpec, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec, Registry};

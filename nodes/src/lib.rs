@@ -1,1 +1,23 @@
-pub fn x(){}
+//! dragflow's node kinds, one module per stage, and the artifact codecs that `show`
+//! uses to summarise and export artifacts.
+//!
+//! Foundation kinds: `files` (input files from disk, referenced by path and content
+//! hash), `exec` (external commands such as COLMAP or MeshLab), `table.csv` and
+//! `table.concat` (typed tables, with fan-in).
+
+pub mod artifacts;
+pub mod exec;
+pub mod source;
+pub mod table;
+
+use dragflow_engine::Registry;
+
+/// The registry of every kind this build knows.
+pub fn registry() -> Registry {
+    let mut r = Registry::new();
+    r.register(source::Files::new());
+    r.register(exec::Exec::new());
+    r.register(table::TableCsv::new());
+    r.register(table::TableConcat::new());
+    r
+}

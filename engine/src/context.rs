@@ -1,0 +1,161 @@
+//! What a node sees while it runs: its parameters, inputs, scratch and output directories.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use dragflow_cache::Store;
+use serde::de::DeserializeOwned;
+
+use crate::artifact::{Artifact, InputItem};
+use crate::spec::{NodeError, Params};
+
+/// Receives progress of long work inside a node (frames, views, particles).
+pub trait Progress: Send + Sync {
+    /// `done` of `total` units of `what` are finished.
+    fn update(&self, done: u64, total: u64, what: &str);
+}
+
+/// A progress sink that ignores everything.
+pub struct NoProgress;
+
+impl Progress for NoProgress {
+    fn update(&self, _done: u64, _total: u64, _what: &str) {}
+}
+
+/// Context of a source kind's scan.
+pub struct ScanContext<'a> {
+    /// Resolved parameters.
+    pub params: &'a Params,
+    /// Directory of the pipeline file; relative paths are relative to it.
+    pub base_dir: &'a Path,
+    /// The store (for its stat cache).
+    pub store: &'a Store,
+}
+
+impl ScanContext<'_> {
+    /// Deserialises all parameters into a kind's parameter struct.
+    pub fn params_as<T: DeserializeOwned>(&self) -> Result<T, NodeError> {
+        params_as(self.params)
+    }
+}
+
+/// Context of a node run.
+pub struct NodeContext<'a> {
+    /// Resolved parameters.
+    pub params: &'a Params,
+    /// Input port -> the artifacts arriving there (one, or several for fan-in).
+    pub inputs: &'a BTreeMap<String, Vec<InputItem>>,
+    /// Directory of the pipeline file.
+    pub base_dir: &'a Path,
+    /// The instance id, for messages.
+    pub instance: &'a str,
+    pub(crate) store: &'a Store,
+    pub(crate) scratch: PathBuf,
+    pub(crate) out_root: PathBuf,
+    pub(crate) progress: &'a dyn Progress,
+}
+
+impl NodeContext<'_> {
+    /// Deserialises all parameters into a kind's parameter struct.
+    pub fn params_as<T: DeserializeOwned>(&self) -> Result<T, NodeError> {
+        params_as(self.params)
+    }
+
+    /// The single artifact at `port`.
+    pub fn input(&self, port: &str) -> Result<&Artifact, NodeError> {
+        match self.inputs.get(port).map(Vec::as_slice) {
+            Some([one]) => Ok(&one.artifact),
+            Some(many) if !many.is_empty() => Err(NodeError::new(format!(
+                "input `{port}` has {} artifacts where one was expected",
+                many.len()
+            ))),
+            _ => Err(NodeError::new(format!("input `{port}` is not connected"))),
+        }
+    }
+
+    /// All artifacts at `port` (empty if unconnected).
+    pub fn inputs_at(&self, port: &str) -> &[InputItem] {
+        self.inputs.get(port).map(Vec::as_slice).unwrap_or(&[])
+    }
+
+    /// A private scratch directory, deleted after the node finishes.
+    pub fn scratch(&self) -> &Path {
+        &self.scratch
+    }
+
+    /// The directory whose files become output `port` (created on first use).
+    pub fn out_dir(&self, port: &str) -> Result<PathBuf, NodeError> {
+        let dir = self.out_root.join(port);
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
+        Ok(dir)
+    }
+
+    /// Reports progress.
+    pub fn progress(&self, done: u64, total: u64, what: &str) {
+        self.progress.update(done, total, what);
+    }
+
+    /// Writes the files of `artifact` into `dest` (created). Cached files are copied and
+    /// verified on the way; external input files are symlinked, never copied, since
+    /// recordings run to hundreds of gigabytes.
+    pub fn materialize(&self, artifact: &Artifact, dest: &Path) -> Result<(), NodeError> {
+        materialize(self.store, artifact, dest)
+    }
+
+    /// The bytes of one file of an artifact, verified against its hash.
+    pub fn read_file(&self, artifact: &Artifact, rel: &str) -> Result<Vec<u8>, NodeError> {
+        read_file(self.store, artifact, rel)
+    }
+}
+
+/// Deserialises a parameter map into a struct.
+pub fn params_as<T: DeserializeOwned>(params: &Params) -> Result<T, NodeError> {
+    let obj: serde_json::Map<String, serde_json::Value> =
+        params.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    serde_json::from_value(serde_json::Value::Object(obj))
+        .map_err(|e| NodeError::new(format!("parameters: {e}")))
+}
+
+/// See [`NodeContext::materialize`].
+pub fn materialize(store: &Store, artifact: &Artifact, dest: &Path) -> Result<(), NodeError> {
+    std::fs::create_dir_all(dest)
+        .map_err(|e| NodeError::new(format!("creating {}: {e}", dest.display())))?;
+    for (rel, entry) in &artifact.tree.files {
+        let target = dest.join(rel);
+        if let Some(parent) = target.parent() {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
+        }
+        match artifact.externals.get(rel) {
+            Some(src) => std::os::unix::fs::symlink(src, &target).map_err(|e| {
+                NodeError::new(format!("linking {} to {}: {e}", src.display(), target.display()))
+            })?,
+            None => store.copy_object(&entry.hash, &target)?,
+        }
+    }
+    Ok(())
+}
+
+/// See [`NodeContext::read_file`].
+pub fn read_file(store: &Store, artifact: &Artifact, rel: &str) -> Result<Vec<u8>, NodeError> {
+    let entry = artifact
+        .tree
+        .files
+        .get(rel)
+        .ok_or_else(|| NodeError::new(format!("artifact has no file `{rel}`")))?;
+    match artifact.externals.get(rel) {
+        Some(path) => {
+            let bytes = std::fs::read(path)
+                .map_err(|e| NodeError::new(format!("reading {}: {e}", path.display())))?;
+            if dragflow_cache::hash_bytes(&bytes) != entry.hash {
+                return Err(NodeError::new(format!(
+                    "{} changed while the pipeline was running",
+                    path.display()
+                )));
+            }
+            Ok(bytes)
+        }
+        None => Ok(store.read_object(&entry.hash)?),
+    }
+}

@@ -1,0 +1,453 @@
+//! The instance graph: every node expanded over its axis (one instance per item), inputs
+//! wired instance to instance, with the checks that need the whole graph: dangling
+//! references, port types, fan-out/fan-in compatibility, cycles, parameter values.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::sync::Arc;
+
+use petgraph::algo::{tarjan_scc, toposort};
+use petgraph::graph::{DiGraph, NodeIndex};
+
+use crate::artifact::types_compatible;
+use crate::diag::{Diagnostic, did_you_mean};
+use crate::pipeline::items::Item;
+use crate::pipeline::resolve::{Env, resolve_param};
+use crate::pipeline::{NodeDecl, Pipeline};
+use crate::spec::{NodeKind, Params, Registry};
+
+/// Where one input artifact comes from.
+#[derive(Clone, Debug)]
+pub struct SourceRef {
+    /// Index of the producing instance.
+    pub instance: usize,
+    /// Its output port.
+    pub port: String,
+}
+
+/// One wired input port of an instance.
+#[derive(Clone, Debug)]
+pub struct InstanceInput {
+    /// The port.
+    pub port: String,
+    /// The producers, in item order (several for fan-in).
+    pub sources: Vec<SourceRef>,
+    /// Whether the port gathers the instances of a fanned-out producer (fan-in); each
+    /// artifact then carries the item key of its producer.
+    pub gather: bool,
+}
+
+/// One runnable unit: a node, or a node for one item of its axis.
+#[derive(Clone)]
+pub struct Instance {
+    /// `node` or `node[axis=item]`.
+    pub id: String,
+    /// The node id.
+    pub node: String,
+    /// The kind.
+    pub kind: Arc<dyn NodeKind>,
+    /// The axis and item, for fanned-out nodes.
+    pub item: Option<(String, Item)>,
+    /// Resolved parameters (defaults filled in).
+    pub params: Params,
+    /// Wired inputs, sorted by port.
+    pub inputs: Vec<InstanceInput>,
+    /// Output port -> artifact type.
+    pub output_types: BTreeMap<String, String>,
+}
+
+/// The expanded pipeline.
+pub struct Graph {
+    /// Instances in a topological order (producers before consumers).
+    pub instances: Vec<Instance>,
+    /// Node id -> its instances.
+    pub by_node: BTreeMap<String, Vec<usize>>,
+    /// Instance -> instances that consume it.
+    pub dependents: Vec<Vec<usize>>,
+    /// Node-level edges (producer, consumer, consumer port), for `dag`.
+    pub edges: Vec<(String, String, String)>,
+}
+
+impl Graph {
+    /// Index of the instance called `id`.
+    pub fn find(&self, id: &str) -> Option<usize> {
+        self.instances.iter().position(|i| i.id == id)
+    }
+
+    /// Instances matching a node id or an instance id.
+    pub fn select(&self, id: &str) -> Vec<usize> {
+        match self.by_node.get(id) {
+            Some(v) => v.clone(),
+            None => self.find(id).into_iter().collect(),
+        }
+    }
+}
+
+fn instance_id(node: &str, item: Option<&(String, Item)>) -> String {
+    match item {
+        Some((axis, it)) => format!("{node}[{axis}={}]", it.key),
+        None => node.to_string(),
+    }
+}
+
+/// Expands and checks a loaded pipeline.
+pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>> {
+    let mut errors = Vec::new();
+    let src = &p.source;
+
+    // Node-level graph, dangling references, axes.
+    let mut g: DiGraph<String, ()> = DiGraph::new();
+    let idx: HashMap<&str, NodeIndex> = p
+        .nodes
+        .keys()
+        .map(|id| (id.as_str(), g.add_node(id.clone())))
+        .collect();
+    let mut edges = Vec::new();
+    for (id, n) in &p.nodes {
+        for (port, r) in &n.inputs {
+            match idx.get(r.node.as_str()) {
+                Some(&from) => {
+                    g.add_edge(from, idx[id.as_str()], ());
+                    edges.push((r.node.clone(), id.clone(), port.clone()));
+                }
+                None => errors.push(
+                    src.error(r.span, format!("input `{port}` of `{id}` refers to unknown node `{}`", r.node))
+                        .with_hint(did_you_mean(&r.node, p.nodes.keys().map(String::as_str)).unwrap_or_else(
+                            || format!("nodes are: {}", p.nodes.keys().cloned().collect::<Vec<_>>().join(", ")),
+                        )),
+                ),
+            }
+        }
+        if let Some((axis, span)) = &n.foreach
+            && !p.axes.contains_key(axis)
+        {
+            errors.push(
+                src.error(*span, format!("node `{id}` iterates over unknown axis `{axis}`"))
+                    .with_hint(did_you_mean(axis, p.axes.keys().map(String::as_str))
+                        .unwrap_or_else(|| format!("declare it with `[items.{axis}]`"))),
+            );
+        }
+    }
+    for scc in tarjan_scc(&g) {
+        let is_cycle = scc.len() > 1 || g.contains_edge(scc[0], scc[0]);
+        if !is_cycle {
+            continue;
+        }
+        let members: BTreeSet<NodeIndex> = scc.iter().copied().collect();
+        let start = *members.iter().min_by_key(|i| &g[**i]).unwrap_or(&scc[0]);
+        let path = cycle_path(&g, start, &members);
+        let names: Vec<&str> = path.iter().map(|i| g[*i].as_str()).collect();
+        // Point at the reference that closes the cycle.
+        let last = names.last().copied().unwrap_or_default();
+        let first = names.first().copied().unwrap_or_default();
+        let span = p.nodes[first]
+            .inputs
+            .values()
+            .find(|r| r.node == last || names.len() == 1)
+            .map(|r| r.span)
+            .unwrap_or(p.nodes[first].id_span);
+        let mut shown = names.clone();
+        shown.push(first);
+        errors.push(
+            src.error(span, format!("the pipeline has a cycle: {}", shown.join(" -> ")))
+                .with_hint("a node cannot depend on its own output; remove one of these inputs"),
+        );
+    }
+    if !errors.is_empty() {
+        return Err(errors);
+    }
+    let order: Vec<String> = match toposort(&g, None) {
+        Ok(o) => o.into_iter().map(|i| g[i].clone()).collect(),
+        Err(_) => return Err(vec![Diagnostic::at_file(&p.path, "the pipeline has a cycle")]),
+    };
+
+    let mut instances: Vec<Instance> = Vec::new();
+    let mut by_node: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for id in &order {
+        let n = &p.nodes[id];
+        let Some(kind) = registry.get(&n.kind).cloned() else {
+            continue;
+        };
+        let items: Vec<Option<(String, Item)>> = match &n.foreach {
+            Some((axis, _)) => p.axes[axis]
+                .items
+                .iter()
+                .map(|it| Some((axis.clone(), it.clone())))
+                .collect(),
+            None => vec![None],
+        };
+        let mut node_failed = false;
+        let mut reported: BTreeSet<String> = BTreeSet::new();
+        let mut first = Vec::new();
+        for item in items {
+            let Some(params) = resolve_all(p, n, kind.as_ref(), item.as_ref(), &mut errors, &mut reported) else {
+                node_failed = true;
+                continue;
+            };
+            let wired: Vec<String> = n.inputs.keys().cloned().collect();
+            for issue in kind.check(&params, &wired) {
+                if reported.insert(format!("check:{}:{}", issue.param, issue.message)) {
+                    let (s, span) = match n.params.get(&issue.param) {
+                        Some((_, raw)) => (p.source_for(id, &issue.param), raw.span),
+                        None => (src.clone(), n.id_span),
+                    };
+                    errors.push(s.error(span, issue.message).with_hint_opt(issue.hint));
+                }
+                node_failed = true;
+            }
+            let output_types = kind.output_types(&params);
+            instances.push(Instance {
+                id: instance_id(id, item.as_ref()),
+                node: id.clone(),
+                kind: kind.clone(),
+                item,
+                params,
+                inputs: Vec::new(),
+                output_types,
+            });
+            first.push(instances.len() - 1);
+        }
+        by_node.insert(id.clone(), first);
+        if node_failed {
+            continue;
+        }
+        wire_inputs(p, n, kind.as_ref(), &mut instances, &by_node, &mut errors);
+    }
+    if !errors.is_empty() {
+        return Err(errors);
+    }
+    let mut dependents = vec![Vec::new(); instances.len()];
+    for (i, inst) in instances.iter().enumerate() {
+        let mut seen = BTreeSet::new();
+        for input in &inst.inputs {
+            for s in &input.sources {
+                if seen.insert(s.instance) {
+                    dependents[s.instance].push(i);
+                }
+            }
+        }
+    }
+    edges.sort();
+    Ok(Graph {
+        instances,
+        by_node,
+        dependents,
+        edges,
+    })
+}
+
+/// A simple cycle through `start` inside one strongly connected component.
+fn cycle_path(g: &DiGraph<String, ()>, start: NodeIndex, members: &BTreeSet<NodeIndex>) -> Vec<NodeIndex> {
+    // Depth-first search for a path start -> ... -> start, neighbours in name order.
+    fn dfs(
+        g: &DiGraph<String, ()>,
+        at: NodeIndex,
+        start: NodeIndex,
+        members: &BTreeSet<NodeIndex>,
+        path: &mut Vec<NodeIndex>,
+        seen: &mut BTreeSet<NodeIndex>,
+    ) -> bool {
+        let mut next: Vec<NodeIndex> = g.neighbors(at).filter(|n| members.contains(n)).collect();
+        next.sort_by_key(|n| g[*n].clone());
+        for n in next {
+            if n == start {
+                return true;
+            }
+            if seen.insert(n) {
+                path.push(n);
+                if dfs(g, n, start, members, path, seen) {
+                    return true;
+                }
+                path.pop();
+            }
+        }
+        false
+    }
+    let mut path = vec![start];
+    let mut seen = BTreeSet::from([start]);
+    dfs(g, start, start, members, &mut path, &mut seen);
+    path
+}
+
+fn resolve_all(
+    p: &Pipeline,
+    n: &NodeDecl,
+    kind: &dyn NodeKind,
+    item: Option<&(String, Item)>,
+    errors: &mut Vec<crate::diag::Diagnostic>,
+    reported: &mut BTreeSet<String>,
+) -> Option<Params> {
+    let env = Env {
+        params: &p.params,
+        item: item.map(|(a, i)| (a.as_str(), i)),
+    };
+    let mut params = Params::new();
+    let mut ok = true;
+    for spec in &kind.spec().params {
+        match n.params.get(&spec.name) {
+            Some((_, raw)) => match resolve_param(raw, spec, &env) {
+                Ok(v) => {
+                    params.insert(spec.name.clone(), v);
+                }
+                Err(e) => {
+                    ok = false;
+                    if reported.insert(format!("{}:{}", spec.name, e.message)) {
+                        let mut msg = e.message;
+                        if let Some((axis, it)) = item
+                            && raw.as_str().is_some_and(|s| s.contains("${"))
+                        {
+                            msg = format!("{msg} (item `{}` of axis `{axis}`)", it.key);
+                        }
+                        errors.push(p.source_for(&n.id, &spec.name).error(e.span, msg).with_hint_opt(e.hint));
+                    }
+                }
+            },
+            None => match &spec.default {
+                Some(d) => {
+                    params.insert(spec.name.clone(), d.clone());
+                }
+                None => {
+                    ok = false;
+                    if reported.insert(format!("missing:{}", spec.name)) {
+                        let unit = spec.unit.as_deref().map(|u| format!(" [{u}]")).unwrap_or_default();
+                        errors.push(
+                            p.source
+                                .error(n.id_span, format!("node `{}` lacks required parameter `{}` of kind `{}`", n.id, spec.name, n.kind))
+                                .with_hint(format!("add `{} = ...` ({}{unit}): {}", spec.name, spec.ty, spec.doc)),
+                        );
+                    }
+                }
+            },
+        }
+    }
+    ok.then_some(params)
+}
+
+fn wire_inputs(
+    p: &Pipeline,
+    n: &NodeDecl,
+    kind: &dyn NodeKind,
+    instances: &mut [Instance],
+    by_node: &BTreeMap<String, Vec<usize>>,
+    errors: &mut Vec<Diagnostic>,
+) {
+    let src = &p.source;
+    let spec = kind.spec();
+    for port in &spec.inputs {
+        if !port.optional && !n.inputs.contains_key(&port.name) {
+            errors.push(
+                src.error(n.id_span, format!("node `{}` leaves required input `{}` ({}) unconnected", n.id, port.name, port.ty))
+                    .with_hint(format!("add `inputs = {{ {} = \"NODE\" }}`", port.name)),
+            );
+        }
+    }
+    let mine = by_node[&n.id].clone();
+    for (port_name, r) in &n.inputs {
+        let Some(port) = spec.input(port_name) else { continue };
+        let Some(producers) = by_node.get(&r.node) else { continue };
+        let Some(&first_prod) = producers.first() else { continue };
+        let out_types = instances[first_prod].output_types.clone();
+        let out_port = match &r.port {
+            Some(op) => {
+                if !out_types.contains_key(op) {
+                    errors.push(
+                        src.error(r.span, format!("node `{}` has no output port `{op}`", r.node))
+                            .with_hint(did_you_mean(op, out_types.keys().map(String::as_str)).unwrap_or_else(|| {
+                                format!("its outputs are: {}", out_types.keys().cloned().collect::<Vec<_>>().join(", "))
+                            })),
+                    );
+                    continue;
+                }
+                op.clone()
+            }
+            None => {
+                if out_types.len() == 1 {
+                    out_types.keys().next().cloned().unwrap_or_default()
+                } else if out_types.contains_key("out") {
+                    "out".to_string()
+                } else {
+                    errors.push(
+                        src.error(r.span, format!("node `{}` has several outputs; say which", r.node))
+                            .with_hint(format!(
+                                "write one of: {}",
+                                out_types.keys().map(|o| format!("\"{}.{o}\"", r.node)).collect::<Vec<_>>().join(", ")
+                            )),
+                    );
+                    continue;
+                }
+            }
+        };
+        let produced = &out_types[&out_port];
+        if !types_compatible(produced, &port.ty) {
+            errors.push(
+                src.error(r.span, format!(
+                    "type mismatch: `{}.{out_port}` produces {produced}, but input `{port_name}` of `{}` ({}) takes {}",
+                    r.node, n.id, n.kind, port.ty
+                ))
+                .with_hint(format!("connect a node that produces {}", port.ty)),
+            );
+            continue;
+        }
+        let prod_axis = p.nodes[&r.node].foreach.as_ref().map(|(a, _)| a.clone());
+        let my_axis = n.foreach.as_ref().map(|(a, _)| a.clone());
+        for &me in &mine {
+            let sources: Vec<usize> = match (&prod_axis, &my_axis) {
+                (None, _) => vec![first_prod],
+                (Some(pa), Some(ma)) if pa == ma => {
+                    let key = instances[me].item.as_ref().map(|(_, it)| it.key.clone());
+                    producers
+                        .iter()
+                        .copied()
+                        .filter(|&pi| instances[pi].item.as_ref().map(|(_, it)| it.key.clone()) == key)
+                        .collect()
+                }
+                (Some(pa), Some(ma)) if p.axes[ma].group_of.as_ref().is_some_and(|(parent, _)| parent == pa) => {
+                    let field = p.axes[ma].group_of.as_ref().map(|(_, f)| f.clone()).unwrap_or_default();
+                    let group = instances[me].item.as_ref().map(|(_, it)| it.key.clone());
+                    producers
+                        .iter()
+                        .copied()
+                        .filter(|&pi| instances[pi].item.as_ref().and_then(|(_, it)| it.fields.get(&field).cloned()) == group)
+                        .collect()
+                }
+                (Some(_), None) => producers.clone(),
+                (Some(pa), Some(ma)) => {
+                    errors.push(
+                        src.error(r.span, format!(
+                            "node `{}` iterates over `{ma}` but its input `{}` iterates over `{pa}`",
+                            n.id, r.node
+                        ))
+                        .with_hint(format!(
+                            "use the same axis, drop `foreach` to gather all `{pa}` items, or group: `[items.{ma}] from = \"{pa}\"`"
+                        )),
+                    );
+                    return;
+                }
+            };
+            let gathers = prod_axis.is_some() && my_axis.as_ref() != prod_axis.as_ref();
+            if gathers && !port.many {
+                errors.push(
+                    src.error(r.span, format!(
+                        "input `{port_name}` of `{}` takes one {}, but `{}` fans out over `{}`",
+                        n.id, port.ty, r.node, prod_axis.clone().unwrap_or_default()
+                    ))
+                    .with_hint(format!("add `foreach = \"{}\"` to `{}`, or gather into a port that takes many", prod_axis.clone().unwrap_or_default(), n.id)),
+                );
+                return;
+            }
+            instances[me].inputs.push(InstanceInput {
+                port: port_name.clone(),
+                gather: gathers,
+                sources: sources
+                    .into_iter()
+                    .map(|s| crate::graph::SourceRef {
+                        instance: s,
+                        port: out_port.clone(),
+                    })
+                    .collect(),
+            });
+        }
+    }
+    for &me in &mine {
+        instances[me].inputs.sort_by(|a, b| a.port.cmp(&b.port));
+    }
+}

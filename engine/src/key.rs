@@ -1,0 +1,153 @@
+//! Cache keys: blake3 over the kind, its version, the canonical parameters and the
+//! content hashes of the inputs. Upstream keys are deliberately not part of it: an
+//! upstream node that reruns and yields the same bytes leaves its dependents cached.
+
+use std::collections::BTreeMap;
+
+use dragflow_cache::{Hash, hash_bytes};
+use serde::{Deserialize, Serialize};
+
+use crate::artifact::InputItem;
+use crate::spec::{KindSpec, Params};
+
+/// One input artifact as the key sees it.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InputHash {
+    /// Item key of the producer (for fan-in, where it names a subdirectory).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub item: Option<String>,
+    /// Tree hash of the artifact.
+    pub hash: Hash,
+}
+
+/// Everything that goes into a key, kept in run records so `why` can compare fields.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct KeyFields {
+    /// Kind name.
+    pub kind: String,
+    /// Kind version.
+    pub version: u32,
+    /// Resolved parameters (canonical JSON, sorted).
+    pub params: Params,
+    /// Input port -> artifact hashes. For source kinds: output port -> scanned hash.
+    pub inputs: BTreeMap<String, Vec<InputHash>>,
+}
+
+impl KeyFields {
+    /// Fields of a node with the given inputs.
+    pub fn new(spec: &KindSpec, params: &Params, inputs: &BTreeMap<String, Vec<InputItem>>) -> KeyFields {
+        KeyFields {
+            kind: spec.name.clone(),
+            version: spec.version,
+            params: params.clone(),
+            inputs: inputs
+                .iter()
+                .map(|(port, items)| {
+                    (
+                        port.clone(),
+                        items
+                            .iter()
+                            .map(|i| InputHash {
+                                item: i.item.clone(),
+                                hash: i.artifact.hash,
+                            })
+                            .collect(),
+                    )
+                })
+                .collect(),
+        }
+    }
+
+    /// The key.
+    pub fn key(&self) -> Hash {
+        // serde_json writes maps sorted (BTreeMap) and floats in shortest round-trip form,
+        // so this encoding is canonical.
+        let bytes = serde_json::to_vec(self).unwrap_or_default();
+        let mut domain = b"dragflow-key-v1\0".to_vec();
+        domain.extend_from_slice(&bytes);
+        hash_bytes(&domain)
+    }
+
+    /// Human-readable differences from an earlier version of the same node, one per line
+    /// ("parameter threshold changed 40 → 45").
+    pub fn diff(&self, old: &KeyFields) -> Vec<String> {
+        let mut out = Vec::new();
+        if self.kind != old.kind {
+            out.push(format!("kind changed {} → {}", old.kind, self.kind));
+        }
+        if self.version != old.version {
+            out.push(format!("kind version changed {} → {}", old.version, self.version));
+        }
+        let names: std::collections::BTreeSet<&String> = self.params.keys().chain(old.params.keys()).collect();
+        for name in names {
+            match (old.params.get(name), self.params.get(name)) {
+                (Some(a), Some(b)) if a != b => out.push(format!("parameter {name} changed {} → {}", short(a), short(b))),
+                (None, Some(b)) => out.push(format!("parameter {name} added ({})", short(b))),
+                (Some(a), None) => out.push(format!("parameter {name} removed (was {})", short(a))),
+                _ => {}
+            }
+        }
+        let ports: std::collections::BTreeSet<&String> = self.inputs.keys().chain(old.inputs.keys()).collect();
+        for port in ports {
+            match (old.inputs.get(port), self.inputs.get(port)) {
+                (Some(a), Some(b)) if a != b => {
+                    if a.len() != b.len() {
+                        out.push(format!("input {port} changed ({} → {} artifacts)", a.len(), b.len()));
+                    } else {
+                        let n = a.iter().zip(b).filter(|(x, y)| x != y).count();
+                        if a.len() > 1 {
+                            out.push(format!("input {port} changed ({n} of {} artifacts)", a.len()));
+                        } else {
+                            out.push(format!("input {port} changed"));
+                        }
+                    }
+                }
+                (None, Some(_)) => out.push(format!("input {port} connected")),
+                (Some(_), None) => out.push(format!("input {port} disconnected")),
+                _ => {}
+            }
+        }
+        out
+    }
+}
+
+fn short(v: &serde_json::Value) -> String {
+    let s = match v {
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    };
+    if s.chars().count() > 60 {
+        format!("{}…", s.chars().take(57).collect::<String>())
+    } else {
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn fields(t: i64) -> KeyFields {
+        KeyFields {
+            kind: "exec".into(),
+            version: 1,
+            params: [("threshold".to_string(), json!(t))].into(),
+            inputs: [("text".to_string(), vec![InputHash { item: None, hash: hash_bytes(b"x") }])].into(),
+        }
+    }
+
+    #[test]
+    fn key_depends_on_every_field_and_diff_names_them() {
+        assert_eq!(fields(40).key(), fields(40).key());
+        assert_ne!(fields(40).key(), fields(45).key());
+        let mut v2 = fields(40);
+        v2.version = 2;
+        assert_ne!(v2.key(), fields(40).key());
+        assert_eq!(fields(45).diff(&fields(40)), vec!["parameter threshold changed 40 → 45"]);
+        assert_eq!(v2.diff(&fields(40)), vec!["kind version changed 1 → 2"]);
+        let mut other_input = fields(40);
+        other_input.inputs.get_mut("text").unwrap()[0].hash = hash_bytes(b"y");
+        assert_eq!(other_input.diff(&fields(40)), vec!["input text changed"]);
+    }
+}

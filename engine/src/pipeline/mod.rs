@@ -1,0 +1,466 @@
+//! Pipeline files: loading, `--set` overrides and validation of everything that can be
+//! checked before anything runs. See `docs/pipelines.md` for the format.
+
+pub mod items;
+pub mod raw;
+pub mod resolve;
+mod sweep;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use toml::de::DeTable;
+
+use crate::diag::{Diagnostic, Source, Span, did_you_mean};
+use crate::spec::Registry;
+use items::Axis;
+use raw::{Raw, RawValue, table_from_de};
+pub use sweep::{SweepDim, SweepPoint};
+
+/// The reserved keys of a node table; every other key is a parameter of its kind.
+pub const RESERVED_NODE_KEYS: [&str; 3] = ["kind", "inputs", "foreach"];
+const TOP_LEVEL_KEYS: [&str; 5] = ["pipeline", "params", "items", "nodes", "sweep"];
+
+/// A reference from an input port to another node's output.
+#[derive(Clone, Debug)]
+pub struct InputRef {
+    /// The producing node.
+    pub node: String,
+    /// Its output port, if named (`"node.port"`).
+    pub port: Option<String>,
+    /// Where the reference is written.
+    pub span: Span,
+}
+
+/// One `[nodes.ID]` table.
+#[derive(Clone, Debug)]
+pub struct NodeDecl {
+    /// Node id.
+    pub id: String,
+    /// Where the id is written.
+    pub id_span: Span,
+    /// Kind name.
+    pub kind: String,
+    /// Where the kind is written.
+    pub kind_span: Span,
+    /// Axis this node fans out over.
+    pub foreach: Option<(String, Span)>,
+    /// Input port -> reference.
+    pub inputs: BTreeMap<String, InputRef>,
+    /// Parameter -> (key span, raw value), after `--set` overrides.
+    pub params: BTreeMap<String, (Span, Raw)>,
+}
+
+/// A `--set ID.PARAM=VALUE` override (or `params.NAME=VALUE`).
+#[derive(Clone, Debug)]
+pub struct Override {
+    /// Node id, or `params` for a pipeline parameter.
+    pub target: String,
+    /// Parameter name.
+    pub param: String,
+    /// The value, parsed as TOML (falling back to a plain string).
+    pub value: Raw,
+    /// The argument as given, for diagnostics.
+    pub arg: String,
+}
+
+/// A loaded and structurally validated pipeline.
+#[derive(Clone, Debug)]
+pub struct Pipeline {
+    /// The file as given.
+    pub path: PathBuf,
+    /// The file, absolute.
+    pub abs_path: PathBuf,
+    /// Its directory: relative paths in the pipeline are relative to it.
+    pub base_dir: PathBuf,
+    /// Its text.
+    pub source: Source,
+    /// Pipeline name (`[pipeline] name`, default: file stem).
+    pub name: String,
+    /// Pipeline-level parameters after overrides.
+    pub params: BTreeMap<String, Value>,
+    /// Item axes.
+    pub axes: BTreeMap<String, Axis>,
+    /// Nodes by id.
+    pub nodes: BTreeMap<String, NodeDecl>,
+    /// Sweep matrix dimensions (run by the sweep command).
+    pub sweep: Vec<SweepDim>,
+    /// The overrides applied.
+    pub overrides: Vec<Override>,
+}
+
+/// Where `--set` diagnostics point.
+pub fn command_line_source(arg: &str) -> Source {
+    Source::new("<command line>", arg.to_string())
+}
+
+/// Parses `ID.PARAM=VALUE`.
+pub fn parse_override(arg: &str) -> Result<Override, Diagnostic> {
+    let src = command_line_source(arg);
+    let whole = Span::new(0, arg.len());
+    let Some((lhs, rhs)) = arg.split_once('=') else {
+        return Err(src
+            .error(whole, format!("`--set {arg}` is not ID.PARAM=VALUE"))
+            .with_hint("e.g. --set track.threshold=45 or --set params.seed=7"));
+    };
+    let Some((target, param)) = lhs.trim().split_once('.') else {
+        return Err(src
+            .error(Span::new(0, lhs.len()), format!("`{lhs}` is not ID.PARAM"))
+            .with_hint("name the node and the parameter: --set track.threshold=45"));
+    };
+    let vstart = lhs.len() + 1;
+    let vspan = Span::new(vstart, arg.len());
+    let text = rhs.trim();
+    let value = match toml::de::DeValue::parse(text) {
+        Ok(v) => raw::from_de(&v).map(|mut r| {
+            r.span = vspan;
+            shift_spans(&mut r, vspan);
+            r
+        }),
+        Err(_) => Ok(Raw {
+            value: RawValue::Str(text.to_string()),
+            span: vspan,
+        }),
+    }
+    .map_err(|(_, m)| src.error(vspan, m))?;
+    Ok(Override {
+        target: target.trim().to_string(),
+        param: param.to_string(),
+        value,
+        arg: arg.to_string(),
+    })
+}
+
+fn shift_spans(r: &mut Raw, span: Span) {
+    r.span = span;
+    match &mut r.value {
+        RawValue::List(l) => l.iter_mut().for_each(|x| shift_spans(x, span)),
+        RawValue::Table(t) => t.iter_mut().for_each(|(_, s, x)| {
+            *s = span;
+            shift_spans(x, span)
+        }),
+        _ => {}
+    }
+}
+
+fn valid_id(id: &str) -> bool {
+    let mut chars = id.chars();
+    chars
+        .next()
+        .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+/// Reads and validates a pipeline file. All problems found are returned at once.
+pub fn load(
+    path: &Path,
+    overrides: &[Override],
+    registry: &Registry,
+) -> Result<Pipeline, Vec<Diagnostic>> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| vec![Diagnostic::at_file(path, format!("cannot read pipeline: {e}"))])?;
+    let abs_path = path
+        .canonicalize()
+        .map_err(|e| vec![Diagnostic::at_file(path, format!("cannot resolve path: {e}"))])?;
+    let base_dir = abs_path
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("/"));
+    let source = Source::new(path, text);
+    let doc = match DeTable::parse(&source.text) {
+        Ok(d) => d,
+        Err(e) => {
+            let span = e.span().map(Span::from).unwrap_or_default();
+            let msg = e.message().trim().to_string();
+            let hint = if msg.contains("duplicate key") {
+                "each `[nodes.ID]` table and each key may appear only once; rename one of them"
+            } else {
+                "this is not valid TOML"
+            };
+            return Err(vec![source.error(span, format!("TOML syntax: {msg}")).with_hint(hint)]);
+        }
+    };
+    let top = table_from_de(doc.get_ref()).map_err(|(s, m)| vec![source.error(s, m)])?;
+    let mut errors = Vec::new();
+    let mut p = Pipeline {
+        name: path
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default(),
+        path: path.to_path_buf(),
+        abs_path,
+        base_dir,
+        source: source.clone(),
+        params: BTreeMap::new(),
+        axes: BTreeMap::new(),
+        nodes: BTreeMap::new(),
+        sweep: Vec::new(),
+        overrides: overrides.to_vec(),
+    };
+    let mut sweep_raw = None;
+    for (key, kspan, value) in &top {
+        let as_table = |what: &str, errors: &mut Vec<Diagnostic>| match value.as_table() {
+            Some(t) => Some(t.to_vec()),
+            None => {
+                errors.push(
+                    source
+                        .error(value.span, format!("`{key}` must be a table"))
+                        .with_hint(format!("write `[{what}]`")),
+                );
+                None
+            }
+        };
+        match key.as_str() {
+            "pipeline" => {
+                if let Some(t) = as_table("pipeline", &mut errors) {
+                    for (k, ks, v) in t {
+                        match (k.as_str(), v.as_str()) {
+                            ("name", Some(n)) => p.name = n.to_string(),
+                            ("description", Some(_)) => {}
+                            _ => errors.push(
+                                source
+                                    .error(ks, format!("unknown or ill-typed key `pipeline.{k}`"))
+                                    .with_hint("`[pipeline]` takes `name` and `description` (strings)"),
+                            ),
+                        }
+                    }
+                }
+            }
+            "params" => {
+                if let Some(t) = as_table("params", &mut errors) {
+                    for (k, _, v) in t {
+                        p.params.insert(k, v.to_json());
+                    }
+                }
+            }
+            "items" => {
+                if let Some(t) = as_table("items.NAME", &mut errors) {
+                    p.axes = items::parse_axes(&source, &p.base_dir, &t, &mut errors);
+                }
+            }
+            "nodes" => {
+                if let Some(t) = as_table("nodes.ID", &mut errors) {
+                    for (id, id_span, v) in t {
+                        if let Some(n) = parse_node(&source, registry, &id, id_span, &v, &mut errors) {
+                            p.nodes.insert(id, n);
+                        }
+                    }
+                }
+            }
+            "sweep" => sweep_raw = as_table("sweep", &mut errors),
+            _ => errors.push(
+                source
+                    .error(*kspan, format!("unknown top-level key `{key}`"))
+                    .with_hint(did_you_mean(key, TOP_LEVEL_KEYS).unwrap_or_else(|| {
+                        "top-level tables are [pipeline], [params], [items.*], [nodes.*] and [sweep]".into()
+                    })),
+            ),
+        }
+    }
+    if p.nodes.is_empty() && errors.is_empty() {
+        errors.push(
+            Diagnostic::at_file(path, "pipeline has no nodes")
+                .with_hint("add a `[nodes.ID]` table with a `kind`"),
+        );
+    }
+    apply_overrides(&mut p, registry, &mut errors);
+    if let Some(t) = sweep_raw {
+        p.sweep = sweep::parse_sweep(&p, registry, &t, &mut errors);
+    }
+    if errors.is_empty() {
+        Ok(p)
+    } else {
+        errors.sort_by_key(|d| (d.file.clone(), d.line, d.col));
+        Err(errors)
+    }
+}
+
+fn parse_node(
+    src: &Source,
+    registry: &Registry,
+    id: &str,
+    id_span: Span,
+    v: &Raw,
+    errors: &mut Vec<Diagnostic>,
+) -> Option<NodeDecl> {
+    if !valid_id(id) {
+        errors.push(
+            src.error(id_span, format!("node id `{id}` is not valid"))
+                .with_hint("ids start with a letter or `_` and contain letters, digits, `_` or `-`"),
+        );
+        return None;
+    }
+    let Some(entries) = v.as_table() else {
+        errors.push(
+            src.error(v.span, format!("node `{id}` must be a table"))
+                .with_hint(format!("write `[nodes.{id}]` followed by `kind = \"...\"`")),
+        );
+        return None;
+    };
+    let Some((_, kind_raw)) = entries
+        .iter()
+        .find(|(k, _, _)| k == "kind")
+        .map(|(_, s, v)| (s, v))
+    else {
+        errors.push(
+            src.error(id_span, format!("node `{id}` has no `kind`"))
+                .with_hint("add e.g. `kind = \"exec\"`; `dragflow nodes` lists the kinds"),
+        );
+        return None;
+    };
+    let Some(kind) = kind_raw.as_str() else {
+        errors.push(src.error(kind_raw.span, format!("`kind` must be a string, found {}", kind_raw.type_name())));
+        return None;
+    };
+    let Some(k) = registry.get(kind) else {
+        errors.push(
+            src.error(kind_raw.span, format!("unknown kind `{kind}`"))
+                .with_hint(did_you_mean(kind, registry.names()).unwrap_or_else(|| {
+                    "`dragflow nodes` lists the known kinds".into()
+                })),
+        );
+        return None;
+    };
+    let spec = k.spec();
+    let mut node = NodeDecl {
+        id: id.to_string(),
+        id_span,
+        kind: kind.to_string(),
+        kind_span: kind_raw.span,
+        foreach: None,
+        inputs: BTreeMap::new(),
+        params: BTreeMap::new(),
+    };
+    for (key, kspan, val) in entries {
+        match key.as_str() {
+            "kind" => {}
+            "foreach" => match val.as_str() {
+                Some(a) => node.foreach = Some((a.to_string(), val.span)),
+                None => errors.push(
+                    src.error(val.span, "`foreach` must be the name of an axis")
+                        .with_hint("e.g. `foreach = \"particle\"` with `[items.particle]`"),
+                ),
+            },
+            "inputs" => match val.as_table() {
+                Some(ins) => {
+                    for (port, pspan, r) in ins {
+                        let Some(target) = r.as_str() else {
+                            errors.push(
+                                src.error(r.span, format!("input `{port}` must be a string \"NODE\" or \"NODE.PORT\""))
+                                    .with_hint(format!("e.g. `{port} = \"frames\"`")),
+                            );
+                            continue;
+                        };
+                        if spec.any_inputs.is_none() && !spec.inputs.iter().any(|p| &p.name == port) {
+                            let names: Vec<&str> = spec.inputs.iter().map(|p| p.name.as_str()).collect();
+                            errors.push(
+                                src.error(*pspan, format!("kind `{kind}` has no input port `{port}`"))
+                                    .with_hint(did_you_mean(port, names.iter().copied()).unwrap_or_else(|| {
+                                        if names.is_empty() {
+                                            format!("`{kind}` takes no inputs")
+                                        } else {
+                                            format!("input ports are: {}", names.join(", "))
+                                        }
+                                    })),
+                            );
+                            continue;
+                        }
+                        let (n, p) = match target.split_once('.') {
+                            Some((n, p)) => (n.to_string(), Some(p.to_string())),
+                            None => (target.to_string(), None),
+                        };
+                        node.inputs.insert(
+                            port.clone(),
+                            InputRef {
+                                node: n,
+                                port: p,
+                                span: r.span,
+                            },
+                        );
+                    }
+                }
+                None => errors.push(
+                    src.error(val.span, "`inputs` must be a table of PORT = \"NODE[.PORT]\"")
+                        .with_hint("e.g. `inputs = { text = \"words\" }`"),
+                ),
+            },
+            _ => {
+                if spec.param(key).is_none() {
+                    let names: Vec<&str> = spec.params.iter().map(|p| p.name.as_str()).collect();
+                    errors.push(
+                        src.error(*kspan, format!("kind `{kind}` has no parameter `{key}`"))
+                            .with_hint(did_you_mean(key, names.iter().copied()).unwrap_or_else(|| {
+                                format!("parameters are: {}", names.join(", "))
+                            })),
+                    );
+                    continue;
+                }
+                node.params.insert(key.clone(), (*kspan, val.clone()));
+            }
+        }
+    }
+    Some(node)
+}
+
+fn apply_overrides(p: &mut Pipeline, registry: &Registry, errors: &mut Vec<Diagnostic>) {
+    for o in p.overrides.clone() {
+        let src = command_line_source(&o.arg);
+        let lhs = Span::new(0, o.arg.find('=').unwrap_or(o.arg.len()));
+        if o.target == "params" {
+            if !p.params.contains_key(&o.param) {
+                errors.push(
+                    src.error(lhs, format!("--set: unknown pipeline parameter `{}`", o.param))
+                        .with_hint_opt(did_you_mean(&o.param, p.params.keys().map(String::as_str))),
+                );
+                continue;
+            }
+            p.params.insert(o.param.clone(), o.value.to_json());
+            continue;
+        }
+        let Some(node) = p.nodes.get_mut(&o.target) else {
+            errors.push(
+                src.error(lhs, format!("--set: no node `{}`", o.target))
+                    .with_hint(did_you_mean(&o.target, p.nodes.keys().map(String::as_str)).unwrap_or_else(
+                        || "use `params.NAME` for pipeline parameters".into(),
+                    )),
+            );
+            continue;
+        };
+        let known = registry
+            .get(&node.kind)
+            .is_some_and(|k| k.spec().param(&o.param).is_some());
+        if !known {
+            errors.push(
+                src.error(lhs, format!("--set: kind `{}` has no parameter `{}`", node.kind, o.param))
+                    .with_hint_opt(registry.get(&node.kind).and_then(|k| {
+                        did_you_mean(&o.param, k.spec().params.iter().map(|p| p.name.as_str()))
+                    })),
+            );
+            continue;
+        }
+        node.params.insert(o.param.clone(), (o.value.span, o.value.clone()));
+    }
+}
+
+impl Pipeline {
+    /// The source a span of node `id`'s parameter `param` refers to: the file, or the
+    /// command line if the value came from `--set`.
+    pub fn source_for(&self, node: &str, param: &str) -> Source {
+        match self
+            .overrides
+            .iter()
+            .rev()
+            .find(|o| o.target == node && o.param == param)
+        {
+            Some(o) => command_line_source(&o.arg),
+            None => self.source.clone(),
+        }
+    }
+
+    /// Ids of nodes in a stable order.
+    pub fn node_ids(&self) -> BTreeSet<String> {
+        self.nodes.keys().cloned().collect()
+    }
+}
+

@@ -1,0 +1,300 @@
+//! Node kinds as the engine sees them: their ports, parameters and behaviour, and the
+//! registry that maps kind names to implementations.
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::sync::Arc;
+
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::artifact::Artifact;
+use crate::context::{NodeContext, ScanContext};
+
+/// Resolved parameters of one node instance: name -> canonical JSON value.
+pub type Params = BTreeMap<String, Value>;
+
+/// The artifact type that matches every other, for ports that take anything.
+pub const ANY: &str = "Any";
+
+/// Type of a parameter; values are checked against it before anything runs.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ParamType {
+    /// A whole number.
+    Int,
+    /// A number (an integer literal is accepted and stored as a float).
+    Float,
+    /// `true` or `false`.
+    Bool,
+    /// Any string.
+    Str,
+    /// A path, relative to the pipeline file's directory.
+    Path,
+    /// One of a fixed set of strings.
+    Choice(Vec<String>),
+    /// A list of values of one type.
+    List(Box<ParamType>),
+    /// A table from string keys to values of one type.
+    Map(Box<ParamType>),
+}
+
+impl fmt::Display for ParamType {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ParamType::Int => f.write_str("integer"),
+            ParamType::Float => f.write_str("number"),
+            ParamType::Bool => f.write_str("boolean"),
+            ParamType::Str => f.write_str("string"),
+            ParamType::Path => f.write_str("path"),
+            ParamType::Choice(c) => write!(f, "one of {}", c.join(" | ")),
+            ParamType::List(t) => write!(f, "list of {t}"),
+            ParamType::Map(t) => write!(f, "table of {t}"),
+        }
+    }
+}
+
+/// One parameter of a kind.
+#[derive(Clone, Debug, Serialize)]
+pub struct ParamSpec {
+    /// Name as written in the pipeline file (units in the name: `square_mm`).
+    pub name: String,
+    /// Type.
+    #[serde(rename = "type")]
+    pub ty: ParamType,
+    /// Default; `None` means the parameter is required.
+    pub default: Option<Value>,
+    /// Unit, for documentation (`mm`, `s`, `px`).
+    pub unit: Option<String>,
+    /// Smallest allowed value (numbers) or length (lists, strings).
+    pub min: Option<f64>,
+    /// Largest allowed value (numbers) or length (lists, strings).
+    pub max: Option<f64>,
+    /// What it does.
+    pub doc: String,
+}
+
+impl ParamSpec {
+    /// A required parameter.
+    pub fn required(name: &str, ty: ParamType, doc: &str) -> ParamSpec {
+        ParamSpec {
+            name: name.into(),
+            ty,
+            default: None,
+            unit: None,
+            min: None,
+            max: None,
+            doc: doc.into(),
+        }
+    }
+
+    /// An optional parameter with a default.
+    pub fn optional(name: &str, ty: ParamType, default: Value, doc: &str) -> ParamSpec {
+        ParamSpec {
+            default: Some(default),
+            ..ParamSpec::required(name, ty, doc)
+        }
+    }
+
+    /// Sets the unit.
+    pub fn unit(mut self, unit: &str) -> ParamSpec {
+        self.unit = Some(unit.into());
+        self
+    }
+
+    /// Sets the allowed range.
+    pub fn range(mut self, min: Option<f64>, max: Option<f64>) -> ParamSpec {
+        self.min = min;
+        self.max = max;
+        self
+    }
+}
+
+/// One input or output port of a kind.
+#[derive(Clone, Debug, Serialize)]
+pub struct PortSpec {
+    /// Port name.
+    pub name: String,
+    /// Artifact type (`FileSet`, `Table`, `Mesh`, ... or `Any`).
+    #[serde(rename = "type")]
+    pub ty: String,
+    /// Input ports only: takes a list (fan-in of all instances of a fanned-out node).
+    pub many: bool,
+    /// Input ports only: may be left unconnected.
+    pub optional: bool,
+    /// What flows through it.
+    pub doc: String,
+}
+
+impl PortSpec {
+    /// A port carrying one artifact of type `ty`.
+    pub fn new(name: &str, ty: &str, doc: &str) -> PortSpec {
+        PortSpec {
+            name: name.into(),
+            ty: ty.into(),
+            many: false,
+            optional: false,
+            doc: doc.into(),
+        }
+    }
+
+    /// Marks an input port as taking a list (fan-in).
+    pub fn many(mut self) -> PortSpec {
+        self.many = true;
+        self
+    }
+
+    /// Marks an input port as optional.
+    pub fn optional(mut self) -> PortSpec {
+        self.optional = true;
+        self
+    }
+}
+
+/// The static description of a kind.
+#[derive(Clone, Debug, Serialize)]
+pub struct KindSpec {
+    /// Name used in pipeline files (`track.stereo`).
+    pub name: String,
+    /// Bumped whenever the kind's results change, so old cache entries stop matching.
+    pub version: u32,
+    /// One line.
+    pub summary: String,
+    /// Longer description.
+    pub doc: String,
+    /// Fixed input ports.
+    pub inputs: Vec<PortSpec>,
+    /// If set, any input port name is accepted, with this artifact type (used by `exec`).
+    pub any_inputs: Option<String>,
+    /// Output ports.
+    pub outputs: Vec<PortSpec>,
+    /// Parameters.
+    pub params: Vec<ParamSpec>,
+}
+
+impl KindSpec {
+    /// The parameter called `name`.
+    pub fn param(&self, name: &str) -> Option<&ParamSpec> {
+        self.params.iter().find(|p| p.name == name)
+    }
+
+    /// The input port called `name` (or a synthesised one for kinds with `any_inputs`).
+    pub fn input(&self, name: &str) -> Option<PortSpec> {
+        self.inputs
+            .iter()
+            .find(|p| p.name == name)
+            .cloned()
+            .or_else(|| {
+                self.any_inputs
+                    .as_ref()
+                    .map(|ty| PortSpec::new(name, ty, "").many())
+            })
+    }
+}
+
+/// A problem a kind finds in its own parameters beyond their types.
+#[derive(Clone, Debug)]
+pub struct ParamIssue {
+    /// The parameter at fault (its value is pointed at).
+    pub param: String,
+    /// What is wrong.
+    pub message: String,
+    /// How to fix it.
+    pub hint: Option<String>,
+}
+
+/// Why a node failed.
+#[derive(Clone, Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct NodeError {
+    /// One line.
+    pub message: String,
+    /// More (e.g. the tail of a command's stderr).
+    pub details: Option<String>,
+}
+
+impl NodeError {
+    /// A failure with a message.
+    pub fn new(message: impl Into<String>) -> NodeError {
+        NodeError {
+            message: message.into(),
+            details: None,
+        }
+    }
+
+    /// Adds details.
+    pub fn with_details(mut self, details: impl Into<String>) -> NodeError {
+        self.details = Some(details.into());
+        self
+    }
+}
+
+impl From<dragflow_cache::CacheError> for NodeError {
+    fn from(e: dragflow_cache::CacheError) -> Self {
+        NodeError::new(e.to_string())
+    }
+}
+
+/// A node kind: what the engine needs to validate, key and run it.
+pub trait NodeKind: Send + Sync {
+    /// Ports, parameters, version.
+    fn spec(&self) -> &KindSpec;
+
+    /// Output port -> artifact type for these parameters (default: as in the spec).
+    fn output_types(&self, _params: &Params) -> BTreeMap<String, String> {
+        self.spec()
+            .outputs
+            .iter()
+            .map(|p| (p.name.clone(), p.ty.clone()))
+            .collect()
+    }
+
+    /// Checks beyond parameter types, given the names of the wired input ports.
+    fn check(&self, _params: &Params, _wired_inputs: &[String]) -> Vec<ParamIssue> {
+        Vec::new()
+    }
+
+    /// For source kinds (files from disk): produce the outputs directly from the outside
+    /// world on every run. Their hashes form the key, so a source is "cached" when the
+    /// outside world did not change. Other kinds return `None`.
+    fn scan(&self, _ctx: &ScanContext<'_>) -> Option<Result<BTreeMap<String, Artifact>, NodeError>> {
+        None
+    }
+
+    /// Computes the outputs: each output port's files go into `ctx.out_dir(port)`.
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError>;
+}
+
+/// All known kinds, by name.
+#[derive(Clone, Default)]
+pub struct Registry {
+    kinds: BTreeMap<String, Arc<dyn NodeKind>>,
+}
+
+impl Registry {
+    /// An empty registry.
+    pub fn new() -> Registry {
+        Registry::default()
+    }
+
+    /// Adds a kind (replacing one of the same name).
+    pub fn register(&mut self, kind: impl NodeKind + 'static) {
+        let name = kind.spec().name.clone();
+        self.kinds.insert(name, Arc::new(kind));
+    }
+
+    /// The kind called `name`.
+    pub fn get(&self, name: &str) -> Option<&Arc<dyn NodeKind>> {
+        self.kinds.get(name)
+    }
+
+    /// All kind names, sorted.
+    pub fn names(&self) -> impl Iterator<Item = &str> {
+        self.kinds.keys().map(String::as_str)
+    }
+
+    /// All kinds, sorted by name.
+    pub fn kinds(&self) -> impl Iterator<Item = &Arc<dyn NodeKind>> {
+        self.kinds.values()
+    }
+}

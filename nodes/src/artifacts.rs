@@ -1,0 +1,95 @@
+//! Artifact codecs for `show`: a short human summary, and export as ordinary files.
+//!
+//! Every artifact already is a directory of ordinary files (tables as CSV, later images
+//! as PNG, meshes as PLY, structs as JSON), so export writes them out as they are; the
+//! summary knows the types it can say more about.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use dragflow_cache::Store;
+use dragflow_engine::{Artifact, NodeError, context};
+
+use crate::table::{TABLE_FILE, read_table};
+
+/// Rows shown in a table summary.
+const PREVIEW_ROWS: usize = 10;
+/// Files listed in a file-set summary.
+const PREVIEW_FILES: usize = 20;
+
+fn human(bytes: u64) -> String {
+    const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
+    let mut v = bytes as f64;
+    let mut u = 0;
+    while v >= 1024.0 && u < UNITS.len() - 1 {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 { format!("{bytes} B") } else { format!("{v:.1} {}", UNITS[u]) }
+}
+
+/// A few lines describing an artifact.
+pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "type {}  ·  {} file(s), {}  ·  hash {}",
+        a.ty(),
+        a.tree.files.len(),
+        human(a.tree.total_size()),
+        a.hash.short()
+    );
+    if a.ty() == "Table"
+        && let Ok(bytes) = context::read_file(store, a, TABLE_FILE)
+    {
+        let t = read_table(&bytes, b',', TABLE_FILE)?;
+        let _ = writeln!(s, "{} rows × {} columns", t.rows.len(), t.header.len());
+        let _ = writeln!(s, "{}", t.header.join("\t"));
+        for r in t.rows.iter().take(PREVIEW_ROWS) {
+            let _ = writeln!(s, "{}", r.join("\t"));
+        }
+        if t.rows.len() > PREVIEW_ROWS {
+            let _ = writeln!(s, "… {} more rows", t.rows.len() - PREVIEW_ROWS);
+        }
+        return Ok(s);
+    }
+    for (name, e) in a.tree.files.iter().take(PREVIEW_FILES) {
+        let place = a.externals.get(name).map(|p| format!("  ({})", p.display())).unwrap_or_default();
+        let _ = writeln!(s, "  {name:<40} {:>10}  {}{place}", human(e.size), e.hash.short());
+    }
+    if a.tree.files.len() > PREVIEW_FILES {
+        let _ = writeln!(s, "  … {} more files", a.tree.files.len() - PREVIEW_FILES);
+    }
+    // Small text files (logs, JSON) are worth showing inline.
+    if a.tree.files.len() <= 2 {
+        for (name, e) in &a.tree.files {
+            if e.size > 0 && e.size <= 4096
+                && let Ok(bytes) = context::read_file(store, a, name)
+                && let Ok(text) = String::from_utf8(bytes)
+            {
+                let _ = writeln!(s, "--- {name}\n{}", text.trim_end());
+            }
+        }
+    }
+    Ok(s)
+}
+
+/// Writes an artifact's files into `dir` as ordinary files (copies, never links).
+pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, NodeError> {
+    let mut written = Vec::new();
+    for name in a.tree.files.keys() {
+        let dest = dir.join(name);
+        if let Some(parent) = dest.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
+        }
+        match a.externals.get(name) {
+            Some(src) => {
+                std::fs::copy(src, &dest)
+                    .map_err(|e| NodeError::new(format!("copying {} to {}: {e}", src.display(), dest.display())))?;
+            }
+            None => store.copy_object(&a.tree.files[name].hash, &dest)?,
+        }
+        written.push(name.clone());
+    }
+    Ok(written)
+}

@@ -1,0 +1,330 @@
+//! `exec`: runs an external command (COLMAP, MeshLab, a script) as a pipeline node.
+//!
+//! `argv` is executed as given, never through a shell. `{in.PORT}` expands to a directory
+//! holding the files of that input (one subdirectory per item when the port gathers a
+//! fanned-out node), `{out}` to the output directory. The command runs in a private
+//! scratch directory; afterwards every path listed in `outputs` must exist under `{out}`
+//! and must not resolve outside it. The output is exactly the declared files.
+
+mod placeholders;
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::io::{Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec};
+use serde::Deserialize;
+use serde_json::json;
+
+use placeholders::{Piece, parse_arg};
+
+/// Lines of stderr shown when a command fails.
+const STDERR_TAIL_LINES: usize = 20;
+
+/// The `exec` kind.
+pub struct Exec {
+    spec: KindSpec,
+}
+
+#[derive(Deserialize)]
+struct ExecParams {
+    argv: Vec<String>,
+    outputs: Vec<String>,
+    env: BTreeMap<String, String>,
+    timeout_s: f64,
+}
+
+impl Exec {
+    /// The kind with its spec.
+    pub fn new() -> Exec {
+        Exec {
+            spec: KindSpec {
+                name: "exec".into(),
+                version: 1,
+                summary: "Runs an external command; its declared output files become an artifact".into(),
+                doc: "argv is executed literally (no shell; call `sh -c` yourself if you want one). \
+                      `{in.PORT}` is a directory with the files of input PORT, `{out}` the output directory. \
+                      stdout and stderr are kept as the `log` output."
+                    .into(),
+                inputs: vec![],
+                any_inputs: Some(dragflow_engine::spec::ANY.into()),
+                outputs: vec![
+                    PortSpec::new("out", "FileSet", "the declared output files (type: `output_type`)"),
+                    PortSpec::new("log", "FileSet", "stdout.txt and stderr.txt of the command"),
+                ],
+                params: vec![
+                    ParamSpec::required("argv", ParamType::List(Box::new(ParamType::Str)), "program and arguments")
+                        .range(Some(1.0), None),
+                    ParamSpec::optional(
+                        "outputs",
+                        ParamType::List(Box::new(ParamType::Str)),
+                        json!([]),
+                        "paths under {out} that must exist afterwards (a trailing / declares a directory)",
+                    ),
+                    ParamSpec::optional("env", ParamType::Map(Box::new(ParamType::Str)), json!({}), "extra environment variables"),
+                    ParamSpec::optional(
+                        "output_type",
+                        ParamType::Str,
+                        json!("FileSet"),
+                        "artifact type of `out`, e.g. `Mesh` when the command writes a mesh for typed nodes",
+                    ),
+                    ParamSpec::optional("timeout_s", ParamType::Float, json!(0.0), "kill the command after this long (0: never)")
+                        .unit("s")
+                        .range(Some(0.0), None),
+                ],
+            },
+        }
+    }
+}
+
+impl Default for Exec {
+    fn default() -> Self {
+        Exec::new()
+    }
+}
+
+/// Whether a declared output path is a plain relative path that stays below `{out}`.
+fn output_path_ok(p: &str) -> bool {
+    let trimmed = p.trim_end_matches('/');
+    !trimmed.is_empty()
+        && !trimmed.starts_with('/')
+        && trimmed.split('/').all(|c| !c.is_empty() && c != "." && c != "..")
+}
+
+impl NodeKind for Exec {
+    fn spec(&self) -> &KindSpec {
+        &self.spec
+    }
+
+    fn output_types(&self, params: &Params) -> BTreeMap<String, String> {
+        let ty = params
+            .get("output_type")
+            .and_then(|v| v.as_str())
+            .unwrap_or("FileSet")
+            .to_string();
+        [("out".to_string(), ty), ("log".to_string(), "FileSet".to_string())].into()
+    }
+
+    fn check(&self, params: &Params, wired: &[String]) -> Vec<ParamIssue> {
+        let mut issues = Vec::new();
+        let Ok(p) = dragflow_engine::context::params_as::<ExecParams>(params) else {
+            return issues;
+        };
+        for arg in &p.argv {
+            for piece in parse_arg(arg) {
+                if let Piece::Input(port) = piece
+                    && !wired.iter().any(|w| w == port)
+                {
+                    issues.push(ParamIssue {
+                        param: "argv".into(),
+                        message: format!("argv uses `{{in.{port}}}` but no input `{port}` is connected"),
+                        hint: Some(format!("add `inputs = {{ {port} = \"NODE\" }}`")),
+                    });
+                }
+            }
+        }
+        for o in &p.outputs {
+            if !output_path_ok(o) {
+                issues.push(ParamIssue {
+                    param: "outputs".into(),
+                    message: format!("output `{o}` is not a relative path inside {{out}}"),
+                    hint: Some("list paths relative to {out}, without `..` or a leading `/`".into()),
+                });
+            }
+        }
+        issues
+    }
+
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let p: ExecParams = ctx.params_as()?;
+        let work = ctx.scratch().to_path_buf();
+        let inputs_dir = work.join("in");
+        let stage = work.join("out");
+        let cwd = work.join("cwd");
+        for d in [&inputs_dir, &stage, &cwd] {
+            fs::create_dir_all(d).map_err(|e| NodeError::new(format!("creating {}: {e}", d.display())))?;
+        }
+        // Lay out the inputs the command asked for.
+        let mut in_dirs: BTreeMap<String, PathBuf> = BTreeMap::new();
+        for (port, items) in ctx.inputs.iter() {
+            let dir = inputs_dir.join(port);
+            for item in items {
+                let dest = match &item.item {
+                    Some(key) => dir.join(key),
+                    None => dir.clone(),
+                };
+                ctx.materialize(&item.artifact, &dest)?;
+            }
+            fs::create_dir_all(&dir).map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
+            in_dirs.insert(port.clone(), dir);
+        }
+        let argv: Vec<String> = p
+            .argv
+            .iter()
+            .map(|a| expand(a, &in_dirs, &stage))
+            .collect::<Result<_, _>>()?;
+        let (program, args) = argv
+            .split_first()
+            .ok_or_else(|| NodeError::new("argv is empty"))?;
+        let stdout_path = work.join("stdout.txt");
+        let stderr_path = work.join("stderr.txt");
+        let open = |p: &Path| fs::File::create(p).map_err(|e| NodeError::new(format!("creating {}: {e}", p.display())));
+        let mut child = Command::new(program)
+            .args(args)
+            .current_dir(&cwd)
+            .envs(&p.env)
+            .stdin(Stdio::null())
+            .stdout(open(&stdout_path)?)
+            .stderr(open(&stderr_path)?)
+            .spawn()
+            .map_err(|e| NodeError::new(format!("cannot start `{program}`: {e}")))?;
+        let status = if p.timeout_s > 0.0 {
+            let deadline = Instant::now() + Duration::from_secs_f64(p.timeout_s);
+            loop {
+                if let Some(s) = child.try_wait().map_err(|e| NodeError::new(e.to_string()))? {
+                    break s;
+                }
+                if Instant::now() >= deadline {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(NodeError::new(format!("`{program}` timed out after {} s", p.timeout_s))
+                        .with_details(tail(&stderr_path)));
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        } else {
+            child.wait().map_err(|e| NodeError::new(e.to_string()))?
+        };
+        if !status.success() {
+            let what = match status.code() {
+                Some(c) => format!("exit status {c}"),
+                None => "a signal".to_string(),
+            };
+            return Err(NodeError::new(format!("`{program}` failed with {what}")).with_details(tail(&stderr_path)));
+        }
+        let out = ctx.out_dir("out")?;
+        collect_outputs(&p.outputs, &stage, &out)?;
+        let log = ctx.out_dir("log")?;
+        for (src, name) in [(&stdout_path, "stdout.txt"), (&stderr_path, "stderr.txt")] {
+            fs::rename(src, log.join(name)).map_err(|e| NodeError::new(format!("keeping {name}: {e}")))?;
+        }
+        Ok(())
+    }
+}
+
+fn expand(arg: &str, in_dirs: &BTreeMap<String, PathBuf>, out: &Path) -> Result<String, NodeError> {
+    let mut s = String::new();
+    for piece in parse_arg(arg) {
+        match piece {
+            Piece::Text(t) => s.push_str(t),
+            Piece::Out => s.push_str(&out.to_string_lossy()),
+            Piece::Input(port) => match in_dirs.get(port) {
+                Some(d) => s.push_str(&d.to_string_lossy()),
+                None => return Err(NodeError::new(format!("argv uses `{{in.{port}}}` but no input `{port}` is connected"))),
+            },
+        }
+    }
+    Ok(s)
+}
+
+/// Moves the declared outputs from the staging directory to the node's output, refusing
+/// anything missing or resolving outside the staging directory (e.g. through a symlink).
+fn collect_outputs(declared: &[String], stage: &Path, out: &Path) -> Result<(), NodeError> {
+    let stage_real = stage
+        .canonicalize()
+        .map_err(|e| NodeError::new(format!("resolving {{out}}: {e}")))?;
+    for o in declared {
+        let want_dir = o.ends_with('/');
+        let rel = o.trim_end_matches('/');
+        let path = stage.join(rel);
+        let real = match path.canonicalize() {
+            Ok(r) => r,
+            Err(_) => {
+                return Err(NodeError::new(format!(
+                    "declared output `{o}` was not created under {{out}}"
+                )));
+            }
+        };
+        if !real.starts_with(&stage_real) {
+            return Err(NodeError::new(format!(
+                "declared output `{o}` resolves to {}, outside {{out}}; refused",
+                real.display()
+            )));
+        }
+        if want_dir != real.is_dir() {
+            return Err(NodeError::new(if want_dir {
+                format!("declared output `{o}` should be a directory but is a file")
+            } else {
+                format!("declared output `{o}` is a directory; declare it as `{rel}/`")
+            }));
+        }
+        let dest = out.join(rel);
+        if let Some(parent) = dest.parent() {
+            fs::create_dir_all(parent).map_err(|e| NodeError::new(e.to_string()))?;
+        }
+        if real.is_dir() {
+            copy_dir_checked(&real, &dest, &stage_real)?;
+        } else {
+            // Same file system (both in scratch space): a rename, not a copy.
+            fs::rename(&real, &dest).map_err(|e| NodeError::new(format!("keeping output `{o}`: {e}")))?;
+        }
+    }
+    Ok(())
+}
+
+fn copy_dir_checked(src: &Path, dest: &Path, stage_real: &Path) -> Result<(), NodeError> {
+    fs::create_dir_all(dest).map_err(|e| NodeError::new(e.to_string()))?;
+    let rd = fs::read_dir(src).map_err(|e| NodeError::new(format!("reading {}: {e}", src.display())))?;
+    for entry in rd {
+        let entry = entry.map_err(|e| NodeError::new(e.to_string()))?;
+        let real = entry
+            .path()
+            .canonicalize()
+            .map_err(|e| NodeError::new(format!("{}: {e}", entry.path().display())))?;
+        if !real.starts_with(stage_real) {
+            return Err(NodeError::new(format!(
+                "output file {} resolves outside {{out}}; refused",
+                entry.path().display()
+            )));
+        }
+        let target = dest.join(entry.file_name());
+        if real.is_dir() {
+            copy_dir_checked(&real, &target, stage_real)?;
+        } else {
+            fs::copy(&real, &target).map_err(|e| NodeError::new(e.to_string()))?;
+        }
+    }
+    Ok(())
+}
+
+/// The last lines of a log file.
+fn tail(path: &Path) -> String {
+    let Ok(mut f) = fs::File::open(path) else {
+        return String::new();
+    };
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let _ = f.seek(SeekFrom::Start(len.saturating_sub(16 * 1024)));
+    let mut buf = Vec::new();
+    let _ = f.read_to_end(&mut buf);
+    let text = String::from_utf8_lossy(&buf);
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(STDERR_TAIL_LINES)..].join("\n")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn output_paths() {
+        for ok in ["a.txt", "d/", "a/b/c.txt"] {
+            assert!(output_path_ok(ok), "{ok}");
+        }
+        for bad in ["", "/etc/passwd", "../x", "a/../../x", "./a", "a//b"] {
+            assert!(!output_path_ok(bad), "{bad}");
+        }
+    }
+}

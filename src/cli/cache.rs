@@ -1,0 +1,116 @@
+//! `dragflow cache verify|gc|du`.
+
+use std::collections::BTreeSet;
+use std::path::Path;
+
+use dragflow_cache::Hash;
+use dragflow_engine::record;
+
+use super::{CliError, CmdResult, Ctx, open_store};
+
+fn human(bytes: u64) -> String {
+    let mut v = bytes as f64;
+    let mut u = 0;
+    let units = ["B", "KiB", "MiB", "GiB", "TiB"];
+    while v >= 1024.0 && u < units.len() - 1 {
+        v /= 1024.0;
+        u += 1;
+    }
+    if u == 0 { format!("{bytes} B") } else { format!("{v:.1} {}", units[u]) }
+}
+
+/// `dragflow cache verify`.
+pub fn verify(ctx: &Ctx, pipeline: Option<&Path>) -> CmdResult {
+    let store = open_store(ctx, pipeline)?;
+    let r = store.verify().map_err(|e| CliError::failed(format!("error: {e}")))?;
+    println!(
+        "checked {} objects and {} action entries in {}",
+        r.objects_checked,
+        r.actions_checked,
+        store.root().display()
+    );
+    for h in &r.corrupt_objects {
+        println!("  corrupt object {h} (removed)");
+    }
+    for k in &r.broken_actions {
+        println!("  entry {k} needed a missing or corrupt object (removed; it will be recomputed)");
+    }
+    if r.corrupt_objects.is_empty() && r.broken_actions.is_empty() {
+        println!("all good");
+        Ok(0)
+    } else {
+        Ok(super::EXIT_FAILED)
+    }
+}
+
+/// Keys referenced by registered lockfiles that still exist.
+fn lockfile_keys(store: &dragflow_cache::Store) -> BTreeSet<Hash> {
+    let mut keys = BTreeSet::new();
+    let Ok(rd) = std::fs::read_dir(store.roots_dir()) else { return keys };
+    for e in rd.flatten() {
+        let Ok(target) = std::fs::read_to_string(e.path()) else { continue };
+        let Ok(text) = std::fs::read_to_string(target.trim()) else {
+            // The lockfile is gone: it no longer holds anything alive.
+            let _ = std::fs::remove_file(e.path());
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { continue };
+        if let Some(nodes) = v.get("nodes").and_then(|n| n.as_object()) {
+            for n in nodes.values() {
+                if let Some(k) = n.get("key").and_then(|k| k.as_str()).and_then(|k| k.parse().ok()) {
+                    keys.insert(k);
+                }
+            }
+        }
+    }
+    keys
+}
+
+/// `dragflow cache gc`.
+pub fn gc(ctx: &Ctx, pipeline: Option<&Path>, keep_runs: usize, dry_run: bool) -> CmdResult {
+    let store = open_store(ctx, pipeline)?;
+    let records = record::list_records(&store);
+    let split = records.len().saturating_sub(keep_runs);
+    let (old, recent) = records.split_at(split);
+    let mut keep: BTreeSet<Hash> = lockfile_keys(&store);
+    for path in recent {
+        if let Some(r) = record::read_record(path) {
+            keep.extend(r.nodes.iter().filter_map(|n| n.key));
+        }
+    }
+    let report = store.gc(&keep, dry_run).map_err(|e| CliError::failed(format!("error: {e}")))?;
+    if !dry_run {
+        for p in old {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+    let verb = if dry_run { "would remove" } else { "removed" };
+    println!(
+        "{verb} {} action entries and {} objects ({}), and {} old run records; kept {} entries and {} objects",
+        report.actions_removed,
+        report.objects_removed,
+        human(report.bytes_freed),
+        old.len(),
+        report.actions_kept,
+        report.objects_kept
+    );
+    Ok(0)
+}
+
+/// `dragflow cache du`.
+pub fn du(ctx: &Ctx, pipeline: Option<&Path>) -> CmdResult {
+    let store = open_store(ctx, pipeline)?;
+    let r = store.du();
+    println!("{}", store.root().display());
+    for (name, (n, b)) in [
+        ("objects", r.objects),
+        ("actions", r.actions),
+        ("stat cache", r.stat),
+        ("run records", r.runs),
+        ("scratch", r.tmp),
+    ] {
+        println!("  {name:<12} {n:>8} files  {:>10}", human(b));
+    }
+    println!("  {:<12} {:>8}        {:>10}", "total", "", human(r.total_bytes()));
+    Ok(0)
+}

@@ -1,0 +1,150 @@
+//! Command implementations and what they share: loading, error reporting, the cache.
+
+pub mod cache;
+pub mod dag;
+pub mod nodes;
+pub mod observer;
+pub mod run;
+pub mod show;
+
+use std::path::{Path, PathBuf};
+
+use dragflow_cache::Store;
+use dragflow_engine::graph::{Graph, build};
+use dragflow_engine::pipeline::{self, Pipeline};
+use dragflow_engine::Diagnostic;
+
+/// Exit code: a node failed.
+pub const EXIT_FAILED: u8 = 1;
+/// Exit code: bad input (pipeline, parameters, command line).
+pub const EXIT_BAD_INPUT: u8 = 2;
+
+/// Global options.
+pub struct Ctx {
+    /// `--cache` / `DRAGFLOW_CACHE`.
+    pub cache: Option<PathBuf>,
+    /// `--quiet`.
+    pub quiet: bool,
+}
+
+/// A command's failure: what to print and the exit code.
+#[derive(Debug)]
+pub struct CliError {
+    /// Exit code.
+    pub code: u8,
+    /// Message (already formatted).
+    pub message: String,
+}
+
+impl CliError {
+    /// Bad input (exit 2).
+    pub fn bad_input(message: impl Into<String>) -> CliError {
+        CliError { code: EXIT_BAD_INPUT, message: message.into() }
+    }
+
+    /// A failure (exit 1).
+    pub fn failed(message: impl Into<String>) -> CliError {
+        CliError { code: EXIT_FAILED, message: message.into() }
+    }
+}
+
+/// Result of a command: the exit code on success.
+pub type CmdResult = Result<u8, CliError>;
+
+fn render(diags: &[Diagnostic]) -> String {
+    let mut s = String::new();
+    for d in diags {
+        s.push_str(&d.to_string());
+        s.push('\n');
+    }
+    let n = diags.len();
+    s.push_str(&format!("{n} error{} in the pipeline; nothing was run\n", if n == 1 { "" } else { "s" }));
+    s
+}
+
+/// A pipeline, loaded and expanded, with the registry it was checked against.
+pub struct Loaded {
+    /// The pipeline.
+    pub pipeline: Pipeline,
+    /// Its instance graph.
+    pub graph: Graph,
+    /// `--set` arguments as given (part of the pipeline hash).
+    pub sets: Vec<String>,
+}
+
+/// Loads and validates a pipeline, or reports every problem (exit 2).
+pub fn load(path: &Path, sets: &[String]) -> Result<Loaded, CliError> {
+    let registry = dragflow_nodes::registry();
+    let mut overrides = Vec::new();
+    let mut diags = Vec::new();
+    for s in sets {
+        match pipeline::parse_override(s) {
+            Ok(o) => overrides.push(o),
+            Err(d) => diags.push(d),
+        }
+    }
+    if !diags.is_empty() {
+        return Err(CliError::bad_input(render(&diags)));
+    }
+    let p = pipeline::load(path, &overrides, &registry).map_err(|d| CliError::bad_input(render(&d)))?;
+    let graph = build(&p, &registry).map_err(|d| CliError::bad_input(render(&d)))?;
+    Ok(Loaded { pipeline: p, graph, sets: sets.to_vec() })
+}
+
+/// Where the cache is: `--cache`/`DRAGFLOW_CACHE`, else `.dragflow/` beside the pipeline
+/// (or in the current directory when there is no pipeline).
+pub fn cache_dir(ctx: &Ctx, pipeline: Option<&Path>) -> PathBuf {
+    if let Some(c) = &ctx.cache {
+        return c.clone();
+    }
+    let base = pipeline
+        .and_then(|p| p.canonicalize().ok())
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(|| PathBuf::from("."));
+    base.join(".dragflow")
+}
+
+/// Opens the cache (exit 1 if that fails: the disk, not the user, is at fault).
+pub fn open_store(ctx: &Ctx, pipeline: Option<&Path>) -> Result<Store, CliError> {
+    let dir = cache_dir(ctx, pipeline);
+    Store::open(&dir).map_err(|e| CliError::failed(format!("error: cannot open cache {}: {e}", dir.display())))
+}
+
+/// Sets up `tracing` (env `DRAGFLOW_LOG` overrides the level).
+pub fn init_logging(verbose: u8, quiet: bool) {
+    let level = match (quiet, verbose) {
+        (true, _) => "error",
+        (false, 0) => "warn",
+        (false, 1) => "info",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_env("DRAGFLOW_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .without_time()
+        .try_init();
+}
+
+/// The pipeline hash recorded in runs: the file's bytes and the overrides.
+pub fn pipeline_hash(l: &Loaded) -> dragflow_cache::Hash {
+    let mut bytes = l.pipeline.source.text.clone().into_bytes();
+    for s in &l.sets {
+        bytes.push(0);
+        bytes.extend_from_slice(s.as_bytes());
+    }
+    dragflow_cache::hash_bytes(&bytes)
+}
+
+/// Instances selected by a node or instance id (exit 2 if none).
+pub fn select(l: &Loaded, id: &str) -> Result<Vec<usize>, CliError> {
+    let sel = l.graph.select(id);
+    if sel.is_empty() {
+        let hint = dragflow_engine::diag::did_you_mean(id, l.pipeline.nodes.keys().map(String::as_str))
+            .map(|h| format!("\n  = hint: {h}"))
+            .unwrap_or_default();
+        return Err(CliError::bad_input(format!("error: no node or instance `{id}` in {}{hint}", l.pipeline.path.display())));
+    }
+    Ok(sel)
+}

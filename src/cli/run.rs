@@ -1,0 +1,314 @@
+//! `run`, `plan` and `why`.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use dragflow_cache::{Hash, Store};
+use dragflow_engine::record::{self, NodeRecord, RunRecord, Status};
+use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
+use serde::{Deserialize, Serialize};
+
+use super::observer::CliObserver;
+use super::{CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load, open_store, pipeline_hash, select};
+
+/// Options of `run`.
+pub struct RunArgs {
+    /// `-j`.
+    pub jobs: Option<usize>,
+    /// `--force`.
+    pub force: Vec<String>,
+    /// `--keep-going`.
+    pub keep_going: bool,
+    /// `--json`.
+    pub json: bool,
+    /// `--lock`.
+    pub lock: bool,
+    /// `--locked`.
+    pub locked: bool,
+}
+
+/// The `--json` report of `run` and `plan` (field order as documented).
+#[derive(Serialize)]
+struct JsonReport<'a> {
+    pipeline: String,
+    nodes: Vec<JsonNode<'a>>,
+}
+
+#[derive(Serialize)]
+struct JsonNode<'a> {
+    id: &'a str,
+    kind: &'a str,
+    status: &'static str,
+    key: Option<String>,
+    seconds: f64,
+    reason: &'a str,
+}
+
+fn json_report(l: &Loaded, records: &[NodeRecord]) -> String {
+    let report = JsonReport {
+        pipeline: l.pipeline.path.display().to_string(),
+        nodes: records
+            .iter()
+            .map(|r| JsonNode {
+                id: &r.id,
+                kind: &r.kind,
+                status: r.status.as_str(),
+                key: r.key.map(|k| k.to_hex()),
+                seconds: (r.seconds * 1e6).round() / 1e6,
+                reason: &r.reason,
+            })
+            .collect(),
+    };
+    serde_json::to_string(&report).unwrap_or_default()
+}
+
+fn summary(records: &[NodeRecord], seconds: f64) -> String {
+    let count = |s: Status| records.iter().filter(|r| r.status == s).count();
+    format!(
+        "{} ran, {} cached, {} failed, {} skipped in {:.2} s",
+        count(Status::Ran),
+        count(Status::Cached),
+        count(Status::Failed),
+        count(Status::Skipped),
+        seconds
+    )
+}
+
+fn forced(l: &Loaded, ids: &[String]) -> Result<BTreeSet<usize>, CliError> {
+    let mut set = BTreeSet::new();
+    for id in ids {
+        set.extend(select(l, id)?);
+    }
+    Ok(set)
+}
+
+/// The lockfile of a pipeline: `<file>.lock.json` beside it.
+pub fn lockfile_path(pipeline: &Path) -> PathBuf {
+    let name = pipeline.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    pipeline.with_file_name(format!("{name}.lock.json"))
+}
+
+/// A lockfile: every instance's key and output hashes, to reproduce results bit for bit.
+#[derive(Serialize, Deserialize)]
+struct Lockfile {
+    pipeline: String,
+    nodes: BTreeMap<String, LockedNode>,
+}
+
+#[derive(Serialize, Deserialize, PartialEq)]
+struct LockedNode {
+    kind: String,
+    key: Option<Hash>,
+    outputs: BTreeMap<String, Hash>,
+}
+
+fn write_lockfile(store: &Store, l: &Loaded, records: &[NodeRecord]) -> Result<PathBuf, CliError> {
+    let lock = Lockfile {
+        pipeline: l.pipeline.name.clone(),
+        nodes: records
+            .iter()
+            .map(|r| (r.id.clone(), LockedNode { kind: r.kind.clone(), key: r.key, outputs: r.outputs.clone() }))
+            .collect(),
+    };
+    let path = lockfile_path(&l.pipeline.abs_path);
+    let mut bytes = serde_json::to_vec_pretty(&lock).unwrap_or_default();
+    bytes.push(b'\n');
+    std::fs::write(&path, bytes).map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))?;
+    // Register it so `cache gc` keeps what it references.
+    let reg = store.roots_dir().join(format!("{}.path", dragflow_cache::hash_bytes(path.to_string_lossy().as_bytes()).short()));
+    let _ = dragflow_cache::write_atomic(&store.tmp_root(), &reg, path.to_string_lossy().as_bytes());
+    Ok(path)
+}
+
+fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliError> {
+    let path = lockfile_path(&l.pipeline.abs_path);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| CliError::bad_input(format!("error: --locked: cannot read {}: {e}", path.display())))?;
+    let lock: Lockfile = serde_json::from_str(&text)
+        .map_err(|e| CliError::bad_input(format!("error: --locked: {} is not a lockfile: {e}", path.display())))?;
+    let mut diffs = Vec::new();
+    for r in records {
+        match lock.nodes.get(&r.id) {
+            None => diffs.push(format!("{}: not in the lockfile", r.id)),
+            Some(n) => {
+                for (port, h) in &n.outputs {
+                    match r.outputs.get(port) {
+                        Some(now) if now == h => {}
+                        Some(now) => diffs.push(format!("{}.{port}: {} in the lockfile, {} now", r.id, h.short(), now.short())),
+                        None => diffs.push(format!("{}.{port}: missing now", r.id)),
+                    }
+                }
+            }
+        }
+    }
+    for id in lock.nodes.keys() {
+        if !records.iter().any(|r| &r.id == id) {
+            diffs.push(format!("{id}: in the lockfile but not in the pipeline"));
+        }
+    }
+    Ok(diffs)
+}
+
+/// `dragflow run`.
+pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult {
+    let l = load(path, sets)?;
+    let store = open_store(ctx, Some(path))?;
+    let force = forced(&l, &args.force)?;
+    let _guard = store.run_guard().map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let latest = record::read_latest(&store, &l.pipeline.abs_path);
+    let quiet = ctx.quiet || args.json;
+    let observer = Arc::new(CliObserver::new(l.graph.instances.len(), quiet));
+    let jobs = args.jobs.unwrap_or(0);
+    let executor = LocalExecutor::new(jobs, store.clone(), observer.clone()).map_err(CliError::failed)?;
+    let t0 = Instant::now();
+    let started_unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let outcome = execute(
+        &l.graph,
+        &l.pipeline.base_dir,
+        &latest,
+        &RunOptions { force, keep_going: args.keep_going },
+        &executor,
+        observer.as_ref(),
+    );
+    observer.finish();
+    let seconds = t0.elapsed().as_secs_f64();
+    let rec = RunRecord {
+        pipeline: l.pipeline.abs_path.clone(),
+        pipeline_hash: pipeline_hash(&l),
+        program_version: env!("CARGO_PKG_VERSION").to_string(),
+        started_unix,
+        seconds,
+        nodes: outcome.records.clone(),
+    };
+    if let Err(e) = record::write_record(&store, &rec) {
+        tracing::warn!("could not write the run record: {e}");
+    }
+    let any_failed = !outcome.errors.is_empty();
+    if args.json {
+        println!("{}", json_report(&l, &outcome.records));
+    } else if !ctx.quiet {
+        eprintln!("{}", summary(&outcome.records, seconds));
+    }
+    if any_failed {
+        return Ok(EXIT_FAILED);
+    }
+    if args.lock {
+        let p = write_lockfile(&store, &l, &outcome.records)?;
+        if !quiet {
+            eprintln!("wrote {}", p.display());
+        }
+    }
+    if args.locked {
+        let diffs = check_locked(&l, &outcome.records)?;
+        if !diffs.is_empty() {
+            return Err(CliError::failed(format!(
+                "error: the results differ from the lockfile:\n  {}",
+                diffs.join("\n  ")
+            )));
+        }
+        if !quiet {
+            eprintln!("all outputs equal the lockfile");
+        }
+    }
+    Ok(0)
+}
+
+/// Dry run over a loaded pipeline.
+fn plan_records(ctx: &Ctx, l: &Loaded, path: &Path) -> Result<(Store, Vec<NodeRecord>), CliError> {
+    let store = open_store(ctx, Some(path))?;
+    let latest = record::read_latest(&store, &l.pipeline.abs_path);
+    let records = dragflow_engine::run::plan(&l.graph, &store, &l.pipeline.base_dir, &latest, &BTreeSet::new());
+    Ok((store, records))
+}
+
+/// `dragflow plan`.
+pub fn plan(ctx: &Ctx, path: &Path, sets: &[String], json: bool) -> CmdResult {
+    let l = load(path, sets)?;
+    let (_, records) = plan_records(ctx, &l, path)?;
+    if json {
+        println!("{}", json_report(&l, &records));
+        return Ok(0);
+    }
+    let run: Vec<&NodeRecord> = records.iter().filter(|r| r.status != Status::Cached).collect();
+    for r in &run {
+        println!("{:<10} {:<40} {}", r.status.as_str(), r.id, r.reason);
+    }
+    println!(
+        "{} of {} instances would run, {} cached",
+        run.iter().filter(|r| r.status == Status::WouldRun).count(),
+        records.len(),
+        records.len() - run.len()
+    );
+    Ok(0)
+}
+
+fn show_value(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::String(s) => format!("{s:?}"),
+        other => other.to_string(),
+    }
+}
+
+/// `dragflow why`.
+pub fn why(ctx: &Ctx, path: &Path, sets: &[String], id: &str) -> CmdResult {
+    let l = load(path, sets)?;
+    let sel = select(&l, id)?;
+    let (store, records) = plan_records(ctx, &l, path)?;
+    let latest = record::read_latest(&store, &l.pipeline.abs_path);
+    for i in sel {
+        let now = &records[i];
+        println!("{}  ({})", now.id, now.kind);
+        println!("  now:      {} — {}", now.status.as_str(), now.reason);
+        let prev = latest.get(&now.id);
+        println!("  key now:  {}", now.key.map(|k| k.to_hex()).unwrap_or_else(|| "unknown until upstream runs".into()));
+        println!(
+            "  key last: {}",
+            prev.and_then(|p| p.key).map(|k| k.to_hex()).unwrap_or_else(|| "never run".into())
+        );
+        let (Some(nf), Some(of)) = (now.fields.as_ref(), prev.and_then(|p| p.fields.as_ref())) else {
+            continue;
+        };
+        let mark = |same: bool| if same { "same   " } else { "CHANGED" };
+        println!("  {} kind         {}", mark(nf.kind == of.kind), nf.kind);
+        println!("  {} version      {} (last {})", mark(nf.version == of.version), nf.version, of.version);
+        let names: BTreeSet<&String> = nf.params.keys().chain(of.params.keys()).collect();
+        for n in names {
+            let (a, b) = (of.params.get(n), nf.params.get(n));
+            let text = match (a, b) {
+                (Some(a), Some(b)) if a == b => show_value(b),
+                (Some(a), Some(b)) => format!("{} → {}", show_value(a), show_value(b)),
+                (None, Some(b)) => format!("(new) {}", show_value(b)),
+                (Some(a), None) => format!("{} → (removed)", show_value(a)),
+                (None, None) => String::new(),
+            };
+            println!("  {} param {n:<7} {text}", mark(a == b));
+        }
+        let ports: BTreeSet<&String> = nf.inputs.keys().chain(of.inputs.keys()).collect();
+        let inst = &l.graph.instances[i];
+        for p in ports {
+            let (a, b) = (of.inputs.get(p), nf.inputs.get(p));
+            let from: Vec<String> = inst
+                .inputs
+                .iter()
+                .filter(|inp| &inp.port == p)
+                .flat_map(|inp| inp.sources.iter().map(|s| l.graph.instances[s.instance].id.clone()))
+                .collect();
+            let hashes = |v: Option<&Vec<dragflow_engine::key::InputHash>>| {
+                v.map(|v| v.iter().map(|h| h.hash.short()).collect::<Vec<_>>().join(","))
+                    .unwrap_or_else(|| "-".into())
+            };
+            let from = if from.is_empty() { String::new() } else { format!("  from {}", from.join(", ")) };
+            if a == b {
+                println!("  {} input {p:<7} {}{from}", mark(true), hashes(b));
+            } else {
+                println!("  {} input {p:<7} {} → {}{from}", mark(false), hashes(a), hashes(b));
+            }
+        }
+    }
+    Ok(0)
+}
