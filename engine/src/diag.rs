@@ -170,7 +170,8 @@ impl fmt::Display for Diagnostic {
             )?;
         }
         if let Some(h) = &self.hint {
-            writeln!(f, "  = hint: {h}")?;
+            let pad = " ".repeat(self.line.max(1).to_string().len());
+            writeln!(f, "{pad} = hint: {h}")?;
         }
         Ok(())
     }
@@ -212,7 +213,7 @@ mod tests {
         assert!(out.contains("--> p.toml:2:8"), "{out}");
         assert!(out.contains("2 | kind = \"exce\""), "{out}");
         assert!(out.contains("  |        ^^^^^^"), "{out}");
-        assert!(out.contains("hint: did you mean `exec`?"), "{out}");
+        assert!(out.contains("  = hint: did you mean `exec`?"), "{out}");
     }
 
     #[test]

@@ -172,13 +172,19 @@ pub fn load(
         Ok(d) => d,
         Err(e) => {
             let span = e.span().map(Span::from).unwrap_or_default();
-            let msg = e.message().trim().to_string();
-            let hint = if msg.contains("duplicate key") {
+            let mut msg = e.message().trim().to_string();
+            let line_start = source.text[..span.start.min(source.text.len())].rfind('\n').map_or(0, |i| i + 1);
+            let key = source.text.get(span.start..span.end).unwrap_or_default().trim_matches('"');
+            if msg.contains("duplicate key") && source.text[line_start..].starts_with("[nodes.") {
+                msg = format!("duplicate node id `{key}`");
+            }
+            let hint = if msg.contains("duplicate") {
                 "each `[nodes.ID]` table and each key may appear only once; rename one of them"
             } else {
                 "this is not valid TOML"
             };
-            return Err(vec![source.error(span, format!("TOML syntax: {msg}")).with_hint(hint)]);
+            let msg = if msg.starts_with("duplicate node") { msg } else { format!("TOML syntax: {msg}") };
+            return Err(vec![source.error(span, msg).with_hint(hint)]);
         }
     };
     let top = table_from_de(doc.get_ref()).map_err(|(s, m)| vec![source.error(s, m)])?;

@@ -1,0 +1,107 @@
+//! Helpers for the integration tests: run the real `dragflow` binary on pipeline files in
+//! a temporary directory and read its `--json` reports.
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// A temporary project directory with pipeline files in it.
+pub struct Project {
+    pub dir: tempfile::TempDir,
+}
+
+/// What one invocation printed.
+pub struct Run {
+    pub code: i32,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl Run {
+    fn from(o: Output) -> Run {
+        Run {
+            code: o.status.code().unwrap_or(-1),
+            stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+            stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+        }
+    }
+
+    /// The `--json` report: instance id -> status.
+    pub fn statuses(&self) -> BTreeMap<String, String> {
+        let v: serde_json::Value = serde_json::from_str(self.stdout.trim())
+            .unwrap_or_else(|e| panic!("not JSON ({e}):\n{}\nstderr:\n{}", self.stdout, self.stderr));
+        v["nodes"]
+            .as_array()
+            .expect("nodes array")
+            .iter()
+            .map(|n| (n["id"].as_str().unwrap().to_string(), n["status"].as_str().unwrap().to_string()))
+            .collect()
+    }
+
+    /// Ids with the given status.
+    pub fn with_status(&self, status: &str) -> Vec<String> {
+        self.statuses().into_iter().filter(|(_, s)| s == status).map(|(id, _)| id).collect()
+    }
+
+    /// The JSON report of one instance.
+    pub fn node(&self, id: &str) -> serde_json::Value {
+        let v: serde_json::Value = serde_json::from_str(self.stdout.trim()).unwrap();
+        v["nodes"].as_array().unwrap().iter().find(|n| n["id"] == id).cloned().unwrap_or_default()
+    }
+}
+
+pub fn bin() -> PathBuf {
+    PathBuf::from(env!("CARGO_BIN_EXE_dragflow"))
+}
+
+impl Project {
+    pub fn new() -> Project {
+        Project { dir: tempfile::tempdir().expect("tempdir") }
+    }
+
+    pub fn path(&self) -> &Path {
+        self.dir.path()
+    }
+
+    pub fn write(&self, rel: &str, content: &str) -> PathBuf {
+        let p = self.dir.path().join(rel);
+        if let Some(parent) = p.parent() {
+            std::fs::create_dir_all(parent).unwrap();
+        }
+        std::fs::write(&p, content).unwrap();
+        p
+    }
+
+    pub fn read(&self, rel: &str) -> String {
+        std::fs::read_to_string(self.dir.path().join(rel)).unwrap_or_default()
+    }
+
+    /// Runs `dragflow ARGS` in the project directory.
+    pub fn dragflow(&self, args: &[&str]) -> Run {
+        Run::from(
+            Command::new(bin())
+                .args(args)
+                .current_dir(self.dir.path())
+                .env_remove("DRAGFLOW_CACHE")
+                .output()
+                .expect("run dragflow"),
+        )
+    }
+
+    /// `dragflow run PIPELINE --json EXTRA...`, asserting success.
+    pub fn run_ok(&self, pipeline: &str, extra: &[&str]) -> Run {
+        let mut args = vec!["run", pipeline, "--json"];
+        args.extend_from_slice(extra);
+        let r = self.dragflow(&args);
+        assert_eq!(r.code, 0, "dragflow {args:?} failed:\n{}\n{}", r.stdout, r.stderr);
+        r
+    }
+}
+
+/// Sorted list of strings, for comparing id sets.
+pub fn sorted(v: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> = v.iter().map(|s| s.to_string()).collect();
+    v.sort();
+    v
+}
