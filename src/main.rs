@@ -150,22 +150,43 @@ fn main() -> ExitCode {
         quiet: cli.quiet,
     };
     let result = match cli.command {
-        Command::Run { p, jobs, force, keep_going, json, lock, locked } => cli::run::run(
+        Command::Run {
+            p,
+            jobs,
+            force,
+            keep_going,
+            json,
+            lock,
+            locked,
+        } => cli::run::run(
             &ctx,
             &p.pipeline,
             &p.set,
-            cli::run::RunArgs { jobs, force, keep_going, json, lock, locked },
+            cli::run::RunArgs {
+                jobs,
+                force,
+                keep_going,
+                json,
+                lock,
+                locked,
+            },
         ),
         Command::Plan { p, json } => cli::run::plan(&ctx, &p.pipeline, &p.set, json),
         Command::Why { p, id } => cli::run::why(&ctx, &p.pipeline, &p.set, &id),
-        Command::Dag { p, format } => cli::dag::dag(&p.pipeline, &p.set, matches!(format, DagFormat::Mermaid)),
-        Command::Show { p, target, out } => cli::show::show(&ctx, &p.pipeline, &p.set, &target, out.as_deref()),
+        Command::Dag { p, format } => {
+            cli::dag::dag(&p.pipeline, &p.set, matches!(format, DagFormat::Mermaid))
+        }
+        Command::Show { p, target, out } => {
+            cli::show::show(&ctx, &p.pipeline, &p.set, &target, out.as_deref())
+        }
         Command::Nodes { kind, json } => cli::nodes::nodes(kind.as_deref(), json),
         Command::Cache { command } => match command {
             CacheCommand::Verify { pipeline } => cli::cache::verify(&ctx, pipeline.as_deref()),
-            CacheCommand::Gc { pipeline, keep_runs, dry_run } => {
-                cli::cache::gc(&ctx, pipeline.as_deref(), keep_runs, dry_run)
-            }
+            CacheCommand::Gc {
+                pipeline,
+                keep_runs,
+                dry_run,
+            } => cli::cache::gc(&ctx, pipeline.as_deref(), keep_runs, dry_run),
             CacheCommand::Du { pipeline } => cli::cache::du(&ctx, pipeline.as_deref()),
         },
     };

@@ -20,14 +20,26 @@ fn every_broken_pipeline_is_refused_with_its_message_and_line() {
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         .collect();
     files.sort();
-    assert!(files.len() >= 20, "the corpus has only {} files", files.len());
+    assert!(
+        files.len() >= 20,
+        "the corpus has only {} files",
+        files.len()
+    );
     let mut failures = Vec::new();
     for f in &files {
         let text = std::fs::read_to_string(f).unwrap();
-        let header = |tag: &str| text.lines().find_map(|l| l.strip_prefix(tag)).map(str::trim);
-        let expect = header("# expect:").unwrap_or_else(|| panic!("{} has no `# expect:` line", f.display()));
+        let header = |tag: &str| {
+            text.lines()
+                .find_map(|l| l.strip_prefix(tag))
+                .map(str::trim)
+        };
+        let expect = header("# expect:")
+            .unwrap_or_else(|| panic!("{} has no `# expect:` line", f.display()));
         let hint = header("# expect-hint:");
-        let line = text.lines().position(|l| l.ends_with("# <- error")).map(|i| i + 1);
+        let line = text
+            .lines()
+            .position(|l| l.ends_with("# <- error"))
+            .map(|i| i + 1);
         let name = f.file_name().unwrap().to_string_lossy().to_string();
         let cache = tempfile::tempdir().unwrap();
         let out = std::process::Command::new(bin())
@@ -50,8 +62,12 @@ fn every_broken_pipeline_is_refused_with_its_message_and_line() {
             problems.push(format!("hint `{h}` missing"));
         }
         match line {
-            Some(l) if !stderr.contains(&format!("--> {name}:{l}:")) => problems.push(format!("position {name}:{l} missing")),
-            None if !stderr.contains(&format!("--> {name}")) => problems.push("file name missing".into()),
+            Some(l) if !stderr.contains(&format!("--> {name}:{l}:")) => {
+                problems.push(format!("position {name}:{l} missing"))
+            }
+            None if !stderr.contains(&format!("--> {name}")) => {
+                problems.push("file name missing".into())
+            }
             _ => {}
         }
         if stderr.contains("panicked") {
@@ -61,7 +77,13 @@ fn every_broken_pipeline_is_refused_with_its_message_and_line() {
             failures.push(format!("{name}: {}\n{stderr}", problems.join("; ")));
         }
     }
-    assert!(failures.is_empty(), "{} of {} broken pipelines misreported:\n\n{}", failures.len(), files.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {} broken pipelines misreported:\n\n{}",
+        failures.len(),
+        files.len(),
+        failures.join("\n")
+    );
 }
 
 #[test]
@@ -71,8 +93,14 @@ fn bad_set_arguments_point_at_the_command_line() {
     for (arg, expect) in [
         ("nonsense", "is not ID.PARAM=VALUE"),
         ("dubble.argv=[]", "--set: no node `dubble`"),
-        ("double.argvv=[]", "--set: kind `exec` has no parameter `argvv`"),
-        ("params.factr=3", "--set: unknown pipeline parameter `factr`"),
+        (
+            "double.argvv=[]",
+            "--set: kind `exec` has no parameter `argvv`",
+        ),
+        (
+            "params.factr=3",
+            "--set: unknown pipeline parameter `factr`",
+        ),
         ("double.timeout_s=\"x\"", "expected number, found string"),
     ] {
         let out = std::process::Command::new(bin())
@@ -84,7 +112,10 @@ fn bad_set_arguments_point_at_the_command_line() {
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{arg}: {stderr}");
-        assert!(stderr.contains(expect), "{arg}: expected `{expect}` in\n{stderr}");
+        assert!(
+            stderr.contains(expect),
+            "{arg}: expected `{expect}` in\n{stderr}"
+        );
         assert!(stderr.contains("<command line>"), "{arg}: {stderr}");
     }
 }

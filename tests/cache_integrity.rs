@@ -38,10 +38,17 @@ fn a_corrupted_object_is_detected_discarded_and_recomputed() {
     let r = p.run_ok("chain.toml", &[]);
     assert_eq!(r.with_status("ran"), sorted(&["report"]));
     let reason = r.node("report")["reason"].as_str().unwrap().to_string();
-    assert!(reason.contains("is corrupt") && reason.contains("recomputing"), "{reason}");
+    assert!(
+        reason.contains("is corrupt") && reason.contains("recomputing"),
+        "{reason}"
+    );
     let out = p.dragflow(&["show", "chain.toml", "report.out", "--out", "o"]);
     assert_eq!(out.code, 0, "{}", out.stderr);
-    assert_eq!(p.read("o/report.txt"), "words=6\n", "the corrupt bytes were never served");
+    assert_eq!(
+        p.read("o/report.txt"),
+        "words=6\n",
+        "the corrupt bytes were never served"
+    );
     // `cache verify` finds nothing wrong now, and finds a fresh corruption.
     let v = p.dragflow(&["cache", "verify", "chain.toml"]);
     assert_eq!(v.code, 0, "{}", v.stdout);
@@ -52,9 +59,17 @@ fn a_corrupted_object_is_detected_discarded_and_recomputed() {
     std::fs::write(&victim, b"7\n").unwrap();
     let v = p.dragflow(&["cache", "verify", "chain.toml"]);
     assert_eq!(v.code, 1);
-    assert!(v.stdout.contains("corrupt object") && v.stdout.contains("will be recomputed"), "{}", v.stdout);
+    assert!(
+        v.stdout.contains("corrupt object") && v.stdout.contains("will be recomputed"),
+        "{}",
+        v.stdout
+    );
     let r = p.run_ok("chain.toml", &[]);
-    assert_eq!(r.with_status("ran"), sorted(&["double"]), "report is cut off: same bytes");
+    assert_eq!(
+        r.with_status("ran"),
+        sorted(&["double"]),
+        "report is cut off: same bytes"
+    );
 }
 
 #[test]
@@ -64,12 +79,21 @@ fn a_damaged_action_entry_is_treated_as_absent() {
     p.write("words.txt", "a b\n");
     let first = p.run_ok("chain.toml", &[]);
     let key = first.node("label")["key"].as_str().unwrap().to_string();
-    let entry = p.path().join(".dragflow/actions").join(&key[..2]).join(&key[2..]);
+    let entry = p
+        .path()
+        .join(".dragflow/actions")
+        .join(&key[..2])
+        .join(&key[2..]);
     let bytes = std::fs::read(&entry).unwrap();
     std::fs::write(&entry, &bytes[..bytes.len() / 2]).unwrap();
     let r = p.run_ok("chain.toml", &[]);
     assert_eq!(r.with_status("ran"), sorted(&["label"]));
-    assert!(r.node("label")["reason"].as_str().unwrap().contains("damaged"));
+    assert!(
+        r.node("label")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("damaged")
+    );
 }
 
 const SLOW: &str = r#"
@@ -115,7 +139,10 @@ fn two_concurrent_runs_share_the_cache_and_compute_each_node_once() {
     };
     let one = spawn();
     let two = spawn();
-    let outs = [one.wait_with_output().unwrap(), two.wait_with_output().unwrap()];
+    let outs = [
+        one.wait_with_output().unwrap(),
+        two.wait_with_output().unwrap(),
+    ];
     let mut ran: BTreeMap<String, usize> = BTreeMap::new();
     for o in &outs {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -124,13 +151,22 @@ fn two_concurrent_runs_share_the_cache_and_compute_each_node_once() {
             let status = n["status"].as_str().unwrap();
             assert!(status == "ran" || status == "cached", "{n}");
             if status == "ran" {
-                *ran.entry(n["id"].as_str().unwrap().to_string()).or_default() += 1;
+                *ran.entry(n["id"].as_str().unwrap().to_string())
+                    .or_default() += 1;
             }
         }
     }
-    let mut lines: Vec<String> = std::fs::read_to_string(&log).unwrap().lines().map(str::to_string).collect();
+    let mut lines: Vec<String> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
     lines.sort();
-    assert_eq!(lines, ["a", "b", "c", "d"], "every node computed exactly once");
+    assert_eq!(
+        lines,
+        ["a", "b", "c", "d"],
+        "every node computed exactly once"
+    );
     assert!(ran.values().all(|&n| n == 1), "{ran:?}");
     assert_eq!(ran.len(), 4);
     let v = p.dragflow(&["cache", "verify", "slow.toml"]);
@@ -147,7 +183,9 @@ fn final_output(p: &Project, dir: &str) -> String {
 fn a_run_killed_at_any_moment_leaves_a_cache_the_next_run_completes_correctly() {
     // A chain whose nodes write a few hundred kilobytes each, so a kill often lands
     // in the middle of storing an object or an entry.
-    let mut toml = String::from("[nodes.n0]\nkind = \"exec\"\nargv = [\"sh\", \"-c\", \"seq 1 40000 > {out}/x.txt\"]\noutputs = [\"x.txt\"]\n");
+    let mut toml = String::from(
+        "[nodes.n0]\nkind = \"exec\"\nargv = [\"sh\", \"-c\", \"seq 1 40000 > {out}/x.txt\"]\noutputs = [\"x.txt\"]\n",
+    );
     for i in 1..12 {
         toml.push_str(&format!(
             "\n[nodes.n{i}]\nkind = \"exec\"\ninputs = {{ prev = \"n{}\" }}\nargv = [\"sh\", \"-c\", \"sed 's/$/.{i}/' {{in.prev}}/x.txt > {{out}}/x.txt; sleep 0.05\"]\noutputs = [\"x.txt\"]\n",

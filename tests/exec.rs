@@ -22,7 +22,10 @@ outputs = ["args.txt"]
     p.run_ok("lit.toml", &[]);
     let r = p.dragflow(&["show", "lit.toml", "lit.out", "--out", "o"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
-    assert_eq!(p.read("o/args.txt"), format!("[{tricky}]\n[two  spaces]\n[*]\n"));
+    assert_eq!(
+        p.read("o/args.txt"),
+        format!("[{tricky}]\n[two  spaces]\n[*]\n")
+    );
     assert!(!std::path::Path::new("/tmp/dragflow-pwned").exists());
 }
 
@@ -47,7 +50,9 @@ outputs = ["pwd.txt", "d/"]
     assert!(!p.path().join("o/undeclared.txt").exists());
     assert_eq!(p.read("o/d/one.txt"), "1\n");
     // Scratch space is removed afterwards.
-    let tmp: Vec<_> = std::fs::read_dir(p.path().join(".dragflow/tmp")).unwrap().collect();
+    let tmp: Vec<_> = std::fs::read_dir(p.path().join(".dragflow/tmp"))
+        .unwrap()
+        .collect();
     assert!(tmp.is_empty(), "{tmp:?}");
 }
 
@@ -79,7 +84,13 @@ outputs = ["d/"]
     for id in ["link", "dirlink"] {
         let n = r.node(id);
         assert_eq!(n["status"], "failed", "{id}");
-        assert!(n["reason"].as_str().unwrap().contains("outside {out}; refused"), "{n}");
+        assert!(
+            n["reason"]
+                .as_str()
+                .unwrap()
+                .contains("outside {out}; refused"),
+            "{n}"
+        );
     }
 }
 
@@ -106,9 +117,24 @@ timeout_s = 0.2
     );
     let r = p.dragflow(&["run", "m.toml", "--json", "--keep-going"]);
     assert_eq!(r.code, 1);
-    assert!(r.node("missing")["reason"].as_str().unwrap().contains("declared output `never.txt` was not created"));
-    assert!(r.node("nostart")["reason"].as_str().unwrap().contains("cannot start `/nonexistent/program`"));
-    assert!(r.node("slow")["reason"].as_str().unwrap().contains("timed out after 0.2 s"));
+    assert!(
+        r.node("missing")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("declared output `never.txt` was not created")
+    );
+    assert!(
+        r.node("nostart")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("cannot start `/nonexistent/program`")
+    );
+    assert!(
+        r.node("slow")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("timed out after 0.2 s")
+    );
 }
 
 #[test]
@@ -132,7 +158,11 @@ env = { UNUSED = "x" }
     );
     p.run_ok("log.toml", &[]);
     let r = p.dragflow(&["show", "log.toml", "a.log"]);
-    assert!(r.stdout.contains("to-stdout") && r.stdout.contains("to-stderr"), "{}", r.stdout);
+    assert!(
+        r.stdout.contains("to-stdout") && r.stdout.contains("to-stderr"),
+        "{}",
+        r.stdout
+    );
     let r = p.dragflow(&["show", "log.toml", "b.out", "--out", "o"]);
     assert_eq!(r.code, 0);
     assert_eq!(p.read("o/n.txt"), "42\nto-stdout\n");

@@ -24,10 +24,17 @@ fn report(p: &Project) -> String {
 fn first_run_computes_everything_and_second_run_nothing() {
     let p = project();
     let first = p.run_ok("chain.toml", &[]);
-    assert_eq!(first.with_status("ran"), sorted(&["count", "double", "label", "report", "words"]));
+    assert_eq!(
+        first.with_status("ran"),
+        sorted(&["count", "double", "label", "report", "words"])
+    );
     assert_eq!(report(&p), "words=6\n");
     let second = p.run_ok("chain.toml", &[]);
-    assert!(second.with_status("ran").is_empty(), "{:?}", second.statuses());
+    assert!(
+        second.with_status("ran").is_empty(),
+        "{:?}",
+        second.statuses()
+    );
     assert_eq!(second.with_status("cached").len(), 5);
 }
 
@@ -37,8 +44,17 @@ fn changing_one_parameter_reruns_exactly_the_affected_nodes() {
     p.run_ok("chain.toml", &[]);
     let r = p.run_ok("chain.toml", &["--set", "params.factor=3"]);
     assert_eq!(r.with_status("ran"), sorted(&["double", "report"]));
-    assert!(r.node("double")["reason"].as_str().unwrap().contains("parameter argv changed"));
-    assert_eq!(report(&p), "words=6\n", "show uses the pipeline as written, factor 2");
+    assert!(
+        r.node("double")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("parameter argv changed")
+    );
+    assert_eq!(
+        report(&p),
+        "words=6\n",
+        "show uses the pipeline as written, factor 2"
+    );
     // The plan explains the change, field by field.
     let plan = p.dragflow(&["plan", "chain.toml", "--json", "--set", "params.factor=4"]);
     assert_eq!(plan.code, 0);
@@ -54,7 +70,13 @@ fn early_cutoff_identical_output_stops_the_ripple() {
     let p = project();
     p.run_ok("chain.toml", &[]);
     // `label` gets a different command with the same output: it reruns, `report` does not.
-    let r = p.run_ok("chain.toml", &["--set", r#"label.argv=["sh", "-c", "printf 'words\n' > {out}/label.txt"]"#]);
+    let r = p.run_ok(
+        "chain.toml",
+        &[
+            "--set",
+            r#"label.argv=["sh", "-c", "printf 'words\n' > {out}/label.txt"]"#,
+        ],
+    );
     assert_eq!(r.with_status("ran"), sorted(&["label"]));
     assert_eq!(r.node("report")["status"], "cached");
 }
@@ -74,7 +96,10 @@ fn changed_input_file_is_noticed_and_explained() {
     assert_eq!(r.with_status("ran"), sorted(&["count", "words"]));
     p.write("words.txt", "one two three four\n");
     let r = p.run_ok("chain.toml", &[]);
-    assert_eq!(r.with_status("ran"), sorted(&["count", "double", "label", "report", "words"]));
+    assert_eq!(
+        r.with_status("ran"),
+        sorted(&["count", "double", "label", "report", "words"])
+    );
     assert_eq!(report(&p), "words=8\n");
 }
 
@@ -87,7 +112,11 @@ fn force_reruns_only_the_named_node() {
     assert_eq!(r.node("double")["reason"], "forced (--force)");
     let bad = p.dragflow(&["run", "chain.toml", "--force", "dobule"]);
     assert_eq!(bad.code, 2);
-    assert!(bad.stderr.contains("did you mean `double`?"), "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("did you mean `double`?"),
+        "{}",
+        bad.stderr
+    );
 }
 
 #[test]
@@ -98,7 +127,13 @@ fn why_compares_the_key_field_by_field() {
     assert_eq!(r.code, 0, "{}", r.stderr);
     let changed: Vec<&str> = r.stdout.lines().filter(|l| l.contains("CHANGED")).collect();
     assert_eq!(changed.len(), 1, "{}", r.stdout);
-    assert!(changed[0].contains("param argv") && changed[0].contains("* 5") && changed[0].contains("* 2"), "{}", r.stdout);
+    assert!(
+        changed[0].contains("param argv")
+            && changed[0].contains("* 5")
+            && changed[0].contains("* 2"),
+        "{}",
+        r.stdout
+    );
     assert!(r.stdout.contains("same    input c"), "{}", r.stdout);
     assert!(r.stdout.contains("from count"), "{}", r.stdout);
 }
@@ -131,7 +166,12 @@ outputs = ["ok.txt"]
     assert_eq!(st["after_bad"], "skipped");
     assert_eq!(st["good"], "ran");
     assert_eq!(r.node("after_bad")["reason"], "upstream bad failed");
-    assert!(r.node("bad")["reason"].as_str().unwrap().contains("exit status 3"));
+    assert!(
+        r.node("bad")["reason"]
+            .as_str()
+            .unwrap()
+            .contains("exit status 3")
+    );
     // The stderr tail is shown.
     let r = p.dragflow(&["run", "fail.toml"]);
     assert_eq!(r.code, 1);
@@ -186,9 +226,15 @@ outputs = ["items.txt"]
     assert_eq!(show.code, 0);
     assert_eq!(p.read("all/items.txt"), "a1 a2 b1 ");
     // Changing one row of the manifest reruns that particle, its fraction and the fan-in.
-    p.write("m.csv", "id,fraction,mass_g\na1,x,1.5\na2,x,2.5\nb1,y,4.5\n");
+    p.write(
+        "m.csv",
+        "id,fraction,mass_g\na1,x,1.5\na2,x,2.5\nb1,y,4.5\n",
+    );
     let r = p.run_ok("fan.toml", &[]);
     // (`all` gathers every row, so it reruns too; the other fraction does not.)
-    assert_eq!(r.with_status("ran"), sorted(&["all", "group[fraction=y]", "per[particle=b1]"]));
+    assert_eq!(
+        r.with_status("ran"),
+        sorted(&["all", "group[fraction=y]", "per[particle=b1]"])
+    );
     assert_eq!(r.node("group[fraction=x]")["status"], "cached");
 }

@@ -18,7 +18,8 @@ pub(crate) fn unique_name(prefix: &str) -> String {
 /// Fsyncs a directory so that a rename inside it is durable.
 pub fn fsync_dir(dir: &Path) -> Result<()> {
     let f = File::open(dir).map_err(CacheError::io("opening directory", dir))?;
-    f.sync_all().map_err(CacheError::io("syncing directory", dir))
+    f.sync_all()
+        .map_err(CacheError::io("syncing directory", dir))
 }
 
 /// Writes `bytes` to `dest` atomically: readers see the old file or the whole new one.
@@ -27,7 +28,8 @@ pub fn write_atomic(tmp_dir: &Path, dest: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = tmp_dir.join(unique_name("w"));
     let result = (|| {
         let mut f = File::create(&tmp).map_err(CacheError::io("creating", &tmp))?;
-        f.write_all(bytes).map_err(CacheError::io("writing", &tmp))?;
+        f.write_all(bytes)
+            .map_err(CacheError::io("writing", &tmp))?;
         f.sync_all().map_err(CacheError::io("syncing", &tmp))?;
         drop(f);
         if let Some(parent) = dest.parent() {

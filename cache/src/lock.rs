@@ -53,7 +53,8 @@ pub struct StoreGuard {
 impl StoreGuard {
     pub(crate) fn shared(path: &Path) -> Result<StoreGuard> {
         let file = open_lock_file(path)?;
-        file.lock_shared().map_err(CacheError::io("locking", path))?;
+        file.lock_shared()
+            .map_err(CacheError::io("locking", path))?;
         Ok(StoreGuard { _file: file })
     }
 

@@ -248,7 +248,10 @@ mod tests {
         assert_eq!((dry.actions_removed, dry.objects_removed), (1, 1));
         assert!(s.has_object(&b), "dry run deletes nothing");
         let r = s.gc(&keep, false).unwrap();
-        assert_eq!((r.actions_removed, r.objects_removed, r.objects_kept), (1, 1, 2));
+        assert_eq!(
+            (r.actions_removed, r.objects_removed, r.objects_kept),
+            (1, 1, 2)
+        );
         assert!(s.has_object(&a) && s.has_object(&shared) && !s.has_object(&b));
         assert!(s.get_action(&kb).unwrap().is_none());
         assert!(s.get_action(&ka).unwrap().is_some());

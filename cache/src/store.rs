@@ -58,7 +58,9 @@ pub struct Store {
     root: PathBuf,
 }
 
-const SUBDIRS: [&str; 7] = ["objects", "actions", "locks", "stat", "runs", "roots", "tmp"];
+const SUBDIRS: [&str; 7] = [
+    "objects", "actions", "locks", "stat", "runs", "roots", "tmp",
+];
 
 impl Store {
     /// Opens (creating if needed) the store at `root`.
@@ -225,7 +227,9 @@ impl Store {
         let mut hasher = blake3::Hasher::new();
         let mut buf = vec![0u8; 1 << 16];
         loop {
-            let n = src.read(&mut buf).map_err(CacheError::io("reading", &path))?;
+            let n = src
+                .read(&mut buf)
+                .map_err(CacheError::io("reading", &path))?;
             if n == 0 {
                 break;
             }
@@ -289,7 +293,11 @@ impl Store {
     /// Writes the action entry for `key`. Call it last, after every object it names is
     /// stored: the entry's appearance is what makes the result visible.
     pub fn put_action(&self, key: &Hash, entry: &ActionEntry) -> Result<()> {
-        write_atomic(&self.tmp_root(), &self.action_path(key), &encode_entry(entry))
+        write_atomic(
+            &self.tmp_root(),
+            &self.action_path(key),
+            &encode_entry(entry),
+        )
     }
 
     /// Removes an action entry (e.g. after one of its objects turned out corrupt).
@@ -462,7 +470,10 @@ mod tests {
         let path = s.action_path(&key);
         let bytes = fs::read(&path).unwrap();
         fs::write(&path, &bytes[..bytes.len() - 3]).unwrap();
-        assert!(matches!(s.get_action(&key), Err(CacheError::Damaged { .. })));
+        assert!(matches!(
+            s.get_action(&key),
+            Err(CacheError::Damaged { .. })
+        ));
         assert!(s.get_action(&key).unwrap().is_none());
     }
 

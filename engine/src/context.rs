@@ -129,7 +129,11 @@ pub fn materialize(store: &Store, artifact: &Artifact, dest: &Path) -> Result<()
         }
         match artifact.externals.get(rel) {
             Some(src) => std::os::unix::fs::symlink(src, &target).map_err(|e| {
-                NodeError::new(format!("linking {} to {}: {e}", src.display(), target.display()))
+                NodeError::new(format!(
+                    "linking {} to {}: {e}",
+                    src.display(),
+                    target.display()
+                ))
             })?,
             None => store.copy_object(&entry.hash, &target)?,
         }

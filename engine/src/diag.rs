@@ -153,7 +153,13 @@ impl fmt::Display for Diagnostic {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "error: {}", self.message)?;
         if self.line > 0 {
-            writeln!(f, "  --> {}:{}:{}", self.file.display(), self.line, self.col)?;
+            writeln!(
+                f,
+                "  --> {}:{}:{}",
+                self.file.display(),
+                self.line,
+                self.col
+            )?;
         } else {
             writeln!(f, "  --> {}", self.file.display())?;
         }
@@ -178,7 +184,10 @@ impl fmt::Display for Diagnostic {
 }
 
 /// Suggests the closest candidate to `word` ("did you mean ...?"), if one is close.
-pub fn did_you_mean<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<String> {
+pub fn did_you_mean<'a>(
+    word: &str,
+    candidates: impl IntoIterator<Item = &'a str>,
+) -> Option<String> {
     let mut best: Option<(f64, &str)> = None;
     for c in candidates {
         let score = strsim::jaro_winkler(word, c);
@@ -199,7 +208,10 @@ mod tests {
         assert_eq!(s.position(0), (1, 1));
         assert_eq!(s.position(6), (2, 1));
         let off = s.text.find('=').unwrap();
-        assert_eq!(s.position(s.text[off + 1..].find('=').unwrap() + off + 1), (2, 4));
+        assert_eq!(
+            s.position(s.text[off + 1..].find('=').unwrap() + off + 1),
+            (2, 4)
+        );
     }
 
     #[test]

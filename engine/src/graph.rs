@@ -110,10 +110,23 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
                     edges.push((r.node.clone(), id.clone(), port.clone()));
                 }
                 None => errors.push(
-                    src.error(r.span, format!("input `{port}` of `{id}` refers to unknown node `{}`", r.node))
-                        .with_hint(did_you_mean(&r.node, p.nodes.keys().map(String::as_str)).unwrap_or_else(
-                            || format!("nodes are: {}", p.nodes.keys().cloned().collect::<Vec<_>>().join(", ")),
-                        )),
+                    src.error(
+                        r.span,
+                        format!(
+                            "input `{port}` of `{id}` refers to unknown node `{}`",
+                            r.node
+                        ),
+                    )
+                    .with_hint(
+                        did_you_mean(&r.node, p.nodes.keys().map(String::as_str)).unwrap_or_else(
+                            || {
+                                format!(
+                                    "nodes are: {}",
+                                    p.nodes.keys().cloned().collect::<Vec<_>>().join(", ")
+                                )
+                            },
+                        ),
+                    ),
                 ),
             }
         }
@@ -121,9 +134,14 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
             && !p.axes.contains_key(axis)
         {
             errors.push(
-                src.error(*span, format!("node `{id}` iterates over unknown axis `{axis}`"))
-                    .with_hint(did_you_mean(axis, p.axes.keys().map(String::as_str))
-                        .unwrap_or_else(|| format!("declare it with `[items.{axis}]`"))),
+                src.error(
+                    *span,
+                    format!("node `{id}` iterates over unknown axis `{axis}`"),
+                )
+                .with_hint(
+                    did_you_mean(axis, p.axes.keys().map(String::as_str))
+                        .unwrap_or_else(|| format!("declare it with `[items.{axis}]`")),
+                ),
             );
         }
     }
@@ -148,8 +166,11 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
         let mut shown = names.clone();
         shown.push(first);
         errors.push(
-            src.error(span, format!("the pipeline has a cycle: {}", shown.join(" -> ")))
-                .with_hint("a node cannot depend on its own output; remove one of these inputs"),
+            src.error(
+                span,
+                format!("the pipeline has a cycle: {}", shown.join(" -> ")),
+            )
+            .with_hint("a node cannot depend on its own output; remove one of these inputs"),
         );
     }
     if !errors.is_empty() {
@@ -157,7 +178,12 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
     }
     let order: Vec<String> = match toposort(&g, None) {
         Ok(o) => o.into_iter().map(|i| g[i].clone()).collect(),
-        Err(_) => return Err(vec![Diagnostic::at_file(&p.path, "the pipeline has a cycle")]),
+        Err(_) => {
+            return Err(vec![Diagnostic::at_file(
+                &p.path,
+                "the pipeline has a cycle",
+            )]);
+        }
     };
 
     let mut instances: Vec<Instance> = Vec::new();
@@ -179,7 +205,14 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
         let mut reported: BTreeSet<String> = BTreeSet::new();
         let mut first = Vec::new();
         for item in items {
-            let Some(params) = resolve_all(p, n, kind.as_ref(), item.as_ref(), &mut errors, &mut reported) else {
+            let Some(params) = resolve_all(
+                p,
+                n,
+                kind.as_ref(),
+                item.as_ref(),
+                &mut errors,
+                &mut reported,
+            ) else {
                 node_failed = true;
                 continue;
             };
@@ -236,7 +269,11 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
 }
 
 /// A simple cycle through `start` inside one strongly connected component.
-fn cycle_path(g: &DiGraph<String, ()>, start: NodeIndex, members: &BTreeSet<NodeIndex>) -> Vec<NodeIndex> {
+fn cycle_path(
+    g: &DiGraph<String, ()>,
+    start: NodeIndex,
+    members: &BTreeSet<NodeIndex>,
+) -> Vec<NodeIndex> {
     // Depth-first search for a path start -> ... -> start, neighbours in name order.
     fn dfs(
         g: &DiGraph<String, ()>,
@@ -297,7 +334,11 @@ fn resolve_all(
                         {
                             msg = format!("{msg} (item `{}` of axis `{axis}`)", it.key);
                         }
-                        errors.push(p.source_for(&n.id, &spec.name).error(e.span, msg).with_hint_opt(e.hint));
+                        errors.push(
+                            p.source_for(&n.id, &spec.name)
+                                .error(e.span, msg)
+                                .with_hint_opt(e.hint),
+                        );
                     }
                 }
             },
@@ -308,11 +349,24 @@ fn resolve_all(
                 None => {
                     ok = false;
                     if reported.insert(format!("missing:{}", spec.name)) {
-                        let unit = spec.unit.as_deref().map(|u| format!(" [{u}]")).unwrap_or_default();
+                        let unit = spec
+                            .unit
+                            .as_deref()
+                            .map(|u| format!(" [{u}]"))
+                            .unwrap_or_default();
                         errors.push(
                             p.source
-                                .error(n.id_span, format!("node `{}` lacks required parameter `{}` of kind `{}`", n.id, spec.name, n.kind))
-                                .with_hint(format!("add `{} = ...` ({}{unit}): {}", spec.name, spec.ty, spec.doc)),
+                                .error(
+                                    n.id_span,
+                                    format!(
+                                        "node `{}` lacks required parameter `{}` of kind `{}`",
+                                        n.id, spec.name, n.kind
+                                    ),
+                                )
+                                .with_hint(format!(
+                                    "add `{} = ...` ({}{unit}): {}",
+                                    spec.name, spec.ty, spec.doc
+                                )),
                         );
                     }
                 }
@@ -335,25 +389,47 @@ fn wire_inputs(
     for port in &spec.inputs {
         if !port.optional && !n.inputs.contains_key(&port.name) {
             errors.push(
-                src.error(n.id_span, format!("node `{}` leaves required input `{}` ({}) unconnected", n.id, port.name, port.ty))
-                    .with_hint(format!("add `inputs = {{ {} = \"NODE\" }}`", port.name)),
+                src.error(
+                    n.id_span,
+                    format!(
+                        "node `{}` leaves required input `{}` ({}) unconnected",
+                        n.id, port.name, port.ty
+                    ),
+                )
+                .with_hint(format!("add `inputs = {{ {} = \"NODE\" }}`", port.name)),
             );
         }
     }
     let mine = by_node[&n.id].clone();
     for (port_name, r) in &n.inputs {
-        let Some(port) = spec.input(port_name) else { continue };
-        let Some(producers) = by_node.get(&r.node) else { continue };
-        let Some(&first_prod) = producers.first() else { continue };
+        let Some(port) = spec.input(port_name) else {
+            continue;
+        };
+        let Some(producers) = by_node.get(&r.node) else {
+            continue;
+        };
+        let Some(&first_prod) = producers.first() else {
+            continue;
+        };
         let out_types = instances[first_prod].output_types.clone();
         let out_port = match &r.port {
             Some(op) => {
                 if !out_types.contains_key(op) {
                     errors.push(
-                        src.error(r.span, format!("node `{}` has no output port `{op}`", r.node))
-                            .with_hint(did_you_mean(op, out_types.keys().map(String::as_str)).unwrap_or_else(|| {
-                                format!("its outputs are: {}", out_types.keys().cloned().collect::<Vec<_>>().join(", "))
-                            })),
+                        src.error(
+                            r.span,
+                            format!("node `{}` has no output port `{op}`", r.node),
+                        )
+                        .with_hint(
+                            did_you_mean(op, out_types.keys().map(String::as_str)).unwrap_or_else(
+                                || {
+                                    format!(
+                                        "its outputs are: {}",
+                                        out_types.keys().cloned().collect::<Vec<_>>().join(", ")
+                                    )
+                                },
+                            ),
+                        ),
                     );
                     continue;
                 }
@@ -366,11 +442,18 @@ fn wire_inputs(
                     "out".to_string()
                 } else {
                     errors.push(
-                        src.error(r.span, format!("node `{}` has several outputs; say which", r.node))
-                            .with_hint(format!(
-                                "write one of: {}",
-                                out_types.keys().map(|o| format!("\"{}.{o}\"", r.node)).collect::<Vec<_>>().join(", ")
-                            )),
+                        src.error(
+                            r.span,
+                            format!("node `{}` has several outputs; say which", r.node),
+                        )
+                        .with_hint(format!(
+                            "write one of: {}",
+                            out_types
+                                .keys()
+                                .map(|o| format!("\"{}.{o}\"", r.node))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        )),
                     );
                     continue;
                 }
@@ -397,16 +480,33 @@ fn wire_inputs(
                     producers
                         .iter()
                         .copied()
-                        .filter(|&pi| instances[pi].item.as_ref().map(|(_, it)| it.key.clone()) == key)
+                        .filter(|&pi| {
+                            instances[pi].item.as_ref().map(|(_, it)| it.key.clone()) == key
+                        })
                         .collect()
                 }
-                (Some(pa), Some(ma)) if p.axes[ma].group_of.as_ref().is_some_and(|(parent, _)| parent == pa) => {
-                    let field = p.axes[ma].group_of.as_ref().map(|(_, f)| f.clone()).unwrap_or_default();
+                (Some(pa), Some(ma))
+                    if p.axes[ma]
+                        .group_of
+                        .as_ref()
+                        .is_some_and(|(parent, _)| parent == pa) =>
+                {
+                    let field = p.axes[ma]
+                        .group_of
+                        .as_ref()
+                        .map(|(_, f)| f.clone())
+                        .unwrap_or_default();
                     let group = instances[me].item.as_ref().map(|(_, it)| it.key.clone());
                     producers
                         .iter()
                         .copied()
-                        .filter(|&pi| instances[pi].item.as_ref().and_then(|(_, it)| it.fields.get(&field).cloned()) == group)
+                        .filter(|&pi| {
+                            instances[pi]
+                                .item
+                                .as_ref()
+                                .and_then(|(_, it)| it.fields.get(&field).cloned())
+                                == group
+                        })
                         .collect()
                 }
                 (Some(_), None) => producers.clone(),
@@ -426,11 +526,21 @@ fn wire_inputs(
             let gathers = prod_axis.is_some() && my_axis.as_ref() != prod_axis.as_ref();
             if gathers && !port.many {
                 errors.push(
-                    src.error(r.span, format!(
-                        "input `{port_name}` of `{}` takes one {}, but `{}` fans out over `{}`",
-                        n.id, port.ty, r.node, prod_axis.clone().unwrap_or_default()
-                    ))
-                    .with_hint(format!("add `foreach = \"{}\"` to `{}`, or gather into a port that takes many", prod_axis.clone().unwrap_or_default(), n.id)),
+                    src.error(
+                        r.span,
+                        format!(
+                            "input `{port_name}` of `{}` takes one {}, but `{}` fans out over `{}`",
+                            n.id,
+                            port.ty,
+                            r.node,
+                            prod_axis.clone().unwrap_or_default()
+                        ),
+                    )
+                    .with_hint(format!(
+                        "add `foreach = \"{}\"` to `{}`, or gather into a port that takes many",
+                        prod_axis.clone().unwrap_or_default(),
+                        n.id
+                    )),
                 );
                 return;
             }

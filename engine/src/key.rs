@@ -35,7 +35,11 @@ pub struct KeyFields {
 
 impl KeyFields {
     /// Fields of a node with the given inputs.
-    pub fn new(spec: &KindSpec, params: &Params, inputs: &BTreeMap<String, Vec<InputItem>>) -> KeyFields {
+    pub fn new(
+        spec: &KindSpec,
+        params: &Params,
+        inputs: &BTreeMap<String, Vec<InputItem>>,
+    ) -> KeyFields {
         KeyFields {
             kind: spec.name.clone(),
             version: spec.version,
@@ -76,27 +80,43 @@ impl KeyFields {
             out.push(format!("kind changed {} → {}", old.kind, self.kind));
         }
         if self.version != old.version {
-            out.push(format!("kind version changed {} → {}", old.version, self.version));
+            out.push(format!(
+                "kind version changed {} → {}",
+                old.version, self.version
+            ));
         }
-        let names: std::collections::BTreeSet<&String> = self.params.keys().chain(old.params.keys()).collect();
+        let names: std::collections::BTreeSet<&String> =
+            self.params.keys().chain(old.params.keys()).collect();
         for name in names {
             match (old.params.get(name), self.params.get(name)) {
-                (Some(a), Some(b)) if a != b => out.push(format!("parameter {name} changed {} → {}", short(a), short(b))),
+                (Some(a), Some(b)) if a != b => out.push(format!(
+                    "parameter {name} changed {} → {}",
+                    short(a),
+                    short(b)
+                )),
                 (None, Some(b)) => out.push(format!("parameter {name} added ({})", short(b))),
                 (Some(a), None) => out.push(format!("parameter {name} removed (was {})", short(a))),
                 _ => {}
             }
         }
-        let ports: std::collections::BTreeSet<&String> = self.inputs.keys().chain(old.inputs.keys()).collect();
+        let ports: std::collections::BTreeSet<&String> =
+            self.inputs.keys().chain(old.inputs.keys()).collect();
         for port in ports {
             match (old.inputs.get(port), self.inputs.get(port)) {
                 (Some(a), Some(b)) if a != b => {
                     if a.len() != b.len() {
-                        out.push(format!("input {port} changed ({} → {} artifacts)", a.len(), b.len()));
+                        out.push(format!(
+                            "input {port} changed ({} → {} artifacts)",
+                            a.len(),
+                            b.len()
+                        ));
                     } else {
                         let n = a.iter().zip(b).filter(|(x, y)| x != y).count();
                         if a.len() > 1 {
-                            out.push(format!("input {port} changed ({n} of {} artifacts)", a.len()));
+                            out.push(format!(
+                                "input {port} changed ({n} of {} artifacts)",
+                                a.len()
+                            ));
                         } else {
                             out.push(format!("input {port} changed"));
                         }
@@ -133,7 +153,14 @@ mod tests {
             kind: "exec".into(),
             version: 1,
             params: [("threshold".to_string(), json!(t))].into(),
-            inputs: [("text".to_string(), vec![InputHash { item: None, hash: hash_bytes(b"x") }])].into(),
+            inputs: [(
+                "text".to_string(),
+                vec![InputHash {
+                    item: None,
+                    hash: hash_bytes(b"x"),
+                }],
+            )]
+            .into(),
         }
     }
 
@@ -144,7 +171,10 @@ mod tests {
         let mut v2 = fields(40);
         v2.version = 2;
         assert_ne!(v2.key(), fields(40).key());
-        assert_eq!(fields(45).diff(&fields(40)), vec!["parameter threshold changed 40 → 45"]);
+        assert_eq!(
+            fields(45).diff(&fields(40)),
+            vec!["parameter threshold changed 40 → 45"]
+        );
         assert_eq!(v2.diff(&fields(40)), vec!["kind version changed 1 → 2"]);
         let mut other_input = fields(40);
         other_input.inputs.get_mut("text").unwrap()[0].hash = hash_bytes(b"y");

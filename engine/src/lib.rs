@@ -7,6 +7,10 @@
 //! [`run::plan`] (dry run) or [`run::execute`] (on an [`run::Executor`]) → a
 //! [`record::RunRecord`].
 
+// Diagnostics are large (they carry the source line), but only travel on the error path
+// of loading, once per problem; boxing them would buy nothing.
+#![allow(clippy::result_large_err)]
+
 pub mod artifact;
 pub mod context;
 pub mod diag;
@@ -20,4 +24,6 @@ pub mod spec;
 pub use artifact::{Artifact, InputItem};
 pub use context::{NodeContext, ScanContext};
 pub use diag::Diagnostic;
-pub use spec::{KindSpec, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec, Registry};
+pub use spec::{
+    KindSpec, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec, Registry,
+};

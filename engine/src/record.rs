@@ -81,7 +81,10 @@ pub type LatestIndex = BTreeMap<String, NodeRecord>;
 
 fn latest_path(store: &Store, pipeline: &Path) -> PathBuf {
     let h = hash_bytes(pipeline.to_string_lossy().as_bytes());
-    store.runs_dir().join("latest").join(format!("{}.json", h.short()))
+    store
+        .runs_dir()
+        .join("latest")
+        .join(format!("{}.json", h.short()))
 }
 
 /// Reads the latest-per-instance index of `pipeline` (empty if none).

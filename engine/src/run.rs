@@ -4,8 +4,8 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
 use std::sync::Arc;
+use std::sync::mpsc;
 use std::time::Instant;
 
 use dragflow_cache::{ActionEntry, Hash, ObjectStamp, Store, Tree, TreeEntry};
@@ -80,13 +80,21 @@ pub struct LocalExecutor {
 
 impl LocalExecutor {
     /// A pool of `jobs` threads (0: all cores).
-    pub fn new(jobs: usize, store: Store, observer: Arc<dyn Observer>) -> Result<LocalExecutor, String> {
+    pub fn new(
+        jobs: usize,
+        store: Store,
+        observer: Arc<dyn Observer>,
+    ) -> Result<LocalExecutor, String> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(jobs)
             .thread_name(|i| format!("dragflow-{i}"))
             .build()
             .map_err(|e| e.to_string())?;
-        Ok(LocalExecutor { pool, store, observer })
+        Ok(LocalExecutor {
+            pool,
+            store,
+            observer,
+        })
     }
 }
 
@@ -102,7 +110,16 @@ impl Executor for LocalExecutor {
             let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 run_job(&store, job, observer.as_ref())
             }))
-            .unwrap_or_else(|_| failed(index, &id, &kind, None, None, NodeError::new("the node panicked (a bug in dragflow)")));
+            .unwrap_or_else(|_| {
+                failed(
+                    index,
+                    &id,
+                    &kind,
+                    None,
+                    None,
+                    NodeError::new("the node panicked (a bug in dragflow)"),
+                )
+            });
             let _ = done.send(result);
         });
     }
@@ -117,7 +134,14 @@ pub struct RunOptions {
     pub keep_going: bool,
 }
 
-fn failed(index: usize, id: &str, kind: &str, key: Option<Hash>, fields: Option<KeyFields>, e: NodeError) -> JobResult {
+fn failed(
+    index: usize,
+    id: &str,
+    kind: &str,
+    key: Option<Hash>,
+    fields: Option<KeyFields>,
+    e: NodeError,
+) -> JobResult {
     JobResult {
         index,
         record: NodeRecord {
@@ -142,10 +166,16 @@ fn reason_for(fields: &KeyFields, previous: Option<&NodeRecord>, force: bool) ->
     match previous {
         None => "not cached".into(),
         Some(prev) => match &prev.fields {
-            Some(old) if old.key() == fields.key() => "cached result missing (garbage-collected or removed)".into(),
+            Some(old) if old.key() == fields.key() => {
+                "cached result missing (garbage-collected or removed)".into()
+            }
             Some(old) => {
                 let d = fields.diff(old);
-                if d.is_empty() { "not cached".into() } else { d.join("; ") }
+                if d.is_empty() {
+                    "not cached".into()
+                } else {
+                    d.join("; ")
+                }
             }
             None => "not cached".into(),
         },
@@ -204,7 +234,16 @@ pub fn run_job(store: &Store, job: Job, observer: &dyn Observer) -> JobResult {
     }
     let fields = KeyFields::new(spec, &job.params, &job.inputs);
     let key = fields.key();
-    let fail = |e: NodeError, fields: &KeyFields| failed(job.index, &job.id, &spec.name, Some(key), Some(fields.clone()), e);
+    let fail = |e: NodeError, fields: &KeyFields| {
+        failed(
+            job.index,
+            &job.id,
+            &spec.name,
+            Some(key),
+            Some(fields.clone()),
+            e,
+        )
+    };
     let lock = match store.lock_key(&key) {
         Ok(l) => l,
         Err(e) => return fail(e.into(), &fields),
@@ -240,10 +279,17 @@ pub fn run_job(store: &Store, job: Job, observer: &dyn Observer) -> JobResult {
     };
     let out_root = scratch.path().join("out");
     let work = scratch.path().join("work");
-    if let Err(e) = std::fs::create_dir_all(&out_root).and_then(|_| std::fs::create_dir_all(&work)) {
-        return fail(NodeError::new(format!("creating scratch space: {e}")), &fields);
+    if let Err(e) = std::fs::create_dir_all(&out_root).and_then(|_| std::fs::create_dir_all(&work))
+    {
+        return fail(
+            NodeError::new(format!("creating scratch space: {e}")),
+            &fields,
+        );
     }
-    let progress = JobProgress { id: &job.id, observer };
+    let progress = JobProgress {
+        id: &job.id,
+        observer,
+    };
     let mut ctx = NodeContext {
         params: &job.params,
         inputs: &job.inputs,
@@ -314,7 +360,16 @@ fn finish_source(
                 Ok((h, stamp)) => {
                     objects.insert(h, stamp);
                 }
-                Err(e) => return failed(job.index, &job.id, &spec.name, Some(key), Some(fields), e.into()),
+                Err(e) => {
+                    return failed(
+                        job.index,
+                        &job.id,
+                        &spec.name,
+                        Some(key),
+                        Some(fields),
+                        e.into(),
+                    );
+                }
             }
         }
         let entry = ActionEntry {
@@ -323,7 +378,14 @@ fn finish_source(
             meta: serde_json::json!({ "kind": spec.name, "source": true }),
         };
         if let Err(e) = store.put_action(&key, &entry) {
-            return failed(job.index, &job.id, &spec.name, Some(key), Some(fields), e.into());
+            return failed(
+                job.index,
+                &job.id,
+                &spec.name,
+                Some(key),
+                Some(fields),
+                e.into(),
+            );
         }
     }
     JobResult {
@@ -334,7 +396,11 @@ fn finish_source(
             status: if hit { Status::Cached } else { Status::Ran },
             key: Some(key),
             seconds: t0.elapsed().as_secs_f64(),
-            reason: if hit { "unchanged".into() } else { reason_for(&fields, job.previous.as_ref(), false) },
+            reason: if hit {
+                "unchanged".into()
+            } else {
+                reason_for(&fields, job.previous.as_ref(), false)
+            },
             outputs: outputs.iter().map(|(p, a)| (p.clone(), a.hash)).collect(),
             fields: Some(fields),
         },
@@ -343,12 +409,15 @@ fn finish_source(
     }
 }
 
+/// Output artifacts by port, and every object they need with its stamp.
+type Ingested = (BTreeMap<String, Artifact>, BTreeMap<Hash, ObjectStamp>);
+
 /// Moves every file under `out_root/PORT/` into the store and builds the output trees.
 fn ingest(
     store: &Store,
     out_root: &Path,
     types: &BTreeMap<String, String>,
-) -> Result<(BTreeMap<String, Artifact>, BTreeMap<Hash, ObjectStamp>), NodeError> {
+) -> Result<Ingested, NodeError> {
     let mut outputs = BTreeMap::new();
     let mut objects = BTreeMap::new();
     for (port, ty) in types {
@@ -364,11 +433,13 @@ fn ingest(
                 .map_err(|e| NodeError::new(format!("output {rel}: {e}")))?;
             let path = if meta.file_type().is_symlink() {
                 // Store what the link points to; the link itself would dangle.
-                let target = std::fs::canonicalize(&path)
-                    .map_err(|e| NodeError::new(format!("output {rel} is a broken symlink: {e}")))?;
+                let target = std::fs::canonicalize(&path).map_err(|e| {
+                    NodeError::new(format!("output {rel} is a broken symlink: {e}"))
+                })?;
                 let copy = out_root.join(format!(".link-{}", objects.len()));
-                std::fs::copy(&target, &copy)
-                    .map_err(|e| NodeError::new(format!("output {rel}: copying {}: {e}", target.display())))?;
+                std::fs::copy(&target, &copy).map_err(|e| {
+                    NodeError::new(format!("output {rel}: copying {}: {e}", target.display()))
+                })?;
                 copy
             } else {
                 path
@@ -385,12 +456,19 @@ fn ingest(
     Ok((outputs, objects))
 }
 
-fn collect_files(root: &Path, dir: &Path, out: &mut Vec<(String, PathBuf)>) -> Result<(), NodeError> {
-    let rd = std::fs::read_dir(dir).map_err(|e| NodeError::new(format!("reading {}: {e}", dir.display())))?;
+fn collect_files(
+    root: &Path,
+    dir: &Path,
+    out: &mut Vec<(String, PathBuf)>,
+) -> Result<(), NodeError> {
+    let rd = std::fs::read_dir(dir)
+        .map_err(|e| NodeError::new(format!("reading {}: {e}", dir.display())))?;
     for entry in rd {
         let entry = entry.map_err(|e| NodeError::new(format!("reading {}: {e}", dir.display())))?;
         let path = entry.path();
-        let ft = entry.file_type().map_err(|e| NodeError::new(e.to_string()))?;
+        let ft = entry
+            .file_type()
+            .map_err(|e| NodeError::new(e.to_string()))?;
         if ft.is_dir() {
             collect_files(root, &path, out)?;
         } else {
@@ -415,7 +493,11 @@ pub struct RunOutcome {
     pub outputs: Vec<Option<BTreeMap<String, Artifact>>>,
 }
 
-fn gather_inputs(graph: &Graph, i: usize, outputs: &[Option<BTreeMap<String, Artifact>>]) -> Option<BTreeMap<String, Vec<InputItem>>> {
+fn gather_inputs(
+    graph: &Graph,
+    i: usize,
+    outputs: &[Option<BTreeMap<String, Artifact>>],
+) -> Option<BTreeMap<String, Vec<InputItem>>> {
     let inst = &graph.instances[i];
     let mut inputs = BTreeMap::new();
     for input in &inst.inputs {
@@ -423,7 +505,10 @@ fn gather_inputs(graph: &Graph, i: usize, outputs: &[Option<BTreeMap<String, Art
         for s in &input.sources {
             let artifact = outputs[s.instance].as_ref()?.get(&s.port)?.clone();
             let item = if input.gather {
-                graph.instances[s.instance].item.as_ref().map(|(_, it)| it.key.clone())
+                graph.instances[s.instance]
+                    .item
+                    .as_ref()
+                    .map(|(_, it)| it.key.clone())
             } else {
                 None
             };
@@ -465,8 +550,7 @@ pub fn execute(
     let mut running = 0usize;
     let mut stop = false;
     loop {
-        while !stop {
-            let Some(i) = ready.pop_first() else { break };
+        while let Some(i) = (!stop).then(|| ready.pop_first()).flatten() {
             let inst = &graph.instances[i];
             let Some(inputs) = gather_inputs(graph, i, &outputs) else {
                 continue;
@@ -532,10 +616,19 @@ pub fn execute(
             })
         })
         .collect();
-    RunOutcome { records, errors, outputs }
+    RunOutcome {
+        records,
+        errors,
+        outputs,
+    }
 }
 
-fn skip_dependents(graph: &Graph, failed_idx: usize, records: &mut [Option<NodeRecord>], observer: &dyn Observer) {
+fn skip_dependents(
+    graph: &Graph,
+    failed_idx: usize,
+    records: &mut [Option<NodeRecord>],
+    observer: &dyn Observer,
+) {
     let mut stack = graph.dependents[failed_idx].clone();
     let culprit = graph.instances[failed_idx].id.clone();
     while let Some(d) = stack.pop() {
@@ -560,7 +653,13 @@ fn skip_dependents(graph: &Graph, failed_idx: usize, records: &mut [Option<NodeR
 
 /// Dry run: what would run and why, without computing anything. Source nodes are scanned
 /// (through the stat cache), so changed input files are noticed.
-pub fn plan(graph: &Graph, store: &Store, base_dir: &Path, latest: &LatestIndex, force: &BTreeSet<usize>) -> Vec<NodeRecord> {
+pub fn plan(
+    graph: &Graph,
+    store: &Store,
+    base_dir: &Path,
+    latest: &LatestIndex,
+    force: &BTreeSet<usize>,
+) -> Vec<NodeRecord> {
     let n = graph.instances.len();
     let mut outputs: Vec<Option<BTreeMap<String, Artifact>>> = vec![None; n];
     let mut records = Vec::with_capacity(n);
@@ -577,14 +676,26 @@ pub fn plan(graph: &Graph, store: &Store, base_dir: &Path, latest: &LatestIndex,
             outputs: BTreeMap::new(),
         };
         let previous = latest.get(&inst.id);
-        if let Some(scanned) = inst.kind.scan(&ScanContext { params: &inst.params, base_dir, store }) {
+        if let Some(scanned) = inst.kind.scan(&ScanContext {
+            params: &inst.params,
+            base_dir,
+            store,
+        }) {
             match scanned {
                 Ok(outs) => {
                     let job_like = source_fields_of(inst.kind.as_ref(), &inst.params, &outs);
                     let key = job_like.key();
                     let hit = matches!(store.get_action(&key), Ok(Some(_)));
-                    rec.status = if hit { Status::Cached } else { Status::WouldRun };
-                    rec.reason = if hit { "unchanged".into() } else { reason_for(&job_like, previous, false) };
+                    rec.status = if hit {
+                        Status::Cached
+                    } else {
+                        Status::WouldRun
+                    };
+                    rec.reason = if hit {
+                        "unchanged".into()
+                    } else {
+                        reason_for(&job_like, previous, false)
+                    };
                     rec.key = Some(key);
                     rec.outputs = outs.iter().map(|(p, a)| (p.clone(), a.hash)).collect();
                     rec.fields = Some(job_like);
@@ -633,7 +744,11 @@ pub fn plan(graph: &Graph, store: &Store, base_dir: &Path, latest: &LatestIndex,
     records
 }
 
-fn source_fields_of(kind: &dyn NodeKind, params: &Params, outs: &BTreeMap<String, Artifact>) -> KeyFields {
+fn source_fields_of(
+    kind: &dyn NodeKind,
+    params: &Params,
+    outs: &BTreeMap<String, Artifact>,
+) -> KeyFields {
     let spec = kind.spec();
     KeyFields {
         kind: spec.name.clone(),
@@ -641,8 +756,15 @@ fn source_fields_of(kind: &dyn NodeKind, params: &Params, outs: &BTreeMap<String
         params: params.clone(),
         inputs: outs
             .iter()
-            .map(|(p, a)| (p.clone(), vec![InputHash { item: None, hash: a.hash }]))
+            .map(|(p, a)| {
+                (
+                    p.clone(),
+                    vec![InputHash {
+                        item: None,
+                        hash: a.hash,
+                    }],
+                )
+            })
             .collect(),
     }
 }
-

@@ -257,7 +257,10 @@ pub trait NodeKind: Send + Sync {
     /// For source kinds (files from disk): produce the outputs directly from the outside
     /// world on every run. Their hashes form the key, so a source is "cached" when the
     /// outside world did not change. Other kinds return `None`.
-    fn scan(&self, _ctx: &ScanContext<'_>) -> Option<Result<BTreeMap<String, Artifact>, NodeError>> {
+    fn scan(
+        &self,
+        _ctx: &ScanContext<'_>,
+    ) -> Option<Result<BTreeMap<String, Artifact>, NodeError>> {
         None
     }
 

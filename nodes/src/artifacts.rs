@@ -25,7 +25,11 @@ fn human(bytes: u64) -> String {
         v /= 1024.0;
         u += 1;
     }
-    if u == 0 { format!("{bytes} B") } else { format!("{v:.1} {}", UNITS[u]) }
+    if u == 0 {
+        format!("{bytes} B")
+    } else {
+        format!("{v:.1} {}", UNITS[u])
+    }
 }
 
 /// A few lines describing an artifact.
@@ -54,8 +58,17 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
         return Ok(s);
     }
     for (name, e) in a.tree.files.iter().take(PREVIEW_FILES) {
-        let place = a.externals.get(name).map(|p| format!("  ({})", p.display())).unwrap_or_default();
-        let _ = writeln!(s, "  {name:<40} {:>10}  {}{place}", human(e.size), e.hash.short());
+        let place = a
+            .externals
+            .get(name)
+            .map(|p| format!("  ({})", p.display()))
+            .unwrap_or_default();
+        let _ = writeln!(
+            s,
+            "  {name:<40} {:>10}  {}{place}",
+            human(e.size),
+            e.hash.short()
+        );
     }
     if a.tree.files.len() > PREVIEW_FILES {
         let _ = writeln!(s, "  … {} more files", a.tree.files.len() - PREVIEW_FILES);
@@ -63,7 +76,8 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
     // Small text files (logs, JSON) are worth showing inline.
     if a.tree.files.len() <= 2 {
         for (name, e) in &a.tree.files {
-            if e.size > 0 && e.size <= 4096
+            if e.size > 0
+                && e.size <= 4096
                 && let Ok(bytes) = context::read_file(store, a, name)
                 && let Ok(text) = String::from_utf8(bytes)
             {
@@ -80,12 +94,18 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
     for name in a.tree.files.keys() {
         let dest = dir.join(name);
         if let Some(parent) = dest.parent() {
-            std::fs::create_dir_all(parent).map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
+            std::fs::create_dir_all(parent)
+                .map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
         }
         match a.externals.get(name) {
             Some(src) => {
-                std::fs::copy(src, &dest)
-                    .map_err(|e| NodeError::new(format!("copying {} to {}: {e}", src.display(), dest.display())))?;
+                std::fs::copy(src, &dest).map_err(|e| {
+                    NodeError::new(format!(
+                        "copying {} to {}: {e}",
+                        src.display(),
+                        dest.display()
+                    ))
+                })?;
             }
             None => store.copy_object(&a.tree.files[name].hash, &dest)?,
         }

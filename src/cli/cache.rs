@@ -16,13 +16,19 @@ fn human(bytes: u64) -> String {
         v /= 1024.0;
         u += 1;
     }
-    if u == 0 { format!("{bytes} B") } else { format!("{v:.1} {}", units[u]) }
+    if u == 0 {
+        format!("{bytes} B")
+    } else {
+        format!("{v:.1} {}", units[u])
+    }
 }
 
 /// `dragflow cache verify`.
 pub fn verify(ctx: &Ctx, pipeline: Option<&Path>) -> CmdResult {
     let store = open_store(ctx, pipeline)?;
-    let r = store.verify().map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let r = store
+        .verify()
+        .map_err(|e| CliError::failed(format!("error: {e}")))?;
     println!(
         "checked {} objects and {} action entries in {}",
         r.objects_checked,
@@ -46,18 +52,28 @@ pub fn verify(ctx: &Ctx, pipeline: Option<&Path>) -> CmdResult {
 /// Keys referenced by registered lockfiles that still exist.
 fn lockfile_keys(store: &dragflow_cache::Store) -> BTreeSet<Hash> {
     let mut keys = BTreeSet::new();
-    let Ok(rd) = std::fs::read_dir(store.roots_dir()) else { return keys };
+    let Ok(rd) = std::fs::read_dir(store.roots_dir()) else {
+        return keys;
+    };
     for e in rd.flatten() {
-        let Ok(target) = std::fs::read_to_string(e.path()) else { continue };
+        let Ok(target) = std::fs::read_to_string(e.path()) else {
+            continue;
+        };
         let Ok(text) = std::fs::read_to_string(target.trim()) else {
             // The lockfile is gone: it no longer holds anything alive.
             let _ = std::fs::remove_file(e.path());
             continue;
         };
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else { continue };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+            continue;
+        };
         if let Some(nodes) = v.get("nodes").and_then(|n| n.as_object()) {
             for n in nodes.values() {
-                if let Some(k) = n.get("key").and_then(|k| k.as_str()).and_then(|k| k.parse().ok()) {
+                if let Some(k) = n
+                    .get("key")
+                    .and_then(|k| k.as_str())
+                    .and_then(|k| k.parse().ok())
+                {
                     keys.insert(k);
                 }
             }
@@ -78,7 +94,9 @@ pub fn gc(ctx: &Ctx, pipeline: Option<&Path>, keep_runs: usize, dry_run: bool) -
             keep.extend(r.nodes.iter().filter_map(|n| n.key));
         }
     }
-    let report = store.gc(&keep, dry_run).map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let report = store
+        .gc(&keep, dry_run)
+        .map_err(|e| CliError::failed(format!("error: {e}")))?;
     if !dry_run {
         for p in old {
             let _ = std::fs::remove_file(p);
@@ -111,6 +129,11 @@ pub fn du(ctx: &Ctx, pipeline: Option<&Path>) -> CmdResult {
     ] {
         println!("  {name:<12} {n:>8} files  {:>10}", human(b));
     }
-    println!("  {:<12} {:>8}        {:>10}", "total", "", human(r.total_bytes()));
+    println!(
+        "  {:<12} {:>8}        {:>10}",
+        "total",
+        "",
+        human(r.total_bytes())
+    );
     Ok(0)
 }

@@ -17,7 +17,12 @@ pub fn dag(path: &Path, sets: &[String], mermaid: bool) -> CmdResult {
         let fan = n
             .foreach
             .as_ref()
-            .map(|(a, _)| format!(" ×{} {a}", p.axes.get(a).map(|x| x.items.len()).unwrap_or(0)))
+            .map(|(a, _)| {
+                format!(
+                    " ×{} {a}",
+                    p.axes.get(a).map(|x| x.items.len()).unwrap_or(0)
+                )
+            })
             .unwrap_or_default();
         (n.kind.clone(), fan)
     };
@@ -26,20 +31,43 @@ pub fn dag(path: &Path, sets: &[String], mermaid: bool) -> CmdResult {
         out.push_str("flowchart LR\n");
         for id in p.nodes.keys() {
             let (kind, fan) = label(id);
-            out.push_str(&format!("  {id}[\"{}<br/><i>{}</i>{}\"]\n", esc(id), esc(&kind), esc(&fan)));
+            out.push_str(&format!(
+                "  {id}[\"{}<br/><i>{}</i>{}\"]\n",
+                esc(id),
+                esc(&kind),
+                esc(&fan)
+            ));
         }
         for (from, to, port) in &l.graph.edges {
             out.push_str(&format!("  {from} -->|{}| {to}\n", esc(port)));
         }
     } else {
-        out.push_str(&format!("digraph \"{}\" {{\n  rankdir=LR;\n  node [shape=box, fontname=\"sans-serif\"];\n", esc(&p.name)));
+        out.push_str(&format!(
+            "digraph \"{}\" {{\n  rankdir=LR;\n  node [shape=box, fontname=\"sans-serif\"];\n",
+            esc(&p.name)
+        ));
         for id in p.nodes.keys() {
             let (kind, fan) = label(id);
-            let style = if fan.is_empty() { "" } else { ", style=\"rounded,bold\"" };
-            out.push_str(&format!("  \"{}\" [label=\"{}\\n{}{}\"{style}];\n", esc(id), esc(id), esc(&kind), esc(&fan)));
+            let style = if fan.is_empty() {
+                ""
+            } else {
+                ", style=\"rounded,bold\""
+            };
+            out.push_str(&format!(
+                "  \"{}\" [label=\"{}\\n{}{}\"{style}];\n",
+                esc(id),
+                esc(id),
+                esc(&kind),
+                esc(&fan)
+            ));
         }
         for (from, to, port) in &l.graph.edges {
-            out.push_str(&format!("  \"{}\" -> \"{}\" [label=\"{}\"];\n", esc(from), esc(to), esc(port)));
+            out.push_str(&format!(
+                "  \"{}\" -> \"{}\" [label=\"{}\"];\n",
+                esc(from),
+                esc(to),
+                esc(port)
+            ));
         }
         out.push_str("}\n");
     }

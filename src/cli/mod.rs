@@ -10,9 +10,9 @@ pub mod show;
 use std::path::{Path, PathBuf};
 
 use dragflow_cache::Store;
+use dragflow_engine::Diagnostic;
 use dragflow_engine::graph::{Graph, build};
 use dragflow_engine::pipeline::{self, Pipeline};
-use dragflow_engine::Diagnostic;
 
 /// Exit code: a node failed.
 pub const EXIT_FAILED: u8 = 1;
@@ -39,12 +39,18 @@ pub struct CliError {
 impl CliError {
     /// Bad input (exit 2).
     pub fn bad_input(message: impl Into<String>) -> CliError {
-        CliError { code: EXIT_BAD_INPUT, message: message.into() }
+        CliError {
+            code: EXIT_BAD_INPUT,
+            message: message.into(),
+        }
     }
 
     /// A failure (exit 1).
     pub fn failed(message: impl Into<String>) -> CliError {
-        CliError { code: EXIT_FAILED, message: message.into() }
+        CliError {
+            code: EXIT_FAILED,
+            message: message.into(),
+        }
     }
 }
 
@@ -58,7 +64,10 @@ fn render(diags: &[Diagnostic]) -> String {
         s.push('\n');
     }
     let n = diags.len();
-    s.push_str(&format!("{n} error{} in the pipeline; nothing was run\n", if n == 1 { "" } else { "s" }));
+    s.push_str(&format!(
+        "{n} error{} in the pipeline; nothing was run\n",
+        if n == 1 { "" } else { "s" }
+    ));
     s
 }
 
@@ -86,9 +95,14 @@ pub fn load(path: &Path, sets: &[String]) -> Result<Loaded, CliError> {
     if !diags.is_empty() {
         return Err(CliError::bad_input(render(&diags)));
     }
-    let p = pipeline::load(path, &overrides, &registry).map_err(|d| CliError::bad_input(render(&d)))?;
+    let p =
+        pipeline::load(path, &overrides, &registry).map_err(|d| CliError::bad_input(render(&d)))?;
     let graph = build(&p, &registry).map_err(|d| CliError::bad_input(render(&d)))?;
-    Ok(Loaded { pipeline: p, graph, sets: sets.to_vec() })
+    Ok(Loaded {
+        pipeline: p,
+        graph,
+        sets: sets.to_vec(),
+    })
 }
 
 /// Where the cache is: `--cache`/`DRAGFLOW_CACHE`, else `.dragflow/` beside the pipeline
@@ -107,7 +121,8 @@ pub fn cache_dir(ctx: &Ctx, pipeline: Option<&Path>) -> PathBuf {
 /// Opens the cache (exit 1 if that fails: the disk, not the user, is at fault).
 pub fn open_store(ctx: &Ctx, pipeline: Option<&Path>) -> Result<Store, CliError> {
     let dir = cache_dir(ctx, pipeline);
-    Store::open(&dir).map_err(|e| CliError::failed(format!("error: cannot open cache {}: {e}", dir.display())))
+    Store::open(&dir)
+        .map_err(|e| CliError::failed(format!("error: cannot open cache {}: {e}", dir.display())))
 }
 
 /// Sets up `tracing` (env `DRAGFLOW_LOG` overrides the level).
@@ -141,10 +156,14 @@ pub fn pipeline_hash(l: &Loaded) -> dragflow_cache::Hash {
 pub fn select(l: &Loaded, id: &str) -> Result<Vec<usize>, CliError> {
     let sel = l.graph.select(id);
     if sel.is_empty() {
-        let hint = dragflow_engine::diag::did_you_mean(id, l.pipeline.nodes.keys().map(String::as_str))
-            .map(|h| format!("\n  = hint: {h}"))
-            .unwrap_or_default();
-        return Err(CliError::bad_input(format!("error: no node or instance `{id}` in {}{hint}", l.pipeline.path.display())));
+        let hint =
+            dragflow_engine::diag::did_you_mean(id, l.pipeline.nodes.keys().map(String::as_str))
+                .map(|h| format!("\n  = hint: {h}"))
+                .unwrap_or_default();
+        return Err(CliError::bad_input(format!(
+            "error: no node or instance `{id}` in {}{hint}",
+            l.pipeline.path.display()
+        )));
     }
     Ok(sel)
 }

@@ -21,7 +21,9 @@ pub fn nodes(kind: Option<&str>, json: bool) -> CmdResult {
         let hint = dragflow_engine::diag::did_you_mean(name, reg.names())
             .map(|h| format!("\n  = hint: {h}"))
             .unwrap_or_default();
-        return Err(CliError::bad_input(format!("error: unknown kind `{name}`{hint}")));
+        return Err(CliError::bad_input(format!(
+            "error: unknown kind `{name}`{hint}"
+        )));
     };
     let s = k.spec();
     if json {
@@ -58,14 +60,21 @@ pub fn nodes(kind: Option<&str>, json: bool) -> CmdResult {
             Some(d) => format!("default {d}"),
             None => "required".into(),
         };
-        let unit = p.unit.as_deref().map(|u| format!(" [{u}]")).unwrap_or_default();
+        let unit = p
+            .unit
+            .as_deref()
+            .map(|u| format!(" [{u}]"))
+            .unwrap_or_default();
         let range = match (p.min, p.max) {
             (Some(a), Some(b)) => format!(", {a}..{b}"),
             (Some(a), None) => format!(", ≥ {a}"),
             (None, Some(b)) => format!(", ≤ {b}"),
             _ => String::new(),
         };
-        println!("  {:<14} {}{unit} ({default}{range})\n                 {}", p.name, p.ty, p.doc);
+        println!(
+            "  {:<14} {}{unit} ({default}{range})\n                 {}",
+            p.name, p.ty, p.doc
+        );
     }
     Ok(0)
 }

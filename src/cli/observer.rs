@@ -22,15 +22,26 @@ pub struct CliObserver {
 impl CliObserver {
     /// An observer for a run of `instances` instances.
     pub fn new(instances: usize, quiet: bool) -> CliObserver {
-        let target = if quiet { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() };
+        let target = if quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        };
         let multi = MultiProgress::with_draw_target(target);
         let total = multi.add(ProgressBar::new(instances as u64));
         total.set_style(
-            ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} nodes {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} nodes {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
         );
         total.enable_steady_tick(Duration::from_millis(200));
-        CliObserver { multi, total, bars: Mutex::new(HashMap::new()), quiet }
+        CliObserver {
+            multi,
+            total,
+            bars: Mutex::new(HashMap::new()),
+            quiet,
+        }
     }
 
     /// Removes the bars.
@@ -64,17 +75,27 @@ impl Observer for CliObserver {
             b.finish_and_clear();
         }
         match r.status {
-            Status::Ran => self.line(format!("  ran     {:<40} {:>8.2} s  {}", r.id, r.seconds, r.reason)),
+            Status::Ran => self.line(format!(
+                "  ran     {:<40} {:>8.2} s  {}",
+                r.id, r.seconds, r.reason
+            )),
             Status::Failed => {
                 let mut s = format!("  FAILED  {}: {}", r.id, r.reason);
-                if let Some(d) = error.and_then(|e| e.details.as_ref()).filter(|d| !d.is_empty()) {
+                if let Some(d) = error
+                    .and_then(|e| e.details.as_ref())
+                    .filter(|d| !d.is_empty())
+                {
                     for l in d.lines() {
                         s.push_str("\n          | ");
                         s.push_str(l);
                     }
                 }
                 // Failures are shown even with --quiet.
-                if self.quiet { eprintln!("{s}") } else { self.line(s) }
+                if self.quiet {
+                    eprintln!("{s}")
+                } else {
+                    self.line(s)
+                }
             }
             Status::Skipped if r.reason.starts_with("upstream") => {
                 self.line(format!("  skipped {:<40} {}", r.id, r.reason))
@@ -84,7 +105,9 @@ impl Observer for CliObserver {
     }
 
     fn progress(&self, id: &str, done: u64, total: u64, what: &str) {
-        let Ok(mut bars) = self.bars.lock() else { return };
+        let Ok(mut bars) = self.bars.lock() else {
+            return;
+        };
         let bar = bars.entry(id.to_string()).or_insert_with(|| {
             let b = self.multi.add(ProgressBar::new(total));
             b.set_style(

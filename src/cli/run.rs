@@ -11,7 +11,9 @@ use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
 use serde::{Deserialize, Serialize};
 
 use super::observer::CliObserver;
-use super::{CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load, open_store, pipeline_hash, select};
+use super::{
+    CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load, open_store, pipeline_hash, select,
+};
 
 /// Options of `run`.
 pub struct RunArgs {
@@ -86,7 +88,10 @@ fn forced(l: &Loaded, ids: &[String]) -> Result<BTreeSet<usize>, CliError> {
 
 /// The lockfile of a pipeline: `<file>.lock.json` beside it.
 pub fn lockfile_path(pipeline: &Path) -> PathBuf {
-    let name = pipeline.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let name = pipeline
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
     pipeline.with_file_name(format!("{name}.lock.json"))
 }
 
@@ -109,25 +114,47 @@ fn write_lockfile(store: &Store, l: &Loaded, records: &[NodeRecord]) -> Result<P
         pipeline: l.pipeline.name.clone(),
         nodes: records
             .iter()
-            .map(|r| (r.id.clone(), LockedNode { kind: r.kind.clone(), key: r.key, outputs: r.outputs.clone() }))
+            .map(|r| {
+                (
+                    r.id.clone(),
+                    LockedNode {
+                        kind: r.kind.clone(),
+                        key: r.key,
+                        outputs: r.outputs.clone(),
+                    },
+                )
+            })
             .collect(),
     };
     let path = lockfile_path(&l.pipeline.abs_path);
     let mut bytes = serde_json::to_vec_pretty(&lock).unwrap_or_default();
     bytes.push(b'\n');
-    std::fs::write(&path, bytes).map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))?;
+    std::fs::write(&path, bytes)
+        .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))?;
     // Register it so `cache gc` keeps what it references.
-    let reg = store.roots_dir().join(format!("{}.path", dragflow_cache::hash_bytes(path.to_string_lossy().as_bytes()).short()));
-    let _ = dragflow_cache::write_atomic(&store.tmp_root(), &reg, path.to_string_lossy().as_bytes());
+    let reg = store.roots_dir().join(format!(
+        "{}.path",
+        dragflow_cache::hash_bytes(path.to_string_lossy().as_bytes()).short()
+    ));
+    let _ =
+        dragflow_cache::write_atomic(&store.tmp_root(), &reg, path.to_string_lossy().as_bytes());
     Ok(path)
 }
 
 fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliError> {
     let path = lockfile_path(&l.pipeline.abs_path);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| CliError::bad_input(format!("error: --locked: cannot read {}: {e}", path.display())))?;
-    let lock: Lockfile = serde_json::from_str(&text)
-        .map_err(|e| CliError::bad_input(format!("error: --locked: {} is not a lockfile: {e}", path.display())))?;
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        CliError::bad_input(format!(
+            "error: --locked: cannot read {}: {e}",
+            path.display()
+        ))
+    })?;
+    let lock: Lockfile = serde_json::from_str(&text).map_err(|e| {
+        CliError::bad_input(format!(
+            "error: --locked: {} is not a lockfile: {e}",
+            path.display()
+        ))
+    })?;
     let mut diffs = Vec::new();
     for r in records {
         match lock.nodes.get(&r.id) {
@@ -136,7 +163,12 @@ fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliEr
                 for (port, h) in &n.outputs {
                     match r.outputs.get(port) {
                         Some(now) if now == h => {}
-                        Some(now) => diffs.push(format!("{}.{port}: {} in the lockfile, {} now", r.id, h.short(), now.short())),
+                        Some(now) => diffs.push(format!(
+                            "{}.{port}: {} in the lockfile, {} now",
+                            r.id,
+                            h.short(),
+                            now.short()
+                        )),
                         None => diffs.push(format!("{}.{port}: missing now", r.id)),
                     }
                 }
@@ -156,12 +188,15 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     let l = load(path, sets)?;
     let store = open_store(ctx, Some(path))?;
     let force = forced(&l, &args.force)?;
-    let _guard = store.run_guard().map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let _guard = store
+        .run_guard()
+        .map_err(|e| CliError::failed(format!("error: {e}")))?;
     let latest = record::read_latest(&store, &l.pipeline.abs_path);
     let quiet = ctx.quiet || args.json;
     let observer = Arc::new(CliObserver::new(l.graph.instances.len(), quiet));
     let jobs = args.jobs.unwrap_or(0);
-    let executor = LocalExecutor::new(jobs, store.clone(), observer.clone()).map_err(CliError::failed)?;
+    let executor =
+        LocalExecutor::new(jobs, store.clone(), observer.clone()).map_err(CliError::failed)?;
     let t0 = Instant::now();
     let started_unix = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -171,7 +206,10 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
         &l.graph,
         &l.pipeline.base_dir,
         &latest,
-        &RunOptions { force, keep_going: args.keep_going },
+        &RunOptions {
+            force,
+            keep_going: args.keep_going,
+        },
         &executor,
         observer.as_ref(),
     );
@@ -222,7 +260,13 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
 fn plan_records(ctx: &Ctx, l: &Loaded, path: &Path) -> Result<(Store, Vec<NodeRecord>), CliError> {
     let store = open_store(ctx, Some(path))?;
     let latest = record::read_latest(&store, &l.pipeline.abs_path);
-    let records = dragflow_engine::run::plan(&l.graph, &store, &l.pipeline.base_dir, &latest, &BTreeSet::new());
+    let records = dragflow_engine::run::plan(
+        &l.graph,
+        &store,
+        &l.pipeline.base_dir,
+        &latest,
+        &BTreeSet::new(),
+    );
     Ok((store, records))
 }
 
@@ -234,7 +278,10 @@ pub fn plan(ctx: &Ctx, path: &Path, sets: &[String], json: bool) -> CmdResult {
         println!("{}", json_report(&l, &records));
         return Ok(0);
     }
-    let run: Vec<&NodeRecord> = records.iter().filter(|r| r.status != Status::Cached).collect();
+    let run: Vec<&NodeRecord> = records
+        .iter()
+        .filter(|r| r.status != Status::Cached)
+        .collect();
     for r in &run {
         println!("{:<10} {:<40} {}", r.status.as_str(), r.id, r.reason);
     }
@@ -265,17 +312,30 @@ pub fn why(ctx: &Ctx, path: &Path, sets: &[String], id: &str) -> CmdResult {
         println!("{}  ({})", now.id, now.kind);
         println!("  now:      {} — {}", now.status.as_str(), now.reason);
         let prev = latest.get(&now.id);
-        println!("  key now:  {}", now.key.map(|k| k.to_hex()).unwrap_or_else(|| "unknown until upstream runs".into()));
+        println!(
+            "  key now:  {}",
+            now.key
+                .map(|k| k.to_hex())
+                .unwrap_or_else(|| "unknown until upstream runs".into())
+        );
         println!(
             "  key last: {}",
-            prev.and_then(|p| p.key).map(|k| k.to_hex()).unwrap_or_else(|| "never run".into())
+            prev.and_then(|p| p.key)
+                .map(|k| k.to_hex())
+                .unwrap_or_else(|| "never run".into())
         );
-        let (Some(nf), Some(of)) = (now.fields.as_ref(), prev.and_then(|p| p.fields.as_ref())) else {
+        let (Some(nf), Some(of)) = (now.fields.as_ref(), prev.and_then(|p| p.fields.as_ref()))
+        else {
             continue;
         };
         let mark = |same: bool| if same { "same   " } else { "CHANGED" };
         println!("  {} kind         {}", mark(nf.kind == of.kind), nf.kind);
-        println!("  {} version      {} (last {})", mark(nf.version == of.version), nf.version, of.version);
+        println!(
+            "  {} version      {} (last {})",
+            mark(nf.version == of.version),
+            nf.version,
+            of.version
+        );
         let names: BTreeSet<&String> = nf.params.keys().chain(of.params.keys()).collect();
         for n in names {
             let (a, b) = (of.params.get(n), nf.params.get(n));
@@ -296,17 +356,35 @@ pub fn why(ctx: &Ctx, path: &Path, sets: &[String], id: &str) -> CmdResult {
                 .inputs
                 .iter()
                 .filter(|inp| &inp.port == p)
-                .flat_map(|inp| inp.sources.iter().map(|s| l.graph.instances[s.instance].id.clone()))
+                .flat_map(|inp| {
+                    inp.sources
+                        .iter()
+                        .map(|s| l.graph.instances[s.instance].id.clone())
+                })
                 .collect();
             let hashes = |v: Option<&Vec<dragflow_engine::key::InputHash>>| {
-                v.map(|v| v.iter().map(|h| h.hash.short()).collect::<Vec<_>>().join(","))
-                    .unwrap_or_else(|| "-".into())
+                v.map(|v| {
+                    v.iter()
+                        .map(|h| h.hash.short())
+                        .collect::<Vec<_>>()
+                        .join(",")
+                })
+                .unwrap_or_else(|| "-".into())
             };
-            let from = if from.is_empty() { String::new() } else { format!("  from {}", from.join(", ")) };
+            let from = if from.is_empty() {
+                String::new()
+            } else {
+                format!("  from {}", from.join(", "))
+            };
             if a == b {
                 println!("  {} input {p:<7} {}{from}", mark(true), hashes(b));
             } else {
-                println!("  {} input {p:<7} {} → {}{from}", mark(false), hashes(a), hashes(b));
+                println!(
+                    "  {} input {p:<7} {} → {}{from}",
+                    mark(false),
+                    hashes(a),
+                    hashes(b)
+                );
             }
         }
     }

@@ -26,12 +26,24 @@ fn split_target(l: &Loaded, target: &str) -> Result<(Vec<usize>, Option<String>)
 }
 
 /// `dragflow show`.
-pub fn show(ctx: &Ctx, path: &Path, sets: &[String], target: &str, out: Option<&Path>) -> CmdResult {
+pub fn show(
+    ctx: &Ctx,
+    path: &Path,
+    sets: &[String],
+    target: &str,
+    out: Option<&Path>,
+) -> CmdResult {
     let l = load(path, sets)?;
     let (sel, port) = split_target(&l, target)?;
     let store = open_store(ctx, Some(path))?;
     let latest = record::read_latest(&store, &l.pipeline.abs_path);
-    let records = dragflow_engine::run::plan(&l.graph, &store, &l.pipeline.base_dir, &latest, &BTreeSet::new());
+    let records = dragflow_engine::run::plan(
+        &l.graph,
+        &store,
+        &l.pipeline.base_dir,
+        &latest,
+        &BTreeSet::new(),
+    );
     let many = sel.len() > 1;
     for i in sel {
         let rec = &records[i];
@@ -70,7 +82,12 @@ pub fn show(ctx: &Ctx, path: &Path, sets: &[String], target: &str, out: Option<&
                     let written = dragflow_nodes::artifacts::export(&store, &artifact, &dest)
                         .map_err(|e| CliError::failed(format!("error: {e}")))?;
                     if !ctx.quiet {
-                        eprintln!("{}.{p}: wrote {} file(s) to {}", rec.id, written.len(), dest.display());
+                        eprintln!(
+                            "{}.{p}: wrote {} file(s) to {}",
+                            rec.id,
+                            written.len(),
+                            dest.display()
+                        );
                     }
                 }
                 None => {

@@ -29,25 +29,41 @@ impl Run {
 
     /// The `--json` report: instance id -> status.
     pub fn statuses(&self) -> BTreeMap<String, String> {
-        let v: serde_json::Value = serde_json::from_str(self.stdout.trim())
-            .unwrap_or_else(|e| panic!("not JSON ({e}):\n{}\nstderr:\n{}", self.stdout, self.stderr));
+        let v: serde_json::Value = serde_json::from_str(self.stdout.trim()).unwrap_or_else(|e| {
+            panic!("not JSON ({e}):\n{}\nstderr:\n{}", self.stdout, self.stderr)
+        });
         v["nodes"]
             .as_array()
             .expect("nodes array")
             .iter()
-            .map(|n| (n["id"].as_str().unwrap().to_string(), n["status"].as_str().unwrap().to_string()))
+            .map(|n| {
+                (
+                    n["id"].as_str().unwrap().to_string(),
+                    n["status"].as_str().unwrap().to_string(),
+                )
+            })
             .collect()
     }
 
     /// Ids with the given status.
     pub fn with_status(&self, status: &str) -> Vec<String> {
-        self.statuses().into_iter().filter(|(_, s)| s == status).map(|(id, _)| id).collect()
+        self.statuses()
+            .into_iter()
+            .filter(|(_, s)| s == status)
+            .map(|(id, _)| id)
+            .collect()
     }
 
     /// The JSON report of one instance.
     pub fn node(&self, id: &str) -> serde_json::Value {
         let v: serde_json::Value = serde_json::from_str(self.stdout.trim()).unwrap();
-        v["nodes"].as_array().unwrap().iter().find(|n| n["id"] == id).cloned().unwrap_or_default()
+        v["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["id"] == id)
+            .cloned()
+            .unwrap_or_default()
     }
 }
 
@@ -57,7 +73,9 @@ pub fn bin() -> PathBuf {
 
 impl Project {
     pub fn new() -> Project {
-        Project { dir: tempfile::tempdir().expect("tempdir") }
+        Project {
+            dir: tempfile::tempdir().expect("tempdir"),
+        }
     }
 
     pub fn path(&self) -> &Path {
@@ -94,7 +112,11 @@ impl Project {
         let mut args = vec!["run", pipeline, "--json"];
         args.extend_from_slice(extra);
         let r = self.dragflow(&args);
-        assert_eq!(r.code, 0, "dragflow {args:?} failed:\n{}\n{}", r.stdout, r.stderr);
+        assert_eq!(
+            r.code, 0,
+            "dragflow {args:?} failed:\n{}\n{}",
+            r.stdout, r.stderr
+        );
         r
     }
 }

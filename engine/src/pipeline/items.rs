@@ -57,11 +57,18 @@ pub fn parse_axes(
         let Some(entries) = raw.as_table() else {
             errors.push(
                 src.error(raw.span, format!("`items.{name}` must be a table"))
-                    .with_hint(format!("write `[items.{name}]` with `values`, `csv` or `from`")),
+                    .with_hint(format!(
+                        "write `[items.{name}]` with `values`, `csv` or `from`"
+                    )),
             );
             continue;
         };
-        let get = |k: &str| entries.iter().find(|(key, _, _)| key == k).map(|(_, _, v)| v);
+        let get = |k: &str| {
+            entries
+                .iter()
+                .find(|(key, _, _)| key == k)
+                .map(|(_, _, v)| v)
+        };
         for (k, kspan, _) in entries {
             if !AXIS_KEYS.contains(&k.as_str()) {
                 errors.push(
@@ -101,7 +108,14 @@ pub fn parse_axes(
             }
         } else if let (Some(from), Some(field)) = (get("from"), get("field")) {
             match (from.as_str(), field.as_str()) {
-                (Some(f), Some(fl)) => groups.push((name.clone(), *name_span, f.to_string(), from.span, fl.to_string(), field.span)),
+                (Some(f), Some(fl)) => groups.push((
+                    name.clone(),
+                    *name_span,
+                    f.to_string(),
+                    from.span,
+                    fl.to_string(),
+                    field.span,
+                )),
                 _ => errors.push(src.error(raw.span, "`from` and `field` must be strings")),
             }
         } else {
@@ -114,8 +128,11 @@ pub fn parse_axes(
     for (name, span, from, from_span, field, field_span) in groups {
         let Some(parent) = axes.get(&from) else {
             errors.push(
-                src.error(from_span, format!("axis `{name}` groups unknown axis `{from}`"))
-                    .with_hint_opt(did_you_mean(&from, axes.keys().map(String::as_str))),
+                src.error(
+                    from_span,
+                    format!("axis `{name}` groups unknown axis `{from}`"),
+                )
+                .with_hint_opt(did_you_mean(&from, axes.keys().map(String::as_str))),
             );
             continue;
         };
@@ -169,7 +186,13 @@ fn literal_items(src: &Source, values: &Raw, errors: &mut Vec<Diagnostic>) -> Op
             RawValue::Str(s) => s.clone(),
             RawValue::Int(i) => i.to_string(),
             _ => {
-                errors.push(src.error(v.span, format!("item names must be strings or integers, found {}", v.type_name())));
+                errors.push(src.error(
+                    v.span,
+                    format!(
+                        "item names must be strings or integers, found {}",
+                        v.type_name()
+                    ),
+                ));
                 return None;
             }
         };
@@ -213,8 +236,11 @@ fn csv_items(
     key_span: Option<Span>,
 ) -> Result<Vec<Item>, Diagnostic> {
     let text = std::fs::read_to_string(path).map_err(|e| {
-        src.error(span, format!("cannot read manifest {}: {e}", path.display()))
-            .with_hint("the path is relative to the pipeline file")
+        src.error(
+            span,
+            format!("cannot read manifest {}: {e}", path.display()),
+        )
+        .with_hint("the path is relative to the pipeline file")
     })?;
     let mut reader = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
@@ -230,8 +256,11 @@ fn csv_items(
     }
     let key_idx = match key_col {
         Some(k) => headers.iter().position(|h| h == k).ok_or_else(|| {
-            src.error(key_span.unwrap_or(span), format!("manifest {} has no column `{k}`", path.display()))
-                .with_hint(format!("columns are: {}", headers.join(", ")))
+            src.error(
+                key_span.unwrap_or(span),
+                format!("manifest {} has no column `{k}`", path.display()),
+            )
+            .with_hint(format!("columns are: {}", headers.join(", ")))
         })?,
         None => 0,
     };

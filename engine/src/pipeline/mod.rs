@@ -158,11 +158,18 @@ pub fn load(
     overrides: &[Override],
     registry: &Registry,
 ) -> Result<Pipeline, Vec<Diagnostic>> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| vec![Diagnostic::at_file(path, format!("cannot read pipeline: {e}"))])?;
-    let abs_path = path
-        .canonicalize()
-        .map_err(|e| vec![Diagnostic::at_file(path, format!("cannot resolve path: {e}"))])?;
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        vec![Diagnostic::at_file(
+            path,
+            format!("cannot read pipeline: {e}"),
+        )]
+    })?;
+    let abs_path = path.canonicalize().map_err(|e| {
+        vec![Diagnostic::at_file(
+            path,
+            format!("cannot resolve path: {e}"),
+        )]
+    })?;
     let base_dir = abs_path
         .parent()
         .map(Path::to_path_buf)
@@ -173,8 +180,14 @@ pub fn load(
         Err(e) => {
             let span = e.span().map(Span::from).unwrap_or_default();
             let mut msg = e.message().trim().to_string();
-            let line_start = source.text[..span.start.min(source.text.len())].rfind('\n').map_or(0, |i| i + 1);
-            let key = source.text.get(span.start..span.end).unwrap_or_default().trim_matches('"');
+            let line_start = source.text[..span.start.min(source.text.len())]
+                .rfind('\n')
+                .map_or(0, |i| i + 1);
+            let key = source
+                .text
+                .get(span.start..span.end)
+                .unwrap_or_default()
+                .trim_matches('"');
             if msg.contains("duplicate key") && source.text[line_start..].starts_with("[nodes.") {
                 msg = format!("duplicate node id `{key}`");
             }
@@ -183,7 +196,11 @@ pub fn load(
             } else {
                 "this is not valid TOML"
             };
-            let msg = if msg.starts_with("duplicate node") { msg } else { format!("TOML syntax: {msg}") };
+            let msg = if msg.starts_with("duplicate node") {
+                msg
+            } else {
+                format!("TOML syntax: {msg}")
+            };
             return Err(vec![source.error(span, msg).with_hint(hint)]);
         }
     };
@@ -293,7 +310,9 @@ fn parse_node(
     if !valid_id(id) {
         errors.push(
             src.error(id_span, format!("node id `{id}` is not valid"))
-                .with_hint("ids start with a letter or `_` and contain letters, digits, `_` or `-`"),
+                .with_hint(
+                    "ids start with a letter or `_` and contain letters, digits, `_` or `-`",
+                ),
         );
         return None;
     }
@@ -316,15 +335,19 @@ fn parse_node(
         return None;
     };
     let Some(kind) = kind_raw.as_str() else {
-        errors.push(src.error(kind_raw.span, format!("`kind` must be a string, found {}", kind_raw.type_name())));
+        errors.push(src.error(
+            kind_raw.span,
+            format!("`kind` must be a string, found {}", kind_raw.type_name()),
+        ));
         return None;
     };
     let Some(k) = registry.get(kind) else {
         errors.push(
             src.error(kind_raw.span, format!("unknown kind `{kind}`"))
-                .with_hint(did_you_mean(kind, registry.names()).unwrap_or_else(|| {
-                    "`dragflow nodes` lists the known kinds".into()
-                })),
+                .with_hint(
+                    did_you_mean(kind, registry.names())
+                        .unwrap_or_else(|| "`dragflow nodes` lists the known kinds".into()),
+                ),
         );
         return None;
     };
@@ -348,57 +371,72 @@ fn parse_node(
                         .with_hint("e.g. `foreach = \"particle\"` with `[items.particle]`"),
                 ),
             },
-            "inputs" => match val.as_table() {
-                Some(ins) => {
-                    for (port, pspan, r) in ins {
-                        let Some(target) = r.as_str() else {
-                            errors.push(
+            "inputs" => {
+                match val.as_table() {
+                    Some(ins) => {
+                        for (port, pspan, r) in ins {
+                            let Some(target) = r.as_str() else {
+                                errors.push(
                                 src.error(r.span, format!("input `{port}` must be a string \"NODE\" or \"NODE.PORT\""))
                                     .with_hint(format!("e.g. `{port} = \"frames\"`")),
                             );
-                            continue;
-                        };
-                        if spec.any_inputs.is_none() && !spec.inputs.iter().any(|p| &p.name == port) {
-                            let names: Vec<&str> = spec.inputs.iter().map(|p| p.name.as_str()).collect();
-                            errors.push(
-                                src.error(*pspan, format!("kind `{kind}` has no input port `{port}`"))
-                                    .with_hint(did_you_mean(port, names.iter().copied()).unwrap_or_else(|| {
-                                        if names.is_empty() {
-                                            format!("`{kind}` takes no inputs")
-                                        } else {
-                                            format!("input ports are: {}", names.join(", "))
-                                        }
-                                    })),
+                                continue;
+                            };
+                            if spec.any_inputs.is_none()
+                                && !spec.inputs.iter().any(|p| &p.name == port)
+                            {
+                                let names: Vec<&str> =
+                                    spec.inputs.iter().map(|p| p.name.as_str()).collect();
+                                errors.push(
+                                    src.error(
+                                        *pspan,
+                                        format!("kind `{kind}` has no input port `{port}`"),
+                                    )
+                                    .with_hint(
+                                        did_you_mean(port, names.iter().copied()).unwrap_or_else(
+                                            || {
+                                                if names.is_empty() {
+                                                    format!("`{kind}` takes no inputs")
+                                                } else {
+                                                    format!("input ports are: {}", names.join(", "))
+                                                }
+                                            },
+                                        ),
+                                    ),
+                                );
+                                continue;
+                            }
+                            let (n, p) = match target.split_once('.') {
+                                Some((n, p)) => (n.to_string(), Some(p.to_string())),
+                                None => (target.to_string(), None),
+                            };
+                            node.inputs.insert(
+                                port.clone(),
+                                InputRef {
+                                    node: n,
+                                    port: p,
+                                    span: r.span,
+                                },
                             );
-                            continue;
                         }
-                        let (n, p) = match target.split_once('.') {
-                            Some((n, p)) => (n.to_string(), Some(p.to_string())),
-                            None => (target.to_string(), None),
-                        };
-                        node.inputs.insert(
-                            port.clone(),
-                            InputRef {
-                                node: n,
-                                port: p,
-                                span: r.span,
-                            },
-                        );
                     }
-                }
-                None => errors.push(
-                    src.error(val.span, "`inputs` must be a table of PORT = \"NODE[.PORT]\"")
+                    None => errors.push(
+                        src.error(
+                            val.span,
+                            "`inputs` must be a table of PORT = \"NODE[.PORT]\"",
+                        )
                         .with_hint("e.g. `inputs = { text = \"words\" }`"),
-                ),
-            },
+                    ),
+                }
+            }
             _ => {
                 if spec.param(key).is_none() {
                     let names: Vec<&str> = spec.params.iter().map(|p| p.name.as_str()).collect();
                     errors.push(
                         src.error(*kspan, format!("kind `{kind}` has no parameter `{key}`"))
-                            .with_hint(did_you_mean(key, names.iter().copied()).unwrap_or_else(|| {
-                                format!("parameters are: {}", names.join(", "))
-                            })),
+                            .with_hint(did_you_mean(key, names.iter().copied()).unwrap_or_else(
+                                || format!("parameters are: {}", names.join(", ")),
+                            )),
                     );
                     continue;
                 }
@@ -416,8 +454,11 @@ fn apply_overrides(p: &mut Pipeline, registry: &Registry, errors: &mut Vec<Diagn
         if o.target == "params" {
             if !p.params.contains_key(&o.param) {
                 errors.push(
-                    src.error(lhs, format!("--set: unknown pipeline parameter `{}`", o.param))
-                        .with_hint_opt(did_you_mean(&o.param, p.params.keys().map(String::as_str))),
+                    src.error(
+                        lhs,
+                        format!("--set: unknown pipeline parameter `{}`", o.param),
+                    )
+                    .with_hint_opt(did_you_mean(&o.param, p.params.keys().map(String::as_str))),
                 );
                 continue;
             }
@@ -427,9 +468,10 @@ fn apply_overrides(p: &mut Pipeline, registry: &Registry, errors: &mut Vec<Diagn
         let Some(node) = p.nodes.get_mut(&o.target) else {
             errors.push(
                 src.error(lhs, format!("--set: no node `{}`", o.target))
-                    .with_hint(did_you_mean(&o.target, p.nodes.keys().map(String::as_str)).unwrap_or_else(
-                        || "use `params.NAME` for pipeline parameters".into(),
-                    )),
+                    .with_hint(
+                        did_you_mean(&o.target, p.nodes.keys().map(String::as_str))
+                            .unwrap_or_else(|| "use `params.NAME` for pipeline parameters".into()),
+                    ),
             );
             continue;
         };
@@ -438,14 +480,18 @@ fn apply_overrides(p: &mut Pipeline, registry: &Registry, errors: &mut Vec<Diagn
             .is_some_and(|k| k.spec().param(&o.param).is_some());
         if !known {
             errors.push(
-                src.error(lhs, format!("--set: kind `{}` has no parameter `{}`", node.kind, o.param))
-                    .with_hint_opt(registry.get(&node.kind).and_then(|k| {
-                        did_you_mean(&o.param, k.spec().params.iter().map(|p| p.name.as_str()))
-                    })),
+                src.error(
+                    lhs,
+                    format!("--set: kind `{}` has no parameter `{}`", node.kind, o.param),
+                )
+                .with_hint_opt(registry.get(&node.kind).and_then(|k| {
+                    did_you_mean(&o.param, k.spec().params.iter().map(|p| p.name.as_str()))
+                })),
             );
             continue;
         }
-        node.params.insert(o.param.clone(), (o.value.span, o.value.clone()));
+        node.params
+            .insert(o.param.clone(), (o.value.span, o.value.clone()));
     }
 }
 
@@ -469,4 +515,3 @@ impl Pipeline {
         self.nodes.keys().cloned().collect()
     }
 }
-

@@ -74,11 +74,9 @@ impl Raw {
             RawValue::Bool(b) => Value::Bool(*b),
             RawValue::Str(s) | RawValue::Datetime(s) => Value::String(s.clone()),
             RawValue::List(l) => Value::Array(l.iter().map(Raw::to_json).collect()),
-            RawValue::Table(t) => Value::Object(
-                t.iter()
-                    .map(|(k, _, v)| (k.clone(), v.to_json()))
-                    .collect(),
-            ),
+            RawValue::Table(t) => {
+                Value::Object(t.iter().map(|(k, _, v)| (k.clone(), v.to_json())).collect())
+            }
         }
     }
 }
@@ -128,8 +126,11 @@ pub fn from_de(v: &Spanned<DeValue<'_>>) -> Result<Raw, (Span, String)> {
     Ok(Raw { value, span })
 }
 
+/// A table's entries in file order: (key, key span, value).
+pub type Entries = Vec<(String, Span, Raw)>;
+
 /// Converts a parsed table, keeping key spans.
-pub fn table_from_de(t: &DeTable<'_>) -> Result<Vec<(String, Span, Raw)>, (Span, String)> {
+pub fn table_from_de(t: &DeTable<'_>) -> Result<Entries, (Span, String)> {
     t.iter()
         .map(|(k, v)| {
             let key: &Cow<'_, str> = k.get_ref();

@@ -68,9 +68,8 @@ fn lookup(reference: &str, span: Span, env: &Env<'_>) -> Result<Looked, ResolveE
                 err(
                     span,
                     format!("unknown pipeline parameter `{name}`"),
-                    did_you_mean(name, env.params.keys().map(String::as_str)).or(Some(
-                        "declare it under `[params]`".into(),
-                    )),
+                    did_you_mean(name, env.params.keys().map(String::as_str))
+                        .or(Some("declare it under `[params]`".into())),
                 )
             });
     }
@@ -95,7 +94,9 @@ fn lookup(reference: &str, span: Span, env: &Env<'_>) -> Result<Looked, ResolveE
         Some((axis, _)) => Err(err(
             span,
             format!("unknown reference scope `{scope}`"),
-            Some(format!("this node iterates over `{axis}`; use `${{{axis}.FIELD}}` or `${{params.NAME}}`")),
+            Some(format!(
+                "this node iterates over `{axis}`; use `${{{axis}.FIELD}}` or `${{params.NAME}}`"
+            )),
         )),
         None => Err(err(
             span,
@@ -124,7 +125,11 @@ fn pieces(s: &str, span: Span) -> Result<Vec<Piece<'_>>, ResolveError> {
             rest = r;
         } else if let Some(r) = after.strip_prefix("${") {
             let Some(end) = r.find('}') else {
-                return Err(err(span, "unclosed `${` in string", Some("close it with `}`, or write `$${` for a literal".into())));
+                return Err(err(
+                    span,
+                    "unclosed `${` in string",
+                    Some("close it with `}`, or write `$${` for a literal".into()),
+                ));
             };
             if !text.is_empty() {
                 out.push(Piece::Text(std::mem::take(&mut text)));
@@ -172,7 +177,9 @@ fn resolve_typed(raw: &Raw, ty: &ParamType, env: &Env<'_>) -> Result<Value, Reso
                     for p in &ps {
                         match p {
                             Piece::Text(t) => out.push_str(t),
-                            Piece::Ref(r) => out.push_str(&display(&lookup(r, raw.span, env)?.value)),
+                            Piece::Ref(r) => {
+                                out.push_str(&display(&lookup(r, raw.span, env)?.value))
+                            }
                         }
                     }
                     (Value::String(out), false)
@@ -218,8 +225,12 @@ fn json_type(v: &Value) -> &'static str {
 
 fn type_error(span: Span, ty: &ParamType, found: &str) -> ResolveError {
     let hint = match (ty, found) {
-        (ParamType::Int | ParamType::Float, "string") => Some("write the number without quotes".to_string()),
-        (ParamType::Str | ParamType::Path | ParamType::Choice(_), _) => Some("put the value in quotes".to_string()),
+        (ParamType::Int | ParamType::Float, "string") => {
+            Some("write the number without quotes".to_string())
+        }
+        (ParamType::Str | ParamType::Path | ParamType::Choice(_), _) => {
+            Some("put the value in quotes".to_string())
+        }
         (ParamType::List(_), _) => Some("write a list: `[a, b]`".to_string()),
         (ParamType::Float, "integer") => None,
         _ => None,
@@ -232,20 +243,30 @@ fn coerce(v: Value, from_item: bool, ty: &ParamType, span: Span) -> Result<Value
     let found = json_type(&v);
     match (ty, &v) {
         (ParamType::Int, Value::Number(n)) if n.is_i64() => Ok(v),
-        (ParamType::Int, Value::String(s)) if from_item => s
-            .parse::<i64>()
-            .map(Value::from)
-            .map_err(|_| err(span, format!("expected integer, manifest gives `{s}`"), None)),
+        (ParamType::Int, Value::String(s)) if from_item => {
+            s.parse::<i64>().map(Value::from).map_err(|_| {
+                err(
+                    span,
+                    format!("expected integer, manifest gives `{s}`"),
+                    None,
+                )
+            })
+        }
         (ParamType::Float, Value::Number(n)) => Ok(n.as_f64().map(float_json).unwrap_or(v)),
         (ParamType::Float, Value::String(s)) if from_item => s
             .parse::<f64>()
             .map(float_json)
             .map_err(|_| err(span, format!("expected number, manifest gives `{s}`"), None)),
         (ParamType::Bool, Value::Bool(_)) => Ok(v),
-        (ParamType::Bool, Value::String(s)) if from_item => s
-            .parse::<bool>()
-            .map(Value::Bool)
-            .map_err(|_| err(span, format!("expected true or false, manifest gives `{s}`"), None)),
+        (ParamType::Bool, Value::String(s)) if from_item => {
+            s.parse::<bool>().map(Value::Bool).map_err(|_| {
+                err(
+                    span,
+                    format!("expected true or false, manifest gives `{s}`"),
+                    None,
+                )
+            })
+        }
         (ParamType::Str | ParamType::Path, Value::String(_)) => Ok(v),
         (ParamType::Str | ParamType::Path, Value::Number(_) | Value::Bool(_)) if from_item => Ok(v),
         (ParamType::Choice(choices), Value::String(s)) => {
@@ -260,7 +281,9 @@ fn coerce(v: Value, from_item: bool, ty: &ParamType, span: Span) -> Result<Value
             }
         }
         // A single string where a list of strings is expected: `glob = "*.png"`.
-        (ParamType::List(elem), Value::String(_)) if matches!(**elem, ParamType::Str | ParamType::Path) => {
+        (ParamType::List(elem), Value::String(_))
+            if matches!(**elem, ParamType::Str | ParamType::Path) =>
+        {
             Ok(Value::Array(vec![v]))
         }
         (ParamType::List(elem), Value::Array(items)) => Ok(Value::Array(
@@ -287,7 +310,11 @@ fn check_range(v: &Value, spec: &ParamSpec, span: Span) -> Result<(), ResolveErr
         _ => (None, ""),
     };
     let Some(x) = measure else { return Ok(()) };
-    let unit = spec.unit.as_deref().map(|u| format!(" {u}")).unwrap_or_default();
+    let unit = spec
+        .unit
+        .as_deref()
+        .map(|u| format!(" {u}"))
+        .unwrap_or_default();
     let show = |b: f64| {
         if b.fract() == 0.0 {
             format!("{}", b as i64)
@@ -300,7 +327,12 @@ fn check_range(v: &Value, spec: &ParamSpec, span: Span) -> Result<(), ResolveErr
     {
         return Err(err(
             span,
-            format!("{what} of `{}` is {}, below the minimum {}{unit}", spec.name, show(x), show(min)),
+            format!(
+                "{what} of `{}` is {}, below the minimum {}{unit}",
+                spec.name,
+                show(x),
+                show(min)
+            ),
             Some(range_hint(spec)),
         ));
     }
@@ -309,7 +341,12 @@ fn check_range(v: &Value, spec: &ParamSpec, span: Span) -> Result<(), ResolveErr
     {
         return Err(err(
             span,
-            format!("{what} of `{}` is {}, above the maximum {}{unit}", spec.name, show(x), show(max)),
+            format!(
+                "{what} of `{}` is {}, above the maximum {}{unit}",
+                spec.name,
+                show(x),
+                show(max)
+            ),
             Some(range_hint(spec)),
         ));
     }
@@ -331,7 +368,10 @@ mod tests {
     use serde_json::json;
 
     fn raw(v: RawValue) -> Raw {
-        Raw { value: v, span: Span::default() }
+        Raw {
+            value: v,
+            span: Span::default(),
+        }
     }
 
     #[test]
@@ -339,29 +379,60 @@ mod tests {
         let params: BTreeMap<String, Value> = [("t".to_string(), json!(40))].into();
         let item = Item {
             key: "p1".into(),
-            fields: [("key".into(), "p1".into()), ("mass_g".into(), "0.25".into())].into(),
+            fields: [
+                ("key".into(), "p1".into()),
+                ("mass_g".into(), "0.25".into()),
+            ]
+            .into(),
         };
-        let env = Env { params: &params, item: Some(("particle", &item)) };
+        let env = Env {
+            params: &params,
+            item: Some(("particle", &item)),
+        };
         let int = ParamSpec::required("x", ParamType::Int, "");
-        assert_eq!(resolve_param(&raw(RawValue::Str("${params.t}".into())), &int, &env).unwrap(), json!(40));
+        assert_eq!(
+            resolve_param(&raw(RawValue::Str("${params.t}".into())), &int, &env).unwrap(),
+            json!(40)
+        );
         let s = ParamSpec::required("x", ParamType::Str, "");
         assert_eq!(
-            resolve_param(&raw(RawValue::Str("thr_${params.t}_${particle.key}, $${x}".into())), &s, &env).unwrap(),
+            resolve_param(
+                &raw(RawValue::Str(
+                    "thr_${params.t}_${particle.key}, $${x}".into()
+                )),
+                &s,
+                &env
+            )
+            .unwrap(),
             json!("thr_40_p1, ${x}")
         );
         let f = ParamSpec::required("m", ParamType::Float, "");
-        assert_eq!(resolve_param(&raw(RawValue::Str("${particle.mass_g}".into())), &f, &env).unwrap(), json!(0.25));
+        assert_eq!(
+            resolve_param(&raw(RawValue::Str("${particle.mass_g}".into())), &f, &env).unwrap(),
+            json!(0.25)
+        );
         // Integer literals for float parameters give the same canonical value as floats.
-        assert_eq!(resolve_param(&raw(RawValue::Int(3)), &f, &env).unwrap(), json!(3.0));
+        assert_eq!(
+            resolve_param(&raw(RawValue::Int(3)), &f, &env).unwrap(),
+            json!(3.0)
+        );
         assert!(resolve_param(&raw(RawValue::Str("${params.nope}".into())), &int, &env).is_err());
         assert!(resolve_param(&raw(RawValue::Str("40".into())), &int, &env).is_err());
     }
 
     #[test]
     fn ranges_and_choices() {
-        let env = Env { params: &BTreeMap::new(), item: None };
+        let env = Env {
+            params: &BTreeMap::new(),
+            item: None,
+        };
         let spec = ParamSpec::required("thr", ParamType::Int, "").range(Some(0.0), Some(255.0));
-        assert!(resolve_param(&raw(RawValue::Int(300)), &spec, &env).unwrap_err().message.contains("above the maximum 255"));
+        assert!(
+            resolve_param(&raw(RawValue::Int(300)), &spec, &env)
+                .unwrap_err()
+                .message
+                .contains("above the maximum 255")
+        );
         let c = ParamSpec::required("m", ParamType::Choice(vec!["fit".into(), "ptv".into()]), "");
         let e = resolve_param(&raw(RawValue::Str("fitt".into())), &c, &env).unwrap_err();
         assert_eq!(e.hint.as_deref(), Some("did you mean `fit`?"));

@@ -54,8 +54,11 @@ pub(crate) fn parse_sweep(
         if target == "params" {
             if !p.params.contains_key(param) {
                 errors.push(
-                    src.error(*kspan, format!("sweep: unknown pipeline parameter `{param}`"))
-                        .with_hint_opt(did_you_mean(param, p.params.keys().map(String::as_str))),
+                    src.error(
+                        *kspan,
+                        format!("sweep: unknown pipeline parameter `{param}`"),
+                    )
+                    .with_hint_opt(did_you_mean(param, p.params.keys().map(String::as_str))),
                 );
                 continue;
             }
@@ -72,10 +75,13 @@ pub(crate) fn parse_sweep(
                 .and_then(|k| k.spec().param(param).cloned())
             else {
                 errors.push(
-                    src.error(*kspan, format!("sweep: kind `{}` has no parameter `{param}`", node.kind))
-                        .with_hint_opt(registry.get(&node.kind).and_then(|k| {
-                            did_you_mean(param, k.spec().params.iter().map(|s| s.name.as_str()))
-                        })),
+                    src.error(
+                        *kspan,
+                        format!("sweep: kind `{}` has no parameter `{param}`", node.kind),
+                    )
+                    .with_hint_opt(registry.get(&node.kind).and_then(|k| {
+                        did_you_mean(param, k.spec().params.iter().map(|s| s.name.as_str()))
+                    })),
                 );
                 continue;
             };
@@ -90,7 +96,10 @@ pub(crate) fn parse_sweep(
                     continue;
                 }
                 if let Err(e) = resolve_param(v, &spec, &env) {
-                    errors.push(src.error(e.span, format!("sweep value: {}", e.message)).with_hint_opt(e.hint));
+                    errors.push(
+                        src.error(e.span, format!("sweep value: {}", e.message))
+                            .with_hint_opt(e.hint),
+                    );
                     ok = false;
                 }
             }

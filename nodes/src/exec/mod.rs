@@ -15,7 +15,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec};
+use dragflow_engine::{
+    KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec,
+};
 use serde::Deserialize;
 use serde_json::json;
 
@@ -91,7 +93,9 @@ fn output_path_ok(p: &str) -> bool {
     let trimmed = p.trim_end_matches('/');
     !trimmed.is_empty()
         && !trimmed.starts_with('/')
-        && trimmed.split('/').all(|c| !c.is_empty() && c != "." && c != "..")
+        && trimmed
+            .split('/')
+            .all(|c| !c.is_empty() && c != "." && c != "..")
 }
 
 impl NodeKind for Exec {
@@ -105,7 +109,11 @@ impl NodeKind for Exec {
             .and_then(|v| v.as_str())
             .unwrap_or("FileSet")
             .to_string();
-        [("out".to_string(), ty), ("log".to_string(), "FileSet".to_string())].into()
+        [
+            ("out".to_string(), ty),
+            ("log".to_string(), "FileSet".to_string()),
+        ]
+        .into()
     }
 
     fn check(&self, params: &Params, wired: &[String]) -> Vec<ParamIssue> {
@@ -120,7 +128,9 @@ impl NodeKind for Exec {
                 {
                     issues.push(ParamIssue {
                         param: "argv".into(),
-                        message: format!("argv uses `{{in.{port}}}` but no input `{port}` is connected"),
+                        message: format!(
+                            "argv uses `{{in.{port}}}` but no input `{port}` is connected"
+                        ),
                         hint: Some(format!("add `inputs = {{ {port} = \"NODE\" }}`")),
                     });
                 }
@@ -131,7 +141,9 @@ impl NodeKind for Exec {
                 issues.push(ParamIssue {
                     param: "outputs".into(),
                     message: format!("output `{o}` is not a relative path inside {{out}}"),
-                    hint: Some("list paths relative to {out}, without `..` or a leading `/`".into()),
+                    hint: Some(
+                        "list paths relative to {out}, without `..` or a leading `/`".into(),
+                    ),
                 });
             }
         }
@@ -145,7 +157,8 @@ impl NodeKind for Exec {
         let stage = work.join("out");
         let cwd = work.join("cwd");
         for d in [&inputs_dir, &stage, &cwd] {
-            fs::create_dir_all(d).map_err(|e| NodeError::new(format!("creating {}: {e}", d.display())))?;
+            fs::create_dir_all(d)
+                .map_err(|e| NodeError::new(format!("creating {}: {e}", d.display())))?;
         }
         // Lay out the inputs the command asked for.
         let mut in_dirs: BTreeMap<String, PathBuf> = BTreeMap::new();
@@ -158,7 +171,8 @@ impl NodeKind for Exec {
                 };
                 ctx.materialize(&item.artifact, &dest)?;
             }
-            fs::create_dir_all(&dir).map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
+            fs::create_dir_all(&dir)
+                .map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
             in_dirs.insert(port.clone(), dir);
         }
         let argv: Vec<String> = p
@@ -171,7 +185,10 @@ impl NodeKind for Exec {
             .ok_or_else(|| NodeError::new("argv is empty"))?;
         let stdout_path = work.join("stdout.txt");
         let stderr_path = work.join("stderr.txt");
-        let open = |p: &Path| fs::File::create(p).map_err(|e| NodeError::new(format!("creating {}: {e}", p.display())));
+        let open = |p: &Path| {
+            fs::File::create(p)
+                .map_err(|e| NodeError::new(format!("creating {}: {e}", p.display())))
+        };
         let mut child = Command::new(program)
             .args(args)
             .current_dir(&cwd)
@@ -184,14 +201,20 @@ impl NodeKind for Exec {
         let status = if p.timeout_s > 0.0 {
             let deadline = Instant::now() + Duration::from_secs_f64(p.timeout_s);
             loop {
-                if let Some(s) = child.try_wait().map_err(|e| NodeError::new(e.to_string()))? {
+                if let Some(s) = child
+                    .try_wait()
+                    .map_err(|e| NodeError::new(e.to_string()))?
+                {
                     break s;
                 }
                 if Instant::now() >= deadline {
                     let _ = child.kill();
                     let _ = child.wait();
-                    return Err(NodeError::new(format!("`{program}` timed out after {} s", p.timeout_s))
-                        .with_details(tail(&stderr_path)));
+                    return Err(NodeError::new(format!(
+                        "`{program}` timed out after {} s",
+                        p.timeout_s
+                    ))
+                    .with_details(tail(&stderr_path)));
                 }
                 std::thread::sleep(Duration::from_millis(5));
             }
@@ -203,13 +226,15 @@ impl NodeKind for Exec {
                 Some(c) => format!("exit status {c}"),
                 None => "a signal".to_string(),
             };
-            return Err(NodeError::new(format!("`{program}` failed with {what}")).with_details(tail(&stderr_path)));
+            return Err(NodeError::new(format!("`{program}` failed with {what}"))
+                .with_details(tail(&stderr_path)));
         }
         let out = ctx.out_dir("out")?;
         collect_outputs(&p.outputs, &stage, &out)?;
         let log = ctx.out_dir("log")?;
         for (src, name) in [(&stdout_path, "stdout.txt"), (&stderr_path, "stderr.txt")] {
-            fs::rename(src, log.join(name)).map_err(|e| NodeError::new(format!("keeping {name}: {e}")))?;
+            fs::rename(src, log.join(name))
+                .map_err(|e| NodeError::new(format!("keeping {name}: {e}")))?;
         }
         Ok(())
     }
@@ -223,7 +248,11 @@ fn expand(arg: &str, in_dirs: &BTreeMap<String, PathBuf>, out: &Path) -> Result<
             Piece::Out => s.push_str(&out.to_string_lossy()),
             Piece::Input(port) => match in_dirs.get(port) {
                 Some(d) => s.push_str(&d.to_string_lossy()),
-                None => return Err(NodeError::new(format!("argv uses `{{in.{port}}}` but no input `{port}` is connected"))),
+                None => {
+                    return Err(NodeError::new(format!(
+                        "argv uses `{{in.{port}}}` but no input `{port}` is connected"
+                    )));
+                }
             },
         }
     }
@@ -269,7 +298,8 @@ fn collect_outputs(declared: &[String], stage: &Path, out: &Path) -> Result<(), 
             copy_dir_checked(&real, &dest, &stage_real)?;
         } else {
             // Same file system (both in scratch space): a rename, not a copy.
-            fs::rename(&real, &dest).map_err(|e| NodeError::new(format!("keeping output `{o}`: {e}")))?;
+            fs::rename(&real, &dest)
+                .map_err(|e| NodeError::new(format!("keeping output `{o}`: {e}")))?;
         }
     }
     Ok(())
@@ -277,7 +307,8 @@ fn collect_outputs(declared: &[String], stage: &Path, out: &Path) -> Result<(), 
 
 fn copy_dir_checked(src: &Path, dest: &Path, stage_real: &Path) -> Result<(), NodeError> {
     fs::create_dir_all(dest).map_err(|e| NodeError::new(e.to_string()))?;
-    let rd = fs::read_dir(src).map_err(|e| NodeError::new(format!("reading {}: {e}", src.display())))?;
+    let rd =
+        fs::read_dir(src).map_err(|e| NodeError::new(format!("reading {}: {e}", src.display())))?;
     for entry in rd {
         let entry = entry.map_err(|e| NodeError::new(e.to_string()))?;
         let real = entry

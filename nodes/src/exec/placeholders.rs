@@ -13,7 +13,9 @@ pub enum Piece<'a> {
 }
 
 fn is_port_name(s: &str) -> bool {
-    !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
 /// Splits an argument into literal text and placeholders.
@@ -30,7 +32,10 @@ pub fn parse_arg(arg: &str) -> Vec<Piece<'_>> {
             let piece = if inner == "out" {
                 Some(Piece::Out)
             } else {
-                inner.strip_prefix("in.").filter(|p| is_port_name(p)).map(Piece::Input)
+                inner
+                    .strip_prefix("in.")
+                    .filter(|p| is_port_name(p))
+                    .map(Piece::Input)
             };
             if let Some(p) = piece {
                 if text_start < i {

@@ -10,8 +10,8 @@ use std::path::{Path, PathBuf};
 
 use dragflow_cache::{Tree, TreeEntry};
 use dragflow_engine::{
-    Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec,
-    ScanContext,
+    Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params,
+    PortSpec, ScanContext,
 };
 use rayon::prelude::*;
 use serde::Deserialize;
@@ -117,7 +117,9 @@ impl NodeKind for Files {
 
     fn run(&self, _ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         // Never called: the engine uses `scan` for source kinds.
-        Err(NodeError::new("`files` is a source kind and is scanned, not run"))
+        Err(NodeError::new(
+            "`files` is a source kind and is scanned, not run",
+        ))
     }
 }
 
@@ -154,7 +156,11 @@ fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeE
             if !path.is_file() {
                 continue;
             }
-            let rel = path.strip_prefix(&prefix).unwrap_or(&path).to_string_lossy().to_string();
+            let rel = path
+                .strip_prefix(&prefix)
+                .unwrap_or(&path)
+                .to_string_lossy()
+                .to_string();
             add(rel, path)?;
             n += 1;
         }
@@ -169,7 +175,10 @@ fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeE
     for rel in &p.paths {
         let path = resolve(ctx.base_dir, rel);
         if !path.is_file() {
-            return Err(NodeError::new(format!("input file {} does not exist", path.display())));
+            return Err(NodeError::new(format!(
+                "input file {} does not exist",
+                path.display()
+            )));
         }
         let name = path
             .file_name()
@@ -195,7 +204,15 @@ fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeE
         externals.insert(name, abs);
     }
     let hash = tree.hash();
-    Ok([("files".to_string(), Artifact { tree, hash, externals })].into())
+    Ok([(
+        "files".to_string(),
+        Artifact {
+            tree,
+            hash,
+            externals,
+        },
+    )]
+    .into())
 }
 
 #[cfg(test)]
@@ -204,7 +221,10 @@ mod tests {
 
     #[test]
     fn prefixes() {
-        assert_eq!(literal_prefix("data/frames/*.png"), PathBuf::from("data/frames"));
+        assert_eq!(
+            literal_prefix("data/frames/*.png"),
+            PathBuf::from("data/frames")
+        );
         assert_eq!(literal_prefix("data/*/x.png"), PathBuf::from("data"));
         assert_eq!(literal_prefix("*.png"), PathBuf::new());
         assert_eq!(literal_prefix("a/b/**/c.txt"), PathBuf::from("a/b"));

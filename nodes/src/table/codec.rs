@@ -73,8 +73,16 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("t.csv");
         write_table(&t, &p).unwrap();
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), "a,b\n1,\"x, y\"\n2,z\n");
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            "a,b\n1,\"x, y\"\n2,z\n"
+        );
         let e = read_table(b"a,b\n1,2\n3\n", b',', "t.csv").unwrap_err();
-        assert!(e.message.contains("t.csv:3: row has 1 fields, the header has 2"), "{}", e.message);
+        assert!(
+            e.message
+                .contains("t.csv:3: row has 1 fields, the header has 2"),
+            "{}",
+            e.message
+        );
     }
 }

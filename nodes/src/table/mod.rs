@@ -34,15 +34,26 @@ impl TableCsv {
             spec: KindSpec {
                 name: "table.csv".into(),
                 version: 1,
-                summary: "Reads a CSV file into a Table, checking that every row has every column".into(),
+                summary: "Reads a CSV file into a Table, checking that every row has every column"
+                    .into(),
                 doc: "Takes the file named `file`, or the only `.csv` file of the input.".into(),
                 inputs: vec![PortSpec::new("files", "FileSet", "files holding the CSV")],
                 any_inputs: None,
                 outputs: vec![PortSpec::new("table", "Table", "the table")],
                 params: vec![
-                    ParamSpec::optional("file", ParamType::Str, json!(""), "which file (default: the only .csv)"),
-                    ParamSpec::optional("delimiter", ParamType::Str, json!(","), "field delimiter (one character)")
-                        .range(Some(1.0), Some(1.0)),
+                    ParamSpec::optional(
+                        "file",
+                        ParamType::Str,
+                        json!(""),
+                        "which file (default: the only .csv)",
+                    ),
+                    ParamSpec::optional(
+                        "delimiter",
+                        ParamType::Str,
+                        json!(","),
+                        "field delimiter (one character)",
+                    )
+                    .range(Some(1.0), Some(1.0)),
                 ],
             },
         }
@@ -60,7 +71,11 @@ impl NodeKind for TableCsv {
         &self.spec
     }
 
-    fn check(&self, params: &dragflow_engine::Params, _wired: &[String]) -> Vec<dragflow_engine::ParamIssue> {
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
         match params.get("delimiter").and_then(|v| v.as_str()) {
             Some(d) if d.len() != 1 => vec![dragflow_engine::ParamIssue {
                 param: "delimiter".into(),
@@ -75,7 +90,12 @@ impl NodeKind for TableCsv {
         let p: TableCsvParams = ctx.params_as()?;
         let input = ctx.input("files")?;
         let name = if p.file.is_empty() {
-            let csvs: Vec<&String> = input.tree.files.keys().filter(|k| k.ends_with(".csv")).collect();
+            let csvs: Vec<&String> = input
+                .tree
+                .files
+                .keys()
+                .filter(|k| k.ends_with(".csv"))
+                .collect();
             match csvs.as_slice() {
                 [one] => (*one).clone(),
                 [] => return Err(NodeError::new("the input holds no .csv file")),
@@ -90,7 +110,11 @@ impl NodeKind for TableCsv {
             p.file.clone()
         };
         let bytes = ctx.read_file(input, &name)?;
-        let origin = input.externals.get(&name).map(|p| p.display().to_string()).unwrap_or(name.clone());
+        let origin = input
+            .externals
+            .get(&name)
+            .map(|p| p.display().to_string())
+            .unwrap_or(name.clone());
         let table = read_table(&bytes, p.delimiter.as_bytes()[0], &origin)?;
         write_table(&table, &ctx.out_dir("table")?.join(TABLE_FILE))
     }
@@ -151,13 +175,19 @@ impl NodeKind for TableConcat {
             let label = it.item.clone().unwrap_or_else(|| format!("#{n}"));
             let acc = out.get_or_insert_with(|| Table {
                 header: if with_item {
-                    std::iter::once(p.item_column.clone()).chain(t.header.iter().cloned()).collect()
+                    std::iter::once(p.item_column.clone())
+                        .chain(t.header.iter().cloned())
+                        .collect()
                 } else {
                     t.header.clone()
                 },
                 rows: Vec::new(),
             });
-            let expected = if with_item { &acc.header[1..] } else { &acc.header[..] };
+            let expected = if with_item {
+                &acc.header[1..]
+            } else {
+                &acc.header[..]
+            };
             if expected != t.header.as_slice() {
                 return Err(NodeError::new(format!(
                     "table of item `{label}` has columns [{}], expected [{}]",

@@ -1,0 +1,245 @@
+//! The engine on its own, with small stand-in kinds whose ports carry the artifact types
+//! of the measurement pipeline (no OpenCV needed): typed wiring, sweeps, fan-out.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use dragflow_engine::graph::build;
+use dragflow_engine::pipeline::{load, parse_override};
+use dragflow_engine::{
+    KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec, Registry,
+};
+use serde_json::json;
+
+struct Stub(KindSpec);
+
+impl NodeKind for Stub {
+    fn spec(&self) -> &KindSpec {
+        &self.0
+    }
+    fn run(&self, _ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        Ok(())
+    }
+}
+
+fn kind(name: &str, inputs: Vec<PortSpec>, outputs: Vec<PortSpec>, params: Vec<ParamSpec>) -> Stub {
+    Stub(KindSpec {
+        name: name.into(),
+        version: 1,
+        summary: String::new(),
+        doc: String::new(),
+        inputs,
+        any_inputs: None,
+        outputs,
+        params,
+    })
+}
+
+fn registry() -> Registry {
+    let mut r = Registry::new();
+    r.register(kind(
+        "mesh.make",
+        vec![],
+        vec![PortSpec::new("mesh", "Mesh", "")],
+        vec![
+            ParamSpec::optional("edge_mm", ParamType::Float, json!(20.0), "")
+                .unit("mm")
+                .range(Some(0.0), None),
+        ],
+    ));
+    r.register(kind(
+        "calib.make",
+        vec![],
+        vec![PortSpec::new("calibration", "StereoCalibration", "")],
+        vec![],
+    ));
+    r.register(kind(
+        "track.stereo",
+        vec![PortSpec::new("calibration", "StereoCalibration", "")],
+        vec![PortSpec::new("track", "Track", "")],
+        vec![
+            ParamSpec::optional("threshold", ParamType::Int, json!(40), "")
+                .range(Some(0.0), Some(255.0)),
+            ParamSpec::optional(
+                "mode",
+                ParamType::Choice(vec!["fit".into(), "ptv".into()]),
+                json!("fit"),
+                "",
+            ),
+        ],
+    ));
+    r.register(kind(
+        "gather",
+        vec![PortSpec::new("tracks", "Track", "").many()],
+        vec![PortSpec::new("table", "Table", "")],
+        vec![],
+    ));
+    r
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn a_mesh_wired_into_a_stereo_calibration_port_is_refused_at_its_reference() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write(
+        d.path(),
+        "p.toml",
+        "[nodes.mesh]\nkind = \"mesh.make\"\n\n[nodes.track]\nkind = \"track.stereo\"\ninputs = { calibration = \"mesh\" }\n",
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let errs = build(&pipeline, &reg).err().expect("type error");
+    assert_eq!(errs.len(), 1);
+    let e = &errs[0];
+    assert_eq!((e.line, e.col), (6, 26));
+    assert_eq!(
+        e.message,
+        "type mismatch: `mesh.mesh` produces Mesh, but input `calibration` of `track` (track.stereo) takes StereoCalibration"
+    );
+    assert_eq!(
+        e.hint.as_deref(),
+        Some("connect a node that produces StereoCalibration")
+    );
+}
+
+#[test]
+fn choices_ranges_and_overrides_are_checked() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write(
+        d.path(),
+        "p.toml",
+        "[nodes.c]\nkind = \"calib.make\"\n\n[nodes.track]\nkind = \"track.stereo\"\ninputs = { calibration = \"c\" }\nmode = \"fitt\"\n",
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let errs = build(&pipeline, &reg).err().unwrap();
+    assert_eq!(errs[0].message, "`fitt` is not one of fit, ptv");
+    assert_eq!(errs[0].hint.as_deref(), Some("did you mean `fit`?"));
+    let ok = [
+        parse_override("track.mode=ptv").unwrap(),
+        parse_override("track.threshold=300").unwrap(),
+    ];
+    let pipeline = load(&p, &ok, &reg).unwrap();
+    let errs = build(&pipeline, &reg).err().unwrap();
+    assert_eq!(errs.len(), 1);
+    assert!(
+        errs[0].message.contains("above the maximum 255"),
+        "{}",
+        errs[0].message
+    );
+    assert_eq!(errs[0].file, Path::new("<command line>"));
+}
+
+#[test]
+fn sweep_points_are_the_cartesian_product_in_order() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write(
+        d.path(),
+        "p.toml",
+        "[params]\nn = 1000\n\n[nodes.c]\nkind = \"calib.make\"\n\n[nodes.track]\nkind = \"track.stereo\"\ninputs = { calibration = \"c\" }\n\n[sweep]\n\"track.threshold\" = [40, 45]\n\"params.n\" = [1000, 10000, 100000]\n",
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let labels: Vec<String> = pipeline
+        .sweep_points()
+        .iter()
+        .map(dragflow_engine::pipeline::Pipeline::sweep_label)
+        .collect();
+    assert_eq!(labels.len(), 6);
+    assert_eq!(labels[0], "track.threshold=40,params.n=1000");
+    assert_eq!(labels[5], "track.threshold=45,params.n=100000");
+    // Each point loads as an ordinary pipeline with those overrides.
+    for point in pipeline.sweep_points() {
+        let p2 = load(&p, &point, &reg).unwrap();
+        let g = build(&p2, &reg).unwrap();
+        let th = &g.instances[g.find("track").unwrap()].params["threshold"];
+        assert!(th == &json!(40) || th == &json!(45));
+    }
+}
+
+#[test]
+fn ten_thousand_instances_expand_and_gather_in_manifest_order() {
+    let d = tempfile::tempdir().unwrap();
+    let mut csv = String::from("id,fraction,edge_mm\n");
+    for i in 0..10_000 {
+        csv.push_str(&format!(
+            "p{i:05},{},{}\n",
+            ["foils", "cardboard", "plastics"][i % 3],
+            10 + i % 7
+        ));
+    }
+    write(d.path(), "m.csv", &csv);
+    let p = write(
+        d.path(),
+        "p.toml",
+        r#"
+[items.particle]
+csv = "m.csv"
+
+[items.fraction]
+from = "particle"
+field = "fraction"
+
+[nodes.c]
+kind = "calib.make"
+
+[nodes.mesh]
+kind = "mesh.make"
+foreach = "particle"
+edge_mm = "${particle.edge_mm}"
+
+[nodes.track]
+kind = "track.stereo"
+foreach = "particle"
+inputs = { calibration = "c" }
+
+[nodes.per_fraction]
+kind = "gather"
+foreach = "fraction"
+inputs = { tracks = "track" }
+
+[nodes.all]
+kind = "gather"
+inputs = { tracks = "track" }
+"#,
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let g = build(&pipeline, &reg).unwrap();
+    assert_eq!(g.instances.len(), 1 + 10_000 + 10_000 + 3 + 1);
+    let m = &g.instances[g.find("mesh[particle=p00013]").unwrap()];
+    assert_eq!(
+        m.params["edge_mm"],
+        json!(16.0),
+        "manifest text read as a number"
+    );
+    let all = &g.instances[g.find("all").unwrap()];
+    assert_eq!(all.inputs[0].sources.len(), 10_000);
+    assert!(all.inputs[0].gather);
+    let ids: Vec<&str> = all.inputs[0]
+        .sources
+        .iter()
+        .map(|s| g.instances[s.instance].id.as_str())
+        .collect();
+    assert_eq!(ids[0], "track[particle=p00000]");
+    assert_eq!(ids[9_999], "track[particle=p09999]");
+    let foils = &g.instances[g.find("per_fraction[fraction=foils]").unwrap()];
+    assert_eq!(foils.inputs[0].sources.len(), 3334);
+    let counts: BTreeMap<&str, usize> = ["cardboard", "foils", "plastics"]
+        .iter()
+        .map(|f| {
+            (
+                *f,
+                g.instances[g.find(&format!("per_fraction[fraction={f}]")).unwrap()].inputs[0]
+                    .sources
+                    .len(),
+            )
+        })
+        .collect();
+    assert_eq!(counts.values().sum::<usize>(), 10_000);
+}
