@@ -8,4 +8,4 @@ DRAGFLOW="$CARGO_TARGET_DIR/release/dragflow"
 pipeline="${1:-pipelines/example.toml}"
 "$DRAGFLOW" run "$pipeline"
 "$DRAGFLOW" show "$pipeline" summary
-"$DRAGFLOW" show "$pipeline" fraction_means.out
+"$DRAGFLOW" show "$pipeline" means

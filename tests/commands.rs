@@ -189,4 +189,35 @@ fn the_example_pipeline_computes_terminal_velocities() {
     let expected = (2.0 * 0.3e-3 * 9.81 / (1.204 * area * 0.47)).sqrt();
     assert!((v - expected).abs() < 1e-4, "{v} vs {expected}");
     assert!((v - 3.84).abs() < 0.01);
+    // Per-fraction means gathered from the per-particle results.
+    let r = run(&[
+        "show",
+        "example.toml",
+        "means",
+        "--out",
+        out.path().join("m").to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let means = std::fs::read_to_string(out.path().join("m/table.csv")).unwrap();
+    let foils: Vec<f64> = rows
+        .iter()
+        .filter(|l| l.contains(",foils,"))
+        .map(|l| l.split(',').nth(7).unwrap().parse().unwrap())
+        .collect();
+    let mean = foils.iter().sum::<f64>() / foils.len() as f64;
+    let line = means
+        .lines()
+        .find(|l| l.starts_with("foils,"))
+        .unwrap_or_else(|| panic!("{means}"));
+    let cols: Vec<&str> = line.split(',').collect();
+    assert_eq!(cols[1], "2");
+    assert!(
+        (cols[2].parse::<f64>().unwrap() - mean).abs() < 1e-4,
+        "{line} vs {mean}"
+    );
+    assert_eq!(
+        means.lines().count(),
+        5,
+        "header and four fractions:\n{means}"
+    );
 }

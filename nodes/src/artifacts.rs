@@ -1,8 +1,8 @@
 //! Artifact codecs for `show`: a short human summary, and export as ordinary files.
 //!
-//! Every artifact already is a directory of ordinary files (tables as CSV, later images
+//! Every artifact already is a directory of ordinary files (tables as Parquet, later images
 //! as PNG, meshes as PLY, structs as JSON), so export writes them out as they are; the
-//! summary knows the types it can say more about.
+//! summary knows the types it can say more about. Tables are exported as CSV as well.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -10,7 +10,7 @@ use std::path::Path;
 use dragflow_cache::Store;
 use dragflow_engine::{Artifact, NodeError, context};
 
-use crate::table::{TABLE_FILE, read_table};
+use crate::table::{TABLE_FILE, read_table, write_csv};
 
 /// Rows shown in a table summary.
 const PREVIEW_ROWS: usize = 10;
@@ -46,15 +46,9 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
     if a.ty() == "Table"
         && let Ok(bytes) = context::read_file(store, a, TABLE_FILE)
     {
-        let t = read_table(&bytes, b',', TABLE_FILE)?;
-        let _ = writeln!(s, "{} rows × {} columns", t.rows.len(), t.header.len());
-        let _ = writeln!(s, "{}", t.header.join("\t"));
-        for r in t.rows.iter().take(PREVIEW_ROWS) {
-            let _ = writeln!(s, "{}", r.join("\t"));
-        }
-        if t.rows.len() > PREVIEW_ROWS {
-            let _ = writeln!(s, "… {} more rows", t.rows.len() - PREVIEW_ROWS);
-        }
+        let t = read_table(bytes, TABLE_FILE)?;
+        let _ = writeln!(s, "{} rows × {} columns", t.height(), t.width());
+        let _ = writeln!(s, "{}", t.head(Some(PREVIEW_ROWS)));
         return Ok(s);
     }
     for (name, e) in a.tree.files.iter().take(PREVIEW_FILES) {
@@ -110,6 +104,13 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
             None => store.copy_object(&a.tree.files[name].hash, &dest)?,
         }
         written.push(name.clone());
+    }
+    // Tables also as CSV, for spreadsheets and scripts.
+    if a.ty() == "Table" && a.tree.files.contains_key(TABLE_FILE) {
+        let mut t = read_table(context::read_file(store, a, TABLE_FILE)?, TABLE_FILE)?;
+        let csv = dir.join("table.csv");
+        write_csv(&mut t, &csv)?;
+        written.push("table.csv".into());
     }
     Ok(written)
 }

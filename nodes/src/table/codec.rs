@@ -1,20 +1,79 @@
-//! Reading and writing the canonical CSV encoding of tables.
+//! The `Table` artifact: one Parquet file, `table.parquet`, written by Polars.
+//!
+//! Tables come in as CSV (parsed with the `csv` crate, so errors name the file and line),
+//! get a type per column (integer, number, boolean or text: the narrowest that fits every
+//! non-empty value; empty fields are nulls), and are stored as Parquet with fixed writer
+//! options, so equal tables are equal bytes and hash the same on every machine.
 
+use std::fs::File;
+use std::io::Cursor;
 use std::path::Path;
 
 use dragflow_engine::NodeError;
+use polars::prelude::*;
 
-/// A table of strings: a header and rows of the same width.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Table {
-    /// Column names.
-    pub header: Vec<String>,
-    /// Rows.
-    pub rows: Vec<Vec<String>>,
+/// The file name of a `Table` artifact.
+pub const TABLE_FILE: &str = "table.parquet";
+
+fn polars_err(what: &str) -> impl Fn(PolarsError) -> NodeError + '_ {
+    move |e| NodeError::new(format!("{what}: {e}"))
 }
 
-/// Parses CSV bytes, naming `origin` and the line in any error.
-pub fn read_table(bytes: &[u8], delimiter: u8, origin: &str) -> Result<Table, NodeError> {
+/// The narrowest type that holds every non-empty value of a column.
+fn infer(values: &[&str]) -> DataType {
+    let present: Vec<&str> = values.iter().copied().filter(|v| !v.is_empty()).collect();
+    if present.is_empty() {
+        DataType::String
+    } else if present.iter().all(|v| v.parse::<i64>().is_ok()) {
+        DataType::Int64
+    } else if present.iter().all(|v| v.parse::<f64>().is_ok()) {
+        DataType::Float64
+    } else if present.iter().all(|v| *v == "true" || *v == "false") {
+        DataType::Boolean
+    } else {
+        DataType::String
+    }
+}
+
+fn column(name: &str, values: &[&str]) -> Column {
+    let name = PlSmallStr::from(name);
+    fn opt<'a>(v: &&'a str) -> Option<&'a str> {
+        (!v.is_empty()).then_some(*v)
+    }
+    match infer(values) {
+        DataType::Int64 => Column::new(
+            name,
+            values
+                .iter()
+                .map(|v| opt(v).and_then(|x| x.parse::<i64>().ok()))
+                .collect::<Vec<_>>(),
+        ),
+        DataType::Float64 => Column::new(
+            name,
+            values
+                .iter()
+                .map(|v| opt(v).and_then(|x| x.parse::<f64>().ok()))
+                .collect::<Vec<_>>(),
+        ),
+        DataType::Boolean => Column::new(
+            name,
+            values
+                .iter()
+                .map(|v| opt(v).map(|x| x == "true"))
+                .collect::<Vec<_>>(),
+        ),
+        _ => Column::new(
+            name,
+            values
+                .iter()
+                .map(|v| opt(v).map(str::to_string))
+                .collect::<Vec<_>>(),
+        ),
+    }
+}
+
+/// Parses CSV bytes into a typed table, naming `origin` and the line in any error.
+pub fn read_csv(bytes: &[u8], delimiter: u8, origin: &str) -> Result<DataFrame, NodeError> {
     let mut reader = csv::ReaderBuilder::new()
         .delimiter(delimiter)
         .flexible(true)
@@ -28,7 +87,15 @@ pub fn read_table(bytes: &[u8], delimiter: u8, origin: &str) -> Result<Table, No
     if header.is_empty() || header.iter().all(String::is_empty) {
         return Err(NodeError::new(format!("{origin}: no header row")));
     }
-    let mut rows = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for h in &header {
+        if !seen.insert(h) {
+            return Err(NodeError::new(format!(
+                "{origin}:1: column `{h}` appears twice"
+            )));
+        }
+    }
+    let mut cells: Vec<Vec<String>> = vec![Vec::new(); header.len()];
     for rec in reader.records() {
         let rec = rec.map_err(|e| {
             let line = e.position().map(|p| p.line()).unwrap_or(0);
@@ -42,24 +109,95 @@ pub fn read_table(bytes: &[u8], delimiter: u8, origin: &str) -> Result<Table, No
                 header.len()
             )));
         }
-        rows.push(rec.iter().map(str::to_string).collect());
+        for (c, v) in cells.iter_mut().zip(rec.iter()) {
+            c.push(v.to_string());
+        }
     }
-    Ok(Table { header, rows })
+    let columns: Vec<Column> = header
+        .iter()
+        .zip(&cells)
+        .map(|(h, vals)| column(h, &vals.iter().map(String::as_str).collect::<Vec<_>>()))
+        .collect();
+    DataFrame::new_infer_height(columns).map_err(polars_err(origin))
 }
 
-/// Writes the canonical encoding.
-pub fn write_table(table: &Table, path: &Path) -> Result<(), NodeError> {
-    let mut w = csv::WriterBuilder::new()
-        .terminator(csv::Terminator::Any(b'\n'))
-        .from_path(path)
-        .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))?;
-    let err = |e: csv::Error| NodeError::new(format!("writing {}: {e}", path.display()));
-    w.write_record(&table.header).map_err(err)?;
-    for r in &table.rows {
-        w.write_record(r).map_err(err)?;
+/// Writes the canonical encoding of a table.
+pub fn write_table(df: &mut DataFrame, path: &Path) -> Result<(), NodeError> {
+    let what = path.display().to_string();
+    let f = File::create(path).map_err(|e| NodeError::new(format!("writing {what}: {e}")))?;
+    ParquetWriter::new(f)
+        .with_compression(ParquetCompression::Zstd(None))
+        .finish(df)
+        .map_err(polars_err(&what))?;
+    Ok(())
+}
+
+/// Reads a table from the bytes of its Parquet file.
+pub fn read_table(bytes: Vec<u8>, origin: &str) -> Result<DataFrame, NodeError> {
+    ParquetReader::new(Cursor::new(bytes))
+        .finish()
+        .map_err(polars_err(origin))
+}
+
+/// Writes a table as CSV (for `show --out`).
+pub fn write_csv(df: &mut DataFrame, path: &Path) -> Result<(), NodeError> {
+    let what = path.display().to_string();
+    let mut f = File::create(path).map_err(|e| NodeError::new(format!("writing {what}: {e}")))?;
+    CsvWriter::new(&mut f)
+        .include_header(true)
+        .finish(df)
+        .map_err(polars_err(&what))
+}
+
+/// Stacks tables with the same column names. Integer and float columns of one name
+/// become floats; other type differences become text.
+pub fn concat(mut tables: Vec<(String, DataFrame)>) -> Result<DataFrame, NodeError> {
+    let Some((_, first)) = tables.first() else {
+        return Err(NodeError::new("no tables to concatenate"));
+    };
+    let names: Vec<PlSmallStr> = first.get_column_names_owned();
+    let mut types: Vec<DataType> = first.columns().iter().map(|c| c.dtype().clone()).collect();
+    for (label, t) in &tables {
+        let theirs = t.get_column_names_owned();
+        if theirs != names {
+            return Err(NodeError::new(format!(
+                "table of `{label}` has columns [{}], expected [{}]",
+                theirs.join(", "),
+                names.join(", ")
+            )));
+        }
+        for (ty, c) in types.iter_mut().zip(t.columns()) {
+            *ty = match (&*ty, c.dtype()) {
+                (a, b) if a == b => a.clone(),
+                (DataType::Null, b) => b.clone(),
+                (a, DataType::Null) => a.clone(),
+                (DataType::Int64 | DataType::Float64, DataType::Int64 | DataType::Float64) => {
+                    DataType::Float64
+                }
+                _ => DataType::String,
+            };
+        }
     }
-    w.flush()
-        .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))
+    let mut out: Option<DataFrame> = None;
+    for (label, t) in tables.iter_mut() {
+        let cast: Vec<Column> = t
+            .columns()
+            .iter()
+            .zip(&types)
+            .map(|(c, ty)| c.cast(ty))
+            .collect::<PolarsResult<_>>()
+            .map_err(polars_err(label))?;
+        let t = DataFrame::new_infer_height(cast).map_err(polars_err(label))?;
+        match &mut out {
+            None => out = Some(t),
+            Some(acc) => {
+                acc.vstack_mut_owned(t).map_err(polars_err(label))?;
+            }
+        }
+    }
+    let mut df = out.ok_or_else(|| NodeError::new("no tables to concatenate"))?;
+    df.rechunk_mut();
+    Ok(df)
 }
 
 #[cfg(test)]
@@ -67,20 +205,44 @@ mod tests {
     use super::*;
 
     #[test]
-    fn canonical_round_trip_and_ragged_rows() {
-        let t = read_table(b"a,b\r\n1,\"x, y\"\r\n2,z\r\n", b',', "t.csv").unwrap();
-        assert_eq!(t.rows, vec![vec!["1", "x, y"], vec!["2", "z"]]);
+    fn types_are_inferred_and_parquet_is_deterministic() {
+        let df = read_csv(
+            b"id,n,x,ok,s\r\na,1,1.5,true,\"p, q\"\r\nb,2,,false,r\r\n",
+            b',',
+            "t.csv",
+        )
+        .unwrap();
+        let types: Vec<String> = df.columns().iter().map(|c| c.dtype().to_string()).collect();
+        assert_eq!(types, ["str", "i64", "f64", "bool", "str"]);
+        assert_eq!(df.column("x").unwrap().null_count(), 1);
         let d = tempfile::tempdir().unwrap();
-        let p = d.path().join("t.csv");
-        write_table(&t, &p).unwrap();
-        assert_eq!(
-            std::fs::read_to_string(&p).unwrap(),
-            "a,b\n1,\"x, y\"\n2,z\n"
-        );
-        let e = read_table(b"a,b\n1,2\n3\n", b',', "t.csv").unwrap_err();
+        let (a, b) = (d.path().join("a.parquet"), d.path().join("b.parquet"));
+        write_table(&mut df.clone(), &a).unwrap();
+        write_table(&mut df.clone(), &b).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+        let back = read_table(std::fs::read(&a).unwrap(), "a").unwrap();
+        assert!(back.equals_missing(&df));
+        let e = read_csv(b"a,b\n1,2\n3\n", b',', "t.csv").unwrap_err();
         assert!(
             e.message
                 .contains("t.csv:3: row has 1 fields, the header has 2"),
+            "{}",
+            e.message
+        );
+    }
+
+    #[test]
+    fn concat_widens_numbers_and_checks_columns() {
+        let a = read_csv(b"m\n4\n", b',', "a").unwrap();
+        let b = read_csv(b"m\n2.5\n", b',', "b").unwrap();
+        let c = concat(vec![("a".into(), a.clone()), ("b".into(), b)]).unwrap();
+        assert_eq!(c.column("m").unwrap().dtype(), &DataType::Float64);
+        assert_eq!(c.height(), 2);
+        let bad = read_csv(b"n\n1\n", b',', "c").unwrap();
+        let e = concat(vec![("a".into(), a), ("c".into(), bad)]).unwrap_err();
+        assert!(
+            e.message
+                .contains("table of `c` has columns [n], expected [m]"),
             "{}",
             e.message
         );

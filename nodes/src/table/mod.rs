@@ -1,20 +1,18 @@
 //! Tables: `table.csv` turns CSV files into a typed `Table`, `table.concat` gathers the
 //! tables of many instances (fan-in) into one, with a column naming the item.
 //!
-//! A `Table` artifact is one file, `table.csv`: RFC 4180, comma-separated, `\n` line
-//! ends, a header row, every row as wide as the header. Re-encoding on the way in makes
-//! equal tables byte-identical, whatever quoting or line ends the source used.
+//! A `Table` artifact is one Parquet file, `table.parquet` (see [`codec`]); `show --out`
+//! writes it as CSV too. Re-encoding on the way in makes equal tables byte-identical,
+//! whatever quoting or line ends the source used.
 
-mod codec;
+pub mod codec;
 
-pub use codec::{Table, read_table, write_table};
+pub use codec::{TABLE_FILE, concat, read_csv, read_table, write_csv, write_table};
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+use polars::prelude::Column;
 use serde::Deserialize;
 use serde_json::json;
-
-/// The file name of a `Table` artifact.
-pub const TABLE_FILE: &str = "table.csv";
 
 /// The `table.csv` kind.
 pub struct TableCsv {
@@ -115,8 +113,8 @@ impl NodeKind for TableCsv {
             .get(&name)
             .map(|p| p.display().to_string())
             .unwrap_or(name.clone());
-        let table = read_table(&bytes, p.delimiter.as_bytes()[0], &origin)?;
-        write_table(&table, &ctx.out_dir("table")?.join(TABLE_FILE))
+        let mut table = read_csv(&bytes, p.delimiter.as_bytes()[0], &origin)?;
+        write_table(&mut table, &ctx.out_dir("table")?.join(TABLE_FILE))
     }
 }
 
@@ -169,41 +167,30 @@ impl NodeKind for TableConcat {
         let p: ConcatParams = ctx.params_as()?;
         let items = ctx.inputs_at("tables");
         let with_item = items.iter().any(|i| i.item.is_some());
-        let mut out: Option<Table> = None;
+        let mut tables = Vec::with_capacity(items.len());
         for (n, it) in items.iter().enumerate() {
-            let t = read_table(&ctx.read_file(&it.artifact, TABLE_FILE)?, b',', TABLE_FILE)?;
             let label = it.item.clone().unwrap_or_else(|| format!("#{n}"));
-            let acc = out.get_or_insert_with(|| Table {
-                header: if with_item {
-                    std::iter::once(p.item_column.clone())
-                        .chain(t.header.iter().cloned())
-                        .collect()
-                } else {
-                    t.header.clone()
-                },
-                rows: Vec::new(),
-            });
-            let expected = if with_item {
-                &acc.header[1..]
-            } else {
-                &acc.header[..]
-            };
-            if expected != t.header.as_slice() {
-                return Err(NodeError::new(format!(
-                    "table of item `{label}` has columns [{}], expected [{}]",
-                    t.header.join(", "),
-                    expected.join(", ")
-                )));
+            let mut t = read_table(ctx.read_file(&it.artifact, TABLE_FILE)?, &label)?;
+            if with_item {
+                if t.get_column_names()
+                    .iter()
+                    .any(|c| c.as_str() == p.item_column)
+                {
+                    return Err(NodeError::new(format!(
+                        "table of `{label}` already has a column `{}`; choose another `item_column`",
+                        p.item_column
+                    )));
+                }
+                let col = Column::new(
+                    p.item_column.as_str().into(),
+                    vec![label.clone(); t.height()],
+                );
+                t.insert_column(0, col)
+                    .map_err(|e| NodeError::new(format!("{label}: {e}")))?;
             }
-            for row in t.rows {
-                acc.rows.push(if with_item {
-                    std::iter::once(label.clone()).chain(row).collect()
-                } else {
-                    row
-                });
-            }
+            tables.push((label, t));
         }
-        let table = out.ok_or_else(|| NodeError::new("no tables to concatenate"))?;
-        write_table(&table, &ctx.out_dir("table")?.join(TABLE_FILE))
+        let mut table = concat(tables)?;
+        write_table(&mut table, &ctx.out_dir("table")?.join(TABLE_FILE))
     }
 }
