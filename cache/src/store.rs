@@ -40,6 +40,27 @@ impl ObjectStamp {
     }
 }
 
+/// Objects up to this size are checked and kept instead of replaced when staged again.
+const SMALL_OBJECT: u64 = 64 * 1024;
+
+/// Number of lock files keys are spread over.
+const LOCK_STRIPES: u16 = 1024;
+
+/// Renames `src` to `dest`, creating the shard directory only when it is missing (the
+/// common case needs one system call).
+fn rename_into(src: &Path, dest: &Path) -> Result<()> {
+    match fs::rename(src, dest) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            if let Some(parent) = dest.parent() {
+                fs::create_dir_all(parent).map_err(CacheError::io("creating directory", parent))?;
+            }
+            fs::rename(src, dest).map_err(CacheError::io("renaming into", dest))
+        }
+        Err(e) => Err(CacheError::io("renaming into", dest)(e)),
+    }
+}
+
 /// An action entry: the result of computing one node key.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ActionEntry {
@@ -155,6 +176,77 @@ impl Store {
         write_atomic(&self.tmp_root(), &dest, bytes)?;
         let meta = fs::metadata(&dest).map_err(CacheError::io("reading metadata of", &dest))?;
         Ok((h, ObjectStamp::of(&meta)))
+    }
+
+    /// Like [`Store::put_file`], but without waiting for the disk: the object is visible
+    /// at once and durable after the next [`Store::sync`]. Write entries naming staged
+    /// objects only after that sync, so a crash never leaves an entry without its objects.
+    pub fn stage_file(&self, path: &Path) -> Result<(Hash, u64, ObjectStamp)> {
+        let h = hash_file(path)?;
+        let dest = self.object_path(&h);
+        if let Some(meta) = self.existing_good(&h, &dest) {
+            let _ = fs::remove_file(path);
+            return Ok((h, meta.size(), ObjectStamp::of(&meta)));
+        }
+        rename_into(path, &dest)?;
+        let meta = fs::metadata(&dest).map_err(CacheError::io("reading metadata of", &dest))?;
+        Ok((h, meta.size(), ObjectStamp::of(&meta)))
+    }
+
+    /// A small object that is already stored and still hashes right: staging it again
+    /// would only cost a new inode. (Large ones are simply replaced: rehashing them would
+    /// cost more than the rename.)
+    fn existing_good(&self, h: &Hash, dest: &Path) -> Option<fs::Metadata> {
+        let meta = fs::metadata(dest).ok()?;
+        if meta.len() > SMALL_OBJECT {
+            return None;
+        }
+        let bytes = fs::read(dest).ok()?;
+        (hash_bytes(&bytes) == *h).then_some(meta)
+    }
+
+    /// Like [`Store::put_bytes`], durable after the next [`Store::sync`].
+    pub fn stage_bytes(&self, bytes: &[u8]) -> Result<(Hash, ObjectStamp)> {
+        let h = hash_bytes(bytes);
+        let dest = self.object_path(&h);
+        if let Some(meta) = self.existing_good(&h, &dest) {
+            return Ok((h, ObjectStamp::of(&meta)));
+        }
+        let tmp = self.tmp_root().join(unique_name("s"));
+        fs::write(&tmp, bytes).map_err(CacheError::io("writing", &tmp))?;
+        rename_into(&tmp, &dest)?;
+        let meta = fs::metadata(&dest).map_err(CacheError::io("reading metadata of", &dest))?;
+        Ok((h, ObjectStamp::of(&meta)))
+    }
+
+    /// Stages a tree (see [`Store::stage_bytes`]).
+    pub fn stage_tree(&self, tree: &Tree) -> Result<(Hash, ObjectStamp)> {
+        self.stage_bytes(&tree.encode())
+    }
+
+    /// Writes an action entry atomically (temporary file, rename) without waiting for the
+    /// disk; it is durable after the next [`Store::sync`]. Every object it names must
+    /// already be durable.
+    pub fn stage_action(&self, key: &Hash, entry: &ActionEntry) -> Result<()> {
+        let dest = self.action_path(key);
+        let tmp = self.tmp_root().join(unique_name("a"));
+        fs::write(&tmp, encode_entry(entry)).map_err(CacheError::io("writing", &tmp))?;
+        rename_into(&tmp, &dest)
+    }
+
+    /// Makes everything staged so far durable: one `syncfs` of the store's file system,
+    /// which costs about one fsync however many files were staged (group commit).
+    pub fn sync(&self) -> Result<()> {
+        let dir = File::open(&self.root).map_err(CacheError::io("opening", &self.root))?;
+        // SAFETY: syncfs only reads the file descriptor, which `dir` keeps open.
+        let rc = unsafe { libc::syncfs(std::os::fd::AsRawFd::as_raw_fd(&dir)) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(CacheError::io("syncing the file system of", &self.root)(
+                std::io::Error::last_os_error(),
+            ))
+        }
     }
 
     /// Renames a synced file into place. An existing object is replaced: the new bytes
@@ -307,12 +399,19 @@ impl Store {
 
     /// Blocks until this process holds the lock for `key`.
     pub fn lock_key(&self, key: &Hash) -> Result<KeyLock> {
-        KeyLock::acquire(&self.sharded("locks", key))
+        KeyLock::acquire(&self.lock_path(key))
+    }
+
+    /// Keys share a fixed set of lock files (striping), so locking costs no new inode
+    /// per key; two keys on one stripe merely wait for each other.
+    fn lock_path(&self, key: &Hash) -> PathBuf {
+        let stripe = u16::from_le_bytes([key.0[0], key.0[1]]) % LOCK_STRIPES;
+        self.root.join("locks").join(format!("{stripe:04}"))
     }
 
     /// Takes the lock for `key` if it is free.
     pub fn try_lock_key(&self, key: &Hash) -> Result<Option<KeyLock>> {
-        KeyLock::try_acquire(&self.sharded("locks", key))
+        KeyLock::try_acquire(&self.lock_path(key))
     }
 
     // ----- stat cache ----------------------------------------------------------------
@@ -475,6 +574,29 @@ mod tests {
             Err(CacheError::Damaged { .. })
         ));
         assert!(s.get_action(&key).unwrap().is_none());
+    }
+
+    #[test]
+    fn staged_objects_and_entries_read_back_after_sync() {
+        let (_d, s) = store();
+        let scratch = s.scratch("t").unwrap();
+        let p = scratch.path().join("f");
+        fs::write(&p, b"staged").unwrap();
+        let (h, size, stamp) = s.stage_file(&p).unwrap();
+        assert_eq!((h, size), (hash_bytes(b"staged"), 6));
+        let (th, tstamp) = s.stage_tree(&Tree::new("FileSet")).unwrap();
+        s.sync().unwrap();
+        let key = hash_bytes(b"staged-key");
+        let entry = ActionEntry {
+            outputs: [("out".to_string(), th)].into(),
+            objects: [(h, stamp), (th, tstamp)].into(),
+            meta: serde_json::Value::Null,
+        };
+        s.stage_action(&key, &entry).unwrap();
+        s.sync().unwrap();
+        assert_eq!(s.get_action(&key).unwrap().unwrap(), entry);
+        s.check_object(&h, &stamp).unwrap();
+        assert_eq!(s.read_object(&h).unwrap(), b"staged");
     }
 
     #[test]

@@ -472,43 +472,47 @@ fn wire_inputs(
         }
         let prod_axis = p.nodes[&r.node].foreach.as_ref().map(|(a, _)| a.clone());
         let my_axis = n.foreach.as_ref().map(|(a, _)| a.clone());
+        // How consumer items find their producers: by item key (same axis) or by the
+        // grouping field (grouped axis). An index keeps this linear in the item count.
+        let group_field = match (&prod_axis, &my_axis) {
+            (Some(pa), Some(ma)) if pa != ma => p.axes[ma]
+                .group_of
+                .as_ref()
+                .filter(|(parent, _)| parent == pa)
+                .map(|(_, f)| f.clone()),
+            _ => None,
+        };
+        let mut by_match: HashMap<&str, Vec<usize>> = HashMap::new();
+        if prod_axis.is_some() && my_axis.is_some() {
+            for &pi in producers {
+                if let Some((_, it)) = &instances[pi].item {
+                    let k = match &group_field {
+                        Some(f) => it.fields.get(f).map(String::as_str),
+                        None => Some(it.key.as_str()),
+                    };
+                    if let Some(k) = k {
+                        by_match.entry(k).or_default().push(pi);
+                    }
+                }
+            }
+        }
+        let by_match: HashMap<String, Vec<usize>> = by_match
+            .into_iter()
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
         for &me in &mine {
+            let my_key = instances[me].item.as_ref().map(|(_, it)| it.key.clone());
+            let lookup = || {
+                my_key
+                    .as_ref()
+                    .and_then(|k| by_match.get(k))
+                    .cloned()
+                    .unwrap_or_default()
+            };
             let sources: Vec<usize> = match (&prod_axis, &my_axis) {
                 (None, _) => vec![first_prod],
-                (Some(pa), Some(ma)) if pa == ma => {
-                    let key = instances[me].item.as_ref().map(|(_, it)| it.key.clone());
-                    producers
-                        .iter()
-                        .copied()
-                        .filter(|&pi| {
-                            instances[pi].item.as_ref().map(|(_, it)| it.key.clone()) == key
-                        })
-                        .collect()
-                }
-                (Some(pa), Some(ma))
-                    if p.axes[ma]
-                        .group_of
-                        .as_ref()
-                        .is_some_and(|(parent, _)| parent == pa) =>
-                {
-                    let field = p.axes[ma]
-                        .group_of
-                        .as_ref()
-                        .map(|(_, f)| f.clone())
-                        .unwrap_or_default();
-                    let group = instances[me].item.as_ref().map(|(_, it)| it.key.clone());
-                    producers
-                        .iter()
-                        .copied()
-                        .filter(|&pi| {
-                            instances[pi]
-                                .item
-                                .as_ref()
-                                .and_then(|(_, it)| it.fields.get(&field).cloned())
-                                == group
-                        })
-                        .collect()
-                }
+                (Some(pa), Some(ma)) if pa == ma => lookup(),
+                (Some(_), Some(_)) if group_field.is_some() => lookup(),
                 (Some(_), None) => producers.clone(),
                 (Some(pa), Some(ma)) => {
                     errors.push(

@@ -12,6 +12,7 @@
 #![allow(clippy::result_large_err)]
 
 pub mod artifact;
+pub mod commit;
 pub mod context;
 pub mod diag;
 pub mod graph;

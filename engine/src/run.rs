@@ -11,6 +11,7 @@ use std::time::Instant;
 use dragflow_cache::{ActionEntry, Hash, ObjectStamp, Store, Tree, TreeEntry};
 
 use crate::artifact::{Artifact, InputItem};
+use crate::commit::{Committer, PendingCommit};
 use crate::context::{NodeContext, Progress, ScanContext};
 use crate::graph::Graph;
 use crate::key::{InputHash, KeyFields};
@@ -76,6 +77,7 @@ pub struct LocalExecutor {
     pool: rayon::ThreadPool,
     store: Store,
     observer: Arc<dyn Observer>,
+    committer: Arc<Committer>,
 }
 
 impl LocalExecutor {
@@ -90,11 +92,19 @@ impl LocalExecutor {
             .thread_name(|i| format!("dragflow-{i}"))
             .build()
             .map_err(|e| e.to_string())?;
+        let committer = Arc::new(Committer::start(store.clone()));
         Ok(LocalExecutor {
             pool,
             store,
             observer,
+            committer,
         })
+    }
+
+    /// Waits until every result is durably in the cache; returns what could not be
+    /// stored. Call it once, after [`execute`].
+    pub fn finish(&self) -> Vec<String> {
+        self.committer.finish()
     }
 }
 
@@ -102,13 +112,14 @@ impl Executor for LocalExecutor {
     fn submit(&self, job: Job, done: mpsc::Sender<JobResult>) {
         let store = self.store.clone();
         let observer = self.observer.clone();
+        let committer = self.committer.clone();
         self.pool.spawn(move || {
             let index = job.index;
             let id = job.id.clone();
             let kind = job.kind.spec().name.clone();
             // A panicking node must not take the run down with it.
             let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                run_job(&store, job, observer.as_ref())
+                run_job(&store, job, observer.as_ref(), &committer)
             }))
             .unwrap_or_else(|_| {
                 failed(
@@ -222,7 +233,13 @@ impl Progress for JobProgress<'_> {
 }
 
 /// Runs one job here: key, lock, cache lookup, compute, store, entry.
-pub fn run_job(store: &Store, job: Job, observer: &dyn Observer) -> JobResult {
+/// The entry is handed to `committer`, which writes it once the objects are durable.
+pub fn run_job(
+    store: &Store,
+    job: Job,
+    observer: &dyn Observer,
+    committer: &Committer,
+) -> JobResult {
     let t0 = Instant::now();
     let spec = job.kind.spec();
     if let Some(scanned) = job.kind.scan(&ScanContext {
@@ -230,7 +247,7 @@ pub fn run_job(store: &Store, job: Job, observer: &dyn Observer) -> JobResult {
         base_dir: &job.base_dir,
         store,
     }) {
-        return finish_source(store, &job, scanned, t0);
+        return finish_source(store, &job, scanned, t0, committer);
     }
     let fields = KeyFields::new(spec, &job.params, &job.inputs);
     let key = fields.key();
@@ -300,9 +317,11 @@ pub fn run_job(store: &Store, job: Job, observer: &dyn Observer) -> JobResult {
         out_root: out_root.clone(),
         progress: &progress,
     };
+    let t_run = Instant::now();
     if let Err(e) = job.kind.run(&mut ctx) {
         return fail(e, &fields);
     }
+    let t_ingest = Instant::now();
     let (outputs, objects) = match ingest(store, &out_root, &job.output_types) {
         Ok(x) => x,
         Err(e) => return fail(e, &fields),
@@ -312,10 +331,20 @@ pub fn run_job(store: &Store, job: Job, observer: &dyn Observer) -> JobResult {
         objects,
         meta: serde_json::json!({ "kind": spec.name, "version": spec.version, "instance": job.id }),
     };
-    if let Err(e) = store.put_action(&key, &entry) {
-        return fail(e.into(), &fields);
-    }
-    drop(lock);
+    let entry_outputs = entry.outputs.clone();
+    committer.submit(PendingCommit {
+        id: job.id.clone(),
+        key,
+        entry,
+        lock: Some(lock),
+    });
+    tracing::debug!(
+        instance = %job.id,
+        setup_us = (t_run - t0).as_micros() as u64,
+        run_us = (t_ingest - t_run).as_micros() as u64,
+        store_us = t_ingest.elapsed().as_micros() as u64,
+        "computed"
+    );
     let mut reason = reason_for(&fields, job.previous.as_ref(), job.force);
     if let Some(n) = note {
         reason = n;
@@ -329,7 +358,7 @@ pub fn run_job(store: &Store, job: Job, observer: &dyn Observer) -> JobResult {
             key: Some(key),
             seconds: t0.elapsed().as_secs_f64(),
             reason,
-            outputs: entry.outputs.clone(),
+            outputs: entry_outputs,
             fields: Some(fields),
         },
         outputs,
@@ -342,6 +371,7 @@ fn finish_source(
     job: &Job,
     scanned: Result<BTreeMap<String, Artifact>, NodeError>,
     t0: Instant,
+    committer: &Committer,
 ) -> JobResult {
     let spec = job.kind.spec();
     let outputs = match scanned {
@@ -356,7 +386,7 @@ fn finish_source(
         // `cache gc` see them, then the entry.
         let mut objects = BTreeMap::new();
         for a in outputs.values() {
-            match store.put_tree(&a.tree) {
+            match store.stage_tree(&a.tree) {
                 Ok((h, stamp)) => {
                     objects.insert(h, stamp);
                 }
@@ -377,16 +407,12 @@ fn finish_source(
             objects,
             meta: serde_json::json!({ "kind": spec.name, "source": true }),
         };
-        if let Err(e) = store.put_action(&key, &entry) {
-            return failed(
-                job.index,
-                &job.id,
-                &spec.name,
-                Some(key),
-                Some(fields),
-                e.into(),
-            );
-        }
+        committer.submit(PendingCommit {
+            id: job.id.clone(),
+            key,
+            entry,
+            lock: None,
+        });
     }
     JobResult {
         index: job.index,
@@ -444,12 +470,12 @@ fn ingest(
             } else {
                 path
             };
-            let (h, size, stamp) = store.put_file(&path).map_err(NodeError::from)?;
+            let (h, size, stamp) = store.stage_file(&path).map_err(NodeError::from)?;
             objects.insert(h, stamp);
             tree.insert(&rel, TreeEntry { hash: h, size })
                 .map_err(|e| NodeError::new(format!("output {rel}: {e}")))?;
         }
-        let (th, tstamp) = store.put_tree(&tree).map_err(NodeError::from)?;
+        let (th, tstamp) = store.stage_tree(&tree).map_err(NodeError::from)?;
         objects.insert(th, tstamp);
         outputs.insert(port.clone(), Artifact::stored(tree));
     }

@@ -213,6 +213,7 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
         &executor,
         observer.as_ref(),
     );
+    let commit_errors = executor.finish();
     observer.finish();
     let seconds = t0.elapsed().as_secs_f64();
     let rec = RunRecord {
@@ -226,7 +227,10 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     if let Err(e) = record::write_record(&store, &rec) {
         tracing::warn!("could not write the run record: {e}");
     }
-    let any_failed = !outcome.errors.is_empty();
+    for e in &commit_errors {
+        eprintln!("error: {e}");
+    }
+    let any_failed = !outcome.errors.is_empty() || !commit_errors.is_empty();
     if args.json {
         println!("{}", json_report(&l, &outcome.records));
     } else if !ctx.quiet {

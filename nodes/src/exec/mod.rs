@@ -152,15 +152,13 @@ impl NodeKind for Exec {
 
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: ExecParams = ctx.params_as()?;
-        let work = ctx.scratch().to_path_buf();
-        let inputs_dir = work.join("in");
-        let stage = work.join("out");
-        let cwd = work.join("cwd");
-        for d in [&inputs_dir, &stage, &cwd] {
-            fs::create_dir_all(d)
-                .map_err(|e| NodeError::new(format!("creating {}: {e}", d.display())))?;
-        }
-        // Lay out the inputs the command asked for.
+        // The command runs in the scratch directory, with its inputs below `in/`; `{out}`
+        // is the output directory itself and its logs go straight to the `log` output, so
+        // nothing is copied or moved afterwards.
+        let cwd = ctx.scratch().to_path_buf();
+        let inputs_dir = cwd.join("in");
+        let out = ctx.out_dir("out")?;
+        let log = ctx.out_dir("log")?;
         let mut in_dirs: BTreeMap<String, PathBuf> = BTreeMap::new();
         for (port, items) in ctx.inputs.iter() {
             let dir = inputs_dir.join(port);
@@ -178,13 +176,13 @@ impl NodeKind for Exec {
         let argv: Vec<String> = p
             .argv
             .iter()
-            .map(|a| expand(a, &in_dirs, &stage))
+            .map(|a| expand(a, &in_dirs, &out))
             .collect::<Result<_, _>>()?;
         let (program, args) = argv
             .split_first()
             .ok_or_else(|| NodeError::new("argv is empty"))?;
-        let stdout_path = work.join("stdout.txt");
-        let stderr_path = work.join("stderr.txt");
+        let stdout_path = log.join("stdout.txt");
+        let stderr_path = log.join("stderr.txt");
         let open = |p: &Path| {
             fs::File::create(p)
                 .map_err(|e| NodeError::new(format!("creating {}: {e}", p.display())))
@@ -229,14 +227,7 @@ impl NodeKind for Exec {
             return Err(NodeError::new(format!("`{program}` failed with {what}"))
                 .with_details(tail(&stderr_path)));
         }
-        let out = ctx.out_dir("out")?;
-        collect_outputs(&p.outputs, &stage, &out)?;
-        let log = ctx.out_dir("log")?;
-        for (src, name) in [(&stdout_path, "stdout.txt"), (&stderr_path, "stderr.txt")] {
-            fs::rename(src, log.join(name))
-                .map_err(|e| NodeError::new(format!("keeping {name}: {e}")))?;
-        }
-        Ok(())
+        keep_declared_outputs(&p.outputs, &out)
     }
 }
 
@@ -259,25 +250,24 @@ fn expand(arg: &str, in_dirs: &BTreeMap<String, PathBuf>, out: &Path) -> Result<
     Ok(s)
 }
 
-/// Moves the declared outputs from the staging directory to the node's output, refusing
-/// anything missing or resolving outside the staging directory (e.g. through a symlink).
-fn collect_outputs(declared: &[String], stage: &Path, out: &Path) -> Result<(), NodeError> {
-    let stage_real = stage
+/// Checks that every declared output exists under `{out}` and resolves inside it (no
+/// symlink may lead out), then removes everything that was not declared: the output is
+/// exactly the declared files.
+fn keep_declared_outputs(declared: &[String], out: &Path) -> Result<(), NodeError> {
+    let out_real = out
         .canonicalize()
         .map_err(|e| NodeError::new(format!("resolving {{out}}: {e}")))?;
+    let mut keep: Vec<PathBuf> = Vec::with_capacity(declared.len());
     for o in declared {
         let want_dir = o.ends_with('/');
         let rel = o.trim_end_matches('/');
-        let path = stage.join(rel);
-        let real = match path.canonicalize() {
-            Ok(r) => r,
-            Err(_) => {
-                return Err(NodeError::new(format!(
-                    "declared output `{o}` was not created under {{out}}"
-                )));
-            }
-        };
-        if !real.starts_with(&stage_real) {
+        let path = out.join(rel);
+        let real = path.canonicalize().map_err(|_| {
+            NodeError::new(format!(
+                "declared output `{o}` was not created under {{out}}"
+            ))
+        })?;
+        if !real.starts_with(&out_real) {
             return Err(NodeError::new(format!(
                 "declared output `{o}` resolves to {}, outside {{out}}; refused",
                 real.display()
@@ -290,42 +280,56 @@ fn collect_outputs(declared: &[String], stage: &Path, out: &Path) -> Result<(), 
                 format!("declared output `{o}` is a directory; declare it as `{rel}/`")
             }));
         }
-        let dest = out.join(rel);
-        if let Some(parent) = dest.parent() {
-            fs::create_dir_all(parent).map_err(|e| NodeError::new(e.to_string()))?;
+        if want_dir {
+            check_inside(&path, &out_real)?;
         }
-        if real.is_dir() {
-            copy_dir_checked(&real, &dest, &stage_real)?;
-        } else {
-            // Same file system (both in scratch space): a rename, not a copy.
-            fs::rename(&real, &dest)
-                .map_err(|e| NodeError::new(format!("keeping output `{o}`: {e}")))?;
-        }
+        keep.push(path);
     }
-    Ok(())
+    prune(out, &keep)
 }
 
-fn copy_dir_checked(src: &Path, dest: &Path, stage_real: &Path) -> Result<(), NodeError> {
-    fs::create_dir_all(dest).map_err(|e| NodeError::new(e.to_string()))?;
+/// Every file below `dir` must resolve inside `root`.
+fn check_inside(dir: &Path, root: &Path) -> Result<(), NodeError> {
     let rd =
-        fs::read_dir(src).map_err(|e| NodeError::new(format!("reading {}: {e}", src.display())))?;
+        fs::read_dir(dir).map_err(|e| NodeError::new(format!("reading {}: {e}", dir.display())))?;
     for entry in rd {
         let entry = entry.map_err(|e| NodeError::new(e.to_string()))?;
         let real = entry
             .path()
             .canonicalize()
             .map_err(|e| NodeError::new(format!("{}: {e}", entry.path().display())))?;
-        if !real.starts_with(stage_real) {
+        if !real.starts_with(root) {
             return Err(NodeError::new(format!(
                 "output file {} resolves outside {{out}}; refused",
                 entry.path().display()
             )));
         }
-        let target = dest.join(entry.file_name());
         if real.is_dir() {
-            copy_dir_checked(&real, &target, stage_real)?;
+            check_inside(&entry.path(), root)?;
+        }
+    }
+    Ok(())
+}
+
+/// Removes everything below `dir` that is neither a kept path nor on the way to one.
+fn prune(dir: &Path, keep: &[PathBuf]) -> Result<(), NodeError> {
+    let rd =
+        fs::read_dir(dir).map_err(|e| NodeError::new(format!("reading {}: {e}", dir.display())))?;
+    for entry in rd {
+        let entry = entry.map_err(|e| NodeError::new(e.to_string()))?;
+        let path = entry.path();
+        if keep.iter().any(|k| k == &path) {
+            continue;
+        }
+        let is_dir = entry.file_type().map(|t| t.is_dir()).unwrap_or(false);
+        if is_dir && keep.iter().any(|k| k.starts_with(&path)) {
+            prune(&path, keep)?;
+        } else if is_dir {
+            fs::remove_dir_all(&path)
+                .map_err(|e| NodeError::new(format!("removing {}: {e}", path.display())))?;
         } else {
-            fs::copy(&real, &target).map_err(|e| NodeError::new(e.to_string()))?;
+            fs::remove_file(&path)
+                .map_err(|e| NodeError::new(format!("removing {}: {e}", path.display())))?;
         }
     }
     Ok(())
