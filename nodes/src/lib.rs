@@ -3,9 +3,11 @@
 //!
 //! Foundation kinds: `files` (input files from disk, referenced by path and content
 //! hash), `exec` (external commands such as COLMAP or MeshLab), `table.csv` and
-//! `table.concat` (typed tables, with fan-in).
+//! `table.concat` (typed tables, with fan-in). `camera` holds the camera and stereo-rig
+//! model that the simulator and the measurement nodes share.
 
 pub mod artifacts;
+pub mod camera;
 pub mod exec;
 pub mod source;
 pub mod table;
