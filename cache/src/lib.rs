@@ -13,10 +13,14 @@
 //! store.lock         shared by runs, exclusive for gc
 //! ```
 //!
-//! Every write goes to a temporary file under `tmp/`, is fsynced and then renamed into
-//! place, and the directory is fsynced, so a crash or `kill -9` at any moment leaves
-//! either the old state or the new one, never half of an entry. Every read of an object
-//! verifies its hash; a corrupt object is deleted and reported so the caller recomputes it.
+//! Every write goes to a temporary file under `tmp/` and is renamed into place, so readers
+//! see a whole file or none. Durability comes in one of two ways: `put_*` fsyncs the file
+//! and its directory; `stage_*` leaves that to [`Store::sync`] (one `syncfs` for a whole
+//! batch: group commit). Either way an action entry is written only after every object it
+//! names is durable, and entries carry a checksum, so a crash or `kill -9` at any moment
+//! leaves either the old state or the new one, never half of an entry. Every read of an
+//! object verifies its hash (or, on cache hits, its stat stamp, falling back to a rehash);
+//! a corrupt object is deleted and reported so the caller recomputes it.
 
 mod atomic;
 mod error;
