@@ -260,8 +260,12 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     Ok(0)
 }
 
-/// Dry run over a loaded pipeline.
-fn plan_records(ctx: &Ctx, l: &Loaded, path: &Path) -> Result<(Store, Vec<NodeRecord>), CliError> {
+/// Dry run over a loaded pipeline: the store and one record per instance.
+pub fn plan_records(
+    ctx: &Ctx,
+    l: &Loaded,
+    path: &Path,
+) -> Result<(Store, Vec<NodeRecord>), CliError> {
     let store = open_store(ctx, Some(path))?;
     let latest = record::read_latest(&store, &l.pipeline.abs_path);
     let records = dragflow_engine::run::plan(

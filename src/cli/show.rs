@@ -1,12 +1,11 @@
 //! `dragflow show`: summarise an artifact or write it out as ordinary files.
 
-use std::collections::BTreeSet;
 use std::path::Path;
 
 use dragflow_engine::Artifact;
-use dragflow_engine::record::{self, Status};
+use dragflow_engine::record::Status;
 
-use super::{CliError, CmdResult, Ctx, Loaded, load, open_store};
+use super::{CliError, CmdResult, Ctx, Loaded, load};
 
 /// Splits `ID[.PORT]`, where ID may be an instance id with brackets.
 fn split_target(l: &Loaded, target: &str) -> Result<(Vec<usize>, Option<String>), CliError> {
@@ -35,15 +34,7 @@ pub fn show(
 ) -> CmdResult {
     let l = load(path, sets)?;
     let (sel, port) = split_target(&l, target)?;
-    let store = open_store(ctx, Some(path))?;
-    let latest = record::read_latest(&store, &l.pipeline.abs_path);
-    let records = dragflow_engine::run::plan(
-        &l.graph,
-        &store,
-        &l.pipeline.base_dir,
-        &latest,
-        &BTreeSet::new(),
-    );
+    let (store, records) = super::run::plan_records(ctx, &l, path)?;
     let many = sel.len() > 1;
     for i in sel {
         let rec = &records[i];
