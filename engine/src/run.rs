@@ -627,16 +627,12 @@ pub fn execute(
         .enumerate()
         .map(|(i, r)| {
             r.unwrap_or_else(|| {
-                let rec = NodeRecord {
-                    id: graph.instances[i].id.clone(),
-                    kind: graph.instances[i].kind.spec().name.clone(),
-                    status: Status::Skipped,
-                    key: None,
-                    seconds: 0.0,
-                    reason: "not started: the run stopped after a failure (use --keep-going to continue)".into(),
-                    fields: None,
-                    outputs: BTreeMap::new(),
-                };
+                let rec = skipped(
+                    graph,
+                    i,
+                    "not started: the run stopped after a failure (use --keep-going to continue)"
+                        .into(),
+                );
                 observer.finished(&rec, None);
                 rec
             })
@@ -646,6 +642,20 @@ pub fn execute(
         records,
         errors,
         outputs,
+    }
+}
+
+/// The record of an instance that did not run.
+fn skipped(graph: &Graph, i: usize, reason: String) -> NodeRecord {
+    NodeRecord {
+        id: graph.instances[i].id.clone(),
+        kind: graph.instances[i].kind.spec().name.clone(),
+        status: Status::Skipped,
+        key: None,
+        seconds: 0.0,
+        reason,
+        fields: None,
+        outputs: BTreeMap::new(),
     }
 }
 
@@ -661,16 +671,7 @@ fn skip_dependents(
         if records[d].is_some() {
             continue;
         }
-        let rec = NodeRecord {
-            id: graph.instances[d].id.clone(),
-            kind: graph.instances[d].kind.spec().name.clone(),
-            status: Status::Skipped,
-            key: None,
-            seconds: 0.0,
-            reason: format!("upstream {culprit} failed"),
-            fields: None,
-            outputs: BTreeMap::new(),
-        };
+        let rec = skipped(graph, d, format!("upstream {culprit} failed"));
         observer.finished(&rec, None);
         records[d] = Some(rec);
         stack.extend(graph.dependents[d].iter().copied());

@@ -17,7 +17,8 @@ const PREVIEW_ROWS: usize = 10;
 /// Files listed in a file-set summary.
 const PREVIEW_FILES: usize = 20;
 
-fn human(bytes: u64) -> String {
+/// A byte count for people: `512 B`, `3.1 MiB`.
+pub fn human(bytes: u64) -> String {
     const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
     let mut v = bytes as f64;
     let mut u = 0;

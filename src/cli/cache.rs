@@ -6,22 +6,9 @@ use std::path::Path;
 use dragflow_cache::Hash;
 use dragflow_engine::record;
 
-use super::{CliError, CmdResult, Ctx, open_store};
+use dragflow_nodes::artifacts::human;
 
-fn human(bytes: u64) -> String {
-    let mut v = bytes as f64;
-    let mut u = 0;
-    let units = ["B", "KiB", "MiB", "GiB", "TiB"];
-    while v >= 1024.0 && u < units.len() - 1 {
-        v /= 1024.0;
-        u += 1;
-    }
-    if u == 0 {
-        format!("{bytes} B")
-    } else {
-        format!("{v:.1} {}", units[u])
-    }
-}
+use super::{CliError, CmdResult, Ctx, open_store};
 
 /// `dragflow cache verify`.
 pub fn verify(ctx: &Ctx, pipeline: Option<&Path>) -> CmdResult {
