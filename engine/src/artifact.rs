@@ -34,9 +34,19 @@ impl Artifact {
     }
 }
 
+/// Types that are a `FileSet` with a known content: they feed any `FileSet` port, and
+/// a plain `FileSet` (files from disk, an external command's output) feeds their ports,
+/// the receiving kind checking the content when it runs.
+const FILE_SET_REFINEMENTS: [&str; 1] = ["ImageSet"];
+
 /// Whether an output of type `produced` may feed an input port of type `accepted`.
 pub fn types_compatible(produced: &str, accepted: &str) -> bool {
-    accepted == crate::spec::ANY || produced == crate::spec::ANY || produced == accepted
+    let refines_files = |a: &str, b: &str| a == "FileSet" && FILE_SET_REFINEMENTS.contains(&b);
+    accepted == crate::spec::ANY
+        || produced == crate::spec::ANY
+        || produced == accepted
+        || refines_files(produced, accepted)
+        || refines_files(accepted, produced)
 }
 
 /// One artifact arriving at an input port; `item` names the instance it came from when

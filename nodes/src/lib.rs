@@ -7,9 +7,12 @@
 //! model that the simulator and the measurement nodes share.
 
 pub mod artifacts;
+pub mod calib;
 pub mod camera;
 pub mod exec;
+pub mod image;
 pub mod source;
+pub mod synth;
 pub mod table;
 
 use dragflow_engine::Registry;
@@ -21,5 +24,9 @@ pub fn registry() -> Registry {
     r.register(exec::Exec::new());
     r.register(table::TableCsv::new());
     r.register(table::TableConcat::new());
+    r.register(synth::SynthCheckerboard::new());
+    r.register(calib::CalibrateStereo::new());
+    r.register(calib::CalibrateMono::new());
+    r.register(calib::CalibrationImport::new());
     r
 }

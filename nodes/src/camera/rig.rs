@@ -18,10 +18,28 @@ pub struct Rig {
     pub left: Camera,
     /// Camera 2.
     pub right: Camera,
-    /// Rotation from the left camera frame to the right one.
+    /// Rotation from the left camera frame to the right one (row-major in JSON).
+    #[serde(with = "row_major")]
     pub r: Matrix3<f64>,
     /// Translation from the left camera frame to the right one, m.
     pub t: Vector3<f64>,
+}
+
+/// A 3 × 3 matrix as nested rows in JSON (nalgebra's own encoding is a flat
+/// column-major list, easy to misread).
+mod row_major {
+    use nalgebra::Matrix3;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(m: &Matrix3<f64>, s: S) -> Result<S::Ok, S::Error> {
+        let rows: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+        rows.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Matrix3<f64>, D::Error> {
+        let rows = <[[f64; 3]; 3]>::deserialize(d)?;
+        Ok(Matrix3::from_fn(|r, c| rows[r][c]))
+    }
 }
 
 /// The left camera frame from the world frame.
