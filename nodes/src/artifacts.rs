@@ -2,7 +2,8 @@
 //!
 //! Every artifact already is a directory of ordinary files (tables as Parquet, later images
 //! as PNG, meshes as PLY, structs as JSON), so export writes them out as they are; the
-//! summary knows the types it can say more about. Tables are exported as CSV as well.
+//! summary knows the types it can say more about (tables, calibrations). Tables are
+//! exported as CSV as well; calibrations already hold their FileStorage YAML and JSON.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -10,6 +11,7 @@ use std::path::Path;
 use dragflow_cache::Store;
 use dragflow_engine::{Artifact, NodeError, context};
 
+use crate::calib;
 use crate::table::{TABLE_FILE, read_table, write_csv};
 
 /// Rows shown in a table summary.
@@ -52,6 +54,10 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
         let _ = writeln!(s, "{}", t.head(Some(PREVIEW_ROWS)));
         return Ok(s);
     }
+    if let Some(text) = calibration_summary(store, a) {
+        let _ = write!(s, "{text}");
+        return Ok(s);
+    }
     for (name, e) in a.tree.files.iter().take(PREVIEW_FILES) {
         let place = a
             .externals
@@ -81,6 +87,20 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
         }
     }
     Ok(s)
+}
+
+/// The summary of a calibration artifact, from its JSON.
+fn calibration_summary(store: &Store, a: &Artifact) -> Option<String> {
+    let json = context::read_file(store, a, calib::JSON_FILE).ok()?;
+    match a.ty() {
+        calib::STEREO_CALIBRATION => serde_json::from_slice::<calib::StereoCalibration>(&json)
+            .ok()
+            .map(|c| c.summary()),
+        calib::CALIBRATION => serde_json::from_slice::<calib::MonoCalibration>(&json)
+            .ok()
+            .map(|c| c.summary()),
+        _ => None,
+    }
 }
 
 /// Writes an artifact's files into `dir` as ordinary files (copies, never links).

@@ -1,0 +1,495 @@
+//! Camera calibration: `calibrate.stereo`, `calibrate.mono` and `calibration.import`
+//! (METHOD.md §2.1, paper §2.3).
+
+mod detect;
+mod import;
+pub mod model;
+mod solve;
+pub mod storage;
+
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use opencv::core::Size;
+use opencv::prelude::*;
+use rayon::prelude::*;
+use serde::Deserialize;
+use serde_json::json;
+
+use dragflow_engine::{
+    Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params,
+    PortSpec,
+};
+
+pub use detect::{Detector, find_corners};
+pub use import::CalibrationImport;
+pub use model::{
+    BoardInfo, CALIBRATION, JSON_FILE, MonoCalibration, RejectedView, STEREO_CALIBRATION,
+    StereoCalibration, ViewError, YAML_FILE,
+};
+pub use solve::SolveFlags;
+
+use crate::image::{IMAGE_SET, decode_gray8, image_names, origin};
+
+/// Parameters shared by both calibration kinds.
+#[derive(Deserialize)]
+struct BoardParams {
+    board_cols: u32,
+    board_rows: u32,
+    square_mm: f64,
+    detector: Detector,
+    min_views: usize,
+    #[serde(flatten)]
+    flags: SolveFlags,
+}
+
+fn board_param_specs() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::required("board_cols", ParamType::Int, "inner corners per board row")
+            .range(Some(2.0), Some(100.0)),
+        ParamSpec::required(
+            "board_rows",
+            ParamType::Int,
+            "inner corners per board column",
+        )
+        .range(Some(2.0), Some(100.0)),
+        ParamSpec::required("square_mm", ParamType::Float, "side of one square")
+            .unit("mm")
+            .range(Some(0.01), Some(10000.0)),
+        ParamSpec::optional(
+            "detector",
+            ParamType::Choice(vec!["classic".into(), "sb".into()]),
+            json!("classic"),
+            "findChessboardCorners + cornerSubPix, or findChessboardCornersSB",
+        ),
+        ParamSpec::optional(
+            "min_views",
+            ParamType::Int,
+            json!(8),
+            "fewest usable views (pairs) to accept",
+        )
+        .range(Some(3.0), None),
+        ParamSpec::optional("fix_k3", ParamType::Bool, json!(false), "keep k3 = 0"),
+        ParamSpec::optional(
+            "zero_tangent",
+            ParamType::Bool,
+            json!(false),
+            "keep p1 = p2 = 0",
+        ),
+        ParamSpec::optional(
+            "fix_principal_point",
+            ParamType::Bool,
+            json!(false),
+            "keep the principal point at the image centre",
+        ),
+        ParamSpec::optional(
+            "fix_aspect_ratio",
+            ParamType::Bool,
+            json!(false),
+            "keep fx = fy",
+        ),
+    ]
+}
+
+/// `board_cols == board_rows` makes the corner order ambiguous (a quarter turn maps the
+/// board onto itself), so the two cameras could number the corners differently.
+fn check_board(params: &Params) -> Vec<ParamIssue> {
+    match (params.get("board_cols"), params.get("board_rows")) {
+        (Some(c), Some(r)) if c == r => vec![ParamIssue {
+            param: "board_rows".into(),
+            message: format!("a square board ({c}×{r} inner corners) has no unique corner order"),
+            hint: Some("use a board with different counts, e.g. 9×6".into()),
+        }],
+        _ => vec![],
+    }
+}
+
+/// One image after detection: its size and corners, or why it cannot be used.
+type Found = Result<(Size, Vec<[f32; 2]>), String>;
+
+/// Reads, decodes and searches every image, in parallel. Reading failures (a file that
+/// changed under the run) are node errors; undecodable images and missing boards are
+/// reasons for rejection.
+fn detect_all(
+    ctx: &NodeContext<'_>,
+    images: &[(&Artifact, String)],
+    p: &BoardParams,
+) -> Result<Vec<Found>, NodeError> {
+    let done = AtomicU64::new(0);
+    let total = images.len() as u64;
+    images
+        .par_iter()
+        .map(|(artifact, name)| {
+            let bytes = ctx.read_file(artifact, name)?;
+            let found = decode_gray8(&bytes).and_then(|img| {
+                let size = img.size().map_err(|e| e.message)?;
+                find_corners(&img, p.board_cols, p.board_rows, p.detector).map(|c| (size, c))
+            });
+            ctx.progress(done.fetch_add(1, Ordering::Relaxed) + 1, total, "images");
+            Ok(found)
+        })
+        .collect()
+}
+
+/// Marks images whose size differs from the first usable one; returns that size.
+fn common_size(found: &mut [Found]) -> Option<Size> {
+    let size = found
+        .iter()
+        .find_map(|f| f.as_ref().ok().map(|(s, _)| *s))?;
+    for f in found.iter_mut() {
+        if let Ok((s, _)) = f
+            && *s != size
+        {
+            *f = Err(format!(
+                "image is {}×{}, the others {}×{}",
+                s.width, s.height, size.width, size.height
+            ));
+        }
+    }
+    Some(size)
+}
+
+/// The node error for too few usable views, listing every rejection.
+fn too_few(
+    usable: usize,
+    total: usize,
+    min: usize,
+    rejected: &[RejectedView],
+    paths: &[Vec<String>],
+) -> NodeError {
+    let mut details = String::new();
+    for r in rejected {
+        details.push_str(&format!("  {}: {}\n", paths[r.index].join(" + "), r.reason));
+    }
+    NodeError::new(format!(
+        "only {usable} of {total} views are usable, fewer than min_views = {min}; rejected:\n{}",
+        details.trim_end()
+    ))
+}
+
+fn write_outputs(
+    ctx: &NodeContext<'_>,
+    json: &impl serde::Serialize,
+    yaml: Result<String, String>,
+) -> Result<(), NodeError> {
+    let dir = ctx.out_dir("calibration")?;
+    let json = serde_json::to_vec_pretty(json)
+        .map_err(|e| NodeError::new(format!("calibration.json: {e}")))?;
+    let write = |name: &str, bytes: &[u8]| {
+        std::fs::write(dir.join(name), bytes)
+            .map_err(|e| NodeError::new(format!("writing {name}: {e}")))
+    };
+    write(JSON_FILE, &json)?;
+    write(YAML_FILE, yaml.map_err(NodeError::new)?.as_bytes())
+}
+
+/// The `calibrate.stereo` kind.
+pub struct CalibrateStereo {
+    spec: KindSpec,
+}
+
+#[derive(Deserialize)]
+struct StereoParams {
+    #[serde(flatten)]
+    board: BoardParams,
+    alpha: f64,
+    refine_intrinsics: bool,
+    same_focal_length: bool,
+}
+
+impl CalibrateStereo {
+    /// The kind with its spec.
+    pub fn new() -> CalibrateStereo {
+        let mut params = board_param_specs();
+        params.extend([
+            ParamSpec::optional("alpha", ParamType::Float, json!(0.0), "rectification scaling: 0 keeps only valid pixels, 1 all source pixels, -1 OpenCV's default")
+                .range(Some(-1.0), Some(1.0)),
+            ParamSpec::optional("refine_intrinsics", ParamType::Bool, json!(true), "optimise the intrinsics jointly with the extrinsics (else keep the single-camera results)"),
+            ParamSpec::optional("same_focal_length", ParamType::Bool, json!(false), "force equal focal lengths in both cameras"),
+        ]);
+        CalibrateStereo {
+            spec: KindSpec {
+                name: "calibrate.stereo".into(),
+                version: 1,
+                summary: "Stereo calibration and rectification from checkerboard image pairs".into(),
+                doc: "Pairs left and right images by sorted order. Corners are detected in parallel, each camera is \
+                      calibrated with Zhang's method, then both jointly (stereoCalibrate) and rectified \
+                      (stereoRectify). Views without a board in both images are listed as rejected with the reason."
+                    .into(),
+                inputs: vec![
+                    PortSpec::new("left", IMAGE_SET, "checkerboard images of the left camera"),
+                    PortSpec::new("right", IMAGE_SET, "checkerboard images of the right camera"),
+                ],
+                any_inputs: None,
+                outputs: vec![PortSpec::new("calibration", STEREO_CALIBRATION, "calibration.json and calibration.yml")],
+                params,
+            },
+        }
+    }
+}
+
+impl Default for CalibrateStereo {
+    fn default() -> Self {
+        CalibrateStereo::new()
+    }
+}
+
+impl NodeKind for CalibrateStereo {
+    fn spec(&self) -> &KindSpec {
+        &self.spec
+    }
+
+    fn check(&self, params: &Params, _wired: &[String]) -> Vec<ParamIssue> {
+        check_board(params)
+    }
+
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let p: StereoParams = ctx.params_as()?;
+        let (left, right) = (ctx.input("left")?, ctx.input("right")?);
+        let (ln, rn) = (image_names(left), image_names(right));
+        if ln.is_empty() || rn.is_empty() {
+            let side = if ln.is_empty() { "left" } else { "right" };
+            return Err(NodeError::new(format!(
+                "the {side} input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm)"
+            )));
+        }
+        if ln.len() != rn.len() {
+            let (more, extra) = if ln.len() > rn.len() {
+                ("left", &ln[rn.len()..])
+            } else {
+                ("right", &rn[ln.len()..])
+            };
+            let extra_art = if more == "left" { left } else { right };
+            let shown: Vec<String> = extra.iter().take(5).map(|n| origin(extra_art, n)).collect();
+            return Err(NodeError::new(format!(
+                "left has {} images, right has {}: pairs are made by sorted name, so both need the same number \
+                 (unpaired {more}: {}{})",
+                ln.len(),
+                rn.len(),
+                shown.join(", "),
+                if extra.len() > 5 { ", …" } else { "" }
+            )));
+        }
+        let n = ln.len();
+        let images: Vec<(&Artifact, String)> = ln
+            .iter()
+            .map(|name| (left, name.clone()))
+            .chain(rn.iter().map(|name| (right, name.clone())))
+            .collect();
+        let mut found = detect_all(ctx, &images, &p.board)?;
+        let size = common_size(&mut found);
+        let (lf, rf) = found.split_at(n);
+        let paths: Vec<Vec<String>> = (0..n)
+            .map(|i| vec![origin(left, &ln[i]), origin(right, &rn[i])])
+            .collect();
+        let (mut used, mut rejected) = (vec![], vec![]);
+        for i in 0..n {
+            let files = vec![ln[i].clone(), rn[i].clone()];
+            match (&lf[i], &rf[i]) {
+                (Ok((_, a)), Ok((_, b))) => used.push((i, files, a.clone(), b.clone())),
+                (l, r) => {
+                    let mut why = vec![];
+                    if let Err(e) = l {
+                        why.push(format!("left image: {e}"));
+                    }
+                    if let Err(e) = r {
+                        why.push(format!("right image: {e}"));
+                    }
+                    rejected.push(RejectedView {
+                        index: i,
+                        files,
+                        reason: why.join("; "),
+                    });
+                }
+            }
+        }
+        for r in &rejected {
+            tracing::warn!(
+                "{}: view {} rejected: {}",
+                ctx.instance,
+                paths[r.index].join(" + "),
+                r.reason
+            );
+        }
+        let size = match size {
+            Some(s) if used.len() >= p.board.min_views => s,
+            _ => return Err(too_few(used.len(), n, p.board.min_views, &rejected, &paths)),
+        };
+        let object = solve::object_points(
+            p.board.board_cols,
+            p.board.board_rows,
+            p.board.square_mm * 1e-3,
+        );
+        let lc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.2.clone()).collect();
+        let rc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.3.clone()).collect();
+        let (ml, mr) = rayon::join(
+            || solve::calibrate_mono(&lc, &object, size, p.board.flags),
+            || solve::calibrate_mono(&rc, &object, size, p.board.flags),
+        );
+        let ml = ml.map_err(|e| NodeError::new(format!("left camera: {e}")))?;
+        let mr = mr.map_err(|e| NodeError::new(format!("right camera: {e}")))?;
+        let st = solve::calibrate_stereo(
+            &lc,
+            &rc,
+            &object,
+            size,
+            (&ml, &mr),
+            p.board.flags,
+            p.refine_intrinsics,
+            p.same_focal_length,
+        )
+        .map_err(NodeError::new)?;
+        let rect = solve::rectify(&st.k1, &st.d1, &st.k2, &st.d2, size, &st.r, &st.t, p.alpha)
+            .map_err(NodeError::new)?;
+        let cal = StereoCalibration {
+            image_width: size.width as u32,
+            image_height: size.height as u32,
+            k1: st.k1,
+            d1: st.d1,
+            k2: st.k2,
+            d2: st.d2,
+            r: st.r,
+            t: st.t,
+            e: st.e,
+            f: st.f,
+            r1: rect.r1,
+            r2: rect.r2,
+            p1: rect.p1,
+            p2: rect.p2,
+            q: rect.q,
+            alpha: p.alpha,
+            valid_roi: rect.roi,
+            rms_left_px: Some(ml.rms),
+            rms_right_px: Some(mr.rms),
+            rms_stereo_px: Some(st.rms),
+            std_intrinsics: [ml.std, mr.std],
+            board: Some(BoardInfo {
+                cols: p.board.board_cols,
+                rows: p.board.board_rows,
+                square_mm: p.board.square_mm,
+            }),
+            views: used
+                .iter()
+                .zip(&st.per_view)
+                .map(|(u, e)| ViewError {
+                    index: u.0,
+                    files: u.1.clone(),
+                    rms_px: e.to_vec(),
+                })
+                .collect(),
+            rejected,
+        };
+        write_outputs(ctx, &cal, storage::stereo_yaml(&cal))
+    }
+}
+
+/// The `calibrate.mono` kind.
+pub struct CalibrateMono {
+    spec: KindSpec,
+}
+
+impl CalibrateMono {
+    /// The kind with its spec.
+    pub fn new() -> CalibrateMono {
+        CalibrateMono {
+            spec: KindSpec {
+                name: "calibrate.mono".into(),
+                version: 1,
+                summary: "Single-camera calibration (Zhang) from checkerboard images".into(),
+                doc: "Corners are detected in parallel; images without a board are listed as rejected.".into(),
+                inputs: vec![PortSpec::new("images", IMAGE_SET, "checkerboard images")],
+                any_inputs: None,
+                outputs: vec![PortSpec::new("calibration", CALIBRATION, "calibration.json and calibration.yml")],
+                params: board_param_specs(),
+            },
+        }
+    }
+}
+
+impl Default for CalibrateMono {
+    fn default() -> Self {
+        CalibrateMono::new()
+    }
+}
+
+impl NodeKind for CalibrateMono {
+    fn spec(&self) -> &KindSpec {
+        &self.spec
+    }
+
+    fn check(&self, params: &Params, _wired: &[String]) -> Vec<ParamIssue> {
+        check_board(params)
+    }
+
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let p: BoardParams = ctx.params_as()?;
+        let input = ctx.input("images")?;
+        let names = image_names(input);
+        if names.is_empty() {
+            return Err(NodeError::new(
+                "the input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm)",
+            ));
+        }
+        let images: Vec<(&Artifact, String)> = names.iter().map(|n| (input, n.clone())).collect();
+        let mut found = detect_all(ctx, &images, &p)?;
+        let size = common_size(&mut found);
+        let paths: Vec<Vec<String>> = names.iter().map(|n| vec![origin(input, n)]).collect();
+        let (mut used, mut rejected) = (vec![], vec![]);
+        for (i, f) in found.into_iter().enumerate() {
+            match f {
+                Ok((_, c)) => used.push((i, c)),
+                Err(reason) => rejected.push(RejectedView {
+                    index: i,
+                    files: vec![names[i].clone()],
+                    reason,
+                }),
+            }
+        }
+        for r in &rejected {
+            tracing::warn!(
+                "{}: {} rejected: {}",
+                ctx.instance,
+                paths[r.index][0],
+                r.reason
+            );
+        }
+        let size = match size {
+            Some(s) if used.len() >= p.min_views => s,
+            _ => {
+                return Err(too_few(
+                    used.len(),
+                    names.len(),
+                    p.min_views,
+                    &rejected,
+                    &paths,
+                ));
+            }
+        };
+        let object = solve::object_points(p.board_cols, p.board_rows, p.square_mm * 1e-3);
+        let corners: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.1.clone()).collect();
+        let m = solve::calibrate_mono(&corners, &object, size, p.flags).map_err(NodeError::new)?;
+        let cal = MonoCalibration {
+            image_width: size.width as u32,
+            image_height: size.height as u32,
+            k: m.k,
+            d: m.d,
+            rms_px: Some(m.rms),
+            std_intrinsics: m.std,
+            board: Some(BoardInfo {
+                cols: p.board_cols,
+                rows: p.board_rows,
+                square_mm: p.square_mm,
+            }),
+            views: used
+                .iter()
+                .zip(&m.per_view)
+                .map(|(u, e)| ViewError {
+                    index: u.0,
+                    files: vec![names[u.0].clone()],
+                    rms_px: vec![*e],
+                })
+                .collect(),
+            rejected,
+        };
+        write_outputs(ctx, &cal, storage::mono_yaml(&cal))
+    }
+}

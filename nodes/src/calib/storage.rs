@@ -1,0 +1,143 @@
+//! OpenCV FileStorage (YAML/XML/JSON) for calibrations, written and read by OpenCV
+//! itself so that `cv2.FileStorage` and `cv::FileStorage` read exactly what we write.
+//!
+//! Stereo names as OpenCV's samples and most tools use them: `K1 D1 K2 D2 R T E F R1 R2
+//! P1 P2 Q`, plus `image_width`, `image_height` and the RMS errors. Reading also accepts
+//! `M1`/`M2` for the camera matrices (OpenCV's `stereo_calib.cpp` writes those, split
+//! over `intrinsics.yml` and `extrinsics.yml`) and `imageSize` / `image_size`.
+
+use std::collections::BTreeMap;
+
+use opencv::core::{self, FileStorage, Mat};
+use opencv::prelude::*;
+
+use super::model::{MonoCalibration, StereoCalibration};
+use super::solve::{array_mat, column_mat, vector_mat};
+
+fn cv(what: String) -> impl Fn(opencv::Error) -> String {
+    move |e| format!("{what}: {}", e.message)
+}
+
+/// A FileStorage writer into memory; `finish` returns the text.
+struct Writer {
+    fs: FileStorage,
+}
+
+impl Writer {
+    fn new() -> Result<Writer, String> {
+        let flags =
+            core::FileStorage_WRITE | core::FileStorage_MEMORY | core::FileStorage_FORMAT_YAML;
+        let fs = FileStorage::new(".yml", flags, "").map_err(cv("opening FileStorage".into()))?;
+        Ok(Writer { fs })
+    }
+
+    fn mat(&mut self, name: &str, m: Result<Mat, String>) -> Result<(), String> {
+        core::write_mat(&mut self.fs, name, &m?).map_err(cv(format!("writing {name}")))
+    }
+
+    fn int(&mut self, name: &str, v: i32) -> Result<(), String> {
+        core::write_i32(&mut self.fs, name, v).map_err(cv(format!("writing {name}")))
+    }
+
+    fn real(&mut self, name: &str, v: Option<f64>) -> Result<(), String> {
+        match v {
+            Some(v) => {
+                core::write_f64(&mut self.fs, name, v).map_err(cv(format!("writing {name}")))
+            }
+            None => Ok(()),
+        }
+    }
+
+    fn finish(mut self) -> Result<String, String> {
+        self.fs
+            .release_and_get_string()
+            .map_err(cv("closing FileStorage".into()))
+    }
+}
+
+/// The FileStorage YAML of a stereo calibration.
+pub fn stereo_yaml(c: &StereoCalibration) -> Result<String, String> {
+    let mut w = Writer::new()?;
+    w.int("image_width", c.image_width as i32)?;
+    w.int("image_height", c.image_height as i32)?;
+    w.mat("K1", array_mat(&c.k1))?;
+    w.mat("D1", vector_mat(&c.d1))?;
+    w.mat("K2", array_mat(&c.k2))?;
+    w.mat("D2", vector_mat(&c.d2))?;
+    w.mat("R", array_mat(&c.r))?;
+    w.mat("T", column_mat(&c.t))?;
+    w.mat("E", array_mat(&c.e))?;
+    w.mat("F", array_mat(&c.f))?;
+    w.mat("R1", array_mat(&c.r1))?;
+    w.mat("R2", array_mat(&c.r2))?;
+    w.mat("P1", array_mat(&c.p1))?;
+    w.mat("P2", array_mat(&c.p2))?;
+    w.mat("Q", array_mat(&c.q))?;
+    w.real("rms_left", c.rms_left_px)?;
+    w.real("rms_right", c.rms_right_px)?;
+    w.real("rms_stereo", c.rms_stereo_px)?;
+    w.real("alpha", Some(c.alpha))?;
+    w.finish()
+}
+
+/// The FileStorage YAML of a single-camera calibration, with the names of OpenCV's
+/// calibration sample (`camera_matrix`, `distortion_coefficients`).
+pub fn mono_yaml(c: &MonoCalibration) -> Result<String, String> {
+    let mut w = Writer::new()?;
+    w.int("image_width", c.image_width as i32)?;
+    w.int("image_height", c.image_height as i32)?;
+    w.mat("camera_matrix", array_mat(&c.k))?;
+    w.mat("distortion_coefficients", vector_mat(&c.d))?;
+    w.real("avg_reprojection_error", c.rms_px)?;
+    w.finish()
+}
+
+/// What a FileStorage document holds: matrices and numbers by name.
+#[derive(Default)]
+pub struct Document {
+    /// Matrices (anything FileStorage reads as `!!opencv-matrix`).
+    pub mats: BTreeMap<String, Mat>,
+    /// Plain numbers.
+    pub numbers: BTreeMap<String, f64>,
+    /// Sequences of numbers (`imageSize: [1920, 1080]`).
+    pub sequences: BTreeMap<String, Vec<f64>>,
+}
+
+/// Reads every top-level entry of a FileStorage text (YAML, XML or JSON). `origin`
+/// names the file in errors.
+pub fn read_document(text: &str, origin: &str) -> Result<Document, String> {
+    let flags = core::FileStorage_READ | core::FileStorage_MEMORY;
+    let fs = FileStorage::new(text, flags, "")
+        .map_err(|e| format!("{origin}: not an OpenCV FileStorage file: {}", e.message))?;
+    if !fs.is_opened().unwrap_or(false) {
+        return Err(format!("{origin}: not an OpenCV FileStorage file"));
+    }
+    let root = fs.root(0).map_err(cv(origin.to_string()))?;
+    let mut doc = Document::default();
+    for key in root.keys().map_err(cv(origin.to_string()))? {
+        let node = root.get(&key).map_err(cv(format!("{origin}: {key}")))?;
+        if node.is_int().unwrap_or(false) || node.is_real().unwrap_or(false) {
+            let v = node.real().map_err(cv(format!("{origin}: {key}")))?;
+            doc.numbers.insert(key, v);
+        } else if node.is_seq().unwrap_or(false) {
+            let mut v = Vec::new();
+            for i in 0..node.size().unwrap_or(0) as i32 {
+                let item = node.at(i).map_err(cv(format!("{origin}: {key}[{i}]")))?;
+                if !(item.is_int().unwrap_or(false) || item.is_real().unwrap_or(false)) {
+                    v.clear();
+                    break;
+                }
+                v.push(item.real().map_err(cv(format!("{origin}: {key}[{i}]")))?);
+            }
+            doc.sequences.insert(key, v);
+        } else if node.is_map().unwrap_or(false) {
+            let m = node
+                .mat()
+                .map_err(|e| format!("{origin}: `{key}` is not a matrix: {}", e.message))?;
+            if !m.empty() {
+                doc.mats.insert(key, m);
+            }
+        }
+    }
+    Ok(doc)
+}
