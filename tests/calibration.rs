@@ -1,0 +1,454 @@
+//! Stereo calibration against the simulator's truth, through the binary on pipeline
+//! files: accuracy (default rig under 0.2 px-equivalent noise, a strongly distorted lens,
+//! a second rig), the FileStorage YAML round trip (and `cv2` reading it), images from
+//! disk in several formats, and bad input.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::Project;
+use dragflow_nodes::calib::StereoCalibration;
+use dragflow_nodes::camera::Rig;
+use nalgebra::{Matrix3, Rotation3};
+use opencv::core::Vector;
+use opencv::imgcodecs;
+use opencv::prelude::*;
+
+/// Relative error bound on fx, fy, cx, cy and |T| (the issue's 0.3 %).
+const REL: f64 = 0.003;
+/// Bound on the rotation between the cameras, degrees.
+const ROTATION_DEG: f64 = 0.05;
+/// Bound on the stereo RMS reprojection error, px.
+const RMS_PX: f64 = 0.3;
+
+fn pipeline(synth: &str, board: &str, calib: &str) -> String {
+    format!(
+        "[nodes.boards]\nkind = \"synth.checkerboard\"\n{board}\n{synth}\n\n\
+         [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = {{ left = \"boards.left\", right = \"boards.right\" }}\n\
+         {board}\n{calib}\n"
+    )
+}
+
+const BOARD_9X6: &str = "board_cols = 9\nboard_rows = 6\nsquare_mm = 60";
+
+/// Runs the pipeline and returns the estimated calibration and the true rig.
+fn calibrate(p: &Project, text: &str) -> (StereoCalibration, Rig) {
+    p.write("p.toml", text);
+    p.run_ok("p.toml", &["-q"]);
+    let cal = p.dragflow(&["show", "p.toml", "calib", "--out", "out/calib"]);
+    assert_eq!(cal.code, 0, "{}", cal.stderr);
+    let rig = p.dragflow(&["show", "p.toml", "boards.rig", "--out", "out/rig"]);
+    assert_eq!(rig.code, 0, "{}", rig.stderr);
+    let cal: StereoCalibration =
+        serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
+    let rig: Rig = serde_json::from_str(&p.read("out/rig/rig.json")).unwrap();
+    (cal, rig)
+}
+
+fn rel(est: f64, truth: f64) -> f64 {
+    (est - truth).abs() / truth.abs()
+}
+
+/// Angle of the rotation between two rotation matrices, degrees.
+fn angle_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    Rotation3::from_matrix_unchecked(a.transpose() * b)
+        .angle()
+        .to_degrees()
+}
+
+/// Checks the issue's bounds and prints the errors (they go into the closing note).
+fn assert_recovers(label: &str, cal: &StereoCalibration, truth: &Rig) {
+    let est = cal.rig();
+    let cams = [
+        ("left", &est.left, &truth.left),
+        ("right", &est.right, &truth.right),
+    ];
+    for (side, e, t) in cams {
+        let errs = [
+            ("fx", rel(e.fx, t.fx)),
+            ("fy", rel(e.fy, t.fy)),
+            ("cx", rel(e.cx, t.cx)),
+            ("cy", rel(e.cy, t.cy)),
+        ];
+        eprintln!(
+            "{label} {side}: {}; k1 {:.5} (true {:.5})",
+            errs.iter()
+                .map(|(n, v)| format!("{n} {:.4} %", v * 100.0))
+                .collect::<Vec<_>>()
+                .join(", "),
+            e.dist[0],
+            t.dist[0]
+        );
+        for (name, v) in errs {
+            assert!(v < REL, "{label}: {side} {name} off by {:.4} %", v * 100.0);
+        }
+    }
+    let t_err = rel(cal.baseline_m(), truth.baseline_m());
+    let r_err = angle_between(&est.r, &truth.r);
+    let rms = cal.rms_stereo_px.unwrap();
+    eprintln!(
+        "{label}: |T| {:.5} m vs {:.5} m ({:.4} %), rotation error {:.4}°, RMS stereo {:.4} px, {} views, {} rejected",
+        cal.baseline_m(),
+        truth.baseline_m(),
+        t_err * 100.0,
+        r_err,
+        rms,
+        cal.views.len(),
+        cal.rejected.len()
+    );
+    assert!(
+        t_err < REL,
+        "{label}: baseline off by {:.4} %",
+        t_err * 100.0
+    );
+    assert!(r_err < ROTATION_DEG, "{label}: rotation off by {r_err}°");
+    assert!(rms < RMS_PX, "{label}: stereo RMS {rms} px");
+}
+
+#[test]
+fn default_rig_is_recovered_under_0_2_px_equivalent_noise() {
+    let p = Project::new();
+    // Defocus and a noisy sensor: the detected corners scatter by about 0.2 px (the
+    // stereo RMS below says so), far more than a good real setup.
+    let synth = "blur_px = 1.5\nread_noise_dn = 10.0\ngain_dn_per_e = 0.5";
+    let (cal, truth) = calibrate(&p, &pipeline(synth, BOARD_9X6, ""));
+    assert_recovers("default rig, 0.2 px noise", &cal, &truth);
+    let rms = cal.rms_stereo_px.unwrap();
+    assert!(
+        rms > 0.15,
+        "the noise should be about 0.2 px-equivalent, RMS is {rms}"
+    );
+    // Every view is accounted for, rejected ones with their reason.
+    assert_eq!(cal.views.len() + cal.rejected.len(), 20);
+    assert!(cal.views.len() >= 15);
+    for r in &cal.rejected {
+        assert!(
+            r.reason.contains("no board of 9×6 inner corners found")
+                || r.reason.contains("not a grid"),
+            "{}",
+            r.reason
+        );
+    }
+    // Rectification: both rectified cameras share f and the principal point, the
+    // baseline is along x, and Q turns disparity into the same depth.
+    let f = cal.p1[0][0];
+    assert_eq!(cal.p1[0][0], cal.p2[0][0]);
+    assert_eq!(cal.p1[1][2], cal.p2[1][2]);
+    let tx = cal.p2[0][3] / f;
+    assert!(rel(tx.abs(), cal.baseline_m()) < 1e-9);
+    assert!(rel(1.0 / cal.q[3][2], tx.abs()) < 1e-9, "Q[3][2] = -1/Tx");
+}
+
+#[test]
+fn strongly_distorted_lens_is_recovered() {
+    let p = Project::new();
+    let synth = "dist = [-0.22, 0.06, 0.0004, -0.0003, 0.0]\nright_dist = [-0.20, 0.05, -0.0002, 0.0003, 0.0]";
+    let (cal, truth) = calibrate(&p, &pipeline(synth, BOARD_9X6, ""));
+    assert_recovers("distorted lens", &cal, &truth);
+    // The distortion itself: the estimated and the true model must map the same rays to
+    // the same pixels wherever the boards were seen (the coefficients trade off against
+    // each other; the positions do not).
+    assert_eq!(
+        p.dragflow(&["show", "p.toml", "boards.corners", "--out", "out/corners"])
+            .code,
+        0
+    );
+    let est = cal.rig();
+    let csv = p.read("out/corners/table.csv");
+    let mut worst = [0f64; 2];
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let side = usize::from(f[1] == "right");
+        let (e, t) = if side == 0 {
+            (&est.left, &truth.left)
+        } else {
+            (&est.right, &truth.right)
+        };
+        let (u, v): (f64, f64) = (f[3].parse().unwrap(), f[4].parse().unwrap());
+        let back = e.project(&t.ray(u, v).unwrap()).unwrap();
+        worst[side] = worst[side].max(((back.x - u).powi(2) + (back.y - v).powi(2)).sqrt());
+    }
+    eprintln!(
+        "distorted lens: worst model difference where boards were seen: left {:.3} px, right {:.3} px",
+        worst[0], worst[1]
+    );
+    assert!(worst[0] < 0.25 && worst[1] < 0.25, "{worst:?}");
+    for (e, t) in [(&est.left, &truth.left), (&est.right, &truth.right)] {
+        assert!(
+            rel(e.dist[0], t.dist[0]) < 0.02,
+            "k1 {} vs {}",
+            e.dist[0],
+            t.dist[0]
+        );
+    }
+}
+
+#[test]
+fn second_rig_with_other_focal_length_resolution_and_baseline() {
+    let p = Project::new();
+    let synth = "width = 1280\nheight = 1024\nfocal_mm = 8.0\npixel_pitch_um = 5.3\nbaseline_m = 0.35\n\
+                 principal_offset_px = [6.0, -4.0]\nright_focal_scale = 1.01\n\
+                 dist = [0.08, -0.02, 0.0, 0.0, 0.0]\nright_rotation_deg = [-0.5, 1.2, 0.4]\n\
+                 depth_min_m = 1.0\ndepth_max_m = 2.0\nviews = 20\nseed = 7";
+    let board = "board_cols = 7\nboard_rows = 5\nsquare_mm = 40";
+    let (cal, truth) = calibrate(&p, &pipeline(synth, board, ""));
+    assert_eq!((cal.image_width, cal.image_height), (1280, 1024));
+    assert_recovers("second rig", &cal, &truth);
+}
+
+/// Runs `code` with a Python that has cv2, if there is one.
+fn python_with_cv2() -> Option<&'static str> {
+    ["python3", "/usr/bin/python3"].into_iter().find(|py| {
+        Command::new(py)
+            .args(["-c", "import cv2"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    })
+}
+
+#[test]
+fn filestorage_yaml_round_trips_and_cv2_reads_it() {
+    let p = Project::new();
+    let text = pipeline("views = 10", BOARD_9X6, "min_views = 8")
+        + "\n[nodes.yaml]\nkind = \"files\"\npaths = [\"out/calib/calibration.yml\"]\n\n\
+           [nodes.imported]\nkind = \"calibration.import\"\ninputs = { files = \"yaml\" }\n";
+    // First compute and export the calibration, then import what was exported.
+    p.write(
+        "p.toml",
+        &pipeline("views = 10", BOARD_9X6, "min_views = 8"),
+    );
+    p.run_ok("p.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "p.toml", "calib", "--out", "out/calib"])
+            .code,
+        0
+    );
+    p.write("p.toml", &text);
+    p.run_ok("p.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "p.toml", "imported", "--out", "out/imported"])
+            .code,
+        0
+    );
+    let a: StereoCalibration = serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
+    let b: StereoCalibration =
+        serde_json::from_str(&p.read("out/imported/calibration.json")).unwrap();
+    // FileStorage writes 17 significant digits: every value comes back exactly.
+    assert_eq!((a.k1, a.d1, a.k2, a.d2), (b.k1, b.d1, b.k2, b.d2));
+    assert_eq!((a.r, a.t, a.e, a.f), (b.r, b.t, b.e, b.f));
+    assert_eq!((a.r1, a.r2, a.p1, a.p2, a.q), (b.r1, b.r2, b.p1, b.p2, b.q));
+    assert_eq!(
+        (a.image_width, a.image_height),
+        (b.image_width, b.image_height)
+    );
+    assert_eq!(
+        (a.rms_left_px, a.rms_right_px, a.rms_stereo_px),
+        (b.rms_left_px, b.rms_right_px, b.rms_stereo_px)
+    );
+    assert_eq!(
+        p.read("out/calib/calibration.yml"),
+        p.read("out/imported/calibration.yml")
+    );
+
+    let Some(py) = python_with_cv2() else {
+        eprintln!("SKIPPED: no Python with cv2 (install python3-opencv) to read calibration.yml");
+        return;
+    };
+    let script = "import cv2, json, sys\n\
+        fs = cv2.FileStorage(sys.argv[1], cv2.FILE_STORAGE_READ)\n\
+        out = {k: fs.getNode(k).mat().tolist() for k in ['K1','D1','K2','D2','R','T','E','F','R1','R2','P1','P2','Q']}\n\
+        out['image_width'] = int(fs.getNode('image_width').real())\n\
+        print(json.dumps(out))\n";
+    let o = Command::new(py)
+        .args([
+            "-c",
+            script,
+            &p.path().join("out/calib/calibration.yml").to_string_lossy(),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let m = |k: &str| -> Vec<Vec<f64>> { serde_json::from_value(v[k].clone()).unwrap() };
+    assert_eq!(m("K1"), a.k1.iter().map(|r| r.to_vec()).collect::<Vec<_>>());
+    assert_eq!(m("D2"), vec![a.d2.to_vec()]);
+    assert_eq!(m("T"), a.t.iter().map(|x| vec![*x]).collect::<Vec<_>>());
+    assert_eq!(m("Q"), a.q.iter().map(|r| r.to_vec()).collect::<Vec<_>>());
+    assert_eq!(m("P2"), a.p2.iter().map(|r| r.to_vec()).collect::<Vec<_>>());
+    assert_eq!(v["image_width"], 1920);
+}
+
+/// Re-encodes a PNG in another format with OpenCV.
+fn convert(src: &Path, dest: &Path) {
+    let img = imgcodecs::imread(&*src.to_string_lossy(), imgcodecs::IMREAD_GRAYSCALE).unwrap();
+    assert!(!img.empty());
+    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 95]);
+    assert!(imgcodecs::imwrite(dest, &img, &params).unwrap());
+}
+
+#[test]
+fn images_from_disk_in_several_formats_and_bad_input() {
+    let p = Project::new();
+    p.write(
+        "p.toml",
+        &pipeline("views = 12\nseed = 3", BOARD_9X6, "min_views = 8"),
+    );
+    p.run_ok("p.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "p.toml", "calib", "--out", "out/calib"])
+            .code,
+        0
+    );
+    let synthetic: StereoCalibration =
+        serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
+    for side in ["left", "right"] {
+        assert_eq!(
+            p.dragflow(&["show", "p.toml", &format!("boards.{side}"), "--out", side])
+                .code,
+            0
+        );
+    }
+    // A recording as it might come from a camera's software: mixed formats.
+    std::fs::create_dir_all(p.path().join("rec/cam1")).unwrap();
+    std::fs::create_dir_all(p.path().join("rec/cam2")).unwrap();
+    let exts = ["png", "tif", "bmp", "jpg"];
+    for i in 0..12 {
+        let ext = exts[i % exts.len()];
+        for (side, cam) in [("left", "cam1"), ("right", "cam2")] {
+            let src = p.path().join(format!("{side}/{i:04}.png"));
+            convert(
+                &src,
+                &p.path().join(format!("rec/{cam}/frame_{i:04}.{ext}")),
+            );
+        }
+    }
+    let disk = |extra: &str| {
+        format!(
+            "[nodes.left]\nkind = \"files\"\nglob = [\"rec/cam1/*\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"rec/cam2/*\"]\n\n\
+             [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = {{ left = \"left\", right = \"right\" }}\n{BOARD_9X6}\n{extra}\n"
+        )
+    };
+    p.write("disk.toml", &disk("min_views = 8"));
+    p.run_ok("disk.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/disk"])
+            .code,
+        0
+    );
+    let from_disk: StereoCalibration =
+        serde_json::from_str(&p.read("out/disk/calibration.json")).unwrap();
+    assert_eq!(from_disk.views.len(), 12);
+    // Same images (JPEG at quality 95 for a quarter of them): nearly the same result.
+    assert!(rel(from_disk.k1[0][0], synthetic.k1[0][0]) < 5e-4);
+    assert!(rel(from_disk.baseline_m(), synthetic.baseline_m()) < 5e-4);
+    assert_eq!(
+        from_disk.views[1].files,
+        vec!["frame_0001.tif", "frame_0001.tif"]
+    );
+
+    // An image without a board and a corrupt file: both rejected with the reason, the
+    // calibration goes on with the rest.
+    let black = Mat::zeros(1080, 1920, opencv::core::CV_8UC1)
+        .unwrap()
+        .to_mat()
+        .unwrap();
+    let blank = p.path().join("rec/cam1/frame_0002.bmp");
+    assert!(imgcodecs::imwrite(&blank, &black, &Vector::new()).unwrap());
+    std::fs::write(
+        p.path().join("rec/cam2/frame_0005.tif"),
+        b"II*\0 this is not really a TIFF",
+    )
+    .unwrap();
+    p.run_ok("disk.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/bad"])
+            .code,
+        0
+    );
+    let bad: StereoCalibration = serde_json::from_str(&p.read("out/bad/calibration.json")).unwrap();
+    assert_eq!(bad.views.len(), 10);
+    let reasons: Vec<(usize, &str)> = bad
+        .rejected
+        .iter()
+        .map(|r| (r.index, r.reason.as_str()))
+        .collect();
+    assert_eq!(reasons.len(), 2, "{reasons:?}");
+    assert_eq!(reasons[0].0, 2);
+    assert!(
+        reasons[0]
+            .1
+            .contains("left image: no board of 9×6 inner corners found"),
+        "{}",
+        reasons[0].1
+    );
+    assert_eq!(reasons[1].0, 5);
+    assert!(
+        reasons[1].1.starts_with("right image: "),
+        "{}",
+        reasons[1].1
+    );
+    assert!(
+        reasons[1].1.contains("not a readable image"),
+        "{}",
+        reasons[1].1
+    );
+    let shown = p.dragflow(&["show", "disk.toml", "calib"]);
+    assert!(shown.stdout.contains("10 views used"), "{}", shown.stdout);
+    assert!(
+        shown
+            .stdout
+            .contains("rejected frame_0005.tif + frame_0005.tif: right image:"),
+        "{}",
+        shown.stdout
+    );
+
+    // Too few usable views: a node error naming every rejected file.
+    p.write("disk.toml", &disk("min_views = 11"));
+    let r = p.dragflow(&["run", "disk.toml", "-q"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("only 10 of 12 views are usable, fewer than min_views = 11"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("rec/cam1/frame_0002.bmp"), "{}", r.stderr);
+    assert!(r.stderr.contains("rec/cam2/frame_0005.tif"), "{}", r.stderr);
+
+    // Left and right counts that differ.
+    std::fs::remove_file(p.path().join("rec/cam2/frame_0011.jpg")).unwrap();
+    p.write("disk.toml", &disk("min_views = 8"));
+    let r = p.dragflow(&["run", "disk.toml", "-q"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("left has 12 images, right has 11: pairs are made by sorted name"),
+        "{}",
+        r.stderr
+    );
+    assert!(
+        r.stderr.contains("unpaired left:") && r.stderr.contains("rec/cam1/frame_0011.jpg"),
+        "{}",
+        r.stderr
+    );
+    assert!(!r.stderr.contains("panicked"));
+}
+
+#[test]
+fn square_boards_are_refused_before_running() {
+    let p = Project::new();
+    p.write(
+        "p.toml",
+        &pipeline("", "board_cols = 7\nboard_rows = 7\nsquare_mm = 60", ""),
+    );
+    let r = p.dragflow(&["run", "p.toml"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("a square board (7×7 inner corners) has no unique corner order"),
+        "{}",
+        r.stderr
+    );
+}
