@@ -452,3 +452,214 @@ fn square_boards_are_refused_before_running() {
         r.stderr
     );
 }
+
+#[test]
+fn mono_calibration_and_byte_identical_renders() {
+    let a = Project::new();
+    let text = "[nodes.boards]\nkind = \"synth.checkerboard\"\nviews = 10\nseed = 5\n\n\
+                [nodes.mono]\nkind = \"calibrate.mono\"\ninputs = { images = \"boards.left\" }\n\
+                board_cols = 9\nboard_rows = 6\nsquare_mm = 60\n";
+    a.write("p.toml", text);
+    a.run_ok("p.toml", &["-q"]);
+    assert_eq!(
+        a.dragflow(&["show", "p.toml", "mono", "--out", "out/mono"])
+            .code,
+        0
+    );
+    assert_eq!(
+        a.dragflow(&["show", "p.toml", "boards.rig", "--out", "out/rig"])
+            .code,
+        0
+    );
+    let cal: dragflow_nodes::calib::MonoCalibration =
+        serde_json::from_str(&a.read("out/mono/calibration.json")).unwrap();
+    let rig: Rig = serde_json::from_str(&a.read("out/rig/rig.json")).unwrap();
+    let cam = cal.camera();
+    for (name, e, t) in [
+        ("fx", cam.fx, rig.left.fx),
+        ("fy", cam.fy, rig.left.fy),
+        ("cx", cam.cx, rig.left.cx),
+        ("cy", cam.cy, rig.left.cy),
+    ] {
+        eprintln!("mono: {name} {e:.3} vs {t:.3} ({:.4} %)", rel(e, t) * 100.0);
+        assert!(rel(e, t) < REL, "{name}");
+    }
+    assert!(cal.rms_px.unwrap() < 0.1);
+    assert_eq!(cal.std_intrinsics.len(), 9);
+    // OpenCV's sample names, for tools that read them.
+    let yaml = a.read("out/mono/calibration.yml");
+    assert!(
+        yaml.contains("camera_matrix: !!opencv-matrix")
+            && yaml.contains("distortion_coefficients:")
+    );
+
+    // Another project, same parameters: the same bytes.
+    let b = Project::new();
+    b.write("p.toml", text);
+    b.run_ok("p.toml", &["-q"]);
+    for side in ["left", "right"] {
+        for p in [&a, &b] {
+            assert_eq!(
+                p.dragflow(&["show", "p.toml", &format!("boards.{side}"), "--out", side])
+                    .code,
+                0
+            );
+        }
+        for i in 0..10 {
+            let name = format!("{side}/{i:04}.png");
+            let (x, y) = (
+                std::fs::read(a.path().join(&name)).unwrap(),
+                std::fs::read(b.path().join(&name)).unwrap(),
+            );
+            assert!(x == y, "{name} differs between two runs");
+        }
+    }
+    assert_eq!(a.read("out/mono/calibration.json"), {
+        assert_eq!(
+            b.dragflow(&["show", "p.toml", "mono", "--out", "out/mono"])
+                .code,
+            0
+        );
+        b.read("out/mono/calibration.json")
+    });
+}
+
+/// A matrix in FileStorage YAML, as OpenCV writes it.
+fn yaml_matrix(name: &str, rows: usize, cols: usize, data: &[f64]) -> String {
+    let values: Vec<String> = data.iter().map(|v| format!("{v:e}")).collect();
+    format!(
+        "{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {} ]\n",
+        values.join(", ")
+    )
+}
+
+#[test]
+fn import_of_opencv_sample_files_computes_what_is_missing() {
+    let p = Project::new();
+    p.write(
+        "p.toml",
+        &pipeline("views = 10", BOARD_9X6, "min_views = 8"),
+    );
+    p.run_ok("p.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "p.toml", "calib", "--out", "out/calib"])
+            .code,
+        0
+    );
+    let c: StereoCalibration = serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
+    let flat3 = |m: &[[f64; 3]; 3]| m.iter().flatten().copied().collect::<Vec<f64>>();
+    // OpenCV's stereo_calib.cpp layout: intrinsics.yml (M1 D1 M2 D2), extrinsics.yml
+    // (R T), no E, F or rectification, image size as imageSize.
+    let intrinsics = format!(
+        "%YAML:1.0\n---\nimageSize: [ 1920, 1080 ]\n{}{}{}{}",
+        yaml_matrix("M1", 3, 3, &flat3(&c.k1)),
+        yaml_matrix("D1", 1, 5, &c.d1),
+        yaml_matrix("M2", 3, 3, &flat3(&c.k2)),
+        yaml_matrix("D2", 1, 5, &c.d2)
+    );
+    let extrinsics = format!(
+        "%YAML:1.0\n---\n{}{}",
+        yaml_matrix("R", 3, 3, &flat3(&c.r)),
+        yaml_matrix("T", 3, 1, &c.t)
+    );
+    p.write("elsewhere/intrinsics.yml", &intrinsics);
+    p.write("elsewhere/extrinsics.yml", &extrinsics);
+    let import = "[nodes.files]\nkind = \"files\"\nglob = [\"elsewhere/*.yml\"]\n\n\
+                  [nodes.imported]\nkind = \"calibration.import\"\ninputs = { files = \"files\" }\n";
+    p.write("import.toml", import);
+    p.run_ok("import.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "import.toml", "imported", "--out", "out/imported"])
+            .code,
+        0
+    );
+    let i: StereoCalibration =
+        serde_json::from_str(&p.read("out/imported/calibration.json")).unwrap();
+    assert_eq!((i.k1, i.d2, i.r, i.t), (c.k1, c.d2, c.r, c.t));
+    assert_eq!((i.image_width, i.image_height), (1920, 1080));
+    let close = |a: &[f64], b: &[f64], tol: f64| {
+        let scale = b.iter().fold(0f64, |m, v| m.max(v.abs()));
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol * scale)
+    };
+    // E from [T]x R equals stereoCalibrate's; F and the rectification likewise.
+    assert!(
+        close(&flat3(&i.e), &flat3(&c.e), 1e-9),
+        "{:?} vs {:?}",
+        i.e,
+        c.e
+    );
+    assert!(
+        close(&flat3(&i.f), &flat3(&c.f), 1e-6),
+        "{:?} vs {:?}",
+        i.f,
+        c.f
+    );
+    assert!(close(&flat3(&i.r1), &flat3(&c.r1), 1e-12));
+    let p2 = |m: &[[f64; 4]; 3]| m.iter().flatten().copied().collect::<Vec<f64>>();
+    assert!(close(&p2(&i.p2), &p2(&c.p2), 1e-12));
+    assert_eq!(i.rms_stereo_px, None);
+
+    // Broken files: each names what is wrong.
+    let cases = [
+        (
+            extrinsics.replace("T: !!opencv-matrix", "X: !!opencv-matrix"),
+            "no `T` in the calibration file(s)",
+        ),
+        (
+            format!(
+                "%YAML:1.0\n---\n{}{}",
+                yaml_matrix("R", 3, 3, &[1.0, 0.1, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
+                yaml_matrix("T", 3, 1, &c.t)
+            ),
+            "`R` is not a rotation",
+        ),
+        (
+            "this: is: not: FileStorage\n  [[[".to_string(),
+            "extrinsics.yml: not an OpenCV FileStorage file",
+        ),
+    ];
+    for (text, expected) in cases {
+        p.write("elsewhere/extrinsics.yml", &text);
+        let r = p.dragflow(&["run", "import.toml", "-q"]);
+        assert_eq!(r.code, 1, "{}", r.stderr);
+        assert!(
+            r.stderr.contains(expected),
+            "expected `{expected}` in:\n{}",
+            r.stderr
+        );
+        assert!(!r.stderr.contains("panicked"));
+    }
+    p.write("elsewhere/extrinsics.yml", &extrinsics);
+    p.write(
+        "elsewhere/intrinsics.yml",
+        &intrinsics.replace("imageSize: [ 1920, 1080 ]\n", ""),
+    );
+    let r = p.dragflow(&["run", "import.toml", "-q"]);
+    assert!(
+        r.stderr.contains("give no image size")
+            && r.stderr.contains("set `image_width` and `image_height`"),
+        "{}",
+        r.stderr
+    );
+}
+
+#[test]
+fn the_shipped_calibration_pipeline_is_valid() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    let cache = tempfile::tempdir().unwrap();
+    let o = Command::new(common::bin())
+        .args(["plan", "calibration.toml", "--json", "--cache"])
+        .arg(cache.path())
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let ids: Vec<&str> = v["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n["id"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["boards", "calib"]);
+}

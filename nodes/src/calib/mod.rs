@@ -275,7 +275,9 @@ impl NodeKind for CalibrateStereo {
             .map(|name| (left, name.clone()))
             .chain(rn.iter().map(|name| (right, name.clone())))
             .collect();
+        let started = std::time::Instant::now();
         let mut found = detect_all(ctx, &images, &p.board)?;
+        let detect_s = started.elapsed().as_secs_f64();
         let size = common_size(&mut found);
         let (lf, rf) = found.split_at(n);
         let paths: Vec<Vec<String>> = (0..n)
@@ -340,6 +342,13 @@ impl NodeKind for CalibrateStereo {
         .map_err(NodeError::new)?;
         let rect = solve::rectify(&st.k1, &st.d1, &st.k2, &st.d2, size, &st.r, &st.t, p.alpha)
             .map_err(NodeError::new)?;
+        tracing::info!(
+            "{}: corner detection {detect_s:.3} s for {} images on {} threads, calibration {:.3} s",
+            ctx.instance,
+            2 * n,
+            rayon::current_num_threads(),
+            started.elapsed().as_secs_f64() - detect_s
+        );
         let cal = StereoCalibration {
             image_width: size.width as u32,
             image_height: size.height as u32,
