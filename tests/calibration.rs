@@ -9,7 +9,7 @@ use std::path::Path;
 use std::process::Command;
 
 use common::Project;
-use dragflow_nodes::calib::StereoCalibration;
+use dragflow_nodes::calib::{RejectedView, StereoCalibration};
 use dragflow_nodes::camera::Rig;
 use nalgebra::{Matrix3, Rotation3};
 use opencv::core::Vector;
@@ -662,4 +662,96 @@ fn the_shipped_calibration_pipeline_is_valid() {
         .map(|n| n["id"].as_str().unwrap())
         .collect();
     assert_eq!(ids, ["boards", "calib"]);
+}
+
+#[test]
+fn pairs_out_of_sync_are_found_and_dropped_and_a_reprojection_limit_works() {
+    let p = Project::new();
+    p.write(
+        "p.toml",
+        &pipeline("views = 12\nseed = 9", BOARD_9X6, "min_views = 8"),
+    );
+    p.run_ok("p.toml", &["-q"]);
+    for side in ["left", "right", "rig"] {
+        assert_eq!(
+            p.dragflow(&["show", "p.toml", &format!("boards.{side}"), "--out", side])
+                .code,
+            0
+        );
+    }
+    let truth: Rig = serde_json::from_str(&p.read("rig/rig.json")).unwrap();
+    // Views 3 and 7 of the left camera swapped: each image still shows a board, but the
+    // pairs no longer show the same instant.
+    let l = p.path().join("left");
+    std::fs::rename(l.join("0003.png"), l.join("tmp.png")).unwrap();
+    std::fs::rename(l.join("0007.png"), l.join("0003.png")).unwrap();
+    std::fs::rename(l.join("tmp.png"), l.join("0007.png")).unwrap();
+    let disk = |extra: &str| {
+        format!(
+            "[nodes.left]\nkind = \"files\"\nglob = [\"left/*.png\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"right/*.png\"]\n\n\
+             [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = {{ left = \"left\", right = \"right\" }}\n{BOARD_9X6}\n{extra}\n"
+        )
+    };
+    p.write("disk.toml", &disk(""));
+    p.run_ok("disk.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/clean"])
+            .code,
+        0
+    );
+    let clean: StereoCalibration =
+        serde_json::from_str(&p.read("out/clean/calibration.json")).unwrap();
+    let dropped: Vec<usize> = clean.rejected.iter().map(|r| r.index).collect();
+    assert_eq!(dropped, vec![3, 7]);
+    for r in &clean.rejected {
+        assert!(
+            r.reason.contains("the pair does not fit the others"),
+            "{}",
+            r.reason
+        );
+        assert!(
+            r.reason.contains("not taken at the same instant"),
+            "{}",
+            r.reason
+        );
+    }
+    assert_eq!(clean.views.len(), 10);
+    assert!(clean.rms_stereo_px.unwrap() < 0.1);
+    assert_recovers("out of sync, cleaned", &clean, &truth);
+
+    // A reprojection limit drops the views above it and calibrates again: a limit
+    // between the third and fourth largest per-view errors drops three views.
+    let mut errors: Vec<f64> = clean
+        .views
+        .iter()
+        .map(|v| v.rms_px[0].max(v.rms_px[1]))
+        .collect();
+    errors.sort_by(|a, b| b.total_cmp(a));
+    let limit = (errors[2] + errors[3]) / 2.0;
+    p.write(
+        "disk.toml",
+        &disk(&format!("max_view_rms_px = {limit}\nmin_views = 6")),
+    );
+    p.run_ok("disk.toml", &["-q"]);
+    assert_eq!(
+        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/strict"])
+            .code,
+        0
+    );
+    let strict: StereoCalibration =
+        serde_json::from_str(&p.read("out/strict/calibration.json")).unwrap();
+    let above: Vec<&RejectedView> = strict
+        .rejected
+        .iter()
+        .filter(|r| r.reason.contains("above max_view_rms_px"))
+        .collect();
+    let expected: Vec<usize> = clean
+        .views
+        .iter()
+        .filter(|v| v.rms_px[0].max(v.rms_px[1]) > limit)
+        .map(|v| v.index)
+        .collect();
+    assert_eq!(expected.len(), 3);
+    assert_eq!(above.iter().map(|r| r.index).collect::<Vec<_>>(), expected);
+    assert_eq!(strict.views.len() + strict.rejected.len(), 12);
 }

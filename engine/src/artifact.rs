@@ -58,3 +58,19 @@ pub struct InputItem {
     /// The artifact.
     pub artifact: Artifact,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::types_compatible;
+
+    #[test]
+    fn file_sets_and_image_sets_feed_each_other_but_nothing_else() {
+        assert!(types_compatible("FileSet", "ImageSet"));
+        assert!(types_compatible("ImageSet", "FileSet"));
+        assert!(types_compatible("ImageSet", "ImageSet"));
+        assert!(types_compatible("Mesh", "Any"));
+        assert!(!types_compatible("FileSet", "StereoCalibration"));
+        assert!(!types_compatible("ImageSet", "Table"));
+        assert!(!types_compatible("Mesh", "ImageSet"));
+    }
+}

@@ -38,6 +38,7 @@ struct BoardParams {
     square_mm: f64,
     detector: Detector,
     min_views: usize,
+    max_view_rms_px: f64,
     #[serde(flatten)]
     flags: SolveFlags,
 }
@@ -68,6 +69,14 @@ fn board_param_specs() -> Vec<ParamSpec> {
             "fewest usable views (pairs) to accept",
         )
         .range(Some(3.0), None),
+        ParamSpec::optional(
+            "max_view_rms_px",
+            ParamType::Float,
+            json!(0.0),
+            "drop views whose reprojection RMS (either camera) exceeds this, then calibrate once more; 0 keeps all",
+        )
+        .unit("px")
+        .range(Some(0.0), None),
         ParamSpec::optional("fix_k3", ParamType::Bool, json!(false), "keep k3 = 0"),
         ParamSpec::optional(
             "zero_tangent",
@@ -148,6 +157,60 @@ fn common_size(found: &mut [Found]) -> Option<Size> {
     Some(size)
 }
 
+/// Largest rotation between a pair's relative camera pose and the typical pair's, degrees.
+const SYNC_MAX_ROTATION_DEG: f64 = 1.0;
+/// Largest difference of a pair's camera offset from the typical pair's, in baselines.
+const SYNC_MAX_OFFSET: f64 = 0.05;
+
+/// Pairs whose two images do not show the board at the same instant (or where a camera
+/// moved): every pair gives a relative pose of the cameras from the two single-camera
+/// calibrations, `R_k = R_r,k · R_l,kᵀ`, `T_k = t_r,k − R_k t_l,k`, and a consistent pair
+/// agrees with the typical one (the medoid) to a small fraction of a degree and of the
+/// baseline. Such pairs ruin the joint calibration for every view (a single swapped pair
+/// in twelve spreads 10–40 px errors over all of them), so they are found before it.
+/// Returns (position in `left`, rotation difference °, offset difference in baselines).
+fn out_of_sync(left: &solve::MonoSolution, right: &solve::MonoSolution) -> Vec<(usize, f64, f64)> {
+    use nalgebra::{Rotation3, Vector3};
+    let rel: Vec<(Rotation3<f64>, Vector3<f64>)> = left
+        .poses
+        .iter()
+        .zip(&right.poses)
+        .map(|((rl, tl), (rr, tr))| {
+            let rl = Rotation3::from_scaled_axis(Vector3::from(*rl));
+            let rr = Rotation3::from_scaled_axis(Vector3::from(*rr));
+            let r = rr * rl.inverse();
+            (r, Vector3::from(*tr) - r * Vector3::from(*tl))
+        })
+        .collect();
+    let diff = |a: &(Rotation3<f64>, Vector3<f64>), b: &(Rotation3<f64>, Vector3<f64>)| {
+        let angle = (a.0.inverse() * b.0).angle().to_degrees();
+        let offset = (a.1 - b.1).norm() / a.1.norm().max(1e-12);
+        (angle, offset)
+    };
+    let score = |i: usize| {
+        let mut s: Vec<f64> = rel
+            .iter()
+            .map(|other| {
+                let (a, o) = diff(&rel[i], other);
+                a / SYNC_MAX_ROTATION_DEG + o / SYNC_MAX_OFFSET
+            })
+            .collect();
+        s.sort_by(f64::total_cmp);
+        s[s.len() / 2]
+    };
+    let Some(medoid) = (0..rel.len()).min_by(|&a, &b| score(a).total_cmp(&score(b))) else {
+        return vec![];
+    };
+    rel.iter()
+        .enumerate()
+        .filter_map(|(k, r)| {
+            let (angle, offset) = diff(&rel[medoid], r);
+            (angle > SYNC_MAX_ROTATION_DEG || offset > SYNC_MAX_OFFSET)
+                .then_some((k, angle, offset))
+        })
+        .collect()
+}
+
 /// The node error for too few usable views, listing every rejection.
 fn too_few(
     usable: usize,
@@ -180,6 +243,14 @@ fn write_outputs(
     };
     write(JSON_FILE, &json)?;
     write(YAML_FILE, yaml.map_err(NodeError::new)?.as_bytes())
+}
+
+/// A pair whose board was found in both images.
+struct UsedPair {
+    index: usize,
+    files: Vec<String>,
+    left: Vec<[f32; 2]>,
+    right: Vec<[f32; 2]>,
 }
 
 /// The `calibrate.stereo` kind.
@@ -287,7 +358,12 @@ impl NodeKind for CalibrateStereo {
         for i in 0..n {
             let files = vec![ln[i].clone(), rn[i].clone()];
             match (&lf[i], &rf[i]) {
-                (Ok((_, a)), Ok((_, b))) => used.push((i, files, a.clone(), b.clone())),
+                (Ok((_, a)), Ok((_, b))) => used.push(UsedPair {
+                    index: i,
+                    files,
+                    left: a.clone(),
+                    right: b.clone(),
+                }),
                 (l, r) => {
                     let mut why = vec![];
                     if let Err(e) = l {
@@ -321,25 +397,80 @@ impl NodeKind for CalibrateStereo {
             p.board.board_rows,
             p.board.square_mm * 1e-3,
         );
-        let lc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.2.clone()).collect();
-        let rc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.3.clone()).collect();
-        let (ml, mr) = rayon::join(
-            || solve::calibrate_mono(&lc, &object, size, p.board.flags),
-            || solve::calibrate_mono(&rc, &object, size, p.board.flags),
-        );
-        let ml = ml.map_err(|e| NodeError::new(format!("left camera: {e}")))?;
-        let mr = mr.map_err(|e| NodeError::new(format!("right camera: {e}")))?;
-        let st = solve::calibrate_stereo(
-            &lc,
-            &rc,
-            &object,
-            size,
-            (&ml, &mr),
-            p.board.flags,
-            p.refine_intrinsics,
-            p.same_focal_length,
-        )
-        .map_err(NodeError::new)?;
+        let solve_all = |used: &[UsedPair]| {
+            let lc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.left.clone()).collect();
+            let rc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.right.clone()).collect();
+            let (ml, mr) = rayon::join(
+                || solve::calibrate_mono(&lc, &object, size, p.board.flags),
+                || solve::calibrate_mono(&rc, &object, size, p.board.flags),
+            );
+            let ml = ml.map_err(|e| NodeError::new(format!("left camera: {e}")))?;
+            let mr = mr.map_err(|e| NodeError::new(format!("right camera: {e}")))?;
+            let st = solve::calibrate_stereo(
+                &lc,
+                &rc,
+                &object,
+                size,
+                (&ml, &mr),
+                p.board.flags,
+                p.refine_intrinsics,
+                p.same_focal_length,
+            )
+            .map_err(NodeError::new)?;
+            Ok::<_, NodeError>((ml, mr, st))
+        };
+        let (mut ml, mut mr, mut st) = solve_all(&used)?;
+        let unsynced = out_of_sync(&ml, &mr);
+        if !unsynced.is_empty() {
+            for &(k, angle, offset) in unsynced.iter().rev() {
+                let UsedPair { index, files, .. } = used.remove(k);
+                rejected.push(RejectedView {
+                    index,
+                    files,
+                    reason: format!(
+                        "the pair does not fit the others (relative camera pose off by {angle:.2}° and {:.1} % \
+                         of the baseline): images not taken at the same instant, or a camera moved",
+                        offset * 100.0
+                    ),
+                });
+            }
+            rejected.sort_by_key(|r| r.index);
+            if used.len() < p.board.min_views {
+                return Err(too_few(used.len(), n, p.board.min_views, &rejected, &paths));
+            }
+            (ml, mr, st) = solve_all(&used)?;
+        }
+        // One round of outlier removal by reprojection error (a board that moved during
+        // the exposure, a bad detection), if asked for.
+        let limit = p.board.max_view_rms_px;
+        if limit > 0.0 {
+            let bad: Vec<usize> = st
+                .per_view
+                .iter()
+                .enumerate()
+                .filter(|(_, e)| e[0].max(e[1]) > limit)
+                .map(|(k, _)| k)
+                .collect();
+            if !bad.is_empty() {
+                for &k in bad.iter().rev() {
+                    let UsedPair { index, files, .. } = used.remove(k);
+                    let e = st.per_view[k];
+                    rejected.push(RejectedView {
+                        index,
+                        files,
+                        reason: format!(
+                            "reprojection RMS {:.3} px (left) / {:.3} px (right) above max_view_rms_px = {limit}",
+                            e[0], e[1]
+                        ),
+                    });
+                }
+                rejected.sort_by_key(|r| r.index);
+                if used.len() < p.board.min_views {
+                    return Err(too_few(used.len(), n, p.board.min_views, &rejected, &paths));
+                }
+                (ml, mr, st) = solve_all(&used)?;
+            }
+        }
         let rect = solve::rectify(&st.k1, &st.d1, &st.k2, &st.d2, size, &st.r, &st.t, p.alpha)
             .map_err(NodeError::new)?;
         tracing::info!(
@@ -380,8 +511,8 @@ impl NodeKind for CalibrateStereo {
                 .iter()
                 .zip(&st.per_view)
                 .map(|(u, e)| ViewError {
-                    index: u.0,
-                    files: u.1.clone(),
+                    index: u.index,
+                    files: u.files.clone(),
                     rms_px: e.to_vec(),
                 })
                 .collect(),
@@ -474,8 +605,36 @@ impl NodeKind for CalibrateMono {
             }
         };
         let object = solve::object_points(p.board_cols, p.board_rows, p.square_mm * 1e-3);
-        let corners: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.1.clone()).collect();
-        let m = solve::calibrate_mono(&corners, &object, size, p.flags).map_err(NodeError::new)?;
+        let mut corners: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.1.clone()).collect();
+        let mut m =
+            solve::calibrate_mono(&corners, &object, size, p.flags).map_err(NodeError::new)?;
+        if p.max_view_rms_px > 0.0 && m.per_view.iter().any(|e| *e > p.max_view_rms_px) {
+            for k in (0..used.len()).rev() {
+                if m.per_view[k] > p.max_view_rms_px {
+                    let (index, _) = used.remove(k);
+                    rejected.push(RejectedView {
+                        index,
+                        files: vec![names[index].clone()],
+                        reason: format!(
+                            "reprojection RMS {:.3} px above max_view_rms_px = {}",
+                            m.per_view[k], p.max_view_rms_px
+                        ),
+                    });
+                }
+            }
+            rejected.sort_by_key(|r| r.index);
+            if used.len() < p.min_views {
+                return Err(too_few(
+                    used.len(),
+                    names.len(),
+                    p.min_views,
+                    &rejected,
+                    &paths,
+                ));
+            }
+            corners = used.iter().map(|u| u.1.clone()).collect();
+            m = solve::calibrate_mono(&corners, &object, size, p.flags).map_err(NodeError::new)?;
+        }
         let cal = MonoCalibration {
             image_width: size.width as u32,
             image_height: size.height as u32,

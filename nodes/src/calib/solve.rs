@@ -143,6 +143,8 @@ pub struct MonoSolution {
     pub per_view: Vec<f64>,
     /// Standard deviations of fx fy cx cy k1 k2 p1 p2 k3.
     pub std: Vec<f64>,
+    /// The board's pose in the camera per view: rotation vector, translation (m).
+    pub poses: Vec<([f64; 3], [f64; 3])>,
 }
 
 fn five(v: Vec<f64>, what: &str) -> Result<[f64; 5], String> {
@@ -194,6 +196,15 @@ pub fn calibrate_mono(
     )
     .map_err(cv("calibrateCamera"))?;
     let std = mat_vector(&std_int, "intrinsic standard deviations")?;
+    let vec3 = |m: &Mat, what: &str| -> Result<[f64; 3], String> {
+        let v = mat_vector(m, what)?;
+        <[f64; 3]>::try_from(v.as_slice()).map_err(|_| format!("{what} has {} values", v.len()))
+    };
+    let poses = rvecs
+        .iter()
+        .zip(tvecs.iter())
+        .map(|(r, t)| Ok((vec3(&r, "rotation vector")?, vec3(&t, "translation")?)))
+        .collect::<Result<Vec<_>, String>>()?;
     Ok(MonoSolution {
         k: mat_array(&k, "camera matrix")?,
         d: distortion(&d, "distortion")?,
@@ -201,6 +212,7 @@ pub fn calibrate_mono(
         per_view: mat_vector(&per_view, "per-view errors")?,
         // fx fy cx cy k1 k2 p1 p2 k3 come first; the rest belong to other models.
         std: std.into_iter().take(9).collect(),
+        poses,
     })
 }
 
