@@ -283,8 +283,10 @@ impl CalibrateStereo {
                 version: 1,
                 summary: "Stereo calibration and rectification from checkerboard image pairs".into(),
                 doc: "Pairs left and right images by sorted order. Corners are detected in parallel, each camera is \
-                      calibrated with Zhang's method, then both jointly (stereoCalibrate) and rectified \
-                      (stereoRectify). Views without a board in both images are listed as rejected with the reason."
+                      calibrated with Zhang's method, pairs whose relative camera pose does not fit the \
+                      others (out of sync) are dropped, then both cameras are calibrated jointly (stereoCalibrate) \
+                      and rectified (stereoRectify). Views without a board in both images are listed as rejected \
+                      with the reason. See docs/calibration.md."
                     .into(),
                 inputs: vec![
                     PortSpec::new("left", IMAGE_SET, "checkerboard images of the left camera"),
