@@ -33,6 +33,14 @@ fn pipeline(synth: &str, board: &str, calib: &str) -> String {
 
 const BOARD_9X6: &str = "board_cols = 9\nboard_rows = 6\nsquare_mm = 60";
 
+/// A pipeline calibrating images from disk: two `files` globs and `calibrate.stereo`.
+fn disk_pipeline(left_glob: &str, right_glob: &str, extra: &str) -> String {
+    format!(
+        "[nodes.left]\nkind = \"files\"\nglob = [\"{left_glob}\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"{right_glob}\"]\n\n\
+         [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = {{ left = \"left\", right = \"right\" }}\n{BOARD_9X6}\n{extra}\n"
+    )
+}
+
 /// Runs the pipeline and returns the estimated calibration and the true rig.
 fn calibrate(p: &Project, text: &str) -> (StereoCalibration, Rig) {
     p.write("p.toml", text);
@@ -324,12 +332,7 @@ fn images_from_disk_in_several_formats_and_bad_input() {
             );
         }
     }
-    let disk = |extra: &str| {
-        format!(
-            "[nodes.left]\nkind = \"files\"\nglob = [\"rec/cam1/*\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"rec/cam2/*\"]\n\n\
-             [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = {{ left = \"left\", right = \"right\" }}\n{BOARD_9X6}\n{extra}\n"
-        )
-    };
+    let disk = |extra: &str| disk_pipeline("rec/cam1/*", "rec/cam2/*", extra);
     p.write("disk.toml", &disk("min_views = 8"));
     p.run_ok("disk.toml", &["-q"]);
     assert_eq!(
@@ -686,12 +689,7 @@ fn pairs_out_of_sync_are_found_and_dropped_and_a_reprojection_limit_works() {
     std::fs::rename(l.join("0003.png"), l.join("tmp.png")).unwrap();
     std::fs::rename(l.join("0007.png"), l.join("0003.png")).unwrap();
     std::fs::rename(l.join("tmp.png"), l.join("0007.png")).unwrap();
-    let disk = |extra: &str| {
-        format!(
-            "[nodes.left]\nkind = \"files\"\nglob = [\"left/*.png\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"right/*.png\"]\n\n\
-             [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = {{ left = \"left\", right = \"right\" }}\n{BOARD_9X6}\n{extra}\n"
-        )
-    };
+    let disk = |extra: &str| disk_pipeline("left/*.png", "right/*.png", extra);
     p.write("disk.toml", &disk(""));
     p.run_ok("disk.toml", &["-q"]);
     assert_eq!(
