@@ -14,7 +14,7 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 
 use super::board::Board;
 use super::render::{PlanePose, RayGrid, render_board};
-use super::sensor::SensorParams;
+use super::sensor::{SensorParams, sensor_param_specs};
 use crate::camera::{Camera, Rig, RigParams, rig_param_specs};
 use crate::image::{IMAGE_SET, encode_png};
 use crate::table::{TABLE_FILE, write_table};
@@ -53,52 +53,6 @@ struct Params {
     sensor: SensorParams,
     #[serde(flatten)]
     rig: RigParams,
-}
-
-/// Parameters of the sensor model, shared with the other simulator kinds.
-pub fn sensor_param_specs() -> Vec<ParamSpec> {
-    vec![
-        ParamSpec::optional(
-            "blur_px",
-            ParamType::Float,
-            json!(0.8),
-            "σ of the optics' Gaussian blur",
-        )
-        .unit("px")
-        .range(Some(0.0), Some(10.0)),
-        ParamSpec::optional(
-            "black_level_dn",
-            ParamType::Float,
-            json!(0.0),
-            "digital value of no light",
-        )
-        .unit("DN")
-        .range(Some(0.0), Some(255.0)),
-        ParamSpec::optional(
-            "white_dn",
-            ParamType::Float,
-            json!(235.0),
-            "digital value of a white surface",
-        )
-        .unit("DN")
-        .range(Some(1.0), Some(1000.0)),
-        ParamSpec::optional(
-            "read_noise_dn",
-            ParamType::Float,
-            json!(1.0),
-            "read noise σ",
-        )
-        .unit("DN")
-        .range(Some(0.0), Some(100.0)),
-        ParamSpec::optional(
-            "gain_dn_per_e",
-            ParamType::Float,
-            json!(0.03),
-            "conversion gain; shot noise σ² = gain · signal",
-        )
-        .unit("DN/e⁻")
-        .range(Some(0.0), Some(10.0)),
-    ]
 }
 
 impl SynthCheckerboard {

@@ -6,4 +6,5 @@ pub mod checkerboard;
 pub mod render;
 pub mod sensor;
 
-pub use checkerboard::{RIG, RIG_FILE, SynthCheckerboard, sensor_param_specs};
+pub use checkerboard::{RIG, RIG_FILE, SynthCheckerboard};
+pub use sensor::{SensorParams, sensor_param_specs};

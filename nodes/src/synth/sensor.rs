@@ -12,6 +12,9 @@ use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 use rayon::prelude::*;
 use serde::Deserialize;
+use serde_json::json;
+
+use dragflow_engine::{ParamSpec, ParamType};
 
 /// Sensor and optics parameters (as in the pipeline file).
 #[derive(Clone, Debug, Deserialize)]
@@ -26,6 +29,52 @@ pub struct SensorParams {
     pub read_noise_dn: f64,
     /// Conversion gain, DN per photo-electron; sets the shot noise (σ² = gain · signal).
     pub gain_dn_per_e: f64,
+}
+
+/// Parameters of the sensor model, shared with the other simulator kinds.
+pub fn sensor_param_specs() -> Vec<ParamSpec> {
+    vec![
+        ParamSpec::optional(
+            "blur_px",
+            ParamType::Float,
+            json!(0.8),
+            "σ of the optics' Gaussian blur",
+        )
+        .unit("px")
+        .range(Some(0.0), Some(10.0)),
+        ParamSpec::optional(
+            "black_level_dn",
+            ParamType::Float,
+            json!(0.0),
+            "digital value of no light",
+        )
+        .unit("DN")
+        .range(Some(0.0), Some(255.0)),
+        ParamSpec::optional(
+            "white_dn",
+            ParamType::Float,
+            json!(235.0),
+            "digital value of a white surface",
+        )
+        .unit("DN")
+        .range(Some(1.0), Some(1000.0)),
+        ParamSpec::optional(
+            "read_noise_dn",
+            ParamType::Float,
+            json!(1.0),
+            "read noise σ",
+        )
+        .unit("DN")
+        .range(Some(0.0), Some(100.0)),
+        ParamSpec::optional(
+            "gain_dn_per_e",
+            ParamType::Float,
+            json!(0.03),
+            "conversion gain; shot noise σ² = gain · signal",
+        )
+        .unit("DN/e⁻")
+        .range(Some(0.0), Some(10.0)),
+    ]
 }
 
 /// Rows of noise drawn from one random stream; streams are seeded per block so that the
