@@ -41,16 +41,26 @@ fn disk_pipeline(left_glob: &str, right_glob: &str, extra: &str) -> String {
     )
 }
 
+/// Exports `node` of `pipeline` into `dir` with `show --out` and parses its
+/// `calibration.json`.
+fn exported<T: serde::de::DeserializeOwned>(
+    p: &Project,
+    pipeline: &str,
+    node: &str,
+    dir: &str,
+) -> T {
+    let r = p.dragflow(&["show", pipeline, node, "--out", dir]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    serde_json::from_str(&p.read(&format!("{dir}/calibration.json"))).unwrap()
+}
+
 /// Runs the pipeline and returns the estimated calibration and the true rig.
 fn calibrate(p: &Project, text: &str) -> (StereoCalibration, Rig) {
     p.write("p.toml", text);
     p.run_ok("p.toml", &["-q"]);
-    let cal = p.dragflow(&["show", "p.toml", "calib", "--out", "out/calib"]);
-    assert_eq!(cal.code, 0, "{}", cal.stderr);
+    let cal: StereoCalibration = exported(p, "p.toml", "calib", "out/calib");
     let rig = p.dragflow(&["show", "p.toml", "boards.rig", "--out", "out/rig"]);
     assert_eq!(rig.code, 0, "{}", rig.stderr);
-    let cal: StereoCalibration =
-        serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
     let rig: Rig = serde_json::from_str(&p.read("out/rig/rig.json")).unwrap();
     (cal, rig)
 }
@@ -235,14 +245,8 @@ fn filestorage_yaml_round_trips_and_cv2_reads_it() {
     );
     p.write("p.toml", &text);
     p.run_ok("p.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "p.toml", "imported", "--out", "out/imported"])
-            .code,
-        0
-    );
+    let b: StereoCalibration = exported(&p, "p.toml", "imported", "out/imported");
     let a: StereoCalibration = serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
-    let b: StereoCalibration =
-        serde_json::from_str(&p.read("out/imported/calibration.json")).unwrap();
     // FileStorage writes 17 significant digits: every value comes back exactly.
     assert_eq!((a.k1, a.d1, a.k2, a.d2), (b.k1, b.d1, b.k2, b.d2));
     assert_eq!((a.r, a.t, a.e, a.f), (b.r, b.t, b.e, b.f));
@@ -304,13 +308,7 @@ fn images_from_disk_in_several_formats_and_bad_input() {
         &pipeline("views = 12\nseed = 3", BOARD_9X6, "min_views = 8"),
     );
     p.run_ok("p.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "p.toml", "calib", "--out", "out/calib"])
-            .code,
-        0
-    );
-    let synthetic: StereoCalibration =
-        serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
+    let synthetic: StereoCalibration = exported(&p, "p.toml", "calib", "out/calib");
     for side in ["left", "right"] {
         assert_eq!(
             p.dragflow(&["show", "p.toml", &format!("boards.{side}"), "--out", side])
@@ -335,13 +333,7 @@ fn images_from_disk_in_several_formats_and_bad_input() {
     let disk = |extra: &str| disk_pipeline("rec/cam1/*", "rec/cam2/*", extra);
     p.write("disk.toml", &disk("min_views = 8"));
     p.run_ok("disk.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/disk"])
-            .code,
-        0
-    );
-    let from_disk: StereoCalibration =
-        serde_json::from_str(&p.read("out/disk/calibration.json")).unwrap();
+    let from_disk: StereoCalibration = exported(&p, "disk.toml", "calib", "out/disk");
     assert_eq!(from_disk.views.len(), 12);
     // Same images (JPEG at quality 95 for a quarter of them): nearly the same result.
     assert!(rel(from_disk.k1[0][0], synthetic.k1[0][0]) < 5e-4);
@@ -365,12 +357,7 @@ fn images_from_disk_in_several_formats_and_bad_input() {
     )
     .unwrap();
     p.run_ok("disk.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/bad"])
-            .code,
-        0
-    );
-    let bad: StereoCalibration = serde_json::from_str(&p.read("out/bad/calibration.json")).unwrap();
+    let bad: StereoCalibration = exported(&p, "disk.toml", "calib", "out/bad");
     assert_eq!(bad.views.len(), 10);
     let reasons: Vec<(usize, &str)> = bad
         .rejected
@@ -464,18 +451,13 @@ fn mono_calibration_and_byte_identical_renders() {
                 board_cols = 9\nboard_rows = 6\nsquare_mm = 60\n";
     a.write("p.toml", text);
     a.run_ok("p.toml", &["-q"]);
-    assert_eq!(
-        a.dragflow(&["show", "p.toml", "mono", "--out", "out/mono"])
-            .code,
-        0
-    );
+    let cal: dragflow_nodes::calib::MonoCalibration = exported(&a, "p.toml", "mono", "out/mono");
     assert_eq!(
         a.dragflow(&["show", "p.toml", "boards.rig", "--out", "out/rig"])
             .code,
         0
     );
-    let cal: dragflow_nodes::calib::MonoCalibration =
-        serde_json::from_str(&a.read("out/mono/calibration.json")).unwrap();
+
     let rig: Rig = serde_json::from_str(&a.read("out/rig/rig.json")).unwrap();
     let cam = cal.camera();
     for (name, e, t) in [
@@ -544,12 +526,7 @@ fn import_of_opencv_sample_files_computes_what_is_missing() {
         &pipeline("views = 10", BOARD_9X6, "min_views = 8"),
     );
     p.run_ok("p.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "p.toml", "calib", "--out", "out/calib"])
-            .code,
-        0
-    );
-    let c: StereoCalibration = serde_json::from_str(&p.read("out/calib/calibration.json")).unwrap();
+    let c: StereoCalibration = exported(&p, "p.toml", "calib", "out/calib");
     let flat3 = |m: &[[f64; 3]; 3]| m.iter().flatten().copied().collect::<Vec<f64>>();
     // OpenCV's stereo_calib.cpp layout: intrinsics.yml (M1 D1 M2 D2), extrinsics.yml
     // (R T), no E, F or rectification, image size as imageSize.
@@ -571,13 +548,7 @@ fn import_of_opencv_sample_files_computes_what_is_missing() {
                   [nodes.imported]\nkind = \"calibration.import\"\ninputs = { files = \"files\" }\n";
     p.write("import.toml", import);
     p.run_ok("import.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "import.toml", "imported", "--out", "out/imported"])
-            .code,
-        0
-    );
-    let i: StereoCalibration =
-        serde_json::from_str(&p.read("out/imported/calibration.json")).unwrap();
+    let i: StereoCalibration = exported(&p, "import.toml", "imported", "out/imported");
     assert_eq!((i.k1, i.d2, i.r, i.t), (c.k1, c.d2, c.r, c.t));
     assert_eq!((i.image_width, i.image_height), (1920, 1080));
     let close = |a: &[f64], b: &[f64], tol: f64| {
@@ -692,13 +663,7 @@ fn pairs_out_of_sync_are_found_and_dropped_and_a_reprojection_limit_works() {
     let disk = |extra: &str| disk_pipeline("left/*.png", "right/*.png", extra);
     p.write("disk.toml", &disk(""));
     p.run_ok("disk.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/clean"])
-            .code,
-        0
-    );
-    let clean: StereoCalibration =
-        serde_json::from_str(&p.read("out/clean/calibration.json")).unwrap();
+    let clean: StereoCalibration = exported(&p, "disk.toml", "calib", "out/clean");
     let dropped: Vec<usize> = clean.rejected.iter().map(|r| r.index).collect();
     assert_eq!(dropped, vec![3, 7]);
     for r in &clean.rejected {
@@ -731,13 +696,7 @@ fn pairs_out_of_sync_are_found_and_dropped_and_a_reprojection_limit_works() {
         &disk(&format!("max_view_rms_px = {limit}\nmin_views = 6")),
     );
     p.run_ok("disk.toml", &["-q"]);
-    assert_eq!(
-        p.dragflow(&["show", "disk.toml", "calib", "--out", "out/strict"])
-            .code,
-        0
-    );
-    let strict: StereoCalibration =
-        serde_json::from_str(&p.read("out/strict/calibration.json")).unwrap();
+    let strict: StereoCalibration = exported(&p, "disk.toml", "calib", "out/strict");
     let above: Vec<&RejectedView> = strict
         .rejected
         .iter()
