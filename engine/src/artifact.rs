@@ -39,10 +39,16 @@ impl Artifact {
 /// the receiving kind checking the content when it runs.
 const FILE_SET_REFINEMENTS: [&str; 1] = ["ImageSet"];
 
+/// Tables with a known set of columns (a particle `Track`): they feed any `Table` port,
+/// but a plain `Table` does not feed theirs.
+const TABLE_REFINEMENTS: [&str; 1] = ["Track"];
+
 /// Whether an output of type `produced` may feed an input port of type `accepted`.
 pub fn types_compatible(produced: &str, accepted: &str) -> bool {
     let refines_files = |a: &str, b: &str| a == "FileSet" && FILE_SET_REFINEMENTS.contains(&b);
-    accepted == crate::spec::ANY
+    let is_table = accepted == "Table" && TABLE_REFINEMENTS.contains(&produced);
+    is_table
+        || accepted == crate::spec::ANY
         || produced == crate::spec::ANY
         || produced == accepted
         || refines_files(produced, accepted)

@@ -46,7 +46,7 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
         human(a.tree.total_size()),
         a.hash.short()
     );
-    if a.ty() == "Table"
+    if a.tree.files.len() == 1
         && let Ok(bytes) = context::read_file(store, a, TABLE_FILE)
     {
         let t = read_table(bytes, TABLE_FILE)?;
@@ -127,7 +127,7 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
         written.push(name.clone());
     }
     // Tables also as CSV, for spreadsheets and scripts.
-    if a.ty() == "Table" && a.tree.files.contains_key(TABLE_FILE) {
+    if a.tree.files.len() == 1 && a.tree.files.contains_key(TABLE_FILE) {
         let mut t = read_table(context::read_file(store, a, TABLE_FILE)?, TABLE_FILE)?;
         let csv = dir.join("table.csv");
         write_csv(&mut t, &csv)?;
