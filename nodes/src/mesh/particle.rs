@@ -1,0 +1,85 @@
+//! A particle as the simulator and the geometry stage exchange it: the `Mesh` artifact
+//! (`mesh.ply` in metres plus `particle.json` with mass, fraction and the default
+//! aerodynamic model of its shape).
+
+use serde::{Deserialize, Serialize};
+
+use dragflow_engine::{Artifact, NodeContext, NodeError};
+
+use super::{TriMesh, read_ply};
+
+/// Artifact type of a particle mesh.
+pub const MESH: &str = "Mesh";
+/// The mesh file in a `Mesh` artifact.
+pub const MESH_FILE: &str = "mesh.ply";
+/// The particle description in a `Mesh` artifact.
+pub const PARTICLE_FILE: &str = "particle.json";
+
+/// Quasi-steady aerodynamics of a rigid particle, in its body frame (the mesh's axes).
+///
+/// With the flow direction e (unit velocity in the body frame) and the reference area
+/// A(e) (Cauchy's projected area of the mesh along e), the aerodynamic force is
+/// F = −½ ρ |v|² A(e) · (C e + c₄ · 1.5 (1 − Σ eₖ⁴) e), C = diag(`cd_body`): along −e it
+/// is drag with c_D = eᵀCe + c₄ · 1.5 (1 − Σ eₖ⁴), across e it is lift with
+/// c_L = |Ce − (eᵀCe) e| (a flat plate's (c_n − c_t)/2 · sin 2θ). The force acts at the
+/// centre of pressure r = L · (`cp_body` ∘ e) from the centre of mass (L: largest
+/// extent), which turns plates and cylinders broadside; rotation is damped by
+/// −`rot_damping` · ½ ρ L⁵ |ω| ω.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AeroModel {
+    /// Drag coefficients along the body axes x, y, z.
+    pub cd_body: [f64; 3],
+    /// Corner term c₄: added to c_D in full for flow along a body diagonal (cube: −0.25
+    /// makes 1.05 face-on and 0.80 diagonal, Hoerner).
+    pub cd_corner: f64,
+    /// Centre-of-pressure offsets per body axis, fractions of the largest extent.
+    pub cp_body: [f64; 3],
+    /// Rotational damping coefficient.
+    pub rot_damping: f64,
+}
+
+/// What `particle.json` says about a particle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Particle {
+    /// Generator (`sphere`, `cube`, …, `plastic`) or `import`.
+    pub shape: String,
+    /// RDF fraction (`plastics`, `cardboard`, `foils`, `textiles`) or `model`.
+    pub fraction: String,
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Enclosed volume of the mesh, m³.
+    pub volume_m3: f64,
+    /// mass / volume, kg/m³.
+    pub density_kg_m3: f64,
+    /// Extent of the mesh along its x, y, z axes, mm.
+    pub extent_mm: [f64; 3],
+    /// Diffuse reflectance of the surface (0..1).
+    pub albedo: f64,
+    /// The shape's default aerodynamic model (the simulator may override it).
+    pub aero: AeroModel,
+    /// Seed of random shapes (0 for the deterministic ones).
+    pub seed: u64,
+}
+
+/// Reads the mesh and the particle description of a `Mesh` artifact.
+pub fn load_particle(ctx: &NodeContext<'_>, a: &Artifact) -> Result<(TriMesh, Particle), NodeError> {
+    let ply = ctx.read_file(a, MESH_FILE)?;
+    let mesh = read_ply(&ply, MESH_FILE).map_err(NodeError::new)?;
+    let json = ctx.read_file(a, PARTICLE_FILE)?;
+    let particle: Particle = serde_json::from_slice(&json)
+        .map_err(|e| NodeError::new(format!("{PARTICLE_FILE}: {e}")))?;
+    if !(particle.mass_kg > 0.0) {
+        return Err(NodeError::new(format!(
+            "{PARTICLE_FILE}: mass_kg must be positive, got {}",
+            particle.mass_kg
+        )));
+    }
+    let topo = mesh.topology();
+    if !topo.is_closed() {
+        return Err(NodeError::new(format!(
+            "{MESH_FILE}: the mesh is not a closed, consistently oriented surface ({topo:?}); \
+             mass properties and silhouettes need a closed solid"
+        )));
+    }
+    Ok((mesh, particle))
+}
