@@ -1,0 +1,218 @@
+//! Reading frame pairs for the measurement, wherever they are: a `StereoFrames`
+//! artifact (images or videos), or two image sets paired by sorted name (recordings
+//! from disk through `files`). Images of a chunk are decoded in parallel.
+
+use std::path::{Path, PathBuf};
+
+use opencv::prelude::*;
+use opencv::{core, imgproc, videoio};
+use rayon::prelude::*;
+
+use dragflow_engine::{Artifact, NodeContext, NodeError};
+
+use super::{FRAMES_FILE, FrameStorage, FramesManifest, Gray, decode_gray};
+use crate::image::{image_names, origin};
+
+/// One decoded pair; each side is the image or why it could not be read.
+pub type DecodedPair = (Result<Gray, String>, Result<Gray, String>);
+
+/// Where the frames come from.
+pub enum FrameSource<'a> {
+    /// Images in artifacts: (artifact, path inside it, what to call it in messages).
+    Images {
+        /// Left images in frame order.
+        left: Vec<(&'a Artifact, String, String)>,
+        /// Right images in frame order.
+        right: Vec<(&'a Artifact, String, String)>,
+    },
+    /// Two video files, decoded in order.
+    Video {
+        /// Open captures, left and right.
+        captures: Box<[videoio::VideoCapture; 2]>,
+        /// Their paths, for messages.
+        paths: [PathBuf; 2],
+        /// Frames read so far.
+        next: usize,
+    },
+}
+
+/// A frame-pair source with its frame rate and image size.
+pub struct PairSource<'a> {
+    /// The frames.
+    pub source: FrameSource<'a>,
+    /// Number of pairs.
+    pub count: usize,
+    /// Frame rate, 1/s.
+    pub fps: f64,
+    /// Expected image size from the manifest (`None` for image sets from disk).
+    pub size: Option<(u32, u32)>,
+}
+
+impl<'a> PairSource<'a> {
+    /// The frames of a `StereoFrames` artifact; videos are materialised under `scratch`.
+    pub fn from_frames(ctx: &NodeContext<'_>, frames: &'a Artifact, scratch: &Path) -> Result<PairSource<'a>, NodeError> {
+        let json = ctx.read_file(frames, FRAMES_FILE)?;
+        let m: FramesManifest = serde_json::from_slice(&json)
+            .map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
+        let source = match &m.storage {
+            FrameStorage::Images { left, right } => {
+                if left.len() != m.count || right.len() != m.count {
+                    return Err(NodeError::new(format!(
+                        "{FRAMES_FILE}: count is {} but it lists {} left and {} right images",
+                        m.count,
+                        left.len(),
+                        right.len()
+                    )));
+                }
+                let list = |side: &str, names: &[String]| {
+                    names
+                        .iter()
+                        .map(|n| (frames, format!("{side}/{n}"), format!("{side}/{n}")))
+                        .collect()
+                };
+                FrameSource::Images {
+                    left: list("left", left),
+                    right: list("right", right),
+                }
+            }
+            FrameStorage::Video { left, right } => {
+                ctx.materialize(frames, scratch)?;
+                let paths = [scratch.join(left), scratch.join(right)];
+                FrameSource::Video {
+                    captures: Box::new([open_video(&paths[0])?, open_video(&paths[1])?]),
+                    paths,
+                    next: 0,
+                }
+            }
+        };
+        Ok(PairSource {
+            source,
+            count: m.count,
+            fps: m.fps,
+            size: Some((m.width, m.height)),
+        })
+    }
+
+    /// Two image sets paired by sorted name; differing counts are an error naming the
+    /// first unpaired file.
+    pub fn from_image_sets(left: &'a Artifact, right: &'a Artifact, fps: f64) -> Result<PairSource<'a>, NodeError> {
+        let (ln, rn) = (image_names(left), image_names(right));
+        if ln.len() != rn.len() {
+            let (longer, side, a) = if ln.len() > rn.len() { (&ln, "left", left) } else { (&rn, "right", right) };
+            let extra = &longer[ln.len().min(rn.len())];
+            return Err(NodeError::new(format!(
+                "left has {} images, right has {}: frames are paired by sorted name, so every frame needs \
+                 one image per camera (unpaired {side}: {})",
+                ln.len(),
+                rn.len(),
+                origin(a, extra)
+            )));
+        }
+        if ln.is_empty() {
+            return Err(NodeError::new("no images: `left` and `right` hold no image files"));
+        }
+        let list = |a: &'a Artifact, names: &[String]| names.iter().map(|n| (a, n.clone(), origin(a, n))).collect();
+        Ok(PairSource {
+            count: ln.len(),
+            source: FrameSource::Images {
+                left: list(left, &ln),
+                right: list(right, &rn),
+            },
+            fps,
+            size: None,
+        })
+    }
+
+    /// What to call frame `n` of camera `side` (0 left, 1 right) in messages.
+    pub fn origin(&self, n: usize, side: usize) -> String {
+        match &self.source {
+            FrameSource::Images { left, right } => [left, right][side]
+                .get(n)
+                .map(|e| e.2.clone())
+                .unwrap_or_default(),
+            FrameSource::Video { paths, .. } => format!("{} frame {n}", paths[side].display()),
+        }
+    }
+
+    /// Decodes pairs `start .. start + n` (videos: must be asked in order).
+    pub fn read(&mut self, ctx: &NodeContext<'_>, start: usize, n: usize) -> Vec<DecodedPair> {
+        let end = (start + n).min(self.count);
+        match &mut self.source {
+            FrameSource::Images { left, right } => (start..end)
+                .into_par_iter()
+                .map(|k| {
+                    let load = |e: &(&Artifact, String, String)| {
+                        ctx.read_file(e.0, &e.1)
+                            .map_err(|err| err.to_string())
+                            .and_then(|bytes| decode_gray(&bytes))
+                    };
+                    let (l, r) = rayon::join(|| load(&left[k]), || load(&right[k]));
+                    (l, r)
+                })
+                .collect(),
+            FrameSource::Video { captures, next, .. } => {
+                let [lc, rc] = &mut **captures;
+                let count = end.saturating_sub(start);
+                *next = end;
+                let (l, r) = rayon::join(|| read_video(lc, count), || read_video(rc, count));
+                l.into_iter().zip(r).collect()
+            }
+        }
+    }
+}
+
+/// Opens a video file with OpenCV's FFmpeg backend (any backend if that fails).
+pub fn open_video(path: &Path) -> Result<videoio::VideoCapture, NodeError> {
+    let name = path.to_string_lossy().to_string();
+    let cap = videoio::VideoCapture::from_file(&name, videoio::CAP_FFMPEG)
+        .ok()
+        .filter(|c| c.is_opened().unwrap_or(false))
+        .or_else(|| {
+            videoio::VideoCapture::from_file(&name, videoio::CAP_ANY)
+                .ok()
+                .filter(|c| c.is_opened().unwrap_or(false))
+        });
+    cap.ok_or_else(|| NodeError::new(format!("{}: not a video OpenCV can open", path.display())))
+}
+
+/// Reads the next `n` frames of a capture as grey images.
+pub fn read_video(cap: &mut videoio::VideoCapture, n: usize) -> Vec<Result<Gray, String>> {
+    (0..n)
+        .map(|_| {
+            let mut frame = core::Mat::default();
+            match cap.read(&mut frame) {
+                Ok(true) if !frame.empty() => to_gray(&frame),
+                Ok(_) => Err("the video ends before this frame".into()),
+                Err(e) => Err(format!("decoding the video: {e}")),
+            }
+        })
+        .collect()
+}
+
+fn to_gray(frame: &core::Mat) -> Result<Gray, String> {
+    let gray = if frame.channels() == 1 {
+        frame.clone()
+    } else {
+        let mut g = core::Mat::default();
+        imgproc::cvt_color_def(frame, &mut g, imgproc::COLOR_BGR2GRAY)
+            .map_err(|e| format!("converting to grey: {e}"))?;
+        g
+    };
+    let gray8 = if gray.depth() == core::CV_8U {
+        gray
+    } else {
+        let mut g = core::Mat::default();
+        gray.convert_to(&mut g, core::CV_8U, 1.0 / 256.0, 0.0)
+            .map_err(|e| format!("converting to 8 bit: {e}"))?;
+        g
+    };
+    let data = gray8
+        .data_bytes()
+        .map_err(|e| format!("reading pixels: {e}"))?
+        .to_vec();
+    Ok(Gray {
+        width: gray8.cols() as u32,
+        height: gray8.rows() as u32,
+        data,
+    })
+}

@@ -1,0 +1,168 @@
+//! `video`: two video files (one per camera, e.g. AVI or MP4 from the cameras' software)
+//! as a `StereoFrames` artifact. Both are decoded once through OpenCV's `VideoCapture`
+//! to count the frames and check that they pair up.
+
+use opencv::prelude::*;
+use opencv::videoio;
+use serde::Deserialize;
+use serde_json::json;
+
+use dragflow_engine::{Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+
+use super::source::{open_video, read_video};
+use super::{FRAMES_FILE, FrameStorage, FramesManifest, STEREO_FRAMES};
+
+/// The `video` kind.
+pub struct Video {
+    spec: KindSpec,
+}
+
+#[derive(Deserialize)]
+struct Params {
+    fps: f64,
+    exposure_ms: f64,
+}
+
+impl Video {
+    /// The kind with its spec.
+    pub fn new() -> Video {
+        Video {
+            spec: KindSpec {
+                name: "video".into(),
+                version: 1,
+                summary: "Two video files (left and right camera) as stereo frames".into(),
+                doc: "Inputs `left` and `right` each hold one video file (from `files`). Both are decoded \
+                      with OpenCV's VideoCapture to count the frames; differing counts or sizes are an error. \
+                      The frame rate comes from `fps`, or from the container when `fps` is 0. Use a lossless \
+                      codec (FFV1, HuffYUV, uncompressed) for measurements: lossy compression moves edges."
+                    .into(),
+                inputs: vec![
+                    PortSpec::new("left", "FileSet", "the left camera's video"),
+                    PortSpec::new("right", "FileSet", "the right camera's video"),
+                ],
+                any_inputs: None,
+                outputs: vec![PortSpec::new("frames", STEREO_FRAMES, "frames.json and the two videos")],
+                params: vec![
+                    ParamSpec::optional("fps", ParamType::Float, json!(0.0), "frame rate (0: the container's)")
+                        .unit("1/s")
+                        .range(Some(0.0), Some(1e7)),
+                    ParamSpec::optional("exposure_ms", ParamType::Float, json!(0.0), "exposure time, if known (0: unknown)")
+                        .unit("ms")
+                        .range(Some(0.0), Some(1e4)),
+                ],
+            },
+        }
+    }
+}
+
+impl Default for Video {
+    fn default() -> Self {
+        Video::new()
+    }
+}
+
+/// The single file of a `files` artifact, copied to `dest`; returns its extension.
+fn copy_single(ctx: &NodeContext<'_>, a: &Artifact, port: &str, dest_stem: &std::path::Path) -> Result<std::path::PathBuf, NodeError> {
+    let names: Vec<&String> = a.tree.files.keys().collect();
+    let [name] = names.as_slice() else {
+        return Err(NodeError::new(format!(
+            "`{port}` must hold exactly one video file, it holds {}",
+            names.len()
+        )));
+    };
+    let ext = std::path::Path::new(name.as_str())
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_else(|| "video".into());
+    let dest = dest_stem.with_extension(ext);
+    let bytes = ctx.read_file(a, name)?;
+    std::fs::write(&dest, bytes).map_err(|e| NodeError::new(format!("writing {}: {e}", dest.display())))?;
+    Ok(dest)
+}
+
+/// Frame count, size and container frame rate, by decoding every frame.
+fn probe(path: &std::path::Path, shown: &str) -> Result<(usize, u32, u32, f64), NodeError> {
+    let mut cap = open_video(path).map_err(|_| NodeError::new(format!("{shown}: not a video OpenCV can open")))?;
+    let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
+    let mut count = 0;
+    let mut size = None;
+    loop {
+        let mut frames = read_video(&mut cap, 1);
+        match frames.pop() {
+            Some(Ok(g)) => {
+                if let Some((w, h)) = size
+                    && (w, h) != (g.width, g.height)
+                {
+                    return Err(NodeError::new(format!(
+                        "{shown}: frame {count} is {}×{}, earlier frames {w}×{h}",
+                        g.width, g.height
+                    )));
+                }
+                size = Some((g.width, g.height));
+                count += 1;
+            }
+            _ => break,
+        }
+    }
+    let (w, h) = size.ok_or_else(|| NodeError::new(format!("{shown}: the video has no readable frame")))?;
+    Ok((count, w, h, fps))
+}
+
+impl NodeKind for Video {
+    fn spec(&self) -> &KindSpec {
+        &self.spec
+    }
+
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let p: Params = ctx.params_as()?;
+        let dir = ctx.out_dir("frames")?;
+        let (la, ra) = (ctx.input("left")?.clone(), ctx.input("right")?.clone());
+        let shown = |a: &Artifact| {
+            a.tree
+                .files
+                .keys()
+                .next()
+                .map(|n| crate::image::origin(a, n))
+                .unwrap_or_default()
+        };
+        let left = copy_single(ctx, &la, "left", &dir.join("left"))?;
+        let right = copy_single(ctx, &ra, "right", &dir.join("right"))?;
+        let (lc, lw, lh, lfps) = probe(&left, &shown(&la))?;
+        let (rc, rw, rh, _) = probe(&right, &shown(&ra))?;
+        if lc != rc {
+            return Err(NodeError::new(format!(
+                "{} has {lc} frames, {} has {rc}: the cameras must record the same frames",
+                shown(&la),
+                shown(&ra)
+            )));
+        }
+        if (lw, lh) != (rw, rh) {
+            return Err(NodeError::new(format!(
+                "{} is {lw}×{lh}, {} is {rw}×{rh}",
+                shown(&la),
+                shown(&ra)
+            )));
+        }
+        let fps = if p.fps > 0.0 { p.fps } else { lfps };
+        if !(fps > 0.0) {
+            return Err(NodeError::new(format!(
+                "{} does not say its frame rate: set `fps`",
+                shown(&la)
+            )));
+        }
+        let name = |p: &std::path::Path| p.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let manifest = FramesManifest {
+            fps,
+            exposure_ms: (p.exposure_ms > 0.0).then_some(p.exposure_ms),
+            width: lw,
+            height: lh,
+            count: lc,
+            storage: FrameStorage::Video {
+                left: name(&left),
+                right: name(&right),
+            },
+        };
+        let json = serde_json::to_vec_pretty(&manifest).map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
+        std::fs::write(dir.join(FRAMES_FILE), json).map_err(|e| NodeError::new(format!("writing {FRAMES_FILE}: {e}")))
+    }
+}
