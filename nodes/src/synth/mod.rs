@@ -1,10 +1,13 @@
 //! The simulator: synthetic data with known truth, through the same camera models the
-//! measurement estimates. `synth.checkerboard` renders calibration images.
+//! measurement estimates. `synth.checkerboard` renders calibration images,
+//! `synth.drop` the drop shaft (particles from `mesh`'s `synth.shape`).
 
 pub mod board;
 pub mod checkerboard;
+pub mod drop;
 pub mod render;
 pub mod sensor;
 
 pub use checkerboard::{RIG, RIG_FILE, SynthCheckerboard};
+pub use drop::SynthDrop;
 pub use sensor::{SensorParams, sensor_param_specs};

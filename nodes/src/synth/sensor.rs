@@ -154,6 +154,107 @@ impl SensorParams {
     }
 }
 
+/// A rectangle of scene radiance inside a larger, otherwise black image.
+#[derive(Clone, Debug)]
+pub struct RadianceRoi {
+    /// Left column.
+    pub x0: usize,
+    /// Top row.
+    pub y0: usize,
+    /// Width, px.
+    pub w: usize,
+    /// Height, px.
+    pub h: usize,
+    /// Radiance row by row (`w` × `h`).
+    pub data: Vec<f32>,
+}
+
+/// Digital values of a pixel that receives no light: `table[u]` for a uniform 16-bit
+/// `u` has the distribution of round(black + read noise · z), clipped to 0..255.
+fn dark_table(black: f64, read: f64) -> Vec<u8> {
+    let mut cdf = [0f64; 256];
+    let mut acc = 0.0;
+    for (k, c) in cdf.iter_mut().enumerate() {
+        let upper = if k == 255 { f64::INFINITY } else { k as f64 + 0.5 };
+        acc = if read > 0.0 {
+            normal_cdf((upper - black) / read)
+        } else if upper > black {
+            1.0
+        } else {
+            0.0
+        };
+        *c = acc;
+    }
+    let _ = acc;
+    (0..65536u32)
+        .map(|u| {
+            let p = (f64::from(u) + 0.5) / 65536.0;
+            cdf.iter().position(|&c| c >= p).unwrap_or(255) as u8
+        })
+        .collect()
+}
+
+/// Φ(x), the standard normal distribution function (Abramowitz–Stegun 7.1.26 via erf,
+/// error < 1.5e-7: far below the 1/65536 resolution of the table it fills).
+fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    if x >= 0.0 { 0.5 * (1.0 + erf) } else { 0.5 * (1.0 - erf) }
+}
+
+impl SensorParams {
+    /// Like [`SensorParams::expose`] for a scene that is black outside `roi` (a particle
+    /// on the black shaft): the optics blur is applied inside the rectangle (which must
+    /// carry its own margin), pixels outside draw their dark value from a table, which
+    /// has the same distribution as the full model at zero signal and is ~10× faster.
+    pub fn expose_sparse(&self, roi: Option<&RadianceRoi>, width: usize, height: usize, seed: u64) -> Vec<u8> {
+        let dark = dark_table(self.black_level_dn, self.read_noise_dn);
+        let blurred = roi.map(|r| {
+            let mut data = r.data.clone();
+            gaussian_blur(&mut data, r.w, r.h, self.blur_px);
+            data
+        });
+        let mut out = vec![0u8; width * height];
+        out.par_chunks_mut(width * NOISE_BLOCK_ROWS)
+            .enumerate()
+            .for_each(|(block, out)| {
+                let mut rng = Pcg64Mcg::seed_from_u64(
+                    seed ^ (block as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                );
+                for (k, row) in out.chunks_mut(width).enumerate() {
+                    let y = block * NOISE_BLOCK_ROWS + k;
+                    for chunk in row.chunks_mut(4) {
+                        let bits = rand_core::Rng::next_u64(&mut rng);
+                        for (i, o) in chunk.iter_mut().enumerate() {
+                            *o = dark[((bits >> (16 * i)) & 0xFFFF) as usize];
+                        }
+                    }
+                    if let (Some(r), Some(data)) = (roi, blurred.as_ref())
+                        && y >= r.y0
+                        && y < r.y0 + r.h
+                    {
+                        let src = &data[(y - r.y0) * r.w..(y - r.y0 + 1) * r.w];
+                        let end = (r.x0 + r.w).min(width);
+                        for (o, &rad) in row[r.x0.min(width)..end].iter_mut().zip(src) {
+                            let signal = (self.white_dn - self.black_level_dn) * f64::from(rad.max(0.0));
+                            let sigma = (self.gain_dn_per_e * signal
+                                + self.read_noise_dn * self.read_noise_dn)
+                                .sqrt();
+                            let z: f64 = StandardNormal.sample(&mut rng);
+                            let dn = self.black_level_dn + signal + sigma * z;
+                            *o = dn.round().clamp(0.0, 255.0) as u8;
+                        }
+                    }
+                }
+            });
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -185,6 +286,50 @@ mod tests {
         // Same seed, same bytes; other seed, other bytes.
         assert_eq!(img, sensor().expose(vec![0.4; w * h], w, h, 7));
         assert_ne!(img, sensor().expose(vec![0.4; w * h], w, h, 8));
+    }
+
+    #[test]
+    fn sparse_exposure_matches_the_full_model() {
+        let (w, h) = (200, 160);
+        let s = SensorParams {
+            blur_px: 0.0,
+            black_level_dn: 1.5,
+            white_dn: 250.0,
+            read_noise_dn: 1.2,
+            gain_dn_per_e: 0.1,
+        };
+        let roi = RadianceRoi { x0: 50, y0: 40, w: 60, h: 50, data: vec![0.4; 3000] };
+        let img = s.expose_sparse(Some(&roi), w, h, 3);
+        let mut full = vec![0f32; w * h];
+        for y in 40..90 {
+            for x in 50..110 {
+                full[y * w + x] = 0.4;
+            }
+        }
+        let reference = s.expose(full, w, h, 3);
+        // The dark histogram and the signal statistics agree with the full model.
+        let hist = |img: &[u8], inside: bool| {
+            let mut hst = [0f64; 8];
+            let mut n = 0.0;
+            for (k, &v) in img.iter().enumerate() {
+                let (x, y) = (k % w, k / w);
+                let in_roi = (50..110).contains(&x) && (40..90).contains(&y);
+                if in_roi == inside && v < 8 {
+                    hst[v as usize] += 1.0;
+                    n += 1.0;
+                }
+            }
+            hst.map(|c| c / n)
+        };
+        let (a, b) = (hist(&img, false), hist(&reference, false));
+        for k in 0..8 {
+            assert!((a[k] - b[k]).abs() < 0.01, "DN {k}: {} vs {}", a[k], b[k]);
+        }
+        let mean = |img: &[u8]| {
+            (40..90).flat_map(|y| (50..110).map(move |x| (x, y))).map(|(x, y)| f64::from(img[y * w + x])).sum::<f64>() / 3000.0
+        };
+        assert!((mean(&img) - mean(&reference)).abs() < 0.3);
+        assert_eq!(img, s.expose_sparse(Some(&roi), w, h, 3));
     }
 
     #[test]
