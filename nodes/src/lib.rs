@@ -10,10 +10,14 @@ pub mod artifacts;
 pub mod calib;
 pub mod camera;
 pub mod exec;
+pub mod frames;
 pub mod image;
+pub mod mesh;
+pub mod report;
 pub mod source;
 pub mod synth;
 pub mod table;
+pub mod track;
 
 use dragflow_engine::Registry;
 
@@ -28,5 +32,10 @@ pub fn registry() -> Registry {
     r.register(calib::CalibrateStereo::new());
     r.register(calib::CalibrateMono::new());
     r.register(calib::CalibrationImport::new());
+    r.register(mesh::SynthShape::new());
+    r.register(synth::SynthDrop::new());
+    r.register(frames::Video::new());
+    r.register(track::TrackStereo::new());
+    r.register(report::ReportValidation::new());
     r
 }

@@ -1,0 +1,235 @@
+//! `report.validation`: the paper's accuracy checks (§4.1, Tables 2 and 3) reproduced
+//! against the simulator's truth, written as `validation.json`. Each group of keys
+//! appears when its inputs are connected, so later stages add theirs.
+
+use std::collections::BTreeMap;
+
+use polars::prelude::DataFrame;
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use dragflow_engine::{Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+
+use crate::table::{TABLE_FILE, read_table};
+use crate::track::TRACK;
+
+/// Artifact type of a report.
+pub const REPORT: &str = "Report";
+/// The file of a validation report.
+pub const VALIDATION_FILE: &str = "validation.json";
+
+/// The `report.validation` kind.
+pub struct ReportValidation {
+    spec: KindSpec,
+}
+
+#[derive(Deserialize)]
+struct Params {
+    mass_g: f64,
+    diameter_mm: f64,
+    cd: f64,
+    rho_air_kg_m3: f64,
+    g_mps2: f64,
+    max_depth_m: f64,
+}
+
+impl ReportValidation {
+    /// The kind with its spec.
+    pub fn new() -> ReportValidation {
+        ReportValidation {
+            spec: KindSpec {
+                name: "report.validation".into(),
+                version: 1,
+                summary: "The paper's accuracy checks against simulator truth, as validation.json".into(),
+                doc: "Position (static sphere at several depths, Table 2): position_table and \
+                      position_mean_dev_pct = mean over depths of |mean measured y − true y| / true y. \
+                      Velocity (falling sphere, Table 3): terminal_velocity_mps = mean measured v_y over the \
+                      valid track within max_depth_m, against √(2mg/(ρ·A·c_D)) from the parameters \
+                      (terminal_velocity_dev_pct); velocity_rms_error_mps = RMS of |v − v_true| for eq. 7 \
+                      (ptv) and the fitted velocity (fit) over the same frames."
+                    .into(),
+                inputs: vec![
+                    PortSpec::new("static_track", TRACK, "track of the static sphere").optional(),
+                    PortSpec::new("static_truth", "Table", "its truth").optional(),
+                    PortSpec::new("drop_track", TRACK, "track of the falling sphere").optional(),
+                    PortSpec::new("drop_truth", "Table", "its truth").optional(),
+                ],
+                any_inputs: None,
+                outputs: vec![PortSpec::new("report", REPORT, "validation.json")],
+                params: vec![
+                    ParamSpec::optional("mass_g", ParamType::Float, json!(0.3), "sphere mass (Table 3)").unit("g").range(Some(0.0), None),
+                    ParamSpec::optional("diameter_mm", ParamType::Float, json!(30.0), "sphere diameter").unit("mm").range(Some(0.0), None),
+                    ParamSpec::optional("cd", ParamType::Float, json!(0.47), "sphere drag coefficient (literature)").range(Some(0.0), None),
+                    ParamSpec::optional("rho_air_kg_m3", ParamType::Float, json!(1.204), "air density").unit("kg/m³"),
+                    ParamSpec::optional("g_mps2", ParamType::Float, json!(9.81), "gravity").unit("m/s²"),
+                    ParamSpec::optional("max_depth_m", ParamType::Float, json!(2.0), "part of the drop track used (the paper: 2 m)")
+                        .unit("m"),
+                ],
+            },
+        }
+    }
+}
+
+impl Default for ReportValidation {
+    fn default() -> Self {
+        ReportValidation::new()
+    }
+}
+
+/// Columns of a table by name, with the table's origin for messages.
+struct Columns {
+    df: DataFrame,
+    origin: String,
+}
+
+impl Columns {
+    fn load(ctx: &NodeContext<'_>, a: &Artifact, port: &str) -> Result<Columns, NodeError> {
+        let origin = format!("input `{port}`");
+        let df = read_table(ctx.read_file(a, TABLE_FILE)?, &origin)?;
+        Ok(Columns { df, origin })
+    }
+
+    fn f64(&self, name: &str) -> Result<Vec<f64>, NodeError> {
+        let c = self
+            .df
+            .column(name)
+            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
+        let c = c
+            .cast(&polars::prelude::DataType::Float64)
+            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
+        let ca = c.f64().map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
+        Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
+    }
+
+    fn valid(&self) -> Result<Vec<bool>, NodeError> {
+        let c = self
+            .df
+            .column("valid")
+            .map_err(|_| NodeError::new(format!("{}: no column `valid`", self.origin)))?;
+        let ca = c.bool().map_err(|e| NodeError::new(format!("{}: column `valid`: {e}", self.origin)))?;
+        Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(false)).collect())
+    }
+}
+
+/// Track rows joined to truth rows by frame number.
+fn join(track: &Columns, truth: &Columns) -> Result<Vec<(usize, usize)>, NodeError> {
+    let tf = track.f64("frame")?;
+    let by_frame: BTreeMap<i64, usize> = truth.f64("frame")?.iter().enumerate().map(|(k, f)| (*f as i64, k)).collect();
+    Ok(tf
+        .iter()
+        .enumerate()
+        .filter_map(|(k, f)| by_frame.get(&(*f as i64)).map(|&j| (k, j)))
+        .collect())
+}
+
+fn position(track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Value>, NodeError> {
+    let (valid, y) = (track.valid()?, track.f64("y_m")?);
+    let y_true = truth.f64("y_m")?;
+    // depth (µm, to group exactly) -> (true depth, measured values)
+    let mut groups: BTreeMap<i64, (f64, Vec<f64>, usize)> = BTreeMap::new();
+    for (k, j) in join(track, truth)? {
+        let g = groups.entry((y_true[j] * 1e6).round() as i64).or_insert((y_true[j], Vec::new(), 0));
+        g.2 += 1;
+        if valid[k] && y[k].is_finite() {
+            g.1.push(y[k]);
+        }
+    }
+    let mut rows = Vec::new();
+    let mut devs = Vec::new();
+    for (truth_y, measured, frames) in groups.values() {
+        if measured.is_empty() {
+            rows.push(json!({"true_depth_mm": truth_y * 1e3, "measured_depth_mm": null, "deviation_pct": null,
+                             "frames": frames, "valid_frames": 0}));
+            continue;
+        }
+        let mean = measured.iter().sum::<f64>() / measured.len() as f64;
+        let dev = (mean - truth_y).abs() / truth_y * 100.0;
+        devs.push(dev);
+        rows.push(json!({"true_depth_mm": truth_y * 1e3, "measured_depth_mm": mean * 1e3, "deviation_pct": dev,
+                         "frames": frames, "valid_frames": measured.len()}));
+    }
+    if devs.is_empty() {
+        return Err(NodeError::new("static track: no valid frame at any depth"));
+    }
+    let mut out = BTreeMap::new();
+    out.insert("position_table".into(), Value::Array(rows));
+    out.insert("position_mean_dev_pct".into(), json!(devs.iter().sum::<f64>() / devs.len() as f64));
+    Ok(out)
+}
+
+fn velocity(p: &Params, track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Value>, NodeError> {
+    let valid = track.valid()?;
+    let y = track.f64("y_m")?;
+    let fit: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"].iter().map(|c| track.f64(c)).collect::<Result<_, _>>()?;
+    let raw: Vec<Vec<f64>> = ["vx_ptv_mps", "vy_ptv_mps", "vz_ptv_mps"].iter().map(|c| track.f64(c)).collect::<Result<_, _>>()?;
+    let tru: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"].iter().map(|c| truth.f64(c)).collect::<Result<_, _>>()?;
+    let (mut vy, mut vy_true) = (Vec::new(), Vec::new());
+    let (mut e_fit, mut e_ptv) = (0.0, 0.0);
+    let mut n_both = 0usize;
+    for (k, j) in join(track, truth)? {
+        if !valid[k] || !(y[k] <= p.max_depth_m) {
+            continue;
+        }
+        if fit[1][k].is_finite() {
+            vy.push(fit[1][k]);
+            vy_true.push(tru[1][j]);
+        }
+        let err = |v: &[Vec<f64>]| (0..3).map(|a| (v[a][k] - tru[a][j]).powi(2)).sum::<f64>();
+        let (ef, ep) = (err(&fit), err(&raw));
+        if ef.is_finite() && ep.is_finite() {
+            e_fit += ef;
+            e_ptv += ep;
+            n_both += 1;
+        }
+    }
+    if vy.is_empty() || n_both == 0 {
+        return Err(NodeError::new(format!(
+            "drop track: no valid frame with a velocity within max_depth_m = {} m",
+            p.max_depth_m
+        )));
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let r = p.diameter_mm * 1e-3 / 2.0;
+    let area = std::f64::consts::PI * r * r;
+    let reference = (2.0 * p.mass_g * 1e-3 * p.g_mps2 / (p.rho_air_kg_m3 * area * p.cd)).sqrt();
+    let measured = mean(&vy);
+    let (rms_fit, rms_ptv) = ((e_fit / n_both as f64).sqrt(), (e_ptv / n_both as f64).sqrt());
+    let mut out = BTreeMap::new();
+    out.insert("terminal_velocity_mps".into(), json!(measured));
+    out.insert("terminal_velocity_reference_mps".into(), json!(reference));
+    out.insert("terminal_velocity_truth_mps".into(), json!(mean(&vy_true)));
+    out.insert("terminal_velocity_dev_pct".into(), json!((measured - reference).abs() / reference * 100.0));
+    out.insert("terminal_velocity_frames".into(), json!(vy.len()));
+    out.insert(
+        "velocity_rms_error_mps".into(),
+        json!({"ptv": rms_ptv, "fit": rms_fit, "ptv_over_fit": rms_ptv / rms_fit, "frames": n_both}),
+    );
+    Ok(out)
+}
+
+impl NodeKind for ReportValidation {
+    fn spec(&self) -> &KindSpec {
+        &self.spec
+    }
+
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let p: Params = ctx.params_as()?;
+        let pair = |a: &str, b: &str| -> Result<Option<(Columns, Columns)>, NodeError> {
+            match (ctx.inputs_at(a).first(), ctx.inputs_at(b).first()) {
+                (Some(x), Some(y)) => Ok(Some((Columns::load(ctx, &x.artifact, a)?, Columns::load(ctx, &y.artifact, b)?))),
+                (None, None) => Ok(None),
+                _ => Err(NodeError::new(format!("connect both `{a}` and `{b}`, or neither"))),
+            }
+        };
+        let mut report: BTreeMap<String, Value> = BTreeMap::new();
+        if let Some((track, truth)) = pair("static_track", "static_truth")? {
+            report.extend(position(&track, &truth)?);
+        }
+        if let Some((track, truth)) = pair("drop_track", "drop_truth")? {
+            report.extend(velocity(&p, &track, &truth)?);
+        }
+        let json = serde_json::to_vec_pretty(&report).map_err(|e| NodeError::new(format!("{VALIDATION_FILE}: {e}")))?;
+        let path = ctx.out_dir("report")?.join(VALIDATION_FILE);
+        std::fs::write(&path, json).map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))
+    }
+}
