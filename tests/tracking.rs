@@ -1,0 +1,297 @@
+//! The drop-shaft simulator and stereo tracking against the simulator's truth, through
+//! the binary on pipeline files: the validation pipeline's targets (position, terminal
+//! velocity, fitted against raw velocity) on the default rig and on a second rig with a
+//! second particle, frames from disk and from video, determinism, and bad input.
+
+mod common;
+
+use std::path::Path;
+
+use common::Project;
+use opencv::core::{Mat, Point, Scalar, Size};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc, videoio};
+use serde_json::Value;
+
+/// The issue's bounds.
+const POSITION_DEV_PCT: f64 = 0.3;
+const TERMINAL_DEV_PCT: f64 = 0.5;
+const FIT_GAIN: f64 = 5.0;
+
+/// Runs `text` as `p.toml` and returns the report's validation.json.
+fn validation(p: &Project, text: &str) -> Value {
+    p.write("p.toml", text);
+    p.run_ok("p.toml", &["-q"]);
+    let r = p.dragflow(&["show", "p.toml", "report", "--out", "out/report"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    serde_json::from_str(&p.read("out/report/validation.json")).unwrap()
+}
+
+/// Checks the issue's targets and prints the figures for the closing note.
+fn assert_targets(label: &str, v: &Value, reference_mps: f64) {
+    let pos = v["position_mean_dev_pct"].as_f64().unwrap();
+    let term = v["terminal_velocity_dev_pct"].as_f64().unwrap();
+    let rms = &v["velocity_rms_error_mps"];
+    let (ptv, fit) = (rms["ptv"].as_f64().unwrap(), rms["fit"].as_f64().unwrap());
+    eprintln!(
+        "{label}: position mean deviation {pos:.4} %, terminal velocity {:.4} m/s vs {:.4} m/s ({term:.4} %, truth {:.4}), \
+         velocity RMS error ptv {ptv:.4} m/s, fit {fit:.4} m/s ({:.1}×) over {} frames",
+        v["terminal_velocity_mps"].as_f64().unwrap(),
+        v["terminal_velocity_reference_mps"].as_f64().unwrap(),
+        v["terminal_velocity_truth_mps"].as_f64().unwrap(),
+        ptv / fit,
+        rms["frames"]
+    );
+    for row in v["position_table"].as_array().unwrap() {
+        eprintln!(
+            "  {:>6.0} mm  measured {:>9.2} mm  {:.3} %  ({} of {} frames)",
+            row["true_depth_mm"].as_f64().unwrap(),
+            row["measured_depth_mm"].as_f64().unwrap_or(f64::NAN),
+            row["deviation_pct"].as_f64().unwrap_or(f64::NAN),
+            row["valid_frames"],
+            row["frames"]
+        );
+        assert_eq!(row["valid_frames"], row["frames"], "{label}: every static frame is measured");
+    }
+    let reference = v["terminal_velocity_reference_mps"].as_f64().unwrap();
+    assert!((reference - reference_mps).abs() < 0.005, "{label}: reference {reference}");
+    assert!(pos < POSITION_DEV_PCT, "{label}: position deviation {pos} %");
+    assert!(term < TERMINAL_DEV_PCT, "{label}: terminal velocity deviation {term} %");
+    assert!(ptv / fit >= FIT_GAIN, "{label}: fit {fit} vs ptv {ptv}");
+    assert!(rms["frames"].as_u64().unwrap() > 50, "{label}: a long enough track");
+}
+
+#[test]
+fn shipped_validation_pipeline_meets_the_targets() {
+    let p = Project::new();
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/validation.toml")).unwrap();
+    let v = validation(&p, &text);
+    assert_targets("default rig, 30 mm 0.3 g sphere", &v, 3.84);
+    // Eight depths as in Table 2.
+    assert_eq!(v["position_table"].as_array().unwrap().len(), 8);
+}
+
+/// The validation pipeline for another rig (`rig` lines go into every simulator node)
+/// and another particle.
+fn second_pipeline(rig: &str) -> String {
+    format!(
+        "[nodes.boards]\nkind = \"synth.checkerboard\"\nboard_cols = 7\nboard_rows = 5\nsquare_mm = 40\n\
+         depth_min_m = 1.0\ndepth_max_m = 2.0\nviews = 20\nseed = 21\n{rig}\n\n\
+         [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = {{ left = \"boards.left\", right = \"boards.right\" }}\n\
+         board_cols = 7\nboard_rows = 5\nsquare_mm = 40\n\n\
+         [nodes.sphere]\nkind = \"synth.shape\"\nshape = \"sphere\"\ndiameter_mm = 20\nmass_g = 0.15\n\n\
+         [nodes.hanging]\nkind = \"synth.drop\"\ninputs = {{ particle = \"sphere.mesh\" }}\nmode = \"static\"\n\
+         depths_m = [0.6, 1.0, 1.5, 2.0, 3.0]\nframes_per_depth = 3\nx_offset_m = 0.03\nz_m = -0.05\nseed = 22\n{rig}\n\n\
+         [nodes.falling]\nkind = \"synth.drop\"\ninputs = {{ particle = \"sphere.mesh\" }}\nduration_s = 0.8\nfps = 250\n\
+         exposure_ms = 0.5\ntube_m = 12\nbuoyancy = false\nstart_depth_m = 0.2\nx_offset_m = -0.02\nz_m = 0.04\nseed = 23\n{rig}\n\n\
+         [nodes.track_hanging]\nkind = \"track.stereo\"\ninputs = {{ frames = \"hanging.frames\", calibration = \"calib\" }}\n\
+         max_depth_m = 5.0\n\n\
+         [nodes.track_falling]\nkind = \"track.stereo\"\ninputs = {{ frames = \"falling.frames\", calibration = \"calib\" }}\n\
+         window = 9\n\n\
+         [nodes.report]\nkind = \"report.validation\"\ninputs = {{ static_track = \"track_hanging\", static_truth = \"hanging.truth\", \
+         drop_track = \"track_falling\", drop_truth = \"falling.truth\" }}\nmass_g = 0.15\ndiameter_mm = 20\ncd = 0.47\n"
+    )
+}
+
+#[test]
+fn second_rig_and_particle_meet_the_same_targets() {
+    let p = Project::new();
+    let rig = "width = 1280\nheight = 1024\nfocal_mm = 8.0\npixel_pitch_um = 5.3\nbaseline_m = 0.35\n\
+               principal_offset_px = [6.0, -4.0]\nright_focal_scale = 1.01\n\
+               dist = [0.08, -0.02, 0.0, 0.0, 0.0]\nright_rotation_deg = [-0.5, 1.2, 0.4]";
+    let v = validation(&p, &second_pipeline(rig));
+    // √(2 · 0.15 g · g / (ρ · π (10 mm)² · 0.47)).
+    let reference = (2.0 * 0.15e-3 * 9.81 / (1.204 * std::f64::consts::PI * 1e-4 * 0.47)).sqrt();
+    assert_targets("second rig (1280×1024, 8 mm, b 0.35 m, 250 fps), 20 mm 0.15 g sphere", &v, reference);
+}
+
+/// A short pipeline: calibration, a static sphere, its frames exported to disk.
+const BASE: &str = "[nodes.boards]\nkind = \"synth.checkerboard\"\nviews = 12\nseed = 31\n\n\
+    [nodes.calib]\nkind = \"calibrate.stereo\"\ninputs = { left = \"boards.left\", right = \"boards.right\" }\n\
+    board_cols = 9\nboard_rows = 6\nsquare_mm = 60\nmin_views = 8\n\n\
+    [nodes.sphere]\nkind = \"synth.shape\"\nshape = \"sphere\"\n\n\
+    [nodes.hanging]\nkind = \"synth.drop\"\ninputs = { particle = \"sphere.mesh\" }\nmode = \"static\"\n\
+    depths_m = [0.8, 1.6]\nframes_per_depth = 5\nseed = 32\n\n\
+    [nodes.track]\nkind = \"track.stereo\"\ninputs = { frames = \"hanging.frames\", calibration = \"calib\" }\n";
+
+/// Reads an exported track's CSV: header → column values per row.
+fn track_rows(p: &Project, csv: &str) -> Vec<std::collections::BTreeMap<String, String>> {
+    let text = p.read(csv);
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap().split(',').map(str::to_string).collect();
+    lines
+        .map(|l| {
+            // Reasons may contain commas inside quotes: split on the unquoted ones.
+            let mut fields = Vec::new();
+            let (mut cur, mut quoted) = (String::new(), false);
+            for ch in l.chars() {
+                match ch {
+                    '"' => quoted = !quoted,
+                    ',' if !quoted => fields.push(std::mem::take(&mut cur)),
+                    c => cur.push(c),
+                }
+            }
+            fields.push(cur);
+            header.iter().cloned().zip(fields).collect()
+        })
+        .collect()
+}
+
+fn export(p: &Project, node: &str, dir: &str) {
+    let r = p.dragflow(&["show", "p.toml", node, "--out", dir]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+}
+
+fn write_png(path: &Path, img: &Mat) {
+    imgcodecs::imwrite(path.to_str().unwrap(), img, &opencv::core::Vector::new()).unwrap();
+}
+
+#[test]
+fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
+    let p = Project::new();
+    p.write("p.toml", BASE);
+    p.run_ok("p.toml", &["-q"]);
+    export(&p, "hanging.frames", "rec");
+    export(&p, "track", "out/reference");
+    let dir = p.path().join("rec");
+    let read = |rel: &str| imgcodecs::imread(dir.join(rel).to_str().unwrap(), imgcodecs::IMREAD_GRAYSCALE).unwrap();
+    // 0: the particle is missing on the left.
+    let black = Mat::zeros(1080, 1920, opencv::core::CV_8U).unwrap().to_mat().unwrap();
+    write_png(&dir.join("left/000000.png"), &black);
+    // 1: a second object on the right, beside the particle (a fragment; with `roi` the
+    // tracker looks only near the particle, so that is where it must notice it).
+    let reference = track_rows(&p, "out/reference/table.csv");
+    let (u, v): (f64, f64) = (reference[1]["u_right_px"].parse().unwrap(), reference[1]["v_right_px"].parse().unwrap());
+    let mut two = read("right/000001.png");
+    imgproc::circle(&mut two, Point::new(u as i32 + 45, v as i32), 8, Scalar::all(200.0), -1, imgproc::LINE_8, 0).unwrap();
+    write_png(&dir.join("right/000001.png"), &two);
+    // 2: the only object touches the border on the left.
+    let mut edge = black.clone();
+    imgproc::circle(&mut edge, Point::new(3, 540), 15, Scalar::all(200.0), -1, imgproc::LINE_8, 0).unwrap();
+    write_png(&dir.join("left/000002.png"), &edge);
+    // 3: a truncated file; 4: an empty one.
+    let bytes = std::fs::read(dir.join("right/000003.png")).unwrap();
+    std::fs::write(dir.join("right/000003.png"), &bytes[..bytes.len() / 3]).unwrap();
+    std::fs::write(dir.join("left/000004.png"), b"").unwrap();
+
+    let disk = format!(
+        "{BASE}\n[nodes.left]\nkind = \"files\"\nglob = [\"rec/left/*.png\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"rec/right/*.png\"]\n\n\
+         [nodes.track_disk]\nkind = \"track.stereo\"\ninputs = {{ left = \"left\", right = \"right\", calibration = \"calib\" }}\nfps = 500\n\n\
+         [nodes.track_full]\nkind = \"track.stereo\"\ninputs = {{ left = \"left\", right = \"right\", calibration = \"calib\" }}\nroi = false\n"
+    );
+    p.write("p.toml", &disk);
+    p.run_ok("p.toml", &["-q"]);
+    export(&p, "track_disk", "out/disk");
+    export(&p, "track_full", "out/full");
+    let rows = track_rows(&p, "out/disk/table.csv");
+    // Searching every pixel of every frame finds the same.
+    assert_eq!(rows, track_rows(&p, "out/full/table.csv"));
+    assert_eq!(rows.len(), 10);
+    let expect = [
+        "no particle in the left image",
+        "2 contours in the right image",
+        "the particle touches the border of the left image",
+        "corrupt or truncated",
+        "the file is empty",
+    ];
+    for (k, why) in expect.iter().enumerate() {
+        assert_eq!(rows[k]["valid"], "false", "frame {k}");
+        assert!(rows[k]["reason"].contains(why), "frame {k}: {}", rows[k]["reason"]);
+        eprintln!("frame {k}: {}", rows[k]["reason"]);
+    }
+    assert!(rows[3]["reason"].contains("000003.png") && rows[4]["reason"].contains("000004.png"));
+    assert_eq!(rows[1]["contours_right"], "2");
+    // The untouched frames give exactly the values of the StereoFrames track.
+    for k in 5..10 {
+        assert_eq!(rows[k]["valid"], "true", "frame {k}: {}", rows[k]["reason"]);
+        for col in ["u_left_px", "v_right_px", "x_m", "y_m", "z_m"] {
+            assert_eq!(rows[k][col], reference[k][col], "frame {k} {col}");
+        }
+        let y: f64 = rows[k]["y_m"].parse().unwrap();
+        assert!((y - 1.6).abs() / 1.6 < 0.003, "frame {k}: y {y}");
+    }
+
+    // Left and right counts differ: a clear error naming the unpaired file.
+    std::fs::remove_file(dir.join("right/000009.png")).unwrap();
+    let r = p.dragflow(&["run", "p.toml", "-q"]);
+    assert_ne!(r.code, 0);
+    assert!(r.stderr.contains("left has 10 images, right has 9") && r.stderr.contains("000009.png"), "{}", r.stderr);
+}
+
+#[test]
+fn calibration_for_other_images_is_refused() {
+    let p = Project::new();
+    // The frames of a 1280×1024 rig tracked with the calibration of a 1920×1080 one.
+    let text = BASE.replace(
+        "mode = \"static\"\n",
+        "mode = \"static\"\nwidth = 1280\nheight = 1024\nfocal_mm = 8.0\npixel_pitch_um = 5.3\nbaseline_m = 0.35\n",
+    );
+    p.write("p.toml", &text);
+    let r = p.dragflow(&["run", "p.toml", "-q"]);
+    assert_ne!(r.code, 0);
+    assert!(
+        r.stderr.contains("the frames are 1280×1024 px but the calibration is for 1920×1080 images"),
+        "{}",
+        r.stderr
+    );
+}
+
+#[test]
+fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
+    let p = Project::new();
+    let text = BASE.replace(
+        "mode = \"static\"\ndepths_m = [0.8, 1.6]\nframes_per_depth = 5\n",
+        "duration_s = 0.12\nstart_depth_m = 0.7\n",
+    );
+    p.write("p.toml", &text);
+    p.run_ok("p.toml", &["-q"]);
+    export(&p, "hanging.frames", "rec");
+    export(&p, "track", "out/png");
+    // The same frames as two lossless FFV1 videos, as camera software writes them.
+    for side in ["left", "right"] {
+        let mut w = videoio::VideoWriter::new(
+            p.path().join(format!("{side}.avi")).to_str().unwrap(),
+            videoio::VideoWriter::fourcc('F', 'F', 'V', '1').unwrap(),
+            500.0,
+            Size::new(1920, 1080),
+            false,
+        )
+        .unwrap();
+        assert!(w.is_opened().unwrap(), "FFV1 writer");
+        for n in 0..60 {
+            let img = imgcodecs::imread(
+                p.path().join(format!("rec/{side}/{n:06}.png")).to_str().unwrap(),
+                imgcodecs::IMREAD_GRAYSCALE,
+            )
+            .unwrap();
+            w.write(&img).unwrap();
+        }
+        w.release().unwrap();
+    }
+    let video = format!(
+        "{text}\n[nodes.lv]\nkind = \"files\"\nglob = [\"left.avi\"]\n\n[nodes.rv]\nkind = \"files\"\nglob = [\"right.avi\"]\n\n\
+         [nodes.video]\nkind = \"video\"\ninputs = {{ left = \"lv\", right = \"rv\" }}\n\n\
+         [nodes.track_video]\nkind = \"track.stereo\"\ninputs = {{ frames = \"video\", calibration = \"calib\" }}\n"
+    );
+    p.write("p.toml", &video);
+    p.run_ok("p.toml", &["-q"]);
+    export(&p, "track_video", "out/video");
+    let (a, b) = (track_rows(&p, "out/png/table.csv"), track_rows(&p, "out/video/table.csv"));
+    assert_eq!(a.len(), 60);
+    assert_eq!(a, b, "lossless video gives the same track");
+    let valid = a.iter().filter(|r| r["valid"] == "true").count();
+    assert!(valid > 20, "{valid} valid frames");
+
+    // A second project renders the same bytes.
+    let q = Project::new();
+    q.write("p.toml", &text);
+    q.run_ok("p.toml", &["-q"]);
+    for node in ["hanging.frames", "hanging.truth", "sphere"] {
+        let hash = |pr: &Project| {
+            let r = pr.dragflow(&["show", "p.toml", node]);
+            r.stdout.lines().find(|l| l.contains("hash ")).unwrap_or_default().split("hash ").nth(1).unwrap_or_default().to_string()
+        };
+        assert_eq!(hash(&p), hash(&q), "{node}");
+        assert!(!hash(&p).is_empty());
+    }
+}
