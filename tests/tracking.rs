@@ -295,3 +295,69 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
         assert!(!hash(&p).is_empty());
     }
 }
+
+/// Reads a CSV with a header into columns of numbers.
+fn numeric_columns(p: &Project, csv: &str) -> std::collections::BTreeMap<String, Vec<f64>> {
+    let rows = track_rows(p, csv);
+    let mut cols: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for r in &rows {
+        for (k, v) in r {
+            cols.entry(k.clone()).or_default().push(v.parse().unwrap_or(f64::NAN));
+        }
+    }
+    cols
+}
+
+#[test]
+fn tumbling_cube_obeys_its_force_balance_and_is_tracked() {
+    let p = Project::new();
+    let text = BASE.replace("shape = \"sphere\"\n", "shape = \"cube\"\n").replace(
+        "mode = \"static\"\ndepths_m = [0.8, 1.6]\nframes_per_depth = 5\n",
+        "duration_s = 0.4\nstart_depth_m = 0.4\nbuoyancy = false\nspin_rps = 3.0\n",
+    );
+    p.write("p.toml", &text);
+    p.run_ok("p.toml", &["-q"]);
+    export(&p, "hanging.truth", "out/truth");
+    export(&p, "track", "out/track");
+    let t = numeric_columns(&p, "out/truth/table.csv");
+    let (m, rho, g, fps) = (0.245e-3, 1.204, 9.81, 500.0);
+    let n = t["frame"].len();
+    let (mut drag_err, mut lift_err, mut turned) = (Vec::new(), Vec::new(), 0.0f64);
+    for k in 1..n - 1 {
+        let v = |i: usize| nalgebra::Vector3::new(t["vx_mps"][i], t["vy_mps"][i], t["vz_mps"][i]);
+        let a = (v(k + 1) - v(k - 1)) * (fps / 2.0);
+        // Aerodynamic force = m a − m g (no buoyancy here).
+        let f = a * m - nalgebra::Vector3::new(0.0, m * g, 0.0);
+        let e = v(k).normalize();
+        let q = 0.5 * rho * v(k).norm_squared() * t["flow_area_m2"][k];
+        let drag = -f.dot(&e);
+        let lift = (f + e * drag).norm();
+        drag_err.push((drag - q * t["cd"][k]).abs() / (q * t["cd"][k]));
+        lift_err.push((lift - q * t["cl"][k]).abs() / (q * t["cd"][k]));
+        let cd = t["cd"][k];
+        assert!((0.78..=1.07).contains(&cd), "cube c_D {cd} outside Hoerner's 0.80–1.05");
+        let dot = t["qw"][k] * t["qw"][0] + t["qx"][k] * t["qx"][0] + t["qy"][k] * t["qy"][0] + t["qz"][k] * t["qz"][0];
+        turned = turned.max(2.0 * dot.abs().min(1.0).acos().to_degrees());
+    }
+    drag_err.sort_by(f64::total_cmp);
+    lift_err.sort_by(f64::total_cmp);
+    let (dm, lm) = (drag_err[drag_err.len() / 2], lift_err[lift_err.len() / 2]);
+    eprintln!("cube: force balance median error drag {:.3} %, lift {:.3} % of drag; turned {turned:.0}°", dm * 100.0, lm * 100.0);
+    assert!(dm < 0.01 && lm < 0.01, "the truth's c_D, c_L and area give the simulated force");
+    assert!(turned > 90.0, "the cube tumbles ({turned:.0}°)");
+    // The tracked centre follows the true one within 0.5 % of the depth.
+    let tr = numeric_columns(&p, "out/track/table.csv");
+    let rows = track_rows(&p, "out/track/table.csv");
+    let mut worst = 0.0f64;
+    let mut valid = 0;
+    for k in 0..n {
+        if rows[k]["valid"] != "true" {
+            continue;
+        }
+        valid += 1;
+        let d = ((tr["x_m"][k] - t["x_m"][k]).powi(2) + (tr["y_m"][k] - t["y_m"][k]).powi(2) + (tr["z_m"][k] - t["z_m"][k]).powi(2)).sqrt();
+        worst = worst.max(d / t["y_m"][k]);
+    }
+    eprintln!("cube: {valid} valid frames, worst position error {:.3} % of depth", worst * 100.0);
+    assert!(valid > 80 && worst < 0.005);
+}
