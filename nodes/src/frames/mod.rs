@@ -7,7 +7,7 @@ mod source;
 mod video;
 
 pub use png::{Gray, decode_gray, encode_gray_png};
-pub use source::{FrameSource, PairSource};
+pub use source::{DecodedPair, FrameSource, PairSource};
 pub use video::Video;
 
 use serde::{Deserialize, Serialize};

@@ -21,7 +21,10 @@ use polars::prelude::{Column, DataFrame};
 use serde::Deserialize;
 use serde_json::json;
 
-use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params as RawParams, PortSpec};
+use dragflow_engine::{
+    KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType,
+    Params as RawParams, PortSpec,
+};
 
 use crate::calib::{JSON_FILE, STEREO_CALIBRATION, StereoCalibration};
 use crate::camera::left_to_world;
@@ -161,7 +164,14 @@ impl Lock {
         let last = self.last?;
         let (dx, dy) = self.before.map_or((0, 0), |b| (last.x - b.x, last.y - b.y));
         let m = margin + last.w.max(last.h) / 2 + dx.abs().max(dy.abs());
-        Some(Rect { x: last.x + dx, y: last.y + dy, ..last }.grown(m, w, h))
+        Some(
+            Rect {
+                x: last.x + dx,
+                y: last.y + dy,
+                ..last
+            }
+            .grown(m, w, h),
+        )
     }
 }
 
@@ -176,9 +186,20 @@ fn measure_side(
     side: usize,
 ) -> Result<(Option<Centroid>, i64, Option<String>), String> {
     let (w, h) = (img.width, img.height);
-    let method = if p.threshold_method == "otsu" { Threshold::Otsu } else { Threshold::Fixed(p.threshold) };
-    let full = Rect { x: 0, y: 0, w: w as i32, h: h as i32 };
-    let touches = |b: &Rect, r: &Rect| b.x <= r.x || b.y <= r.y || b.x + b.w >= r.x + r.w || b.y + b.h >= r.y + r.h;
+    let method = if p.threshold_method == "otsu" {
+        Threshold::Otsu
+    } else {
+        Threshold::Fixed(p.threshold)
+    };
+    let full = Rect {
+        x: 0,
+        y: 0,
+        w: w as i32,
+        h: h as i32,
+    };
+    let touches = |b: &Rect, r: &Rect| {
+        b.x <= r.x || b.y <= r.y || b.x + b.w >= r.x + r.w || b.y + b.h >= r.y + r.h
+    };
     let mut found = None;
     if p.roi
         && let Some(region) = lock.predicted(p.roi_margin_px, w, h)
@@ -205,17 +226,42 @@ fn measure_side(
         [b] => *b,
         _ => {
             *lock = Lock::default();
-            return Ok((None, count, Some(format!("{count} contours in the {name} image"))));
+            return Ok((
+                None,
+                count,
+                Some(format!("{count} contours in the {name} image")),
+            ));
         }
     };
-    *lock = Lock { last: Some(blob), before: lock.last };
+    *lock = Lock {
+        last: Some(blob),
+        before: lock.last,
+    };
     if touches(&blob, &full) {
-        return Ok((None, count, Some(format!("the particle touches the border of the {name} image"))));
+        return Ok((
+            None,
+            count,
+            Some(format!(
+                "the particle touches the border of the {name} image"
+            )),
+        ));
     }
-    let c = centroid(rect, &img.data, w, h, &blob, s.threshold, p.centroid == "intensity")?;
+    let c = centroid(
+        rect,
+        &img.data,
+        w,
+        h,
+        &blob,
+        s.threshold,
+        p.centroid == "intensity",
+    )?;
     Ok(match c {
         Some(c) => (Some(c), count, None),
-        None => (None, count, Some(format!("no rectified blob in the {name} image"))),
+        None => (
+            None,
+            count,
+            Some(format!("no rectified blob in the {name} image")),
+        ),
     })
 }
 
@@ -233,7 +279,7 @@ impl Triangulator {
     fn new(cal: &StereoCalibration) -> Result<Triangulator, NodeError> {
         let f = cal.p1[0][0];
         let baseline = -cal.p2[0][3] / cal.p2[0][0];
-        if !(f > 0.0) || !(baseline.abs() > 0.0) {
+        if f.is_nan() || f <= 0.0 || baseline.is_nan() || baseline == 0.0 {
             return Err(NodeError::new(format!(
                 "the calibration's P1/P2 give no usable focal length ({f}) or baseline ({baseline})"
             )));
@@ -252,11 +298,92 @@ impl Triangulator {
     fn point(&self, l: &Centroid, r: &Centroid) -> Option<(Vector3<f64>, f64)> {
         let d = (l.u - self.c1.0) - (r.u - self.cx2);
         let depth = self.baseline * self.f / d;
-        if !(depth > 0.0) || !depth.is_finite() {
+        if !depth.is_finite() || depth <= 0.0 {
             return None;
         }
-        let rect = Vector3::new((l.u - self.c1.0) * depth / self.f, (l.v - self.c1.1) * depth / self.fy, depth);
+        let rect = Vector3::new(
+            (l.u - self.c1.0) * depth / self.f,
+            (l.v - self.c1.1) * depth / self.fy,
+            depth,
+        );
         Some((left_to_world(&(self.r1t * rect)), d))
+    }
+}
+
+/// The per-frame measurement with its search state.
+struct Tracker<'a> {
+    p: &'a Params,
+    rects: [Rectifier; 2],
+    tri: &'a Triangulator,
+    cal_size: (u32, u32),
+    locks: [Lock; 2],
+}
+
+impl Tracker<'_> {
+    /// Measures frame `n` from its decoded pair; `names` are the two images' origins.
+    fn frame(
+        &mut self,
+        n: usize,
+        pair: crate::frames::DecodedPair,
+        names: &[String; 2],
+    ) -> Result<Row, NodeError> {
+        let (p, cal_size) = (self.p, self.cal_size);
+        let mut row = Row {
+            frame: n as i64,
+            sigma_y: f64::NAN,
+            ..Row::default()
+        };
+        let mut reasons = Vec::new();
+        for (side, img) in [pair.0, pair.1].into_iter().enumerate() {
+            let img = match img {
+                Ok(img) if (img.width, img.height) == cal_size => img,
+                Ok(img) => {
+                    if n == 0 {
+                        return Err(NodeError::new(format!(
+                            "{} is {}×{} px but the calibration is for {}×{} images",
+                            names[side], img.width, img.height, cal_size.0, cal_size.1
+                        )));
+                    }
+                    reasons.push(format!(
+                        "{} is {}×{} px, not {}×{}",
+                        names[side], img.width, img.height, cal_size.0, cal_size.1
+                    ));
+                    self.locks[side] = Lock::default();
+                    continue;
+                }
+                Err(e) => {
+                    reasons.push(format!("{}: {e}", names[side]));
+                    self.locks[side] = Lock::default();
+                    continue;
+                }
+            };
+            let (c, count, why) =
+                measure_side(p, &self.rects[side], &img, &mut self.locks[side], side)
+                    .map_err(|e| NodeError::new(format!("{}: {e}", names[side])))?;
+            row.c[side] = c;
+            row.contours[side] = count;
+            reasons.extend(why);
+        }
+        if reasons.is_empty()
+            && let [Some(l), Some(r)] = row.c
+        {
+            if (l.v - r.v).abs() > p.max_vertical_disparity_px {
+                reasons.push(format!(
+                    "rectified rows differ by {:.2} px: the two blobs are not the same object",
+                    l.v - r.v
+                ));
+            } else if let Some((pos, _)) = self.tri.point(&l, &r) {
+                row.pos = Some(pos);
+                if pos.y > p.max_depth_m {
+                    reasons.push(format!("depth {:.3} m is beyond max_depth_m", pos.y));
+                }
+            } else {
+                reasons.push("non-positive disparity".into());
+            }
+        }
+        row.valid = reasons.is_empty();
+        row.reason = reasons.join("; ");
+        Ok(row)
     }
 }
 
@@ -289,10 +416,14 @@ impl NodeKind for TrackStereo {
             )));
         }
         let cal_bytes = ctx.read_file(ctx.input("calibration")?, JSON_FILE)?;
-        let cal: StereoCalibration = serde_json::from_slice(&cal_bytes).map_err(|e| NodeError::new(format!("{JSON_FILE}: {e}")))?;
+        let cal: StereoCalibration = serde_json::from_slice(&cal_bytes)
+            .map_err(|e| NodeError::new(format!("{JSON_FILE}: {e}")))?;
         let scratch = ctx.scratch().join("frames");
         let inputs = ctx.inputs;
-        let frames_in = inputs.get("frames").and_then(|v| v.first()).map(|i| &i.artifact);
+        let frames_in = inputs
+            .get("frames")
+            .and_then(|v| v.first())
+            .map(|i| &i.artifact);
         let mut source = match frames_in {
             Some(a) => PairSource::from_frames(ctx, a, &scratch)?,
             None => PairSource::from_image_sets(ctx.input("left")?, ctx.input("right")?, p.fps)?,
@@ -306,70 +437,51 @@ impl NodeKind for TrackStereo {
                 size.0, size.1, cal_size.0, cal_size.1
             )));
         }
-        let rects = [Rectifier::from_calibration(&cal, 0), Rectifier::from_calibration(&cal, 1)];
+        let rects = [
+            Rectifier::from_calibration(&cal, 0),
+            Rectifier::from_calibration(&cal, 1),
+        ];
         let tri = Triangulator::new(&cal)?;
-        let mut locks = [Lock::default(); 2];
-        let mut rows = Vec::with_capacity(source.count);
+        let mut tracker = Tracker {
+            p: &p,
+            rects,
+            tri: &tri,
+            cal_size,
+            locks: [Lock::default(); 2],
+        };
+        let count = source.count;
+        let mut rows = Vec::with_capacity(count);
+        // Decode the next chunk while the current one is tracked (tracking is sequential:
+        // each frame's search region comes from the one before).
+        let mut current = source.read(ctx, 0, CHUNK);
         let mut start = 0;
-        while start < source.count {
-            let pairs = source.read(ctx, start, CHUNK);
-            for (k, (l, r)) in pairs.into_iter().enumerate() {
-                let n = start + k;
-                let mut row = Row { frame: n as i64, sigma_y: f64::NAN, ..Row::default() };
-                let mut reasons = Vec::new();
-                for (side, img) in [l, r].into_iter().enumerate() {
-                    let img = match img {
-                        Ok(img) if (img.width, img.height) == cal_size => img,
-                        Ok(img) => {
-                            if n == 0 {
-                                return Err(NodeError::new(format!(
-                                    "{} is {}×{} px but the calibration is for {}×{} images",
-                                    source.origin(n, side),
-                                    img.width,
-                                    img.height,
-                                    cal_size.0,
-                                    cal_size.1
-                                )));
-                            }
-                            reasons.push(format!("{} is {}×{} px, not {}×{}", source.origin(n, side), img.width, img.height, cal_size.0, cal_size.1));
-                            locks[side] = Lock::default();
-                            continue;
-                        }
-                        Err(e) => {
-                            reasons.push(format!("{}: {e}", source.origin(n, side)));
-                            locks[side] = Lock::default();
-                            continue;
-                        }
-                    };
-                    let (c, count, why) = measure_side(&p, &rects[side], &img, &mut locks[side], side)
-                        .map_err(|e| NodeError::new(format!("{}: {e}", source.origin(n, side))))?;
-                    row.c[side] = c;
-                    row.contours[side] = count;
-                    reasons.extend(why);
-                }
-                if reasons.is_empty()
-                    && let [Some(l), Some(r)] = row.c
-                {
-                    if (l.v - r.v).abs() > p.max_vertical_disparity_px {
-                        reasons.push(format!(
-                            "rectified rows differ by {:.2} px: the two blobs are not the same object",
-                            l.v - r.v
-                        ));
-                    } else if let Some((pos, _)) = tri.point(&l, &r) {
-                        row.pos = Some(pos);
-                        if pos.y > p.max_depth_m {
-                            reasons.push(format!("depth {:.3} m is beyond max_depth_m", pos.y));
-                        }
+        while start < count {
+            let next = start + CHUNK;
+            let names: Vec<[String; 2]> = (start..next.min(count))
+                .map(|n| [source.origin(n, 0), source.origin(n, 1)])
+                .collect();
+            let pairs = std::mem::take(&mut current);
+            let (following, done) = rayon::join(
+                || {
+                    if next < count {
+                        source.read(ctx, next, CHUNK)
                     } else {
-                        reasons.push("non-positive disparity".into());
+                        Vec::new()
                     }
-                }
-                row.valid = reasons.is_empty();
-                row.reason = reasons.join("; ");
-                rows.push(row);
-            }
-            start += CHUNK;
-            ctx.progress(start.min(source.count) as u64, source.count as u64, "frame pairs");
+                },
+                || -> Result<Vec<Row>, NodeError> {
+                    pairs
+                        .into_iter()
+                        .zip(names)
+                        .enumerate()
+                        .map(|(k, (pair, names))| tracker.frame(start + k, pair, &names))
+                        .collect()
+                },
+            );
+            rows.extend(done?);
+            current = following;
+            start = next;
+            ctx.progress(start.min(count) as u64, count as u64, "frame pairs");
         }
         let table = build_table(&p, &tri, source.fps, &mut rows);
         let mut table = table?;
@@ -400,7 +512,12 @@ fn disparity_sigma(rows: &[Row]) -> f64 {
     (1.4826 * median(&mut dev)).max(0.01)
 }
 
-fn build_table(p: &Params, tri: &Triangulator, fps: f64, rows: &mut [Row]) -> Result<DataFrame, NodeError> {
+fn build_table(
+    p: &Params,
+    tri: &Triangulator,
+    fps: f64,
+    rows: &mut [Row],
+) -> Result<DataFrame, NodeError> {
     let sigma_d = disparity_sigma(rows);
     for r in rows.iter_mut() {
         if let Some(pos) = r.pos {
@@ -409,7 +526,10 @@ fn build_table(p: &Params, tri: &Triangulator, fps: f64, rows: &mut [Row]) -> Re
     }
     let valid: Vec<usize> = (0..rows.len()).filter(|&k| rows[k].valid).collect();
     let frames: Vec<i64> = valid.iter().map(|&k| rows[k].frame).collect();
-    let pos: Vec<Vector3<f64>> = valid.iter().map(|&k| rows[k].pos.unwrap_or_default()).collect();
+    let pos: Vec<Vector3<f64>> = valid
+        .iter()
+        .map(|&k| rows[k].pos.unwrap_or_default())
+        .collect();
     let sig: Vec<f64> = valid.iter().map(|&k| rows[k].sigma_y).collect();
     let raw = ptv(&frames, &pos, fps);
     let fitted = fit(&frames, &pos, &sig, fps, p.window, p.fit_order);
@@ -428,20 +548,44 @@ fn build_table(p: &Params, tri: &Triangulator, fps: f64, rows: &mut [Row]) -> Re
         f64s(&|k| rows[k].c[side].map_or(f64::NAN, |c| if u { c.u } else { c.v }))
     };
     let pos_col = |axis: usize| f64s(&|k| rows[k].pos.map_or(f64::NAN, |p| p[axis]));
-    let vel = |v: &[Option<Vector3<f64>>], axis: usize| f64s(&|k| v[k].map_or(f64::NAN, |v| v[axis]));
+    let vel =
+        |v: &[Option<Vector3<f64>>], axis: usize| f64s(&|k| v[k].map_or(f64::NAN, |v| v[axis]));
     DataFrame::new_infer_height(vec![
-        Column::new("frame".into(), rows.iter().map(|r| r.frame).collect::<Vec<i64>>()),
+        Column::new(
+            "frame".into(),
+            rows.iter().map(|r| r.frame).collect::<Vec<i64>>(),
+        ),
         Column::new("t_s".into(), f64s(&|k| rows[k].frame as f64 / fps)),
         Column::new("u_left_px".into(), cent(0, true)),
         Column::new("v_left_px".into(), cent(0, false)),
         Column::new("u_right_px".into(), cent(1, true)),
         Column::new("v_right_px".into(), cent(1, false)),
-        Column::new("contours_left".into(), rows.iter().map(|r| r.contours[0]).collect::<Vec<i64>>()),
-        Column::new("contours_right".into(), rows.iter().map(|r| r.contours[1]).collect::<Vec<i64>>()),
-        Column::new("area_left_px".into(), f64s(&|k| rows[k].c[0].map_or(f64::NAN, |c| c.area))),
-        Column::new("area_right_px".into(), f64s(&|k| rows[k].c[1].map_or(f64::NAN, |c| c.area))),
-        Column::new("valid".into(), rows.iter().map(|r| r.valid).collect::<Vec<bool>>()),
-        Column::new("reason".into(), rows.iter().map(|r| r.reason.clone()).collect::<Vec<String>>()),
+        Column::new(
+            "contours_left".into(),
+            rows.iter().map(|r| r.contours[0]).collect::<Vec<i64>>(),
+        ),
+        Column::new(
+            "contours_right".into(),
+            rows.iter().map(|r| r.contours[1]).collect::<Vec<i64>>(),
+        ),
+        Column::new(
+            "area_left_px".into(),
+            f64s(&|k| rows[k].c[0].map_or(f64::NAN, |c| c.area)),
+        ),
+        Column::new(
+            "area_right_px".into(),
+            f64s(&|k| rows[k].c[1].map_or(f64::NAN, |c| c.area)),
+        ),
+        Column::new(
+            "valid".into(),
+            rows.iter().map(|r| r.valid).collect::<Vec<bool>>(),
+        ),
+        Column::new(
+            "reason".into(),
+            rows.iter()
+                .map(|r| r.reason.clone())
+                .collect::<Vec<String>>(),
+        ),
         Column::new("x_m".into(), pos_col(0)),
         Column::new("y_m".into(), pos_col(1)),
         Column::new("z_m".into(), pos_col(2)),
@@ -452,11 +596,20 @@ fn build_table(p: &Params, tri: &Triangulator, fps: f64, rows: &mut [Row]) -> Re
         Column::new("vy_ptv_mps".into(), vel(&v_ptv, 1)),
         Column::new("vz_ptv_mps".into(), vel(&v_ptv, 2)),
         Column::new("sigma_y_m".into(), f64s(&|k| rows[k].sigma_y)),
-        Column::new("sigma_vy_mps".into(), if p.velocity == "ptv" {
-            f64s(&|k| if v_ptv[k].is_some() { rows[k].sigma_y * std::f64::consts::SQRT_2 * fps } else { f64::NAN })
-        } else {
-            s_v
-        }),
+        Column::new(
+            "sigma_vy_mps".into(),
+            if p.velocity == "ptv" {
+                f64s(&|k| {
+                    if v_ptv[k].is_some() {
+                        rows[k].sigma_y * std::f64::consts::SQRT_2 * fps
+                    } else {
+                        f64::NAN
+                    }
+                })
+            } else {
+                s_v
+            },
+        ),
     ])
     .map_err(|e| NodeError::new(format!("track table: {e}")))
 }
