@@ -51,20 +51,38 @@ fn assert_targets(label: &str, v: &Value, reference_mps: f64) {
             row["valid_frames"],
             row["frames"]
         );
-        assert_eq!(row["valid_frames"], row["frames"], "{label}: every static frame is measured");
+        assert_eq!(
+            row["valid_frames"], row["frames"],
+            "{label}: every static frame is measured"
+        );
     }
     let reference = v["terminal_velocity_reference_mps"].as_f64().unwrap();
-    assert!((reference - reference_mps).abs() < 0.005, "{label}: reference {reference}");
-    assert!(pos < POSITION_DEV_PCT, "{label}: position deviation {pos} %");
-    assert!(term < TERMINAL_DEV_PCT, "{label}: terminal velocity deviation {term} %");
+    assert!(
+        (reference - reference_mps).abs() < 0.005,
+        "{label}: reference {reference}"
+    );
+    assert!(
+        pos < POSITION_DEV_PCT,
+        "{label}: position deviation {pos} %"
+    );
+    assert!(
+        term < TERMINAL_DEV_PCT,
+        "{label}: terminal velocity deviation {term} %"
+    );
     assert!(ptv / fit >= FIT_GAIN, "{label}: fit {fit} vs ptv {ptv}");
-    assert!(rms["frames"].as_u64().unwrap() > 50, "{label}: a long enough track");
+    assert!(
+        rms["frames"].as_u64().unwrap() > 50,
+        "{label}: a long enough track"
+    );
 }
 
 #[test]
 fn shipped_validation_pipeline_meets_the_targets() {
     let p = Project::new();
-    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/validation.toml")).unwrap();
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines/validation.toml"),
+    )
+    .unwrap();
     let v = validation(&p, &text);
     assert_targets("default rig, 30 mm 0.3 g sphere", &v, 3.84);
     // Eight depths as in Table 2.
@@ -102,7 +120,11 @@ fn second_rig_and_particle_meet_the_same_targets() {
     let v = validation(&p, &second_pipeline(rig));
     // √(2 · 0.15 g · g / (ρ · π (10 mm)² · 0.47)).
     let reference = (2.0 * 0.15e-3 * 9.81 / (1.204 * std::f64::consts::PI * 1e-4 * 0.47)).sqrt();
-    assert_targets("second rig (1280×1024, 8 mm, b 0.35 m, 250 fps), 20 mm 0.15 g sphere", &v, reference);
+    assert_targets(
+        "second rig (1280×1024, 8 mm, b 0.35 m, 250 fps), 20 mm 0.15 g sphere",
+        &v,
+        reference,
+    );
 }
 
 /// A short pipeline: calibration, a static sphere, its frames exported to disk.
@@ -118,7 +140,12 @@ const BASE: &str = "[nodes.boards]\nkind = \"synth.checkerboard\"\nviews = 12\ns
 fn track_rows(p: &Project, csv: &str) -> Vec<std::collections::BTreeMap<String, String>> {
     let text = p.read(csv);
     let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap().split(',').map(str::to_string).collect();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
     lines
         .map(|l| {
             // Reasons may contain commas inside quotes: split on the unquoted ones.
@@ -154,20 +181,46 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     export(&p, "hanging.frames", "rec");
     export(&p, "track", "out/reference");
     let dir = p.path().join("rec");
-    let read = |rel: &str| imgcodecs::imread(dir.join(rel).to_str().unwrap(), imgcodecs::IMREAD_GRAYSCALE).unwrap();
+    let read = |rel: &str| {
+        imgcodecs::imread(dir.join(rel).to_str().unwrap(), imgcodecs::IMREAD_GRAYSCALE).unwrap()
+    };
     // 0: the particle is missing on the left.
-    let black = Mat::zeros(1080, 1920, opencv::core::CV_8U).unwrap().to_mat().unwrap();
+    let black = Mat::zeros(1080, 1920, opencv::core::CV_8U)
+        .unwrap()
+        .to_mat()
+        .unwrap();
     write_png(&dir.join("left/000000.png"), &black);
     // 1: a second object on the right, beside the particle (a fragment; with `roi` the
     // tracker looks only near the particle, so that is where it must notice it).
     let reference = track_rows(&p, "out/reference/table.csv");
-    let (u, v): (f64, f64) = (reference[1]["u_right_px"].parse().unwrap(), reference[1]["v_right_px"].parse().unwrap());
+    let (u, v): (f64, f64) = (
+        reference[1]["u_right_px"].parse().unwrap(),
+        reference[1]["v_right_px"].parse().unwrap(),
+    );
     let mut two = read("right/000001.png");
-    imgproc::circle(&mut two, Point::new(u as i32 + 45, v as i32), 8, Scalar::all(200.0), -1, imgproc::LINE_8, 0).unwrap();
+    imgproc::circle(
+        &mut two,
+        Point::new(u as i32 + 45, v as i32),
+        8,
+        Scalar::all(200.0),
+        -1,
+        imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
     write_png(&dir.join("right/000001.png"), &two);
     // 2: the only object touches the border on the left.
     let mut edge = black.clone();
-    imgproc::circle(&mut edge, Point::new(3, 540), 15, Scalar::all(200.0), -1, imgproc::LINE_8, 0).unwrap();
+    imgproc::circle(
+        &mut edge,
+        Point::new(3, 540),
+        15,
+        Scalar::all(200.0),
+        -1,
+        imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
     write_png(&dir.join("left/000002.png"), &edge);
     // 3: a truncated file; 4: an empty one.
     let bytes = std::fs::read(dir.join("right/000003.png")).unwrap();
@@ -196,7 +249,11 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     ];
     for (k, why) in expect.iter().enumerate() {
         assert_eq!(rows[k]["valid"], "false", "frame {k}");
-        assert!(rows[k]["reason"].contains(why), "frame {k}: {}", rows[k]["reason"]);
+        assert!(
+            rows[k]["reason"].contains(why),
+            "frame {k}: {}",
+            rows[k]["reason"]
+        );
         eprintln!("frame {k}: {}", rows[k]["reason"]);
     }
     assert!(rows[3]["reason"].contains("000003.png") && rows[4]["reason"].contains("000004.png"));
@@ -215,7 +272,11 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     std::fs::remove_file(dir.join("right/000009.png")).unwrap();
     let r = p.dragflow(&["run", "p.toml", "-q"]);
     assert_ne!(r.code, 0);
-    assert!(r.stderr.contains("left has 10 images, right has 9") && r.stderr.contains("000009.png"), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("left has 10 images, right has 9") && r.stderr.contains("000009.png"),
+        "{}",
+        r.stderr
+    );
 }
 
 #[test]
@@ -230,7 +291,8 @@ fn calibration_for_other_images_is_refused() {
     let r = p.dragflow(&["run", "p.toml", "-q"]);
     assert_ne!(r.code, 0);
     assert!(
-        r.stderr.contains("the frames are 1280×1024 px but the calibration is for 1920×1080 images"),
+        r.stderr
+            .contains("the frames are 1280×1024 px but the calibration is for 1920×1080 images"),
         "{}",
         r.stderr
     );
@@ -260,7 +322,10 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
         assert!(w.is_opened().unwrap(), "FFV1 writer");
         for n in 0..60 {
             let img = imgcodecs::imread(
-                p.path().join(format!("rec/{side}/{n:06}.png")).to_str().unwrap(),
+                p.path()
+                    .join(format!("rec/{side}/{n:06}.png"))
+                    .to_str()
+                    .unwrap(),
                 imgcodecs::IMREAD_GRAYSCALE,
             )
             .unwrap();
@@ -276,7 +341,10 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
     p.write("p.toml", &video);
     p.run_ok("p.toml", &["-q"]);
     export(&p, "track_video", "out/video");
-    let (a, b) = (track_rows(&p, "out/png/table.csv"), track_rows(&p, "out/video/table.csv"));
+    let (a, b) = (
+        track_rows(&p, "out/png/table.csv"),
+        track_rows(&p, "out/video/table.csv"),
+    );
     assert_eq!(a.len(), 60);
     assert_eq!(a, b, "lossless video gives the same track");
     let valid = a.iter().filter(|r| r["valid"] == "true").count();
@@ -289,7 +357,14 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
     for node in ["hanging.frames", "hanging.truth", "sphere"] {
         let hash = |pr: &Project| {
             let r = pr.dragflow(&["show", "p.toml", node]);
-            r.stdout.lines().find(|l| l.contains("hash ")).unwrap_or_default().split("hash ").nth(1).unwrap_or_default().to_string()
+            r.stdout
+                .lines()
+                .find(|l| l.contains("hash "))
+                .unwrap_or_default()
+                .split("hash ")
+                .nth(1)
+                .unwrap_or_default()
+                .to_string()
         };
         assert_eq!(hash(&p), hash(&q), "{node}");
         assert!(!hash(&p).is_empty());
@@ -302,7 +377,9 @@ fn numeric_columns(p: &Project, csv: &str) -> std::collections::BTreeMap<String,
     let mut cols: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
     for r in &rows {
         for (k, v) in r {
-            cols.entry(k.clone()).or_default().push(v.parse().unwrap_or(f64::NAN));
+            cols.entry(k.clone())
+                .or_default()
+                .push(v.parse().unwrap_or(f64::NAN));
         }
     }
     cols
@@ -311,10 +388,12 @@ fn numeric_columns(p: &Project, csv: &str) -> std::collections::BTreeMap<String,
 #[test]
 fn tumbling_cube_obeys_its_force_balance_and_is_tracked() {
     let p = Project::new();
-    let text = BASE.replace("shape = \"sphere\"\n", "shape = \"cube\"\n").replace(
-        "mode = \"static\"\ndepths_m = [0.8, 1.6]\nframes_per_depth = 5\n",
-        "duration_s = 0.4\nstart_depth_m = 0.4\nbuoyancy = false\nspin_rps = 3.0\n",
-    );
+    let text = BASE
+        .replace("shape = \"sphere\"\n", "shape = \"cube\"\n")
+        .replace(
+            "mode = \"static\"\ndepths_m = [0.8, 1.6]\nframes_per_depth = 5\n",
+            "duration_s = 0.4\nstart_depth_m = 0.4\nbuoyancy = false\nspin_rps = 3.0\n",
+        );
     p.write("p.toml", &text);
     p.run_ok("p.toml", &["-q"]);
     export(&p, "hanging.truth", "out/truth");
@@ -335,15 +414,28 @@ fn tumbling_cube_obeys_its_force_balance_and_is_tracked() {
         drag_err.push((drag - q * t["cd"][k]).abs() / (q * t["cd"][k]));
         lift_err.push((lift - q * t["cl"][k]).abs() / (q * t["cd"][k]));
         let cd = t["cd"][k];
-        assert!((0.78..=1.07).contains(&cd), "cube c_D {cd} outside Hoerner's 0.80–1.05");
-        let dot = t["qw"][k] * t["qw"][0] + t["qx"][k] * t["qx"][0] + t["qy"][k] * t["qy"][0] + t["qz"][k] * t["qz"][0];
+        assert!(
+            (0.78..=1.07).contains(&cd),
+            "cube c_D {cd} outside Hoerner's 0.80–1.05"
+        );
+        let dot = t["qw"][k] * t["qw"][0]
+            + t["qx"][k] * t["qx"][0]
+            + t["qy"][k] * t["qy"][0]
+            + t["qz"][k] * t["qz"][0];
         turned = turned.max(2.0 * dot.abs().min(1.0).acos().to_degrees());
     }
     drag_err.sort_by(f64::total_cmp);
     lift_err.sort_by(f64::total_cmp);
     let (dm, lm) = (drag_err[drag_err.len() / 2], lift_err[lift_err.len() / 2]);
-    eprintln!("cube: force balance median error drag {:.3} %, lift {:.3} % of drag; turned {turned:.0}°", dm * 100.0, lm * 100.0);
-    assert!(dm < 0.01 && lm < 0.01, "the truth's c_D, c_L and area give the simulated force");
+    eprintln!(
+        "cube: force balance median error drag {:.3} %, lift {:.3} % of drag; turned {turned:.0}°",
+        dm * 100.0,
+        lm * 100.0
+    );
+    assert!(
+        dm < 0.01 && lm < 0.01,
+        "the truth's c_D, c_L and area give the simulated force"
+    );
     assert!(turned > 90.0, "the cube tumbles ({turned:.0}°)");
     // The tracked centre follows the true one within 0.5 % of the depth.
     let tr = numeric_columns(&p, "out/track/table.csv");
@@ -355,9 +447,15 @@ fn tumbling_cube_obeys_its_force_balance_and_is_tracked() {
             continue;
         }
         valid += 1;
-        let d = ((tr["x_m"][k] - t["x_m"][k]).powi(2) + (tr["y_m"][k] - t["y_m"][k]).powi(2) + (tr["z_m"][k] - t["z_m"][k]).powi(2)).sqrt();
+        let d = ((tr["x_m"][k] - t["x_m"][k]).powi(2)
+            + (tr["y_m"][k] - t["y_m"][k]).powi(2)
+            + (tr["z_m"][k] - t["z_m"][k]).powi(2))
+        .sqrt();
         worst = worst.max(d / t["y_m"][k]);
     }
-    eprintln!("cube: {valid} valid frames, worst position error {:.3} % of depth", worst * 100.0);
+    eprintln!(
+        "cube: {valid} valid frames, worst position error {:.3} % of depth",
+        worst * 100.0
+    );
     assert!(valid > 80 && worst < 0.005);
 }

@@ -63,7 +63,8 @@ pub fn decode_gray(bytes: &[u8]) -> Result<Gray, String> {
             .chunks_exact(channels)
             .map(|p| {
                 // OpenCV's RGB → grey weights.
-                (0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])).round() as u8
+                (0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2]))
+                    .round() as u8
             })
             .collect(),
         n => return Err(format!("PNG with {n} channels")),
@@ -101,7 +102,11 @@ mod tests {
         let g = decode_gray(&png).unwrap();
         assert_eq!((g.width, g.height), (64, 48));
         assert_eq!(g.data, px);
-        assert!(decode_gray(&png[..png.len() / 2]).unwrap_err().contains("corrupt or truncated"));
+        assert!(
+            decode_gray(&png[..png.len() / 2])
+                .unwrap_err()
+                .contains("corrupt or truncated")
+        );
         assert!(decode_gray(b"").unwrap_err().contains("empty"));
         assert!(decode_gray(b"garbage bytes").is_err());
     }

@@ -50,7 +50,11 @@ pub struct PairSource<'a> {
 
 impl<'a> PairSource<'a> {
     /// The frames of a `StereoFrames` artifact; videos are materialised under `scratch`.
-    pub fn from_frames(ctx: &NodeContext<'_>, frames: &'a Artifact, scratch: &Path) -> Result<PairSource<'a>, NodeError> {
+    pub fn from_frames(
+        ctx: &NodeContext<'_>,
+        frames: &'a Artifact,
+        scratch: &Path,
+    ) -> Result<PairSource<'a>, NodeError> {
         let json = ctx.read_file(frames, FRAMES_FILE)?;
         let m: FramesManifest = serde_json::from_slice(&json)
             .map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
@@ -95,10 +99,18 @@ impl<'a> PairSource<'a> {
 
     /// Two image sets paired by sorted name; differing counts are an error naming the
     /// first unpaired file.
-    pub fn from_image_sets(left: &'a Artifact, right: &'a Artifact, fps: f64) -> Result<PairSource<'a>, NodeError> {
+    pub fn from_image_sets(
+        left: &'a Artifact,
+        right: &'a Artifact,
+        fps: f64,
+    ) -> Result<PairSource<'a>, NodeError> {
         let (ln, rn) = (image_names(left), image_names(right));
         if ln.len() != rn.len() {
-            let (longer, side, a) = if ln.len() > rn.len() { (&ln, "left", left) } else { (&rn, "right", right) };
+            let (longer, side, a) = if ln.len() > rn.len() {
+                (&ln, "left", left)
+            } else {
+                (&rn, "right", right)
+            };
             let extra = &longer[ln.len().min(rn.len())];
             return Err(NodeError::new(format!(
                 "left has {} images, right has {}: frames are paired by sorted name, so every frame needs \
@@ -109,9 +121,13 @@ impl<'a> PairSource<'a> {
             )));
         }
         if ln.is_empty() {
-            return Err(NodeError::new("no images: `left` and `right` hold no image files"));
+            return Err(NodeError::new(
+                "no images: `left` and `right` hold no image files",
+            ));
         }
-        let list = |a: &'a Artifact, names: &[String]| names.iter().map(|n| (a, n.clone(), origin(a, n))).collect();
+        let list = |a: &'a Artifact, names: &[String]| {
+            names.iter().map(|n| (a, n.clone(), origin(a, n))).collect()
+        };
         Ok(PairSource {
             count: ln.len(),
             source: FrameSource::Images {

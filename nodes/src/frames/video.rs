@@ -7,7 +7,9 @@ use opencv::videoio;
 use serde::Deserialize;
 use serde_json::json;
 
-use dragflow_engine::{Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+use dragflow_engine::{
+    Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
+};
 
 use super::source::{open_video, read_video};
 use super::{FRAMES_FILE, FrameStorage, FramesManifest, STEREO_FRAMES};
@@ -62,7 +64,12 @@ impl Default for Video {
 }
 
 /// The single file of a `files` artifact, copied to `dest`; returns its extension.
-fn copy_single(ctx: &NodeContext<'_>, a: &Artifact, port: &str, dest_stem: &std::path::Path) -> Result<std::path::PathBuf, NodeError> {
+fn copy_single(
+    ctx: &NodeContext<'_>,
+    a: &Artifact,
+    port: &str,
+    dest_stem: &std::path::Path,
+) -> Result<std::path::PathBuf, NodeError> {
     let names: Vec<&String> = a.tree.files.keys().collect();
     let [name] = names.as_slice() else {
         return Err(NodeError::new(format!(
@@ -76,13 +83,15 @@ fn copy_single(ctx: &NodeContext<'_>, a: &Artifact, port: &str, dest_stem: &std:
         .unwrap_or_else(|| "video".into());
     let dest = dest_stem.with_extension(ext);
     let bytes = ctx.read_file(a, name)?;
-    std::fs::write(&dest, bytes).map_err(|e| NodeError::new(format!("writing {}: {e}", dest.display())))?;
+    std::fs::write(&dest, bytes)
+        .map_err(|e| NodeError::new(format!("writing {}: {e}", dest.display())))?;
     Ok(dest)
 }
 
 /// Frame count, size and container frame rate, by decoding every frame.
 fn probe(path: &std::path::Path, shown: &str) -> Result<(usize, u32, u32, f64), NodeError> {
-    let mut cap = open_video(path).map_err(|_| NodeError::new(format!("{shown}: not a video OpenCV can open")))?;
+    let mut cap = open_video(path)
+        .map_err(|_| NodeError::new(format!("{shown}: not a video OpenCV can open")))?;
     let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
     let mut count = 0;
     let mut size = None;
@@ -104,7 +113,8 @@ fn probe(path: &std::path::Path, shown: &str) -> Result<(usize, u32, u32, f64), 
             _ => break,
         }
     }
-    let (w, h) = size.ok_or_else(|| NodeError::new(format!("{shown}: the video has no readable frame")))?;
+    let (w, h) =
+        size.ok_or_else(|| NodeError::new(format!("{shown}: the video has no readable frame")))?;
     Ok((count, w, h, fps))
 }
 
@@ -144,13 +154,17 @@ impl NodeKind for Video {
             )));
         }
         let fps = if p.fps > 0.0 { p.fps } else { lfps };
-        if !(fps > 0.0) {
+        if fps.is_nan() || fps <= 0.0 {
             return Err(NodeError::new(format!(
                 "{} does not say its frame rate: set `fps`",
                 shown(&la)
             )));
         }
-        let name = |p: &std::path::Path| p.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        let name = |p: &std::path::Path| {
+            p.file_name()
+                .map(|n| n.to_string_lossy().to_string())
+                .unwrap_or_default()
+        };
         let manifest = FramesManifest {
             fps,
             exposure_ms: (p.exposure_ms > 0.0).then_some(p.exposure_ms),
@@ -162,7 +176,9 @@ impl NodeKind for Video {
                 right: name(&right),
             },
         };
-        let json = serde_json::to_vec_pretty(&manifest).map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
-        std::fs::write(dir.join(FRAMES_FILE), json).map_err(|e| NodeError::new(format!("writing {FRAMES_FILE}: {e}")))
+        let json = serde_json::to_vec_pretty(&manifest)
+            .map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
+        std::fs::write(dir.join(FRAMES_FILE), json)
+            .map_err(|e| NodeError::new(format!("writing {FRAMES_FILE}: {e}")))
     }
 }

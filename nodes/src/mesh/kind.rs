@@ -12,7 +12,14 @@ use super::{TriMesh, shapes, write_ply};
 
 /// The shapes `synth.shape` makes.
 const SHAPES: [&str; 8] = [
-    "sphere", "cube", "cylinder", "plate", "plastic", "cardboard", "foil", "textile",
+    "sphere",
+    "cube",
+    "cylinder",
+    "plate",
+    "plastic",
+    "cardboard",
+    "foil",
+    "textile",
 ];
 
 /// The `synth.shape` kind.
@@ -68,7 +75,10 @@ fn defaults(shape: &str) -> Defaults {
     };
     match shape {
         // The paper's Styrofoam ball (Table 3) and cube (§4.1).
-        "sphere" => Defaults { mass_g: 0.3, ..base },
+        "sphere" => Defaults {
+            mass_g: 0.3,
+            ..base
+        },
         "cube" => Defaults {
             mass_g: 0.245,
             aero: aero([1.05; 3], -0.25, [0.0; 3]),
@@ -208,14 +218,21 @@ fn build(p: &Params) -> Result<(TriMesh, Particle), NodeError> {
     let length = or(p.length_mm, d.length) * mm;
     let width = or(p.width_mm, d.width) * mm;
     let thickness = or(p.thickness_mm, d.thickness) * mm;
-    let random = matches!(p.shape.as_str(), "plastic" | "cardboard" | "foil" | "textile");
+    let random = matches!(
+        p.shape.as_str(),
+        "plastic" | "cardboard" | "foil" | "textile"
+    );
     let mesh = match p.shape.as_str() {
         "sphere" => shapes::sphere(or(p.diameter_mm, d.diameter) * mm, p.resolution),
         "cube" => {
             let a = or(p.edge_mm, d.edge) * mm;
             shapes::cuboid(a, a, a)
         }
-        "cylinder" => shapes::cylinder(or(p.diameter_mm, d.diameter) * mm, length, 16 * p.resolution),
+        "cylinder" => shapes::cylinder(
+            or(p.diameter_mm, d.diameter) * mm,
+            length,
+            16 * p.resolution,
+        ),
         "plate" => shapes::cuboid(length, width, thickness),
         "plastic" => shapes::plastic(length, &mut rng),
         "cardboard" => shapes::cardboard(length, width, thickness, &mut rng),

@@ -11,4 +11,6 @@ mod trimesh;
 pub use kind::SynthShape;
 pub use particle::{AeroModel, MESH, MESH_FILE, PARTICLE_FILE, Particle, load_particle};
 pub use ply::{read_ply, write_ply};
-pub use trimesh::{Topology, TriMesh, VolumeIntegrals, cauchy_area, fill_triangle, silhouette_area};
+pub use trimesh::{
+    Topology, TriMesh, VolumeIntegrals, cauchy_area, fill_triangle, silhouette_area,
+};

@@ -62,13 +62,16 @@ pub struct Particle {
 }
 
 /// Reads the mesh and the particle description of a `Mesh` artifact.
-pub fn load_particle(ctx: &NodeContext<'_>, a: &Artifact) -> Result<(TriMesh, Particle), NodeError> {
+pub fn load_particle(
+    ctx: &NodeContext<'_>,
+    a: &Artifact,
+) -> Result<(TriMesh, Particle), NodeError> {
     let ply = ctx.read_file(a, MESH_FILE)?;
     let mesh = read_ply(&ply, MESH_FILE).map_err(NodeError::new)?;
     let json = ctx.read_file(a, PARTICLE_FILE)?;
     let particle: Particle = serde_json::from_slice(&json)
         .map_err(|e| NodeError::new(format!("{PARTICLE_FILE}: {e}")))?;
-    if !(particle.mass_kg > 0.0) {
+    if particle.mass_kg.is_nan() || particle.mass_kg <= 0.0 {
         return Err(NodeError::new(format!(
             "{PARTICLE_FILE}: mass_kg must be positive, got {}",
             particle.mass_kg

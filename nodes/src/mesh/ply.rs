@@ -112,10 +112,16 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
         match words.as_slice() {
             ["format", "ascii", _] => binary = Some(false),
             ["format", "binary_little_endian", _] => binary = Some(true),
-            ["format", other, _] => return Err(at(&format!("format `{other}` is not supported (ascii or binary_little_endian)"))),
+            ["format", other, _] => {
+                return Err(at(&format!(
+                    "format `{other}` is not supported (ascii or binary_little_endian)"
+                )));
+            }
             ["element", name, count] => elements.push(Element {
                 name: (*name).into(),
-                count: count.parse().map_err(|_| at(&format!("bad element count `{count}`")))?,
+                count: count
+                    .parse()
+                    .map_err(|_| at(&format!("bad element count `{count}`")))?,
                 props: Vec::new(),
             }),
             ["property", "list", c, i, name] => {
@@ -162,7 +168,9 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
                     Property::List(name, c, i) => {
                         let n = reader.scalar(*c)?;
                         if !(0.0..=1e6).contains(&n) {
-                            return Err(reader.error(&format!("{} {item}: bad list length {n}", el.name)));
+                            return Err(
+                                reader.error(&format!("{} {item}: bad list length {n}", el.name))
+                            );
                         }
                         let vals = (0..n as usize)
                             .map(|_| reader.scalar(*i))
@@ -182,10 +190,13 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
                 }
                 "face" => {
                     if face.len() < 3 {
-                        return Err(reader.error(&format!("face {item} has {} vertices", face.len())));
+                        return Err(
+                            reader.error(&format!("face {item} has {} vertices", face.len()))
+                        );
                     }
                     for k in 1..face.len() - 1 {
-                        mesh.faces.push([face[0] as u32, face[k] as u32, face[k + 1] as u32]);
+                        mesh.faces
+                            .push([face[0] as u32, face[k] as u32, face[k + 1] as u32]);
                     }
                 }
                 _ => {}
@@ -193,8 +204,15 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
         }
     }
     let n = mesh.vertices.len() as u32;
-    if let Some((k, _)) = mesh.faces.iter().enumerate().find(|(_, f)| f.iter().any(|&i| i >= n)) {
-        return Err(format!("{origin}: face {k} refers to a vertex beyond the {n} vertices"));
+    if let Some((k, _)) = mesh
+        .faces
+        .iter()
+        .enumerate()
+        .find(|(_, f)| f.iter().any(|&i| i >= n))
+    {
+        return Err(format!(
+            "{origin}: face {k} refers to a vertex beyond the {n} vertices"
+        ));
     }
     Ok(mesh)
 }
@@ -225,7 +243,11 @@ impl<'a> Body<'a> {
         if self.binary {
             format!("{}: body byte {}: {m}", self.origin, self.pos)
         } else {
-            let line = self.bytes[..self.pos].iter().filter(|&&b| b == b'\n').count() + 1;
+            let line = self.bytes[..self.pos]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+                + 1;
             format!("{}: body line {line}: {m}", self.origin)
         }
     }
@@ -277,9 +299,19 @@ mod tests {
         let m = cuboid(0.01, 0.02, 0.03);
         let bytes = write_ply(&m);
         let e = read_ply(&bytes[..bytes.len() - 5], "cut.ply").unwrap_err();
-        assert!(e.contains("cut.ply: body byte") && e.contains("truncated"), "{e}");
+        assert!(
+            e.contains("cut.ply: body byte") && e.contains("truncated"),
+            "{e}"
+        );
         let e = read_ply(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 zero 0\n", "a.ply").unwrap_err();
-        assert!(e.contains("a.ply: body line 1") && e.contains("`zero`"), "{e}");
-        assert!(read_ply(b"hello", "x.ply").unwrap_err().contains("not a PLY"));
+        assert!(
+            e.contains("a.ply: body line 1") && e.contains("`zero`"),
+            "{e}"
+        );
+        assert!(
+            read_ply(b"hello", "x.ply")
+                .unwrap_err()
+                .contains("not a PLY")
+        );
     }
 }

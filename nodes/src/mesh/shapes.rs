@@ -178,7 +178,11 @@ fn sheet(
     let idx = |i: u32, j: u32, top: bool| (u32::from(top) * (nu + 1) * (nv + 1)) + j * (nu + 1) + i;
     let mut vertices = Vec::with_capacity(2 * ((nu + 1) * (nv + 1)) as usize);
     for top in [false, true] {
-        let dz = if top { thickness / 2.0 } else { -thickness / 2.0 };
+        let dz = if top {
+            thickness / 2.0
+        } else {
+            -thickness / 2.0
+        };
         for j in 0..=nv {
             for i in 0..=nu {
                 let x = (f64::from(i) / f64::from(nu) - 0.5) * length;
@@ -356,7 +360,11 @@ mod tests {
         let ic = c.volume_integrals().inertia(1.0);
         let v = c.volume_integrals().volume;
         // Solid cylinder: I_zz = m r²/2; the polygon of equal area is within 0.3 %.
-        assert!(rel(ic[(2, 2)], 0.005 * 0.005 / 2.0) < 3e-3, "{}", ic[(2, 2)]);
+        assert!(
+            rel(ic[(2, 2)], 0.005 * 0.005 / 2.0) < 3e-3,
+            "{}",
+            ic[(2, 2)]
+        );
         assert!(v > 0.0);
     }
 

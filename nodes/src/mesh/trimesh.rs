@@ -89,7 +89,11 @@ impl TriMesh {
     /// tetrahedra (exact for any closed, consistently oriented mesh).
     pub fn volume_integrals(&self) -> VolumeIntegrals {
         // Shift to a point near the mesh to keep the sums well conditioned.
-        let o = self.vertices.first().copied().unwrap_or_else(Vector3::zeros);
+        let o = self
+            .vertices
+            .first()
+            .copied()
+            .unwrap_or_else(Vector3::zeros);
         let (mut vol, mut first, mut second) = (0.0, Vector3::zeros(), Matrix3::zeros());
         for f in &self.faces {
             let [a, b, c] = self.triangle(f).map(|p| p - o);
@@ -97,8 +101,9 @@ impl TriMesh {
             let s = a + b + c;
             vol += v;
             first += s * (v / 4.0);
-            second += (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose())
-                * (v / 20.0);
+            second +=
+                (a * a.transpose() + b * b.transpose() + c * c.transpose() + s * s.transpose())
+                    * (v / 20.0);
         }
         let centroid_rel = if vol != 0.0 {
             first / vol
@@ -207,7 +212,7 @@ pub fn silhouette_area(mesh: &TriMesh, d: &Vector3<f64>, grid: usize) -> f64 {
         }
     }
     let span = (hi[0] - lo[0]).max(hi[1] - lo[1]);
-    if !(span > 0.0) || grid == 0 {
+    if span.is_nan() || span <= 0.0 || grid == 0 {
         return 0.0;
     }
     let cell = span / grid as f64;

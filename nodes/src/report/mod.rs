@@ -8,7 +8,9 @@ use polars::prelude::DataFrame;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use dragflow_engine::{Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+use dragflow_engine::{
+    Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
+};
 
 use crate::table::{TABLE_FILE, read_table};
 use crate::track::TRACK;
@@ -97,8 +99,12 @@ impl Columns {
         let c = c
             .cast(&polars::prelude::DataType::Float64)
             .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
-        let ca = c.f64().map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
-        Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(f64::NAN)).collect())
+        let ca = c
+            .f64()
+            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
+        Ok((0..ca.len())
+            .map(|i| ca.get(i).unwrap_or(f64::NAN))
+            .collect())
     }
 
     fn valid(&self) -> Result<Vec<bool>, NodeError> {
@@ -106,7 +112,9 @@ impl Columns {
             .df
             .column("valid")
             .map_err(|_| NodeError::new(format!("{}: no column `valid`", self.origin)))?;
-        let ca = c.bool().map_err(|e| NodeError::new(format!("{}: column `valid`: {e}", self.origin)))?;
+        let ca = c
+            .bool()
+            .map_err(|e| NodeError::new(format!("{}: column `valid`: {e}", self.origin)))?;
         Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(false)).collect())
     }
 }
@@ -114,7 +122,12 @@ impl Columns {
 /// Track rows joined to truth rows by frame number.
 fn join(track: &Columns, truth: &Columns) -> Result<Vec<(usize, usize)>, NodeError> {
     let tf = track.f64("frame")?;
-    let by_frame: BTreeMap<i64, usize> = truth.f64("frame")?.iter().enumerate().map(|(k, f)| (*f as i64, k)).collect();
+    let by_frame: BTreeMap<i64, usize> = truth
+        .f64("frame")?
+        .iter()
+        .enumerate()
+        .map(|(k, f)| (*f as i64, k))
+        .collect();
     Ok(tf
         .iter()
         .enumerate()
@@ -128,7 +141,10 @@ fn position(track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Value>,
     // depth (µm, to group exactly) -> (true depth, measured values)
     let mut groups: BTreeMap<i64, (f64, Vec<f64>, usize)> = BTreeMap::new();
     for (k, j) in join(track, truth)? {
-        let g = groups.entry((y_true[j] * 1e6).round() as i64).or_insert((y_true[j], Vec::new(), 0));
+        let g =
+            groups
+                .entry((y_true[j] * 1e6).round() as i64)
+                .or_insert((y_true[j], Vec::new(), 0));
         g.2 += 1;
         if valid[k] && y[k].is_finite() {
             g.1.push(y[k]);
@@ -153,21 +169,37 @@ fn position(track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Value>,
     }
     let mut out = BTreeMap::new();
     out.insert("position_table".into(), Value::Array(rows));
-    out.insert("position_mean_dev_pct".into(), json!(devs.iter().sum::<f64>() / devs.len() as f64));
+    out.insert(
+        "position_mean_dev_pct".into(),
+        json!(devs.iter().sum::<f64>() / devs.len() as f64),
+    );
     Ok(out)
 }
 
-fn velocity(p: &Params, track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Value>, NodeError> {
+fn velocity(
+    p: &Params,
+    track: &Columns,
+    truth: &Columns,
+) -> Result<BTreeMap<String, Value>, NodeError> {
     let valid = track.valid()?;
     let y = track.f64("y_m")?;
-    let fit: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"].iter().map(|c| track.f64(c)).collect::<Result<_, _>>()?;
-    let raw: Vec<Vec<f64>> = ["vx_ptv_mps", "vy_ptv_mps", "vz_ptv_mps"].iter().map(|c| track.f64(c)).collect::<Result<_, _>>()?;
-    let tru: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"].iter().map(|c| truth.f64(c)).collect::<Result<_, _>>()?;
+    let fit: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"]
+        .iter()
+        .map(|c| track.f64(c))
+        .collect::<Result<_, _>>()?;
+    let raw: Vec<Vec<f64>> = ["vx_ptv_mps", "vy_ptv_mps", "vz_ptv_mps"]
+        .iter()
+        .map(|c| track.f64(c))
+        .collect::<Result<_, _>>()?;
+    let tru: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"]
+        .iter()
+        .map(|c| truth.f64(c))
+        .collect::<Result<_, _>>()?;
     let (mut vy, mut vy_true) = (Vec::new(), Vec::new());
     let (mut e_fit, mut e_ptv) = (0.0, 0.0);
     let mut n_both = 0usize;
     for (k, j) in join(track, truth)? {
-        if !valid[k] || !(y[k] <= p.max_depth_m) {
+        if !valid[k] || y[k].is_nan() || y[k] > p.max_depth_m {
             continue;
         }
         if fit[1][k].is_finite() {
@@ -193,12 +225,18 @@ fn velocity(p: &Params, track: &Columns, truth: &Columns) -> Result<BTreeMap<Str
     let area = std::f64::consts::PI * r * r;
     let reference = (2.0 * p.mass_g * 1e-3 * p.g_mps2 / (p.rho_air_kg_m3 * area * p.cd)).sqrt();
     let measured = mean(&vy);
-    let (rms_fit, rms_ptv) = ((e_fit / n_both as f64).sqrt(), (e_ptv / n_both as f64).sqrt());
+    let (rms_fit, rms_ptv) = (
+        (e_fit / n_both as f64).sqrt(),
+        (e_ptv / n_both as f64).sqrt(),
+    );
     let mut out = BTreeMap::new();
     out.insert("terminal_velocity_mps".into(), json!(measured));
     out.insert("terminal_velocity_reference_mps".into(), json!(reference));
     out.insert("terminal_velocity_truth_mps".into(), json!(mean(&vy_true)));
-    out.insert("terminal_velocity_dev_pct".into(), json!((measured - reference).abs() / reference * 100.0));
+    out.insert(
+        "terminal_velocity_dev_pct".into(),
+        json!((measured - reference).abs() / reference * 100.0),
+    );
     out.insert("terminal_velocity_frames".into(), json!(vy.len()));
     out.insert(
         "velocity_rms_error_mps".into(),
@@ -216,9 +254,14 @@ impl NodeKind for ReportValidation {
         let p: Params = ctx.params_as()?;
         let pair = |a: &str, b: &str| -> Result<Option<(Columns, Columns)>, NodeError> {
             match (ctx.inputs_at(a).first(), ctx.inputs_at(b).first()) {
-                (Some(x), Some(y)) => Ok(Some((Columns::load(ctx, &x.artifact, a)?, Columns::load(ctx, &y.artifact, b)?))),
+                (Some(x), Some(y)) => Ok(Some((
+                    Columns::load(ctx, &x.artifact, a)?,
+                    Columns::load(ctx, &y.artifact, b)?,
+                ))),
                 (None, None) => Ok(None),
-                _ => Err(NodeError::new(format!("connect both `{a}` and `{b}`, or neither"))),
+                _ => Err(NodeError::new(format!(
+                    "connect both `{a}` and `{b}`, or neither"
+                ))),
             }
         };
         let mut report: BTreeMap<String, Value> = BTreeMap::new();
@@ -228,8 +271,10 @@ impl NodeKind for ReportValidation {
         if let Some((track, truth)) = pair("drop_track", "drop_truth")? {
             report.extend(velocity(&p, &track, &truth)?);
         }
-        let json = serde_json::to_vec_pretty(&report).map_err(|e| NodeError::new(format!("{VALIDATION_FILE}: {e}")))?;
+        let json = serde_json::to_vec_pretty(&report)
+            .map_err(|e| NodeError::new(format!("{VALIDATION_FILE}: {e}")))?;
         let path = ctx.out_dir("report")?.join(VALIDATION_FILE);
-        std::fs::write(&path, json).map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))
+        std::fs::write(&path, json)
+            .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))
     }
 }

@@ -172,20 +172,23 @@ pub struct RadianceRoi {
 /// Digital values of a pixel that receives no light: `table[u]` for a uniform 16-bit
 /// `u` has the distribution of round(black + read noise · z), clipped to 0..255.
 fn dark_table(black: f64, read: f64) -> Vec<u8> {
-    let mut cdf = [0f64; 256];
-    let mut acc = 0.0;
-    for (k, c) in cdf.iter_mut().enumerate() {
-        let upper = if k == 255 { f64::INFINITY } else { k as f64 + 0.5 };
-        acc = if read > 0.0 {
-            normal_cdf((upper - black) / read)
-        } else if upper > black {
-            1.0
-        } else {
-            0.0
-        };
-        *c = acc;
-    }
-    let _ = acc;
+    // cdf[k] = P(DN ≤ k); DN 255 takes everything above.
+    let cdf: Vec<f64> = (0..256)
+        .map(|k| {
+            let upper = if k == 255 {
+                f64::INFINITY
+            } else {
+                k as f64 + 0.5
+            };
+            if read > 0.0 {
+                normal_cdf((upper - black) / read)
+            } else if upper > black {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
     (0..65536u32)
         .map(|u| {
             let p = (f64::from(u) + 0.5) / 65536.0;
@@ -201,9 +204,14 @@ fn normal_cdf(x: f64) -> f64 {
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
     let poly = t
         * (0.254_829_592
-            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     let erf = 1.0 - poly * (-z * z).exp();
-    if x >= 0.0 { 0.5 * (1.0 + erf) } else { 0.5 * (1.0 - erf) }
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
 }
 
 impl SensorParams {
@@ -211,7 +219,13 @@ impl SensorParams {
     /// on the black shaft): the optics blur is applied inside the rectangle (which must
     /// carry its own margin), pixels outside draw their dark value from a table, which
     /// has the same distribution as the full model at zero signal and is ~10× faster.
-    pub fn expose_sparse(&self, roi: Option<&RadianceRoi>, width: usize, height: usize, seed: u64) -> Vec<u8> {
+    pub fn expose_sparse(
+        &self,
+        roi: Option<&RadianceRoi>,
+        width: usize,
+        height: usize,
+        seed: u64,
+    ) -> Vec<u8> {
         let dark = dark_table(self.black_level_dn, self.read_noise_dn);
         let blurred = roi.map(|r| {
             let mut data = r.data.clone();
@@ -240,7 +254,8 @@ impl SensorParams {
                         let src = &data[(y - r.y0) * r.w..(y - r.y0 + 1) * r.w];
                         let end = (r.x0 + r.w).min(width);
                         for (o, &rad) in row[r.x0.min(width)..end].iter_mut().zip(src) {
-                            let signal = (self.white_dn - self.black_level_dn) * f64::from(rad.max(0.0));
+                            let signal =
+                                (self.white_dn - self.black_level_dn) * f64::from(rad.max(0.0));
                             let sigma = (self.gain_dn_per_e * signal
                                 + self.read_noise_dn * self.read_noise_dn)
                                 .sqrt();
@@ -298,7 +313,13 @@ mod tests {
             read_noise_dn: 1.2,
             gain_dn_per_e: 0.1,
         };
-        let roi = RadianceRoi { x0: 50, y0: 40, w: 60, h: 50, data: vec![0.4; 3000] };
+        let roi = RadianceRoi {
+            x0: 50,
+            y0: 40,
+            w: 60,
+            h: 50,
+            data: vec![0.4; 3000],
+        };
         let img = s.expose_sparse(Some(&roi), w, h, 3);
         let mut full = vec![0f32; w * h];
         for y in 40..90 {
@@ -326,7 +347,11 @@ mod tests {
             assert!((a[k] - b[k]).abs() < 0.01, "DN {k}: {} vs {}", a[k], b[k]);
         }
         let mean = |img: &[u8]| {
-            (40..90).flat_map(|y| (50..110).map(move |x| (x, y))).map(|(x, y)| f64::from(img[y * w + x])).sum::<f64>() / 3000.0
+            (40..90)
+                .flat_map(|y| (50..110).map(move |x| (x, y)))
+                .map(|(x, y)| f64::from(img[y * w + x]))
+                .sum::<f64>()
+                / 3000.0
         };
         assert!((mean(&img) - mean(&reference)).abs() < 0.3);
         assert_eq!(img, s.expose_sparse(Some(&roi), w, h, 3));

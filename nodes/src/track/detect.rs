@@ -31,32 +31,66 @@ fn cv(e: opencv::Error) -> String {
 
 /// Thresholds `region` of a `width` × `height` grey image and returns its outer
 /// contours of area ≥ `min_area` px.
-pub fn search(gray: &[u8], width: u32, height: u32, region: &Rect, threshold: Threshold, min_area: f64) -> Result<Search, String> {
+pub fn search(
+    gray: &[u8],
+    width: u32,
+    height: u32,
+    region: &Rect,
+    threshold: Threshold,
+    min_area: f64,
+) -> Result<Search, String> {
     let full = Mat::new_rows_cols_with_data(height as i32, width as i32, gray).map_err(cv)?;
-    let roi = Mat::roi(&full, core::Rect::new(region.x, region.y, region.w, region.h)).map_err(cv)?;
+    let roi = Mat::roi(
+        &full,
+        core::Rect::new(region.x, region.y, region.w, region.h),
+    )
+    .map_err(cv)?;
     let mut binary = Mat::default();
     let t = match threshold {
         Threshold::Fixed(t) => {
             imgproc::threshold(&roi, &mut binary, t, 255.0, imgproc::THRESH_BINARY).map_err(cv)?;
             t
         }
-        Threshold::Otsu => imgproc::threshold(&roi, &mut binary, 0.0, 255.0, imgproc::THRESH_BINARY | imgproc::THRESH_OTSU).map_err(cv)?,
+        Threshold::Otsu => imgproc::threshold(
+            &roi,
+            &mut binary,
+            0.0,
+            255.0,
+            imgproc::THRESH_BINARY | imgproc::THRESH_OTSU,
+        )
+        .map_err(cv)?,
     };
     let mut contours: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(&binary, &mut contours, imgproc::RETR_EXTERNAL, imgproc::CHAIN_APPROX_SIMPLE, Point::new(region.x, region.y))
-        .map_err(cv)?;
+    imgproc::find_contours(
+        &binary,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_SIMPLE,
+        Point::new(region.x, region.y),
+    )
+    .map_err(cv)?;
     let mut blobs = Vec::new();
     for c in contours.iter() {
         // Area of the pixels, not of the polygon through their centres (a lone pixel
         // has polygon area 0): polygon area + half the perimeter + 1.
-        let area = imgproc::contour_area(&c, false).map_err(cv)? + imgproc::arc_length(&c, true).map_err(cv)? / 2.0 + 1.0;
+        let area = imgproc::contour_area(&c, false).map_err(cv)?
+            + imgproc::arc_length(&c, true).map_err(cv)? / 2.0
+            + 1.0;
         if area >= min_area {
             let b = imgproc::bounding_rect(&c).map_err(cv)?;
-            blobs.push(Rect { x: b.x, y: b.y, w: b.width, h: b.height });
+            blobs.push(Rect {
+                x: b.x,
+                y: b.y,
+                w: b.width,
+                h: b.height,
+            });
         }
     }
     blobs.sort_by_key(|b| (b.y, b.x));
-    Ok(Search { blobs, threshold: t })
+    Ok(Search {
+        blobs,
+        threshold: t,
+    })
 }
 
 /// The particle's centroid in rectified coordinates.
@@ -85,15 +119,30 @@ pub fn centroid(
     let Some(r) = rect.rect_bounds(blob) else {
         return Ok(None);
     };
-    let r = Rect { x: r.x - 2, y: r.y - 2, w: r.w + 4, h: r.h + 4 };
+    let r = Rect {
+        x: r.x - 2,
+        y: r.y - 2,
+        w: r.w + 4,
+        h: r.h + 4,
+    };
     if r.w <= 0 || r.h <= 0 || r.w > 8192 || r.h > 8192 {
         return Ok(None);
     }
     let values = rect.remap(gray, width, height, &r);
-    let binary: Vec<u8> = values.iter().map(|&v| if f64::from(v) > threshold { 255 } else { 0 }).collect();
+    let binary: Vec<u8> = values
+        .iter()
+        .map(|&v| if f64::from(v) > threshold { 255 } else { 0 })
+        .collect();
     let bin = Mat::new_rows_cols_with_data(r.h, r.w, &binary).map_err(cv)?;
     let mut contours: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(&bin, &mut contours, imgproc::RETR_EXTERNAL, imgproc::CHAIN_APPROX_NONE, Point::new(0, 0)).map_err(cv)?;
+    imgproc::find_contours(
+        &bin,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        Point::new(0, 0),
+    )
+    .map_err(cv)?;
     let mut best = None;
     let mut best_area = -1.0;
     for (k, c) in contours.iter().enumerate() {
@@ -106,9 +155,22 @@ pub fn centroid(
     let Some(k) = best else {
         return Ok(None);
     };
-    let mut mask = Mat::zeros(r.h, r.w, core::CV_8U).map_err(cv)?.to_mat().map_err(cv)?;
-    imgproc::draw_contours(&mut mask, &contours, k as i32, Scalar::all(255.0), imgproc::FILLED, imgproc::LINE_8, &core::no_array(), i32::MAX, Point::new(0, 0))
+    let mut mask = Mat::zeros(r.h, r.w, core::CV_8U)
+        .map_err(cv)?
+        .to_mat()
         .map_err(cv)?;
+    imgproc::draw_contours(
+        &mut mask,
+        &contours,
+        k as i32,
+        Scalar::all(255.0),
+        imgproc::FILLED,
+        imgproc::LINE_8,
+        &core::no_array(),
+        i32::MAX,
+        Point::new(0, 0),
+    )
+    .map_err(cv)?;
     let m = mask.data_bytes().map_err(cv)?;
     let (mut m00, mut m10, mut m01, mut count) = (0.0, 0.0, 0.0, 0.0);
     for j in 0..r.h as usize {

@@ -41,7 +41,12 @@ impl Rect {
         let y0 = (self.y - m).max(0);
         let x1 = (self.x + self.w + m).min(w as i32);
         let y1 = (self.y + self.h + m).min(h as i32);
-        Rect { x: x0, y: y0, w: (x1 - x0).max(0), h: (y1 - y0).max(0) }
+        Rect {
+            x: x0,
+            y: y0,
+            w: (x1 - x0).max(0),
+            h: (y1 - y0).max(0),
+        }
     }
 }
 
@@ -49,7 +54,11 @@ impl Rectifier {
     /// The left (`side` 0) or right (1) rectifier of a calibration.
     pub fn from_calibration(cal: &StereoCalibration, side: usize) -> Rectifier {
         let rig = cal.rig();
-        let (camera, r, p) = if side == 0 { (rig.left, cal.r1, cal.p1) } else { (rig.right, cal.r2, cal.p2) };
+        let (camera, r, p) = if side == 0 {
+            (rig.left, cal.r1, cal.p1)
+        } else {
+            (rig.right, cal.r2, cal.p2)
+        };
         Rectifier {
             camera,
             r: Matrix3::from_fn(|i, j| r[i][j]),
@@ -62,7 +71,12 @@ impl Rectifier {
     pub fn to_rect(&self, u: f64, v: f64) -> Option<(f64, f64)> {
         let ray = self.camera.ray(u, v)?;
         let x = self.r * ray;
-        (x.z > 0.0).then(|| (self.f.0 * x.x / x.z + self.c.0, self.f.1 * x.y / x.z + self.c.1))
+        (x.z > 0.0).then(|| {
+            (
+                self.f.0 * x.x / x.z + self.c.0,
+                self.f.1 * x.y / x.z + self.c.1,
+            )
+        })
     }
 
     /// Rectified pixel → raw pixel.
@@ -73,7 +87,10 @@ impl Rectifier {
             return None;
         }
         let (xd, yd) = self.camera.distort(x.x / x.z, x.y / x.z);
-        Some((self.camera.fx * xd + self.camera.cx, self.camera.fy * yd + self.camera.cy))
+        Some((
+            self.camera.fx * xd + self.camera.cx,
+            self.camera.fy * yd + self.camera.cy,
+        ))
     }
 
     /// The rectified rectangle covering raw rectangle `raw` (its outline mapped).
@@ -83,7 +100,12 @@ impl Rectifier {
         let (x1, y1) = (x0 + f64::from(raw.w), y0 + f64::from(raw.h));
         for k in 0..=8 {
             let t = f64::from(k) / 8.0;
-            for (u, v) in [(x0 + t * (x1 - x0), y0), (x0 + t * (x1 - x0), y1), (x0, y0 + t * (y1 - y0)), (x1, y0 + t * (y1 - y0))] {
+            for (u, v) in [
+                (x0 + t * (x1 - x0), y0),
+                (x0 + t * (x1 - x0), y1),
+                (x0, y0 + t * (y1 - y0)),
+                (x1, y0 + t * (y1 - y0)),
+            ] {
                 let (a, b) = self.to_rect(u, v)?;
                 lo = [lo[0].min(a), lo[1].min(b)];
                 hi = [hi[0].max(a), hi[1].max(b)];
@@ -91,7 +113,12 @@ impl Rectifier {
         }
         let x = lo[0].floor() as i32;
         let y = lo[1].floor() as i32;
-        Some(Rect { x, y, w: hi[0].ceil() as i32 - x + 1, h: hi[1].ceil() as i32 - y + 1 })
+        Some(Rect {
+            x,
+            y,
+            w: hi[0].ceil() as i32 - x + 1,
+            h: hi[1].ceil() as i32 - y + 1,
+        })
     }
 
     /// Resamples rectified rectangle `r` from the raw image (bilinear, 0 outside).

@@ -10,7 +10,8 @@ use nalgebra::{DMatrix, DVector, Vector3};
 pub fn ptv(frames: &[i64], pos: &[Vector3<f64>], fps: f64) -> Vec<Option<Vector3<f64>>> {
     (0..pos.len())
         .map(|k| {
-            (k + 1 < pos.len() && frames[k + 1] == frames[k] + 1).then(|| (pos[k + 1] - pos[k]) * fps)
+            (k + 1 < pos.len() && frames[k + 1] == frames[k] + 1)
+                .then(|| (pos[k + 1] - pos[k]) * fps)
         })
         .collect()
 }
@@ -28,7 +29,14 @@ pub struct Fitted {
 /// run of consecutive frames allows and shifted inside it at its ends. Weights are
 /// 1/σ², from `sigma` (per point, of y; x and z scale alike). Runs shorter than
 /// order + 2 points get `None`.
-pub fn fit(frames: &[i64], pos: &[Vector3<f64>], sigma: &[f64], fps: f64, window: usize, order: usize) -> Vec<Option<Fitted>> {
+pub fn fit(
+    frames: &[i64],
+    pos: &[Vector3<f64>],
+    sigma: &[f64],
+    fps: f64,
+    window: usize,
+    order: usize,
+) -> Vec<Option<Fitted>> {
     let n = pos.len();
     let mut out = vec![None; n];
     let mut start = 0;
@@ -42,7 +50,14 @@ pub fn fit(frames: &[i64], pos: &[Vector3<f64>], sigma: &[f64], fps: f64, window
         if w >= order + 2 {
             for k in start..end {
                 let lo = k.saturating_sub(w / 2).max(start).min(end - w);
-                out[k] = fit_one(&frames[lo..lo + w], &pos[lo..lo + w], &sigma[lo..lo + w], frames[k], fps, order);
+                out[k] = fit_one(
+                    &frames[lo..lo + w],
+                    &pos[lo..lo + w],
+                    &sigma[lo..lo + w],
+                    frames[k],
+                    fps,
+                    order,
+                );
             }
         }
         start = end;
@@ -50,7 +65,14 @@ pub fn fit(frames: &[i64], pos: &[Vector3<f64>], sigma: &[f64], fps: f64, window
     out
 }
 
-fn fit_one(frames: &[i64], pos: &[Vector3<f64>], sigma: &[f64], at: i64, fps: f64, order: usize) -> Option<Fitted> {
+fn fit_one(
+    frames: &[i64],
+    pos: &[Vector3<f64>],
+    sigma: &[f64],
+    at: i64,
+    fps: f64,
+    order: usize,
+) -> Option<Fitted> {
     let m = frames.len();
     let cols = order + 1;
     // Time in s from the evaluation point, so the linear coefficient is the velocity.
@@ -72,7 +94,10 @@ fn fit_one(frames: &[i64], pos: &[Vector3<f64>], sigma: &[f64], at: i64, fps: f6
         let coef = &inv * (a.transpose() * b);
         v[axis] = coef[1];
     }
-    Some(Fitted { v, sigma_vy: inv[(1, 1)].sqrt() })
+    Some(Fitted {
+        v,
+        sigma_vy: inv[(1, 1)].sqrt(),
+    })
 }
 
 #[cfg(test)]

@@ -69,7 +69,7 @@ impl Body {
     /// The body of a mesh (centroid at the origin) with mass `mass` kg.
     pub fn new(mesh: &TriMesh, mass: f64, aero: AeroModel) -> Result<Body, String> {
         let vi = mesh.volume_integrals();
-        if !(vi.volume > 0.0) {
+        if vi.volume.is_nan() || vi.volume <= 0.0 {
             return Err(format!("the mesh encloses no volume ({} m³)", vi.volume));
         }
         let inertia = vi.inertia(mass);
@@ -127,7 +127,11 @@ impl Body {
     }
 
     /// Time derivative of the state.
-    fn derivative(&self, air: &Air, s: &State) -> (Vector3<f64>, Vector3<f64>, Quaternion<f64>, Vector3<f64>) {
+    fn derivative(
+        &self,
+        air: &Air,
+        s: &State,
+    ) -> (Vector3<f64>, Vector3<f64>, Quaternion<f64>, Vector3<f64>) {
         let f = self.aero(air, s);
         let weight = if air.buoyancy {
             (self.mass - air.rho * self.volume) * air.g
@@ -142,7 +146,9 @@ impl Body {
 
     /// One classical Runge–Kutta step of length `h`.
     pub fn step(&self, air: &Air, s: &State, h: f64) -> State {
-        let add = |s: &State, k: &(Vector3<f64>, Vector3<f64>, Quaternion<f64>, Vector3<f64>), f: f64| State {
+        let add = |s: &State,
+                   k: &(Vector3<f64>, Vector3<f64>, Quaternion<f64>, Vector3<f64>),
+                   f: f64| State {
             p: s.p + k.0 * f,
             v: s.v + k.1 * f,
             q: UnitQuaternion::new_normalize(s.q.quaternion() + k.2 * f),
@@ -156,7 +162,9 @@ impl Body {
         State {
             p: s.p + (k1.0 + (k2.0 + k3.0) * 2.0 + k4.0) * sixth,
             v: s.v + (k1.1 + (k2.1 + k3.1) * 2.0 + k4.1) * sixth,
-            q: UnitQuaternion::new_normalize(s.q.quaternion() + (k1.2 + (k2.2 + k3.2) * 2.0 + k4.2) * sixth),
+            q: UnitQuaternion::new_normalize(
+                s.q.quaternion() + (k1.2 + (k2.2 + k3.2) * 2.0 + k4.2) * sixth,
+            ),
             w: s.w + (k1.3 + (k2.3 + k3.3) * 2.0 + k4.3) * sixth,
         }
     }
@@ -227,11 +235,20 @@ mod tests {
     use crate::mesh::shapes;
 
     fn air() -> Air {
-        Air { rho: 1.204, g: 9.81, buoyancy: false }
+        Air {
+            rho: 1.204,
+            g: 9.81,
+            buoyancy: false,
+        }
     }
 
     fn sphere_body() -> Body {
-        let aero = AeroModel { cd_body: [0.47; 3], cd_corner: 0.0, cp_body: [0.0; 3], rot_damping: 0.05 };
+        let aero = AeroModel {
+            cd_body: [0.47; 3],
+            cd_corner: 0.0,
+            cp_body: [0.0; 3],
+            rot_damping: 0.05,
+        };
         Body::new(&shapes::sphere(0.03, 4), 0.3e-3, aero).unwrap()
     }
 
@@ -259,7 +276,12 @@ mod tests {
 
     #[test]
     fn plate_model_has_the_flat_plate_coefficients() {
-        let aero = AeroModel { cd_body: [0.4, 0.4, 1.2], cd_corner: 0.0, cp_body: [0.1, 0.1, 0.0], rot_damping: 0.05 };
+        let aero = AeroModel {
+            cd_body: [0.4, 0.4, 1.2],
+            cd_corner: 0.0,
+            cp_body: [0.1, 0.1, 0.0],
+            rot_damping: 0.05,
+        };
         let b = Body::new(&shapes::cuboid(0.04, 0.03, 0.002), 1e-3, aero).unwrap();
         let th = 30f64.to_radians();
         let e = Vector3::new(th.sin(), 0.0, th.cos());
@@ -270,7 +292,12 @@ mod tests {
         let expect = 0.04 * 0.03 * th.cos() + 0.03 * 0.002 * th.sin();
         assert!((area - expect).abs() < 1e-12);
         // Cube corner term: 1.05 face-on, 0.80 along the diagonal.
-        let cube = AeroModel { cd_body: [1.05; 3], cd_corner: -0.25, cp_body: [0.0; 3], rot_damping: 0.05 };
+        let cube = AeroModel {
+            cd_body: [1.05; 3],
+            cd_corner: -0.25,
+            cp_body: [0.0; 3],
+            rot_damping: 0.05,
+        };
         let c = Body::new(&shapes::cuboid(0.02, 0.02, 0.02), 0.245e-3, cube).unwrap();
         assert!((c.coefficients(&Vector3::z()).0 - 1.05).abs() < 1e-12);
         let d = Vector3::new(1.0, 1.0, 1.0).normalize();
@@ -279,9 +306,18 @@ mod tests {
 
     #[test]
     fn torque_free_rotation_keeps_energy_and_momentum() {
-        let aero = AeroModel { cd_body: [0.0; 3], cd_corner: 0.0, cp_body: [0.0; 3], rot_damping: 0.0 };
+        let aero = AeroModel {
+            cd_body: [0.0; 3],
+            cd_corner: 0.0,
+            cp_body: [0.0; 3],
+            rot_damping: 0.0,
+        };
         let b = Body::new(&shapes::cuboid(0.04, 0.02, 0.01), 1e-3, aero).unwrap();
-        let still = Air { rho: 0.0, g: 0.0, buoyancy: false };
+        let still = Air {
+            rho: 0.0,
+            g: 0.0,
+            buoyancy: false,
+        };
         let start = State {
             p: Vector3::zeros(),
             v: Vector3::zeros(),

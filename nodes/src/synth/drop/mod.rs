@@ -206,14 +206,20 @@ fn aero_model(p: &Params, base: &AeroModel) -> Result<AeroModel, NodeError> {
         match v {
             [] => Ok(default),
             [a, b, c] => Ok([*a, *b, *c]),
-            _ => Err(NodeError::new(format!("`{name}` needs three values (or none), got {}", v.len()))),
+            _ => Err(NodeError::new(format!(
+                "`{name}` needs three values (or none), got {}",
+                v.len()
+            ))),
         }
     };
     let one = |v: &[f64], name: &str, default: f64| -> Result<f64, NodeError> {
         match v {
             [] => Ok(default),
             [a] => Ok(*a),
-            _ => Err(NodeError::new(format!("`{name}` takes one value (or none), got {}", v.len()))),
+            _ => Err(NodeError::new(format!(
+                "`{name}` takes one value (or none), got {}",
+                v.len()
+            ))),
         }
     };
     Ok(AeroModel {
@@ -226,9 +232,18 @@ fn aero_model(p: &Params, base: &AeroModel) -> Result<AeroModel, NodeError> {
 
 /// A uniformly random orientation (Shoemake).
 fn random_rotation(rng: &mut Pcg64Mcg) -> UnitQuaternion<f64> {
-    let (u1, u2, u3) = (uniform(rng, 0.0, 1.0), uniform(rng, 0.0, 2.0 * PI), uniform(rng, 0.0, 2.0 * PI));
+    let (u1, u2, u3) = (
+        uniform(rng, 0.0, 1.0),
+        uniform(rng, 0.0, 2.0 * PI),
+        uniform(rng, 0.0, 2.0 * PI),
+    );
     let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
-    UnitQuaternion::from_quaternion(Quaternion::new(a * u2.sin(), a * u2.cos(), b * u3.sin(), b * u3.cos()))
+    UnitQuaternion::from_quaternion(Quaternion::new(
+        a * u2.sin(),
+        a * u2.cos(),
+        b * u3.sin(),
+        b * u3.cos(),
+    ))
 }
 
 /// A uniformly random unit vector.
@@ -306,7 +321,9 @@ impl NodeKind for SynthDrop {
         let h = 1.0 / (p.fps * p.steps_per_frame as f64);
         let (motion, times): (Box<dyn Motion>, Vec<f64>) = if p.mode == "static" {
             if p.depths_m.is_empty() {
-                return Err(NodeError::new("static mode needs at least one depth in `depths_m`"));
+                return Err(NodeError::new(
+                    "static mode needs at least one depth in `depths_m`",
+                ));
             }
             let states: Vec<State> = p
                 .depths_m
@@ -338,7 +355,10 @@ impl NodeKind for SynthDrop {
             let n = (p.duration_s * p.fps).round() as usize;
             let times: Vec<f64> = (0..n).map(|k| exposure / 2.0 + k as f64 / p.fps).collect();
             let span = times.last().copied().unwrap_or(0.0) + exposure;
-            (Box::new(Trajectory::integrate(&body, &air, release, span, h)), times)
+            (
+                Box::new(Trajectory::integrate(&body, &air, release, span, h)),
+                times,
+            )
         };
 
         let look = Look {
@@ -349,12 +369,24 @@ impl NodeKind for SynthDrop {
         };
         let to_left: Matrix3<f64> = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
         let cams = [
-            PlacedCamera { camera: &rig.left, rotation: to_left, translation: Vector3::zeros() },
-            PlacedCamera { camera: &rig.right, rotation: rig.r * to_left, translation: rig.t },
+            PlacedCamera {
+                camera: &rig.left,
+                rotation: to_left,
+                translation: Vector3::zeros(),
+            },
+            PlacedCamera {
+                camera: &rig.right,
+                rotation: rig.r * to_left,
+                translation: rig.t,
+            },
         ];
-        let dirs = [ctx.out_dir("frames")?.join("left"), ctx.out_dir("frames")?.join("right")];
+        let dirs = [
+            ctx.out_dir("frames")?.join("left"),
+            ctx.out_dir("frames")?.join("right"),
+        ];
         for d in &dirs {
-            std::fs::create_dir_all(d).map_err(|e| NodeError::new(format!("creating {}: {e}", d.display())))?;
+            std::fs::create_dir_all(d)
+                .map_err(|e| NodeError::new(format!("creating {}: {e}", d.display())))?;
         }
         let names: Vec<String> = (0..times.len()).map(|n| format!("{n:06}.png")).collect();
         let done = AtomicU64::new(0);
@@ -375,21 +407,41 @@ impl NodeKind for SynthDrop {
                 for (c, cam) in cams.iter().enumerate() {
                     let roi = render(&mesh, &look, cam, &poses);
                     let (w, hgt) = (cam.camera.width, cam.camera.height);
-                    let pixels = p.sensor.expose_sparse(roi.as_ref(), w as usize, hgt as usize, image_seed(p.seed, n, c));
+                    let pixels = p.sensor.expose_sparse(
+                        roi.as_ref(),
+                        w as usize,
+                        hgt as usize,
+                        image_seed(p.seed, n, c),
+                    );
                     let png = encode_gray_png(&pixels, w, hgt).map_err(NodeError::new)?;
                     let path = dirs[c].join(&names[n]);
-                    std::fs::write(&path, png).map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))?;
+                    std::fs::write(&path, png)
+                        .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))?;
                 }
                 let s = motion.state(t);
-                let flow = if s.v.norm() > 1e-12 { s.v.normalize() } else { Vector3::y() };
+                let flow = if s.v.norm() > 1e-12 {
+                    s.v.normalize()
+                } else {
+                    Vector3::y()
+                };
                 let e = s.q.inverse_transform_vector(&flow);
                 let (cd, cl, model_area, _) = body.coefficients(&e);
                 let area = silhouette_area(&mesh, &e, FLOW_AREA_GRID);
                 // The coefficients on the true silhouette give the model's force.
-                let scale = if area > 0.0 { model_area / area } else { f64::NAN };
+                let scale = if area > 0.0 {
+                    model_area / area
+                } else {
+                    f64::NAN
+                };
                 let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                 ctx_ref.progress(d, total, "frame pairs");
-                Ok(TruthRow { t, s, area, cd: cd * scale, cl: cl * scale })
+                Ok(TruthRow {
+                    t,
+                    s,
+                    area,
+                    cd: cd * scale,
+                    cl: cl * scale,
+                })
             })
             .collect::<Result<_, _>>()?;
         write_truth(ctx, &rows)?;
@@ -399,18 +451,27 @@ impl NodeKind for SynthDrop {
             width: rig.left.width,
             height: rig.left.height,
             count: names.len(),
-            storage: FrameStorage::Images { left: names.clone(), right: names },
+            storage: FrameStorage::Images {
+                left: names.clone(),
+                right: names,
+            },
         };
-        let json = serde_json::to_vec_pretty(&manifest).map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
+        let json = serde_json::to_vec_pretty(&manifest)
+            .map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
         let frames_dir = ctx.out_dir("frames")?;
-        std::fs::write(frames_dir.join(FRAMES_FILE), json).map_err(|e| NodeError::new(format!("writing {FRAMES_FILE}: {e}")))?;
-        let rig_json = serde_json::to_vec_pretty(&rig).map_err(|e| NodeError::new(format!("rig: {e}")))?;
-        std::fs::write(ctx.out_dir("rig")?.join(RIG_FILE), rig_json).map_err(|e| NodeError::new(format!("writing {RIG_FILE}: {e}")))
+        std::fs::write(frames_dir.join(FRAMES_FILE), json)
+            .map_err(|e| NodeError::new(format!("writing {FRAMES_FILE}: {e}")))?;
+        let rig_json =
+            serde_json::to_vec_pretty(&rig).map_err(|e| NodeError::new(format!("rig: {e}")))?;
+        std::fs::write(ctx.out_dir("rig")?.join(RIG_FILE), rig_json)
+            .map_err(|e| NodeError::new(format!("writing {RIG_FILE}: {e}")))
     }
 }
 
 fn write_truth(ctx: &NodeContext<'_>, rows: &[TruthRow]) -> Result<(), NodeError> {
-    let col = |name: &str, f: &dyn Fn(&TruthRow) -> f64| Column::new(name.into(), rows.iter().map(f).collect::<Vec<f64>>());
+    let col = |name: &str, f: &dyn Fn(&TruthRow) -> f64| {
+        Column::new(name.into(), rows.iter().map(f).collect::<Vec<f64>>())
+    };
     let mut table = DataFrame::new_infer_height(vec![
         Column::new("frame".into(), (0..rows.len() as i64).collect::<Vec<i64>>()),
         col("t_s", &|r| r.t),

@@ -50,7 +50,12 @@ struct Projected {
 
 /// The radiance the particle sends into `cam` over the exposure samples `poses`, as a
 /// rectangle of the image, or `None` where it is outside the image or behind the camera.
-pub fn render(mesh: &TriMesh, look: &Look, cam: &PlacedCamera<'_>, poses: &[Pose]) -> Option<RadianceRoi> {
+pub fn render(
+    mesh: &TriMesh,
+    look: &Look,
+    cam: &PlacedCamera<'_>,
+    poses: &[Pose],
+) -> Option<RadianceRoi> {
     let (w_img, h_img) = (f64::from(cam.camera.width), f64::from(cam.camera.height));
     let mut projected = Vec::with_capacity(poses.len());
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
@@ -97,10 +102,18 @@ pub fn render(mesh: &TriMesh, look: &Look, cam: &PlacedCamera<'_>, poses: &[Pose
             if n_cam.dot(&ca) >= 0.0 {
                 continue; // faces away from the camera
             }
-            let n_world = pose.q.transform_vector(&(mesh.vertices[b] - mesh.vertices[a]).cross(&(mesh.vertices[c] - mesh.vertices[a])));
+            let n_world = pose.q.transform_vector(
+                &(mesh.vertices[b] - mesh.vertices[a])
+                    .cross(&(mesh.vertices[c] - mesh.vertices[a])),
+            );
             let lit = (-n_world.y / n_world.norm()).max(0.0);
             let shade = (look.albedo * (look.ambient + (1.0 - look.ambient) * lit)) as f32;
-            let to_grid = |p: [f64; 2]| [(p[0] - (x0 as f64 - 0.5)) * s as f64, (p[1] - (y0 as f64 - 0.5)) * s as f64];
+            let to_grid = |p: [f64; 2]| {
+                [
+                    (p[0] - (x0 as f64 - 0.5)) * s as f64,
+                    (p[1] - (y0 as f64 - 0.5)) * s as f64,
+                ]
+            };
             fill(
                 &mut depth,
                 &mut colour,
@@ -132,7 +145,15 @@ pub fn render(mesh: &TriMesh, look: &Look, cam: &PlacedCamera<'_>, poses: &[Pose
 }
 
 /// Fills one triangle (grid coordinates, sample centres at i + ½) into the z-buffer.
-fn fill(depth: &mut [f32], colour: &mut [f32], w: usize, h: usize, p: [[f64; 2]; 3], z: [f32; 3], shade: f32) {
+fn fill(
+    depth: &mut [f32],
+    colour: &mut [f32],
+    w: usize,
+    h: usize,
+    p: [[f64; 2]; 3],
+    z: [f32; 3],
+    shade: f32,
+) {
     let [a, b, c] = p;
     let area = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
     if area.abs() < 1e-12 {
@@ -176,9 +197,21 @@ mod tests {
     fn sphere_image_has_the_area_and_centre_of_its_projection() {
         // A 30 mm sphere 1 m in front of an undistorted camera, on the optical axis.
         let cam = Camera::from_sensor(640, 480, 4.8, 4.5, [0.0; 5]);
-        let placed = PlacedCamera { camera: &cam, rotation: Matrix3::identity(), translation: Vector3::zeros() };
-        let look = Look { albedo: 1.0, ambient: 1.0, supersample: 4, margin_px: 3 };
-        let pose = Pose { q: UnitQuaternion::identity(), p: Vector3::new(0.01, -0.02, 1.0) };
+        let placed = PlacedCamera {
+            camera: &cam,
+            rotation: Matrix3::identity(),
+            translation: Vector3::zeros(),
+        };
+        let look = Look {
+            albedo: 1.0,
+            ambient: 1.0,
+            supersample: 4,
+            margin_px: 3,
+        };
+        let pose = Pose {
+            q: UnitQuaternion::identity(),
+            p: Vector3::new(0.01, -0.02, 1.0),
+        };
         let roi = render(&shapes::sphere(0.03, 4), &look, &placed, &[pose]).unwrap();
         let total: f64 = roi.data.iter().map(|&v| f64::from(v)).sum();
         let (mut mx, mut my) = (0.0, 0.0);
@@ -196,6 +229,9 @@ mod tests {
         let area = std::f64::consts::PI * rho * rho;
         assert!((total - area).abs() / area < 0.01, "{total} vs {area}");
         let c = cam.project(&pose.p).unwrap();
-        assert!((mx - c.x).abs() < 0.05 && (my - c.y).abs() < 0.05, "{mx},{my} vs {c}");
+        assert!(
+            (mx - c.x).abs() < 0.05 && (my - c.y).abs() < 0.05,
+            "{mx},{my} vs {c}"
+        );
     }
 }
