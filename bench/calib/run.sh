@@ -25,19 +25,7 @@ else
   DF=$CARGO_TARGET_DIR/release/dragflow
 fi
 
-# Python + OpenCV: Debian's python3-opencv (scripts/setup.sh installs it); pip's
-# opencv-python in a virtualenv where that is missing.
-PY=""
-for cand in python3 /usr/bin/python3; do
-  if "$cand" -c "import cv2, numpy" 2>/dev/null; then PY=$cand; break; fi
-done
-if [[ -z "$PY" ]]; then
-  log "installing opencv-python-headless into bench/.venv-calib"
-  python3 -m venv "$ROOT/bench/.venv-calib"
-  "$ROOT/bench/.venv-calib/bin/pip" install -q opencv-python-headless numpy
-  PY=$ROOT/bench/.venv-calib/bin/python
-fi
-CV_VERSION=$("$PY" -c "import cv2; print(cv2.__version__)")
+source "$ROOT/bench/python-cv2.sh"
 
 rm -rf "$WORK"
 mkdir -p "$WORK"
