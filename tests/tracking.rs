@@ -228,7 +228,8 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     std::fs::write(dir.join("left/000004.png"), b"").unwrap();
 
     let disk = format!(
-        "{BASE}\n[nodes.left]\nkind = \"files\"\nglob = [\"rec/left/*.png\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"rec/right/*.png\"]\n\n\
+        "{BASE}\n[nodes.track_otsu]\nkind = \"track.stereo\"\ninputs = {{ frames = \"hanging.frames\", calibration = \"calib\" }}\n\
+         threshold_method = \"otsu\"\ncentroid = \"intensity\"\n\n[nodes.left]\nkind = \"files\"\nglob = [\"rec/left/*.png\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"rec/right/*.png\"]\n\n\
          [nodes.track_disk]\nkind = \"track.stereo\"\ninputs = {{ left = \"left\", right = \"right\", calibration = \"calib\" }}\nfps = 500\n\n\
          [nodes.track_full]\nkind = \"track.stereo\"\ninputs = {{ left = \"left\", right = \"right\", calibration = \"calib\" }}\nroi = false\n"
     );
@@ -236,6 +237,13 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     p.run_ok("p.toml", &["-q"]);
     export(&p, "track_disk", "out/disk");
     export(&p, "track_full", "out/full");
+    // Otsu's threshold and grey-weighted centroids measure the same depths.
+    export(&p, "track_otsu", "out/otsu");
+    for (k, r) in track_rows(&p, "out/otsu/table.csv").iter().enumerate() {
+        let truth = if k < 5 { 0.8 } else { 1.6 };
+        let y: f64 = r["y_m"].parse().unwrap();
+        assert!(r["valid"] == "true" && (y - truth).abs() / truth < 0.003, "otsu frame {k}: {y} {}", r["reason"]);
+    }
     let rows = track_rows(&p, "out/disk/table.csv");
     // Searching every pixel of every frame finds the same.
     assert_eq!(rows, track_rows(&p, "out/full/table.csv"));
