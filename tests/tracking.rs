@@ -242,7 +242,11 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     for (k, r) in track_rows(&p, "out/otsu/table.csv").iter().enumerate() {
         let truth = if k < 5 { 0.8 } else { 1.6 };
         let y: f64 = r["y_m"].parse().unwrap();
-        assert!(r["valid"] == "true" && (y - truth).abs() / truth < 0.003, "otsu frame {k}: {y} {}", r["reason"]);
+        assert!(
+            r["valid"] == "true" && (y - truth).abs() / truth < 0.003,
+            "otsu frame {k}: {y} {}",
+            r["reason"]
+        );
     }
     let rows = track_rows(&p, "out/disk/table.csv");
     // Searching every pixel of every frame finds the same.
@@ -466,4 +470,47 @@ fn tumbling_cube_obeys_its_force_balance_and_is_tracked() {
         worst * 100.0
     );
     assert!(valid > 80 && worst < 0.005);
+}
+
+#[test]
+fn rdf_fractions_fall_like_the_paper() {
+    // Paper Figs. 14–16: vertical velocity plastics ≈ 4, cardboard ≈ 3, foils ≈ 1.5 m/s;
+    // the largest c_D for 3D plastics, the smallest for foils; the largest c_L for foils.
+    let p = Project::new();
+    let shapes = ["plastic", "cardboard", "foil", "textile"];
+    let mut text = String::new();
+    for s in shapes {
+        text.push_str(&format!(
+            "[nodes.{s}]\nkind = \"synth.shape\"\nshape = \"{s}\"\nseed = 3\n\n\
+             [nodes.drop_{s}]\nkind = \"synth.drop\"\ninputs = {{ particle = \"{s}.mesh\" }}\nduration_s = 1.0\n\
+             fps = 50\nmotion_samples = 1\nseed = 4\n\n"
+        ));
+    }
+    p.write("p.toml", &text);
+    p.run_ok("p.toml", &["-q"]);
+    let mut stats = std::collections::BTreeMap::new();
+    for s in shapes {
+        let r = p.dragflow(&[
+            "show",
+            "p.toml",
+            &format!("drop_{s}.truth"),
+            "--out",
+            &format!("out/{s}"),
+        ]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        let t = numeric_columns(&p, &format!("out/{s}/table.csv"));
+        let mean = |c: &str| t[c].iter().sum::<f64>() / t[c].len() as f64;
+        let (vy, cd, cl) = (mean("vy_mps"), mean("cd"), mean("cl"));
+        eprintln!("{s}: mean v_y {vy:.2} m/s, c_D {cd:.2}, c_L {cl:.2}");
+        stats.insert(s, (vy, cd, cl));
+    }
+    let (plastic, cardboard, foil) = (stats["plastic"], stats["cardboard"], stats["foil"]);
+    assert!((3.3..4.7).contains(&plastic.0), "plastics {plastic:?}");
+    assert!((2.3..3.7).contains(&cardboard.0), "cardboard {cardboard:?}");
+    assert!((1.1..1.9).contains(&foil.0), "foils {foil:?}");
+    assert!(
+        stats.values().all(|s| s.1 <= plastic.1 && s.1 >= foil.1),
+        "{stats:?}"
+    );
+    assert!(stats.values().all(|s| s.2 <= foil.2), "{stats:?}");
 }

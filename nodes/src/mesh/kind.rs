@@ -101,16 +101,16 @@ fn defaults(shape: &str) -> Defaults {
         },
         "plastic" => Defaults {
             length: 40.0,
-            density: 120.0,
+            density: 75.0,
             fraction: "plastics",
-            aero: aero([1.3, 1.45, 1.6], 0.0, [0.03, 0.05, 0.08]),
+            aero: aero([1.3, 1.65, 2.0], 0.0, [0.03, 0.05, 0.08]),
             ..base
         },
         "cardboard" => Defaults {
             length: 60.0,
             width: 40.0,
-            thickness: 2.0,
-            density: 700.0,
+            thickness: 3.0,
+            density: 190.0,
             fraction: "cardboard",
             aero: aero([0.9, 0.9, 1.6], 0.0, [0.12, 0.12, 0.0]),
             ..base
@@ -118,10 +118,10 @@ fn defaults(shape: &str) -> Defaults {
         "foil" => Defaults {
             length: 80.0,
             width: 50.0,
-            thickness: 0.15,
+            thickness: 0.1,
             density: 920.0,
             fraction: "foils",
-            aero: aero([0.8, 0.8, 1.7], 0.0, [0.15, 0.15, 0.0]),
+            aero: aero([0.6, 0.6, 2.0], 0.0, [0.15, 0.15, 0.0]),
             ..base
         },
         _ => Defaults {
@@ -156,8 +156,8 @@ impl SynthShape {
                 doc: "Shapes: sphere (diameter_mm, default 30 mm, 0.3 g: the paper's Styrofoam ball), cube \
                       (edge_mm, 20 mm, 0.245 g), cylinder (diameter_mm 10, length_mm 30, along z), plate \
                       (length × width × thickness 40 × 30 × 2 mm), and seeded random RDF-like shapes: plastic \
-                      (irregular solid about length_mm = 40 mm), cardboard (thick flat piece, 60 × 40 × 2 mm), \
-                      foil (thin curved sheet, 80 × 50 × 0.15 mm), textile (crumpled piece, 60 × 40 × 1 mm). \
+                      (irregular solid about length_mm = 40 mm), cardboard (thick flat piece, 60 × 40 × 3 mm), \
+                      foil (thin curved sheet, 80 × 50 × 0.1 mm), textile (crumpled piece, 60 × 40 × 1 mm). \
                       A dimension of 0 takes the shape's default. Mass from mass_g, else from density_kg_m3, \
                       else the shape's default density. The mesh is in metres, centroid at the origin, flat \
                       pieces in the x-y plane; particle.json carries the shape's default aerodynamic model."
