@@ -229,7 +229,9 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
 
     let disk = format!(
         "{BASE}\n[nodes.track_otsu]\nkind = \"track.stereo\"\ninputs = {{ frames = \"hanging.frames\", calibration = \"calib\" }}\n\
-         threshold_method = \"otsu\"\ncentroid = \"intensity\"\n\n[nodes.left]\nkind = \"files\"\nglob = [\"rec/left/*.png\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"rec/right/*.png\"]\n\n\
+         threshold_method = \"otsu\"\n\n\
+         [nodes.track_intensity]\nkind = \"track.stereo\"\ninputs = {{ frames = \"hanging.frames\", calibration = \"calib\" }}\n\
+         centroid = \"intensity\"\n\n[nodes.left]\nkind = \"files\"\nglob = [\"rec/left/*.png\"]\n\n[nodes.right]\nkind = \"files\"\nglob = [\"rec/right/*.png\"]\n\n\
          [nodes.track_disk]\nkind = \"track.stereo\"\ninputs = {{ left = \"left\", right = \"right\", calibration = \"calib\" }}\nfps = 500\n\n\
          [nodes.track_full]\nkind = \"track.stereo\"\ninputs = {{ left = \"left\", right = \"right\", calibration = \"calib\" }}\nroi = false\n"
     );
@@ -237,16 +239,23 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     p.run_ok("p.toml", &["-q"]);
     export(&p, "track_disk", "out/disk");
     export(&p, "track_full", "out/full");
-    // Otsu's threshold and grey-weighted centroids measure the same depths.
-    export(&p, "track_otsu", "out/otsu");
-    for (k, r) in track_rows(&p, "out/otsu/table.csv").iter().enumerate() {
-        let truth = if k < 5 { 0.8 } else { 1.6 };
-        let y: f64 = r["y_m"].parse().unwrap();
-        assert!(
-            r["valid"] == "true" && (y - truth).abs() / truth < 0.003,
-            "otsu frame {k}: {y} {}",
-            r["reason"]
-        );
+    // Otsu's threshold measures the same depths as the fixed one. Grey-weighted
+    // centroids lean towards the lit side of the particle, which the two cameras see
+    // from opposite sides: a small depth bias the binary centroid (the default) avoids.
+    for (node, bound) in [("track_otsu", 0.003), ("track_intensity", 0.01)] {
+        export(&p, node, &format!("out/{node}"));
+        let mut worst = 0.0f64;
+        for (k, r) in track_rows(&p, &format!("out/{node}/table.csv"))
+            .iter()
+            .enumerate()
+        {
+            let truth = if k < 5 { 0.8 } else { 1.6 };
+            let y: f64 = r["y_m"].parse().unwrap();
+            assert_eq!(r["valid"], "true", "{node} frame {k}: {}", r["reason"]);
+            worst = worst.max((y - truth).abs() / truth);
+        }
+        eprintln!("{node}: worst depth error {:.3} %", worst * 100.0);
+        assert!(worst < bound, "{node}: {worst}");
     }
     let rows = track_rows(&p, "out/disk/table.csv");
     // Searching every pixel of every frame finds the same.

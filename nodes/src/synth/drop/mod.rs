@@ -254,27 +254,25 @@ fn random_axis(rng: &mut Pcg64Mcg) -> Vector3<f64> {
     Vector3::new(r * phi.cos(), r * phi.sin(), z)
 }
 
-/// The particle's poses over one exposure, and its state at the middle.
+/// Where the particle is during frame `n` at time `t`.
 trait Motion: Sync {
-    fn state(&self, t: f64) -> State;
+    fn state(&self, n: usize, t: f64) -> State;
 }
 
 impl Motion for Trajectory {
-    fn state(&self, t: f64) -> State {
+    fn state(&self, _n: usize, t: f64) -> State {
         self.at(t)
     }
 }
 
-/// The static mode: one state per frame.
+/// The static mode: one fixed state per frame, whatever the exposure.
 struct Hanging {
     states: Vec<State>,
-    fps: f64,
 }
 
 impl Motion for Hanging {
-    fn state(&self, t: f64) -> State {
-        let k = ((t * self.fps).round().max(0.0) as usize).min(self.states.len().saturating_sub(1));
-        self.states[k]
+    fn state(&self, n: usize, _t: f64) -> State {
+        self.states[n.min(self.states.len().saturating_sub(1))]
     }
 }
 
@@ -341,7 +339,7 @@ impl NodeKind for SynthDrop {
                 })
                 .collect();
             let times = (0..states.len()).map(|n| n as f64 / p.fps).collect();
-            (Box::new(Hanging { states, fps: p.fps }), times)
+            (Box::new(Hanging { states }), times)
         } else {
             let top = State {
                 p: Vector3::new(x, p.start_depth_m - p.tube_m, p.z_m),
@@ -400,7 +398,7 @@ impl NodeKind for SynthDrop {
                 let poses: Vec<Pose> = (0..samples)
                     .map(|k| {
                         let tk = t - exposure / 2.0 + (k as f64 + 0.5) * exposure / samples as f64;
-                        let s = motion.state(tk);
+                        let s = motion.state(n, tk);
                         Pose { q: s.q, p: s.p }
                     })
                     .collect();
@@ -418,7 +416,7 @@ impl NodeKind for SynthDrop {
                     std::fs::write(&path, png)
                         .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))?;
                 }
-                let s = motion.state(t);
+                let s = motion.state(n, t);
                 let flow = if s.v.norm() > 1e-12 {
                     s.v.normalize()
                 } else {
