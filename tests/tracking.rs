@@ -331,9 +331,9 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
     export(&p, "hanging.frames", "rec");
     export(&p, "track", "out/png");
     // The same frames as two lossless FFV1 videos, as camera software writes them.
-    for side in ["left", "right"] {
+    let write_video = |name: &str, side: &str, frames: usize| {
         let mut w = videoio::VideoWriter::new(
-            p.path().join(format!("{side}.avi")).to_str().unwrap(),
+            p.path().join(name).to_str().unwrap(),
             videoio::VideoWriter::fourcc('F', 'F', 'V', '1').unwrap(),
             500.0,
             Size::new(1920, 1080),
@@ -341,7 +341,7 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
         )
         .unwrap();
         assert!(w.is_opened().unwrap(), "FFV1 writer");
-        for n in 0..60 {
+        for n in 0..frames {
             let img = imgcodecs::imread(
                 p.path()
                     .join(format!("rec/{side}/{n:06}.png"))
@@ -353,10 +353,13 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
             w.write(&img).unwrap();
         }
         w.release().unwrap();
-    }
+    };
+    write_video("left.avi", "left", 60);
+    write_video("right.avi", "right", 60);
+    write_video("short.avi", "right", 59);
     let video = format!(
         "{text}\n[nodes.lv]\nkind = \"files\"\nglob = [\"left.avi\"]\n\n[nodes.rv]\nkind = \"files\"\nglob = [\"right.avi\"]\n\n\
-         [nodes.video]\nkind = \"video\"\ninputs = {{ left = \"lv\", right = \"rv\" }}\n\n\
+         [nodes.video]\nkind = \"video\"\ninputs = {{ left = \"lv\", right = \"rv\" }}\nexposure_ms = 1.0\n\n\
          [nodes.track_video]\nkind = \"track.stereo\"\ninputs = {{ frames = \"video\", calibration = \"calib\" }}\n"
     );
     p.write("p.toml", &video);
@@ -370,6 +373,17 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
     assert_eq!(a, b, "lossless video gives the same track");
     let valid = a.iter().filter(|r| r["valid"] == "true").count();
     assert!(valid > 20, "{valid} valid frames");
+    // Videos that do not pair up are refused, naming both files.
+    let short = video.replace("glob = [\"right.avi\"]", "glob = [\"short.avi\"]");
+    p.write("p.toml", &short);
+    let r = p.dragflow(&["run", "p.toml", "-q"]);
+    assert_ne!(r.code, 0);
+    assert!(
+        r.stderr.contains("left.avi has 60 frames") && r.stderr.contains("short.avi has 59"),
+        "{}",
+        r.stderr
+    );
+    p.write("p.toml", &video);
 
     // A second project renders the same bytes.
     let q = Project::new();

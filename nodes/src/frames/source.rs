@@ -46,6 +46,8 @@ pub struct PairSource<'a> {
     pub fps: f64,
     /// Expected image size from the manifest (`None` for image sets from disk).
     pub size: Option<(u32, u32)>,
+    /// Exposure time, s, where the recording says it.
+    pub exposure_s: Option<f64>,
 }
 
 impl<'a> PairSource<'a> {
@@ -94,6 +96,7 @@ impl<'a> PairSource<'a> {
             count: m.count,
             fps: m.fps,
             size: Some((m.width, m.height)),
+            exposure_s: m.exposure_ms.map(|e| e * 1e-3),
         })
     }
 
@@ -136,6 +139,7 @@ impl<'a> PairSource<'a> {
             },
             fps,
             size: None,
+            exposure_s: None,
         })
     }
 

@@ -73,7 +73,8 @@ impl TrackStereo {
                       within max_depth_m; otherwise `reason` says why. Positions in the world frame of \
                       METHOD.md §1 (left camera centre, y down the shaft). Velocities: `fit` (default, local \
                       polynomial over `window` frames) or `ptv` (eq. 7) in vx/vy/vz_mps; the PTV values are \
-                      always in v*_ptv_mps. u/v_*_px are rectified centroids."
+                      always in v*_ptv_mps. u/v_*_px are rectified centroids. t_s is the middle of the \
+                      exposure when the frames record it (frame / fps otherwise)."
                     .into(),
                 inputs: vec![
                     PortSpec::new("frames", STEREO_FRAMES, "stereo frames").optional(),
@@ -483,7 +484,13 @@ impl NodeKind for TrackStereo {
             start = next;
             ctx.progress(start.min(count) as u64, count as u64, "frame pairs");
         }
-        let table = build_table(&p, &tri, source.fps, &mut rows);
+        let table = build_table(
+            &p,
+            &tri,
+            source.fps,
+            source.exposure_s.unwrap_or(0.0),
+            &mut rows,
+        );
         let mut table = table?;
         write_table(&mut table, &ctx.out_dir("track")?.join(TABLE_FILE))
     }
@@ -512,10 +519,13 @@ fn disparity_sigma(rows: &[Row]) -> f64 {
     (1.4826 * median(&mut dev)).max(0.01)
 }
 
+/// The track table; `t_s` is the middle of each frame's exposure where the recording
+/// gives the exposure (frame / fps otherwise), the time the simulator's truth uses.
 fn build_table(
     p: &Params,
     tri: &Triangulator,
     fps: f64,
+    exposure: f64,
     rows: &mut [Row],
 ) -> Result<DataFrame, NodeError> {
     let sigma_d = disparity_sigma(rows);
@@ -555,7 +565,10 @@ fn build_table(
             "frame".into(),
             rows.iter().map(|r| r.frame).collect::<Vec<i64>>(),
         ),
-        Column::new("t_s".into(), f64s(&|k| rows[k].frame as f64 / fps)),
+        Column::new(
+            "t_s".into(),
+            f64s(&|k| rows[k].frame as f64 / fps + exposure / 2.0),
+        ),
         Column::new("u_left_px".into(), cent(0, true)),
         Column::new("v_left_px".into(), cent(0, false)),
         Column::new("u_right_px".into(), cent(1, true)),
