@@ -12,13 +12,9 @@ use nalgebra::Vector3;
 use rand_core::Rng;
 use rand_pcg::Pcg64Mcg;
 
-use super::TriMesh;
+use crate::synth::random::uniform;
 
-/// A uniform number in [lo, hi).
-pub fn uniform(rng: &mut Pcg64Mcg, lo: f64, hi: f64) -> f64 {
-    let unit = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-    lo + (hi - lo) * unit
-}
+use super::TriMesh;
 
 /// Moves the mesh so that its volume centroid is the origin.
 fn centred(mut m: TriMesh) -> TriMesh {

@@ -5,7 +5,7 @@
 
 use nalgebra::{Rotation3, Vector2, Vector3};
 use polars::prelude::{Column, DataFrame};
-use rand_core::{Rng, SeedableRng};
+use rand_core::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::Deserialize;
 use serde_json::json;
@@ -13,6 +13,7 @@ use serde_json::json;
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
 use super::board::Board;
+use super::random::{stable_seed, uniform};
 use super::render::{PlanePose, RayGrid, render_board};
 use super::sensor::{SensorParams, sensor_param_specs};
 use crate::camera::{Camera, Rig, RigParams, rig_param_specs};
@@ -158,12 +159,6 @@ impl Default for SynthCheckerboard {
     }
 }
 
-/// A uniform number in [lo, hi).
-fn uniform(rng: &mut Pcg64Mcg, lo: f64, hi: f64) -> f64 {
-    let unit = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-    lo + (hi - lo) * unit
-}
-
 /// The board's pose in the left camera frame and in the right one.
 struct ViewPose {
     left: PlanePose,
@@ -270,8 +265,7 @@ fn project_corners(cam: &Camera, board: &Board, pose: &PlanePose) -> Vec<Vector2
 
 /// A stable seed for the noise of one image.
 fn image_seed(seed: u64, view: u32, camera: u32) -> u64 {
-    let h = blake3::hash(format!("synth.checkerboard/{seed}/{view}/{camera}").as_bytes());
-    u64::from_le_bytes(h.as_bytes()[..8].try_into().unwrap_or([0; 8]))
+    stable_seed(&format!("synth.checkerboard/{seed}/{view}/{camera}"))
 }
 
 fn write(path: &std::path::Path, bytes: &[u8]) -> Result<(), NodeError> {

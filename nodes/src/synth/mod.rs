@@ -5,6 +5,7 @@
 pub mod board;
 pub mod checkerboard;
 pub mod drop;
+pub mod random;
 pub mod render;
 pub mod sensor;
 

@@ -24,11 +24,12 @@ use serde_json::json;
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
+use super::random::{stable_seed, uniform};
 use super::sensor::{SensorParams, sensor_param_specs};
 use super::{RIG, RIG_FILE};
 use crate::camera::{RigParams, rig_param_specs};
 use crate::frames::{FRAMES_FILE, FrameStorage, FramesManifest, STEREO_FRAMES, encode_gray_png};
-use crate::mesh::{AeroModel, MESH, load_particle, shapes::uniform, silhouette_area};
+use crate::mesh::{AeroModel, MESH, load_particle, silhouette_area};
 use crate::table::{TABLE_FILE, write_table};
 
 /// Cells per side of the raster that measures the true flow area.
@@ -287,10 +288,7 @@ struct TruthRow {
 
 /// A stable seed for the noise of one image.
 fn image_seed(seed: u64, frame: usize, camera: usize) -> u64 {
-    let h = blake3::hash(format!("synth.drop/{seed}/{frame}/{camera}").as_bytes());
-    let mut b = [0u8; 8];
-    b.copy_from_slice(&h.as_bytes()[..8]);
-    u64::from_le_bytes(b)
+    stable_seed(&format!("synth.drop/{seed}/{frame}/{camera}"))
 }
 
 impl NodeKind for SynthDrop {
