@@ -122,6 +122,16 @@ pub fn gaussian_blur(image: &mut [f32], width: usize, height: usize, sigma: f64)
 }
 
 impl SensorParams {
+    /// One pixel's digital value for radiance `r`: signal, shot and read noise around
+    /// the black level, rounded and clipped to 8 bit.
+    fn pixel(&self, r: f32, rng: &mut Pcg64Mcg) -> u8 {
+        let signal = (self.white_dn - self.black_level_dn) * f64::from(r.max(0.0));
+        let sigma = (self.gain_dn_per_e * signal + self.read_noise_dn * self.read_noise_dn).sqrt();
+        let z: f64 = StandardNormal.sample(rng);
+        let dn = self.black_level_dn + signal + sigma * z;
+        dn.round().clamp(0.0, 255.0) as u8
+    }
+
     /// Turns scene radiance (reflectance × illumination, 0..1) into the 8-bit image the
     /// camera writes. `seed` selects the noise; equal seeds give equal bytes.
     pub fn expose(
@@ -141,13 +151,7 @@ impl SensorParams {
                     seed ^ (block as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                 );
                 for (o, &r) in out.iter_mut().zip(rad) {
-                    let signal = (self.white_dn - self.black_level_dn) * f64::from(r.max(0.0));
-                    let sigma = (self.gain_dn_per_e * signal
-                        + self.read_noise_dn * self.read_noise_dn)
-                        .sqrt();
-                    let z: f64 = StandardNormal.sample(&mut rng);
-                    let dn = self.black_level_dn + signal + sigma * z;
-                    *o = dn.round().clamp(0.0, 255.0) as u8;
+                    *o = self.pixel(r, &mut rng);
                 }
             });
         out
@@ -254,14 +258,7 @@ impl SensorParams {
                         let src = &data[(y - r.y0) * r.w..(y - r.y0 + 1) * r.w];
                         let end = (r.x0 + r.w).min(width);
                         for (o, &rad) in row[r.x0.min(width)..end].iter_mut().zip(src) {
-                            let signal =
-                                (self.white_dn - self.black_level_dn) * f64::from(rad.max(0.0));
-                            let sigma = (self.gain_dn_per_e * signal
-                                + self.read_noise_dn * self.read_noise_dn)
-                                .sqrt();
-                            let z: f64 = StandardNormal.sample(&mut rng);
-                            let dn = self.black_level_dn + signal + sigma * z;
-                            *o = dn.round().clamp(0.0, 255.0) as u8;
+                            *o = self.pixel(rad, &mut rng);
                         }
                     }
                 }
