@@ -169,6 +169,15 @@ fn export(p: &Project, node: &str, dir: &str) {
     assert_eq!(r.code, 0, "{}", r.stderr);
 }
 
+/// Runs `p.toml`, expects it to fail, and checks that stderr says each of `needles`.
+fn run_fails(p: &Project, needles: &[&str]) {
+    let r = p.dragflow(&["run", "p.toml", "-q"]);
+    assert_ne!(r.code, 0, "the run should fail");
+    for n in needles {
+        assert!(r.stderr.contains(n), "stderr lacks `{n}`:\n{}", r.stderr);
+    }
+}
+
 fn write_png(path: &Path, img: &Mat) {
     imgcodecs::imwrite(path.to_str().unwrap(), img, &opencv::core::Vector::new()).unwrap();
 }
@@ -291,13 +300,7 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
 
     // Left and right counts differ: a clear error naming the unpaired file.
     std::fs::remove_file(dir.join("right/000009.png")).unwrap();
-    let r = p.dragflow(&["run", "p.toml", "-q"]);
-    assert_ne!(r.code, 0);
-    assert!(
-        r.stderr.contains("left has 10 images, right has 9") && r.stderr.contains("000009.png"),
-        "{}",
-        r.stderr
-    );
+    run_fails(&p, &["left has 10 images, right has 9", "000009.png"]);
 }
 
 #[test]
@@ -309,13 +312,9 @@ fn calibration_for_other_images_is_refused() {
         "mode = \"static\"\nwidth = 1280\nheight = 1024\nfocal_mm = 8.0\npixel_pitch_um = 5.3\nbaseline_m = 0.35\n",
     );
     p.write("p.toml", &text);
-    let r = p.dragflow(&["run", "p.toml", "-q"]);
-    assert_ne!(r.code, 0);
-    assert!(
-        r.stderr
-            .contains("the frames are 1280×1024 px but the calibration is for 1920×1080 images"),
-        "{}",
-        r.stderr
+    run_fails(
+        &p,
+        &["the frames are 1280×1024 px but the calibration is for 1920×1080 images"],
     );
 }
 
@@ -376,13 +375,7 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
     // Videos that do not pair up are refused, naming both files.
     let short = video.replace("glob = [\"right.avi\"]", "glob = [\"short.avi\"]");
     p.write("p.toml", &short);
-    let r = p.dragflow(&["run", "p.toml", "-q"]);
-    assert_ne!(r.code, 0);
-    assert!(
-        r.stderr.contains("left.avi has 60 frames") && r.stderr.contains("short.avi has 59"),
-        "{}",
-        r.stderr
-    );
+    run_fails(&p, &["left.avi has 60 frames", "short.avi has 59"]);
     p.write("p.toml", &video);
 
     // A second project renders the same bytes.

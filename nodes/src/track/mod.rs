@@ -210,11 +210,11 @@ fn measure_side(
         if let [b] = s.blobs.as_slice()
             && !(touches(b, &region) && region != full)
         {
-            found = Some((s.clone(), *b));
+            found = Some(s);
         }
     }
     let s = match found {
-        Some((s, _)) => s,
+        Some(s) => s,
         None => search(&img.data, w, h, &full, method, p.min_area_px)?,
     };
     let count = s.blobs.len() as i64;
