@@ -12,6 +12,8 @@ use dragflow_cache::Store;
 use dragflow_engine::{Artifact, NodeError, context};
 
 use crate::calib;
+use crate::frames::encode_gray_png;
+use crate::render;
 use crate::table::{TABLE_FILE, read_table, write_csv};
 
 /// Rows shown in a table summary.
@@ -126,6 +128,10 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
         }
         written.push(name.clone());
     }
+    // View banks also as one PNG per mask, and their descriptors as CSV.
+    if a.ty() == render::VIEW_BANK {
+        written.extend(export_view_masks(store, a, dir)?);
+    }
     // Tables also as CSV, for spreadsheets and scripts.
     if a.tree.files.len() == 1 && a.tree.files.contains_key(TABLE_FILE) {
         let mut t = read_table(context::read_file(store, a, TABLE_FILE)?, TABLE_FILE)?;
@@ -133,5 +139,32 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
         write_csv(&mut t, &csv)?;
         written.push("table.csv".into());
     }
+    Ok(written)
+}
+
+/// The masks of a view bank as `masks/NNNNNN.png` and its table as `views.csv`.
+fn export_view_masks(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, NodeError> {
+    let info = context::read_file(store, a, render::BANK_FILE)?;
+    let masks = context::read_file(store, a, render::MASKS_FILE)?;
+    let bank = render::ViewBank::decode(&info, &masks).map_err(NodeError::new)?;
+    let out = dir.join("masks");
+    std::fs::create_dir_all(&out)
+        .map_err(|e| NodeError::new(format!("creating {}: {e}", out.display())))?;
+    let mut written = Vec::new();
+    for (k, m) in bank.masks.iter().enumerate() {
+        let name = format!("masks/{k:06}.png");
+        let png = encode_gray_png(&m.to_gray(), m.width as u32, m.height as u32)
+            .map_err(NodeError::new)?;
+        let path = dir.join(&name);
+        std::fs::write(&path, png)
+            .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))?;
+        written.push(name);
+    }
+    let mut t = read_table(
+        context::read_file(store, a, render::VIEWS_FILE)?,
+        render::VIEWS_FILE,
+    )?;
+    write_csv(&mut t, &dir.join("views.csv"))?;
+    written.push("views.csv".into());
     Ok(written)
 }

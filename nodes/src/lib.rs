@@ -10,11 +10,14 @@ pub mod artifacts;
 pub mod calib;
 pub mod camera;
 pub mod exec;
+pub mod flow;
 pub mod frames;
 pub mod image;
+pub mod matching;
 pub mod mesh;
 mod ply_scalar;
 pub mod pointcloud;
+pub mod render;
 pub mod report;
 pub mod sfm;
 pub mod source;
@@ -46,6 +49,9 @@ pub fn registry() -> Registry {
     r.register(mesh::MeshScale::new());
     r.register(mesh::MeshImport::new());
     r.register(mesh::MeshProperties::new());
+    r.register(render::RenderViews::new());
+    r.register(matching::MatchOrientation::new());
+    r.register(flow::FlowArea::new());
     r.register(report::ReportValidation::new());
     r
 }

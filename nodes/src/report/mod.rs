@@ -3,19 +3,19 @@
 //! of keys appears when its inputs are connected, so later stages add theirs.
 
 mod geometry;
+pub mod orientation;
 
 use std::collections::BTreeMap;
 
-use polars::prelude::DataFrame;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use dragflow_engine::{
-    Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
-};
+use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
+use crate::flow::FLOW_AREAS;
+use crate::matching::ORIENTATIONS;
 use crate::mesh::{GEOMETRY, MESH, load_geometry, load_mesh};
-use crate::table::{TABLE_FILE, read_table};
+use crate::table::Columns;
 use crate::track::TRACK;
 
 /// Artifact type of a report.
@@ -64,6 +64,20 @@ impl ReportValidation {
                     PortSpec::new("sphere_truth", MESH, "its true mesh").optional(),
                     PortSpec::new("foil_geometry", GEOMETRY, "reconstructed foil").optional(),
                     PortSpec::new("foil_truth", MESH, "its true mesh").optional(),
+                    PortSpec::new("cube_tumble_truth", "Table", "truth of a tumbling cube's drop").optional(),
+                    PortSpec::new("cube_orientations", ORIENTATIONS, "its orientations, refined, headline bank").optional(),
+                    PortSpec::new("cube_orientations_paper", ORIENTATIONS, "its orientations by the paper's method").optional(),
+                    PortSpec::new("cube_orientations_sweep", ORIENTATIONS, "refined orientations from other bank sizes").many().optional(),
+                    PortSpec::new("cube_flow", FLOW_AREAS, "flow areas from the refined orientations").optional(),
+                    PortSpec::new("cube_flow_paper", FLOW_AREAS, "flow areas from the paper's orientations").optional(),
+                    PortSpec::new("cube_flow_reconstructed", FLOW_AREAS, "flow areas through the reconstructed mesh").optional(),
+                    PortSpec::new("cylinder_tumble_truth", "Table", "truth of a tumbling cylinder's drop").optional(),
+                    PortSpec::new("cylinder_orientations", ORIENTATIONS, "as for the cube").optional(),
+                    PortSpec::new("cylinder_orientations_paper", ORIENTATIONS, "as for the cube").optional(),
+                    PortSpec::new("cylinder_orientations_sweep", ORIENTATIONS, "as for the cube").many().optional(),
+                    PortSpec::new("cylinder_flow", FLOW_AREAS, "as for the cube").optional(),
+                    PortSpec::new("cylinder_flow_paper", FLOW_AREAS, "as for the cube").optional(),
+                    PortSpec::new("cylinder_flow_reconstructed", FLOW_AREAS, "as for the cube").optional(),
                 ],
                 any_inputs: None,
                 outputs: vec![PortSpec::new("report", REPORT, "validation.json")],
@@ -84,47 +98,6 @@ impl ReportValidation {
 impl Default for ReportValidation {
     fn default() -> Self {
         ReportValidation::new()
-    }
-}
-
-/// Columns of a table by name, with the table's origin for messages.
-struct Columns {
-    df: DataFrame,
-    origin: String,
-}
-
-impl Columns {
-    fn load(ctx: &NodeContext<'_>, a: &Artifact, port: &str) -> Result<Columns, NodeError> {
-        let origin = format!("input `{port}`");
-        let df = read_table(ctx.read_file(a, TABLE_FILE)?, &origin)?;
-        Ok(Columns { df, origin })
-    }
-
-    fn f64(&self, name: &str) -> Result<Vec<f64>, NodeError> {
-        let c = self
-            .df
-            .column(name)
-            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
-        let c = c
-            .cast(&polars::prelude::DataType::Float64)
-            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
-        let ca = c
-            .f64()
-            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
-        Ok((0..ca.len())
-            .map(|i| ca.get(i).unwrap_or(f64::NAN))
-            .collect())
-    }
-
-    fn valid(&self) -> Result<Vec<bool>, NodeError> {
-        let c = self
-            .df
-            .column("valid")
-            .map_err(|_| NodeError::new(format!("{}: no column `valid`", self.origin)))?;
-        let ca = c
-            .bool()
-            .map_err(|e| NodeError::new(format!("{}: column `valid`: {e}", self.origin)))?;
-        Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(false)).collect())
     }
 }
 
@@ -302,6 +275,51 @@ impl NodeKind for ReportValidation {
         }
         if !table.is_empty() {
             report.insert("geometry_table".into(), Value::Array(table));
+        }
+        let mut shapes = Vec::new();
+        for (name, sym) in [
+            ("cube", orientation::Symmetry::Cube),
+            ("cylinder", orientation::Symmetry::Axis),
+        ] {
+            let t = format!("{name}_tumble_truth");
+            let Some(truth) = ctx.inputs_at(&t).first() else {
+                continue;
+            };
+            let truth = Columns::load(ctx, &truth.artifact, &t)?;
+            let orient = |suffix: &str| -> Result<Vec<orientation::OrientationFigures>, NodeError> {
+                let port = format!("{name}_orientations{suffix}");
+                ctx.inputs_at(&port)
+                    .iter()
+                    .map(|i| {
+                        orientation::orientation_figures(
+                            sym,
+                            &truth,
+                            &Columns::load(ctx, &i.artifact, &port)?,
+                        )
+                    })
+                    .collect()
+            };
+            let flow = |suffix: &str| -> Result<Option<orientation::FlowFigures>, NodeError> {
+                let port = format!("{name}_flow{suffix}");
+                ctx.inputs_at(&port)
+                    .first()
+                    .map(|i| {
+                        orientation::flow_figures(&truth, &Columns::load(ctx, &i.artifact, &port)?)
+                    })
+                    .transpose()
+            };
+            shapes.push(orientation::ShapeFigures {
+                shape: name.into(),
+                refined: orient("")?.into_iter().next(),
+                paper: orient("_paper")?.into_iter().next(),
+                sweep: orient("_sweep")?,
+                flow: flow("")?,
+                flow_paper: flow("_paper")?,
+                flow_reconstructed: flow("_reconstructed")?,
+            });
+        }
+        if !shapes.is_empty() {
+            report.extend(orientation::keys(&shapes));
         }
         let json = serde_json::to_vec_pretty(&report)
             .map_err(|e| NodeError::new(format!("{VALIDATION_FILE}: {e}")))?;

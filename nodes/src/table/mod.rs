@@ -6,8 +6,10 @@
 //! whatever quoting or line ends the source used.
 
 pub mod codec;
+pub mod columns;
 
 pub use codec::{TABLE_FILE, concat, read_csv, read_table, write_csv, write_table};
+pub use columns::Columns;
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 use polars::prelude::Column;

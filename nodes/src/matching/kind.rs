@@ -1,0 +1,483 @@
+//! `match.orientation`: the particle's orientation in every valid frame of a track.
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use polars::prelude::{Column, DataFrame};
+use rayon::prelude::*;
+use serde::Deserialize;
+use serde_json::json;
+
+use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+
+use super::observe::{ObserveParams, Observed, WorldCamera, observe};
+use super::paper::paper_match;
+use super::render_eval::EvalScratch;
+use super::search::{Candidate, bank_candidates, refine};
+use super::{ORIENTATIONS, load_bank, load_body};
+use crate::calib::{JSON_FILE, STEREO_CALIBRATION, StereoCalibration};
+use crate::camera::world_to_left;
+use crate::frames::{PairSource, STEREO_FRAMES};
+use crate::mesh::MESH;
+use crate::render::{SilhouetteBody, VIEW_BANK, ViewBank};
+use crate::table::{Columns, TABLE_FILE, write_table};
+use crate::track::{TRACK, Threshold};
+
+/// Frame pairs decoded at once.
+const CHUNK: usize = 16;
+
+/// The `match.orientation` kind.
+pub struct MatchOrientation {
+    spec: KindSpec,
+}
+
+#[derive(Deserialize)]
+struct Params {
+    method: String,
+    threshold: f64,
+    threshold_method: String,
+    supersample: usize,
+    min_area_px: f64,
+    area_tolerance: f64,
+    candidates: usize,
+    starts: usize,
+    min_step_deg: f64,
+    prior: bool,
+    ambiguity_margin: f64,
+    blur_px: f64,
+}
+
+impl MatchOrientation {
+    /// The kind with its spec.
+    pub fn new() -> MatchOrientation {
+        MatchOrientation {
+            spec: KindSpec {
+                name: "match.orientation".into(),
+                version: 1,
+                summary: "The particle's orientation per frame, from its silhouettes against the mesh".into(),
+                doc: "For every valid frame of `track`: the silhouette in each camera image near the tracked \
+                      position (threshold as track.stereo), resampled onto the plane across the camera's ray \
+                      (`supersample` samples per pixel, sub-pixel outline). method = refined (default): \
+                      candidates from the view bank in both cameras (principal axes aligned, mirror images \
+                      included, area within area_tolerance), then the rotation that maximises the sum of both \
+                      cameras' IoU with the mesh rendered through a pinhole at the tracked position (pattern \
+                      search down to min_step_deg); with `prior`, the neighbouring frames' rotations are \
+                      refined too and the better kept. method = paper: §3 of the paper from the left camera \
+                      (blurred crops of the bank views at the same particle-to-frame ratio, Hu distance × \
+                      rectangle angle difference, same rectangle side). Output: frame, valid, reason, \
+                      qw qx qy qz (body → world, the body frame being the mesh's about its centre of \
+                      volume, as the simulator's truth), view, iou_left, iou_right, score, ambiguous."
+                    .into(),
+                inputs: vec![
+                    PortSpec::new("track", TRACK, "the particle's track (track.stereo)"),
+                    PortSpec::new("frames", STEREO_FRAMES, "the frames it was tracked in"),
+                    PortSpec::new("calibration", STEREO_CALIBRATION, "the stereo calibration"),
+                    PortSpec::new("mesh", MESH, "the particle's mesh (metres)"),
+                    PortSpec::new("views", VIEW_BANK, "its view bank (render.views)"),
+                ],
+                any_inputs: None,
+                outputs: vec![PortSpec::new("orientations", ORIENTATIONS, "one row per frame")],
+                params: vec![
+                    ParamSpec::optional(
+                        "method",
+                        ParamType::Choice(vec!["refined".into(), "paper".into()]),
+                        json!("refined"),
+                        "refined: bank candidates + IoU over both cameras; paper: Hu moments and rectangle check (left camera)",
+                    ),
+                    ParamSpec::optional("threshold", ParamType::Float, json!(40.0), "grey value above which a pixel is particle")
+                        .unit("DN")
+                        .range(Some(0.0), Some(65535.0)),
+                    ParamSpec::optional(
+                        "threshold_method",
+                        ParamType::Choice(vec!["fixed".into(), "otsu".into()]),
+                        json!("fixed"),
+                        "fixed: `threshold`; otsu: Otsu's threshold around the particle",
+                    ),
+                    ParamSpec::optional("supersample", ParamType::Int, json!(4), "silhouette samples per image pixel and axis")
+                        .range(Some(1.0), Some(16.0)),
+                    ParamSpec::optional("min_area_px", ParamType::Float, json!(3.0), "smallest silhouette")
+                        .unit("px")
+                        .range(Some(0.0), None),
+                    ParamSpec::optional(
+                        "area_tolerance",
+                        ParamType::Float,
+                        json!(0.3),
+                        "bank views whose area differs from the observed by more than this share are not candidates",
+                    )
+                    .range(Some(0.0), Some(10.0)),
+                    ParamSpec::optional("candidates", ParamType::Int, json!(12), "bank poses kept per camera")
+                        .range(Some(1.0), Some(1000.0)),
+                    ParamSpec::optional("starts", ParamType::Int, json!(3), "best candidates refined per frame")
+                        .range(Some(1.0), Some(100.0)),
+                    ParamSpec::optional("min_step_deg", ParamType::Float, json!(0.25), "finest step of the refinement")
+                        .unit("deg")
+                        .range(Some(0.01), Some(10.0)),
+                    ParamSpec::optional("prior", ParamType::Bool, json!(true), "also refine from the neighbouring frames' rotations"),
+                    ParamSpec::optional(
+                        "ambiguity_margin",
+                        ParamType::Float,
+                        json!(0.01),
+                        "a frame is ambiguous when a rotation more than 10° away scores within this of the best",
+                    )
+                    .range(Some(0.0), Some(2.0)),
+                    ParamSpec::optional("blur_px", ParamType::Float, json!(1.0), "paper: Gaussian σ of the blurred bank crops")
+                        .unit("px")
+                        .range(Some(0.0), Some(20.0)),
+                ],
+            },
+        }
+    }
+}
+
+impl Default for MatchOrientation {
+    fn default() -> Self {
+        MatchOrientation::new()
+    }
+}
+
+/// The two cameras placed in the world frame of the track.
+pub fn world_cameras(cal: &StereoCalibration) -> [WorldCamera; 2] {
+    let rig = cal.rig();
+    let to_left = Matrix3::from_columns(&[
+        world_to_left(&Vector3::x()),
+        world_to_left(&Vector3::y()),
+        world_to_left(&Vector3::z()),
+    ]);
+    [
+        WorldCamera {
+            camera: rig.left.clone(),
+            rotation: to_left,
+            translation: Vector3::zeros(),
+        },
+        WorldCamera {
+            camera: rig.right.clone(),
+            rotation: rig.r * to_left,
+            translation: rig.t,
+        },
+    ]
+}
+
+/// One frame's result.
+#[derive(Clone, Debug, Default)]
+struct FrameResult {
+    frame: i64,
+    q: Option<UnitQuaternion<f64>>,
+    view: i64,
+    iou: [f64; 2],
+    score: f64,
+    ambiguous: bool,
+    reason: String,
+}
+
+/// What was seen in one frame.
+struct Seen {
+    frame: i64,
+    obs: Result<Vec<Observed>, String>,
+}
+
+fn angle_deg(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
+    a.angle_to(b).to_degrees()
+}
+
+/// The refined match of one frame from its own bank candidates and `extra` starts.
+fn refined(
+    body: &SilhouetteBody,
+    bank: &ViewBank,
+    obs: &[&Observed],
+    p: &Params,
+    extra: &[UnitQuaternion<f64>],
+    step0: f64,
+    s: &mut EvalScratch,
+) -> (Candidate, bool) {
+    let mut starts: Vec<(UnitQuaternion<f64>, f64)> = Vec::new();
+    for c in bank_candidates(bank, obs, p.area_tolerance, p.candidates) {
+        // Skip starts within a step of one already taken.
+        if starts.iter().all(|(q, _)| angle_deg(q, &c.q) > step0) {
+            starts.push((c.q, step0));
+        }
+        if starts.len() >= p.starts {
+            break;
+        }
+    }
+    starts.extend(extra.iter().map(|q| (*q, 2.0)));
+    let mut results: Vec<Candidate> = starts
+        .iter()
+        .map(|(q, step)| refine(body, obs, *q, *step, p.min_step_deg, s))
+        .collect();
+    results.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let best = results.first().copied().unwrap_or(Candidate {
+        q: UnitQuaternion::identity(),
+        score: 0.0,
+        view: usize::MAX,
+    });
+    let ambiguous = results
+        .iter()
+        .skip(1)
+        .any(|c| best.score - c.score <= p.ambiguity_margin && angle_deg(&c.q, &best.q) > 10.0);
+    (best, ambiguous)
+}
+
+impl NodeKind for MatchOrientation {
+    fn spec(&self) -> &KindSpec {
+        &self.spec
+    }
+
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let p: Params = ctx.params_as()?;
+        let cal: StereoCalibration =
+            serde_json::from_slice(&ctx.read_file(ctx.input("calibration")?, JSON_FILE)?)
+                .map_err(|e| NodeError::new(format!("{JSON_FILE}: {e}")))?;
+        let cams = world_cameras(&cal);
+        let track = Columns::load(ctx, ctx.input("track")?, "track")?;
+        let (frames, valid) = (track.i64("frame")?, track.valid()?);
+        let pos: Vec<Vector3<f64>> = {
+            let (x, y, z) = (track.f64("x_m")?, track.f64("y_m")?, track.f64("z_m")?);
+            (0..track.len())
+                .map(|k| Vector3::new(x[k], y[k], z[k]))
+                .collect()
+        };
+        let (body, _) = load_body(ctx, ctx.input("mesh")?)?;
+        let bank = load_bank(ctx, ctx.input("views")?, &body)?;
+        let scratch = ctx.scratch().join("frames");
+        let mut source = PairSource::from_frames(ctx, ctx.input("frames")?, &scratch)?;
+        if let Some(size) = source.size
+            && size != (cal.image_width, cal.image_height)
+        {
+            return Err(NodeError::new(format!(
+                "the frames are {}×{} px but the calibration is for {}×{} images",
+                size.0, size.1, cal.image_width, cal.image_height
+            )));
+        }
+        let op = ObserveParams {
+            threshold: if p.threshold_method == "otsu" {
+                Threshold::Otsu
+            } else {
+                Threshold::Fixed(p.threshold)
+            },
+            supersample: p.supersample,
+            min_area_px: p.min_area_px,
+        };
+        let paper = p.method == "paper";
+        let wanted: std::collections::BTreeMap<i64, usize> = frames
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| valid[*k] && pos[*k].iter().all(|c| c.is_finite()))
+            .map(|(k, f)| (*f, k))
+            .collect();
+        // Observe: decode chunk by chunk, cut the silhouettes of the valid frames.
+        let mut seen: Vec<Seen> = Vec::new();
+        let count = source.count;
+        let mut start = 0;
+        while start < count {
+            let pairs = source.read(ctx, start, CHUNK);
+            let chunk: Vec<Seen> = pairs
+                .into_par_iter()
+                .enumerate()
+                .filter_map(|(k, (l, r))| {
+                    let n = (start + k) as i64;
+                    let row = *wanted.get(&n)?;
+                    let sides = if paper { 1 } else { 2 };
+                    let mut out = Vec::new();
+                    for (side, img) in [l, r].into_iter().enumerate().take(sides) {
+                        let name = ["left", "right"][side];
+                        let img = match img {
+                            Ok(i) => i,
+                            Err(e) => {
+                                return Some(Seen {
+                                    frame: n,
+                                    obs: Err(format!("{name} image: {e}")),
+                                });
+                            }
+                        };
+                        match observe(&img, &cams[side], &pos[row], body.radius, &op, name) {
+                            Ok(o) => out.push(o),
+                            Err(e) => {
+                                return Some(Seen {
+                                    frame: n,
+                                    obs: Err(e),
+                                });
+                            }
+                        }
+                    }
+                    Some(Seen {
+                        frame: n,
+                        obs: Ok(out),
+                    })
+                })
+                .collect();
+            seen.extend(chunk);
+            start += CHUNK;
+            ctx.progress(start.min(count) as u64, count as u64 * 2, "frames observed");
+        }
+        let spacing = 193.0 / (bank.info.views as f64).sqrt();
+        let step0 = (spacing / 2.0).max(1.0);
+        // Pass 1: every frame on its own.
+        let mut results: Vec<FrameResult> = seen
+            .par_iter()
+            .map_init(EvalScratch::default, |s, f| {
+                let mut r = FrameResult {
+                    frame: f.frame,
+                    view: -1,
+                    iou: [f64::NAN; 2],
+                    score: f64::NAN,
+                    ..Default::default()
+                };
+                let obs = match &f.obs {
+                    Ok(o) => o,
+                    Err(e) => {
+                        r.reason = e.clone();
+                        return r;
+                    }
+                };
+                let refs: Vec<&Observed> = obs.iter().collect();
+                if paper {
+                    match paper_match(&bank, &obs[0], p.blur_px) {
+                        Some(m) => {
+                            r.q = Some(m.q);
+                            r.view = m.view as i64;
+                            r.score = m.score;
+                            r.iou[0] = super::render_eval::iou(&body, &obs[0], &m.q, s);
+                        }
+                        None => r.reason = "no view with the same rectangle side".into(),
+                    }
+                    return r;
+                }
+                let (best, ambiguous) = refined(&body, &bank, &refs, &p, &[], step0, s);
+                r.q = Some(best.q);
+                r.score = best.score;
+                r.ambiguous = ambiguous;
+                r
+            })
+            .collect();
+        // Pass 2: refine from the neighbours' rotations, keep what scores better.
+        if !paper && p.prior {
+            for _ in 0..2 {
+                let prev = results.clone();
+                results = (0..prev.len())
+                    .into_par_iter()
+                    .map_init(EvalScratch::default, |s, k| {
+                        let mut r = prev[k].clone();
+                        let Some(q) = r.q else { return r };
+                        let Ok(obs) = &seen[k].obs else { return r };
+                        let refs: Vec<&Observed> = obs.iter().collect();
+                        let near: Vec<UnitQuaternion<f64>> = [k.wrapping_sub(1), k + 1]
+                            .into_iter()
+                            .filter_map(|j| prev.get(j))
+                            .filter(|n| (n.frame - r.frame).abs() == 1)
+                            .filter_map(|n| n.q)
+                            .filter(|nq| angle_deg(nq, &q) > 1.0)
+                            .collect();
+                        for nq in near {
+                            let c = refine(&body, &refs, nq, 2.0, p.min_step_deg, s);
+                            if c.score > r.score + 1e-9 {
+                                r.ambiguous =
+                                    r.ambiguous || r.score >= c.score - p.ambiguity_margin;
+                                r.q = Some(c.q);
+                                r.score = c.score;
+                            }
+                        }
+                        r
+                    })
+                    .collect();
+            }
+        }
+        // Per-camera IoU and the nearest view of the left camera's direction.
+        let dirs: Vec<Vector3<f64>> = bank.views.iter().map(|d| d.direction).collect();
+        results.par_iter_mut().zip(seen.par_iter()).for_each_init(
+            EvalScratch::default,
+            |s, (r, f)| {
+                let (Some(q), Ok(obs)) = (r.q, &f.obs) else {
+                    return;
+                };
+                for (c, o) in obs.iter().enumerate() {
+                    r.iou[c] = super::render_eval::iou(&body, o, &q, s);
+                }
+                if !paper {
+                    let m = obs[0].world_to_ray * q.to_rotation_matrix().into_inner();
+                    let look = m.row(2).transpose();
+                    r.view = crate::render::sphere::nearest(&dirs, &-look).map_or(-1, |v| v as i64);
+                }
+            },
+        );
+        write_orientations(ctx, &frames, &results, paper, bank.info.views)
+    }
+}
+
+fn write_orientations(
+    ctx: &NodeContext<'_>,
+    frames: &[i64],
+    results: &[FrameResult],
+    paper: bool,
+    views: usize,
+) -> Result<(), NodeError> {
+    let by_frame: std::collections::BTreeMap<i64, &FrameResult> =
+        results.iter().map(|r| (r.frame, r)).collect();
+    let rows: Vec<FrameResult> = frames
+        .iter()
+        .map(|f| {
+            by_frame
+                .get(f)
+                .map(|r| (*r).clone())
+                .unwrap_or(FrameResult {
+                    frame: *f,
+                    view: -1,
+                    iou: [f64::NAN; 2],
+                    score: f64::NAN,
+                    reason: "not a valid frame of the track".into(),
+                    ..Default::default()
+                })
+        })
+        .collect();
+    let q = |r: &FrameResult, k: usize| {
+        r.q.map_or(f64::NAN, |q| {
+            // One hemisphere: qw ≥ 0 (q and −q are the same rotation).
+            let c = q.into_inner().coords;
+            let s = if c[3] < 0.0 { -1.0 } else { 1.0 };
+            s * [c[3], c[0], c[1], c[2]][k]
+        })
+    };
+    let f = |name: &str, g: &dyn Fn(&FrameResult) -> f64| {
+        Column::new(name.into(), rows.iter().map(g).collect::<Vec<f64>>())
+    };
+    let mut table = DataFrame::new_infer_height(vec![
+        Column::new(
+            "frame".into(),
+            rows.iter().map(|r| r.frame).collect::<Vec<i64>>(),
+        ),
+        Column::new(
+            "valid".into(),
+            rows.iter().map(|r| r.q.is_some()).collect::<Vec<bool>>(),
+        ),
+        Column::new(
+            "reason".into(),
+            rows.iter()
+                .map(|r| r.reason.clone())
+                .collect::<Vec<String>>(),
+        ),
+        f("qw", &|r| q(r, 0)),
+        f("qx", &|r| q(r, 1)),
+        f("qy", &|r| q(r, 2)),
+        f("qz", &|r| q(r, 3)),
+        Column::new(
+            "view".into(),
+            rows.iter().map(|r| r.view).collect::<Vec<i64>>(),
+        ),
+        f("iou_left", &|r| r.iou[0]),
+        f("iou_right", &|r| r.iou[1]),
+        f("score", &|r| r.score),
+        Column::new(
+            "ambiguous".into(),
+            rows.iter().map(|r| r.ambiguous).collect::<Vec<bool>>(),
+        ),
+        Column::new(
+            "method".into(),
+            rows.iter()
+                .map(|_| if paper { "paper" } else { "refined" }.to_string())
+                .collect::<Vec<String>>(),
+        ),
+        Column::new(
+            "bank_views".into(),
+            rows.iter().map(|_| views as i64).collect::<Vec<i64>>(),
+        ),
+    ])
+    .map_err(|e| NodeError::new(format!("orientations table: {e}")))?;
+    write_table(&mut table, &ctx.out_dir("orientations")?.join(TABLE_FILE))
+}

@@ -1,0 +1,68 @@
+//! Shape matching (paper §3): the particle's silhouettes in the camera images
+//! (`observe`), how well a rotation explains them (`render_eval`), bank candidates and
+//! their refinement (`search`), the paper's Hu-moment matching (`paper`), and the
+//! `match.orientation` kind (`kind`).
+
+mod kind;
+pub mod observe;
+pub mod paper;
+pub mod render_eval;
+pub mod search;
+
+pub use kind::{MatchOrientation, world_cameras};
+
+use dragflow_engine::{Artifact, NodeContext, NodeError};
+
+use crate::mesh::{MESH_FILE, load_mesh};
+use crate::pointcloud::Units;
+use crate::render::{BANK_FILE, MASKS_FILE, SilhouetteBody, ViewBank};
+
+/// Artifact type of per-frame orientations (a table).
+pub const ORIENTATIONS: &str = "Orientations";
+
+/// The mesh of a `Mesh` input, in metres, ready for silhouettes, and where it came
+/// from (`mesh.json`'s source).
+pub fn load_body(
+    ctx: &NodeContext<'_>,
+    a: &Artifact,
+) -> Result<(SilhouetteBody, String), NodeError> {
+    let loaded = load_mesh(ctx, a)?;
+    if loaded.info.units != Units::M {
+        return Err(NodeError::new(format!(
+            "{MESH_FILE}: the mesh is in structure-from-motion units, not metres: scale it first (mesh.scale)"
+        )));
+    }
+    let body = SilhouetteBody::new(&loaded.mesh)
+        .map_err(|e| NodeError::new(format!("{MESH_FILE}: {e}")))?;
+    Ok((body, loaded.info.source))
+}
+
+/// The view bank of a `ViewBank` input, checked to be a bank of `body`.
+pub fn load_bank(
+    ctx: &NodeContext<'_>,
+    a: &Artifact,
+    body: &SilhouetteBody,
+) -> Result<ViewBank, NodeError> {
+    let bank = ViewBank::decode(
+        &ctx.read_file(a, BANK_FILE)?,
+        &ctx.read_file(a, MASKS_FILE)?,
+    )
+    .map_err(NodeError::new)?;
+    let c = body.centre;
+    let same = bank.info.mesh_faces == body.mesh.faces.len()
+        && bank.info.mesh_vertices == body.mesh.vertices.len()
+        && (nalgebra::Vector3::from(bank.info.centre_m) - c).norm() <= 1e-9 * (1.0 + c.norm());
+    if !same {
+        return Err(NodeError::new(format!(
+            "`views` were rendered from another mesh ({} faces, centre {:?}) than `mesh` ({} faces, centre [{:.6}, {:.6}, {:.6}]): \
+             connect the bank of this mesh",
+            bank.info.mesh_faces,
+            bank.info.centre_m,
+            body.mesh.faces.len(),
+            c.x,
+            c.y,
+            c.z
+        )));
+    }
+    Ok(bank)
+}

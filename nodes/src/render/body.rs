@@ -1,0 +1,142 @@
+//! A mesh prepared for silhouettes: centred on its centre of volume (the body frame
+//! of the simulator's truth and of the orientations), with its edge table, and the
+//! projections every renderer here uses (orthographic along a view, and through a
+//! pinhole).
+
+use nalgebra::{Matrix3, Vector3};
+
+use super::mask::Mask;
+use super::raster::{EdgeTable, Scratch, rasterize, rasterize_faces};
+use crate::mesh::TriMesh;
+
+/// A mesh ready to be rendered as silhouettes.
+pub struct SilhouetteBody {
+    /// The mesh, translated so that `centre` is the origin.
+    pub mesh: TriMesh,
+    /// Contour edges for closed meshes; `None` fills every face (open meshes).
+    table: Option<EdgeTable>,
+    /// The centre in the mesh file's coordinates: centre of volume of a closed mesh,
+    /// area-weighted centre of the faces otherwise.
+    pub centre: Vector3<f64>,
+    /// Largest distance of a vertex from the centre.
+    pub radius: f64,
+    /// Whether the mesh is closed and consistently oriented.
+    pub closed: bool,
+}
+
+impl SilhouetteBody {
+    /// Prepares `mesh`; refuses meshes with no faces, bad indices or non-finite vertices.
+    pub fn new(mesh: &TriMesh) -> Result<SilhouetteBody, String> {
+        if mesh.faces.is_empty() {
+            return Err("the mesh has no faces".into());
+        }
+        let n = mesh.vertices.len();
+        if let Some(f) = mesh
+            .faces
+            .iter()
+            .position(|f| f.iter().any(|&i| i as usize >= n))
+        {
+            return Err(format!(
+                "face {f} refers to a vertex beyond the {n} vertices"
+            ));
+        }
+        if let Some(v) = mesh
+            .vertices
+            .iter()
+            .position(|v| !v.iter().all(|c| c.is_finite()))
+        {
+            return Err(format!("vertex {v} is not finite"));
+        }
+        let closed = mesh.topology().is_closed();
+        let integrals = mesh.volume_integrals();
+        let centre = if closed && integrals.volume > 0.0 {
+            integrals.centroid
+        } else {
+            let (mut sum, mut total) = (Vector3::zeros(), 0.0);
+            for f in &mesh.faces {
+                let [a, b, c] = mesh.triangle(f);
+                let w = (b - a).cross(&(c - a)).norm();
+                sum += (a + b + c) * (w / 3.0);
+                total += w;
+            }
+            if total > 0.0 {
+                sum / total
+            } else {
+                Vector3::zeros()
+            }
+        };
+        let mut centred = mesh.clone();
+        centred.translate(&-centre);
+        let radius = centred.radius();
+        if radius.is_nan() || radius <= 0.0 {
+            return Err("the mesh has no extent".into());
+        }
+        let table = (closed && integrals.volume > 0.0).then(|| EdgeTable::new(&centred));
+        Ok(SilhouetteBody {
+            mesh: centred,
+            table,
+            centre,
+            radius,
+            closed,
+        })
+    }
+
+    /// Whether silhouettes come from the contour edges (closed meshes) rather than
+    /// from filling every face.
+    pub fn uses_contours(&self) -> bool {
+        self.table.is_some()
+    }
+
+    /// The silhouette of the mesh whose vertices project to `pts` (pixel coordinates).
+    pub fn draw(&self, pts: &[[f64; 2]], mask: &mut Mask, scratch: &mut Scratch) {
+        match &self.table {
+            Some(t) => rasterize(t, &self.mesh.faces, pts, mask, scratch),
+            None => rasterize_faces(&self.mesh.faces, pts, mask),
+        }
+    }
+
+    /// Pixel positions of the vertices seen orthographically: body-frame vertex X goes
+    /// to ((R X)·x̂, (R X)·ŷ) / `pixel_m` + `offset`, where R turns the body into the
+    /// camera frame (rows: image x, image y, viewing direction).
+    pub fn project_ortho(
+        &self,
+        rot: &Matrix3<f64>,
+        pixel_m: f64,
+        offset: [f64; 2],
+        out: &mut Vec<[f64; 2]>,
+    ) {
+        out.clear();
+        let (rx, ry) = (rot.row(0).transpose(), rot.row(1).transpose());
+        out.extend(self.mesh.vertices.iter().map(|v| {
+            [
+                v.dot(&rx) / pixel_m + offset[0],
+                v.dot(&ry) / pixel_m + offset[1],
+            ]
+        }));
+    }
+
+    /// Pixel positions through a pinhole at distance `distance_m` from the centre on
+    /// the viewing axis (rows of `rot` as in [`project_ortho`](Self::project_ortho)),
+    /// scaled so that `pixel_m` is the size of a pixel at the centre's distance.
+    /// `None` when a vertex is at or behind the pinhole.
+    pub fn project_pinhole(
+        &self,
+        rot: &Matrix3<f64>,
+        distance_m: f64,
+        pixel_m: f64,
+        offset: [f64; 2],
+        out: &mut Vec<[f64; 2]>,
+    ) -> Option<()> {
+        out.clear();
+        for v in &self.mesh.vertices {
+            let c = rot * v;
+            let z = c.z + distance_m;
+            if z <= distance_m * 1e-3 {
+                return None;
+            }
+            let k = distance_m / z / pixel_m;
+            out.push([c.x * k + offset[0], c.y * k + offset[1]]);
+        }
+        Some(())
+    }
+}

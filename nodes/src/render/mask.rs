@@ -1,0 +1,163 @@
+//! A binary image packed 64 pixels to a word, row-major (pixel (i, j) is bit
+//! `j·width + i`): the silhouettes of a view bank and of a camera image.
+
+/// A bit-packed binary image.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Mask {
+    /// Columns.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// The bits, `words(width, height)` of them.
+    pub bits: Vec<u64>,
+}
+
+/// Words that hold a `width` × `height` mask.
+pub fn words(width: usize, height: usize) -> usize {
+    (width * height).div_ceil(64)
+}
+
+impl Mask {
+    /// An empty mask.
+    pub fn new(width: usize, height: usize) -> Mask {
+        Mask {
+            width,
+            height,
+            bits: vec![0; words(width, height)],
+        }
+    }
+
+    /// Whether pixel (i, j) is set (false outside).
+    pub fn get(&self, i: usize, j: usize) -> bool {
+        if i >= self.width || j >= self.height {
+            return false;
+        }
+        let k = j * self.width + i;
+        self.bits[k / 64] >> (k % 64) & 1 == 1
+    }
+
+    /// Sets pixel (i, j).
+    pub fn set(&mut self, i: usize, j: usize) {
+        let k = j * self.width + i;
+        self.bits[k / 64] |= 1 << (k % 64);
+    }
+
+    /// Sets pixels `i0 .. i1` of row `j` (clipped to the mask).
+    pub fn set_span(&mut self, j: usize, i0: usize, i1: usize) {
+        let i1 = i1.min(self.width);
+        if i0 >= i1 || j >= self.height {
+            return;
+        }
+        let (mut k, end) = (j * self.width + i0, j * self.width + i1);
+        while k < end {
+            let (w, b) = (k / 64, k % 64);
+            let n = (64 - b).min(end - k);
+            let ones = if n == 64 {
+                u64::MAX
+            } else {
+                ((1u64 << n) - 1) << b
+            };
+            self.bits[w] |= ones;
+            k += n;
+        }
+    }
+
+    /// Set pixels.
+    pub fn count(&self) -> u64 {
+        self.bits.iter().map(|w| u64::from(w.count_ones())).sum()
+    }
+
+    /// Pixels set in both masks (of the same size).
+    pub fn and_count(&self, other: &Mask) -> u64 {
+        self.bits
+            .iter()
+            .zip(&other.bits)
+            .map(|(a, b)| u64::from((a & b).count_ones()))
+            .sum()
+    }
+
+    /// Intersection over union with a mask of the same size (0 when both are empty).
+    pub fn iou(&self, other: &Mask) -> f64 {
+        let (mut inter, mut union) = (0u64, 0u64);
+        for (a, b) in self.bits.iter().zip(&other.bits) {
+            inter += u64::from((a & b).count_ones());
+            union += u64::from((a | b).count_ones());
+        }
+        if union == 0 {
+            0.0
+        } else {
+            inter as f64 / union as f64
+        }
+    }
+
+    /// Calls `f(i, j)` for every set pixel, row by row (skipping empty words).
+    pub fn for_each_set(&self, mut f: impl FnMut(usize, usize)) {
+        for (w, &word) in self.bits.iter().enumerate() {
+            let mut bits = word;
+            while bits != 0 {
+                let k = w * 64 + bits.trailing_zeros() as usize;
+                f(k % self.width, k / self.width);
+                bits &= bits - 1;
+            }
+        }
+    }
+
+    /// Clears every pixel.
+    pub fn clear(&mut self) {
+        self.bits.iter_mut().for_each(|w| *w = 0);
+    }
+
+    /// One byte per pixel: 255 set, 0 not.
+    pub fn to_gray(&self) -> Vec<u8> {
+        let mut out = vec![0u8; self.width * self.height];
+        for (k, px) in out.iter_mut().enumerate() {
+            if self.bits[k / 64] >> (k % 64) & 1 == 1 {
+                *px = 255;
+            }
+        }
+        out
+    }
+
+    /// Little-endian bytes of the words.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        self.bits.iter().flat_map(|w| w.to_le_bytes()).collect()
+    }
+
+    /// A mask from little-endian words (`bytes` must hold exactly `words(width, height)`).
+    pub fn from_bytes(width: usize, height: usize, bytes: &[u8]) -> Option<Mask> {
+        if bytes.len() != words(width, height) * 8 {
+            return None;
+        }
+        let bits = bytes
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+            .collect();
+        Some(Mask {
+            width,
+            height,
+            bits,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spans_set_exactly_the_pixels_asked_for() {
+        let mut m = Mask::new(100, 7);
+        m.set_span(3, 10, 90);
+        m.set_span(6, 0, 200);
+        m.set(0, 0);
+        assert_eq!(m.count(), 80 + 100 + 1);
+        assert!(m.get(10, 3) && m.get(89, 3) && !m.get(90, 3) && !m.get(9, 3));
+        let back = Mask::from_bytes(100, 7, &m.to_bytes()).unwrap();
+        assert_eq!(back, m);
+        assert!(Mask::from_bytes(100, 8, &m.to_bytes()).is_none());
+        let mut n = Mask::new(100, 7);
+        n.set_span(3, 50, 100);
+        assert_eq!(m.and_count(&n), 40);
+        assert!((m.iou(&n) - 40.0 / (181.0 + 10.0)).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,262 @@
+//! Exact silhouettes of a closed mesh without touching every triangle's pixels.
+//!
+//! Project every vertex to the image and call a face *positive* when its projected
+//! corners run counter-clockwise (signed area > 0). Each positive triangle has winding
+//! number 1 inside and 0 outside, so the winding number of the sum of their boundaries
+//! counts how many positive triangles cover a point. Edges shared by two positive
+//! faces cancel in that sum (a consistently oriented mesh traverses them both ways),
+//! so only the *contour edges* (positive on one side, not on the other) remain. For a
+//! closed mesh (any 2-cycle: the signed coverage of its faces sums to zero everywhere)
+//! every covered point is covered by a positive face, so the silhouette is exactly
+//! where that winding number is non-zero. A scanline fill of the contour edges (the
+//! non-zero rule, pixel centres at i + ½) therefore gives the same mask as filling all
+//! faces, at the cost of the contour, not of the area: no simplification, no error.
+
+use super::mask::Mask;
+use crate::mesh::TriMesh;
+
+/// The undirected edges of a mesh with the faces that use them.
+#[derive(Clone, Debug)]
+pub struct EdgeTable {
+    /// Edges as (lower, higher) vertex index.
+    edges: Vec<[u32; 2]>,
+    /// `incidence[offsets[e] .. offsets[e + 1]]` are the faces of edge `e`.
+    offsets: Vec<u32>,
+    /// (face, +1 when the face runs lower → higher, −1 otherwise).
+    incidence: Vec<(u32, i8)>,
+}
+
+impl EdgeTable {
+    /// The edge table of `mesh` (sorted, so deterministic).
+    pub fn new(mesh: &TriMesh) -> EdgeTable {
+        let mut uses: Vec<(u32, u32, u32, i8)> = Vec::with_capacity(mesh.faces.len() * 3);
+        for (f, face) in mesh.faces.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (face[k], face[(k + 1) % 3]);
+                if a == b {
+                    continue;
+                }
+                let sign = if a < b { 1 } else { -1 };
+                uses.push((a.min(b), a.max(b), f as u32, sign));
+            }
+        }
+        uses.sort_unstable();
+        let (mut edges, mut offsets, mut incidence) = (Vec::new(), vec![0u32], Vec::new());
+        for (k, u) in uses.iter().enumerate() {
+            if k > 0 && (uses[k - 1].0, uses[k - 1].1) != (u.0, u.1) {
+                offsets.push(incidence.len() as u32);
+            }
+            if k == 0 || (uses[k - 1].0, uses[k - 1].1) != (u.0, u.1) {
+                edges.push([u.0, u.1]);
+            }
+            incidence.push((u.2, u.3));
+        }
+        offsets.push(incidence.len() as u32);
+        if edges.is_empty() {
+            offsets = vec![0];
+        }
+        EdgeTable {
+            edges,
+            offsets,
+            incidence,
+        }
+    }
+
+    /// Number of undirected edges.
+    pub fn len(&self) -> usize {
+        self.edges.len()
+    }
+
+    /// Whether the mesh has no edge.
+    pub fn is_empty(&self) -> bool {
+        self.edges.is_empty()
+    }
+}
+
+/// Reusable buffers of [`rasterize`].
+#[derive(Default)]
+pub struct Scratch {
+    positive: Vec<bool>,
+    crossings: Vec<(u32, f32, i32)>,
+}
+
+/// Fills `mask` with the silhouette of the mesh whose vertices project to `pts`
+/// (pixel coordinates, pixel (i, j) has its centre at (i + ½, j + ½)). `mask` is
+/// cleared first. Exact for closed meshes (see the module doc).
+pub fn rasterize(
+    table: &EdgeTable,
+    faces: &[[u32; 3]],
+    pts: &[[f64; 2]],
+    mask: &mut Mask,
+    scratch: &mut Scratch,
+) {
+    mask.clear();
+    let positive = &mut scratch.positive;
+    positive.clear();
+    positive.extend(faces.iter().map(|f| {
+        let [a, b, c] = f.map(|i| pts[i as usize]);
+        (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > 0.0
+    }));
+    let crossings = &mut scratch.crossings;
+    crossings.clear();
+    let h = mask.height as f64;
+    for (e, &[lo, hi]) in table.edges.iter().enumerate() {
+        let (s, t) = (table.offsets[e] as usize, table.offsets[e + 1] as usize);
+        let w: i32 = table.incidence[s..t]
+            .iter()
+            .filter(|(f, _)| positive[*f as usize])
+            .map(|(_, sign)| i32::from(*sign))
+            .sum();
+        if w == 0 {
+            continue;
+        }
+        // The contour runs lo → hi with multiplicity w.
+        let (a, b) = (pts[lo as usize], pts[hi as usize]);
+        let (dw, top, bottom) = if b[1] > a[1] { (w, a, b) } else { (-w, b, a) };
+        // Rows whose centre y = j + ½ lies in [top.y, bottom.y).
+        let j0 = (top[1] - 0.5).ceil().max(0.0);
+        let j1 = ((bottom[1] - 0.5).ceil() - 1.0).min(h - 1.0);
+        if j1 < j0 {
+            continue;
+        }
+        let slope = (bottom[0] - top[0]) / (bottom[1] - top[1]);
+        for j in j0 as u32..=j1 as u32 {
+            let y = f64::from(j) + 0.5;
+            let x = top[0] + (y - top[1]) * slope;
+            crossings.push((j, x as f32, dw));
+        }
+    }
+    crossings.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+    let width = mask.width as f32;
+    let mut k = 0;
+    while k < crossings.len() {
+        let row = crossings[k].0 as usize;
+        let mut winding = 0;
+        while k < crossings.len() && crossings[k].0 as usize == row {
+            winding += crossings[k].2;
+            let x0 = crossings[k].1;
+            k += 1;
+            if winding != 0 && k < crossings.len() && crossings[k].0 as usize == row {
+                // Pixels with centre in [x0, x1).
+                let x1 = crossings[k].1;
+                let i0 = (x0 - 0.5).ceil().clamp(0.0, width) as usize;
+                let i1 = (x1 - 0.5).ceil().clamp(0.0, width) as usize;
+                mask.set_span(row, i0, i1);
+            }
+        }
+    }
+}
+
+/// The silhouette by filling every face (the reference for tests and the fallback
+/// for meshes that are not closed).
+pub fn rasterize_faces(faces: &[[u32; 3]], pts: &[[f64; 2]], mask: &mut Mask) {
+    let (w, h) = (mask.width, mask.height);
+    let mut cover = vec![false; w * h];
+    for f in faces {
+        let [a, b, c] = f.map(|i| pts[i as usize]);
+        crate::mesh::fill_triangle(&mut cover, w, h, a, b, c);
+    }
+    mask.clear();
+    for (k, &c) in cover.iter().enumerate() {
+        if c {
+            mask.set(k % w, k / w);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes;
+    use crate::render::sphere::{fibonacci, image_axes};
+    use nalgebra::Vector3;
+    use rand_core::SeedableRng;
+    use rand_pcg::Pcg64Mcg;
+
+    fn project(mesh: &TriMesh, d: &Vector3<f64>, size: usize, scale: f64) -> Vec<[f64; 2]> {
+        let (x, y) = image_axes(&-d);
+        let c = size as f64 / 2.0;
+        mesh.vertices
+            .iter()
+            .map(|v| [v.dot(&x) / scale + c, v.dot(&y) / scale + c])
+            .collect()
+    }
+
+    fn both(mesh: &TriMesh, d: &Vector3<f64>, size: usize, scale: f64) -> (Mask, Mask) {
+        let table = EdgeTable::new(mesh);
+        let pts = project(mesh, d, size, scale);
+        let (mut a, mut b) = (Mask::new(size, size), Mask::new(size, size));
+        rasterize(&table, &mesh.faces, &pts, &mut a, &mut Scratch::default());
+        rasterize_faces(&mesh.faces, &pts, &mut b);
+        (a, b)
+    }
+
+    #[test]
+    fn contour_fill_equals_filling_every_face() {
+        let mut rng = Pcg64Mcg::seed_from_u64(5);
+        let meshes = [
+            shapes::cuboid(0.02, 0.012, 0.005),
+            shapes::sphere(0.03, 3),
+            shapes::cylinder(0.01, 0.03, 48),
+            shapes::plastic(0.04, &mut rng),
+            shapes::cardboard(0.06, 0.04, 0.003, &mut rng),
+        ];
+        for (m, mesh) in meshes.iter().enumerate() {
+            let r = mesh.radius();
+            for (k, d) in fibonacci(40).iter().enumerate() {
+                let (a, b) = both(mesh, d, 97, 2.2 * r / 97.0);
+                let diff = a
+                    .bits
+                    .iter()
+                    .zip(&b.bits)
+                    .map(|(x, y)| (x ^ y).count_ones())
+                    .sum::<u32>();
+                assert_eq!(
+                    diff,
+                    0,
+                    "mesh {m} view {k}: {} vs {} px",
+                    a.count(),
+                    b.count()
+                );
+                assert!(a.count() > 100);
+            }
+        }
+    }
+
+    #[test]
+    fn silhouette_area_matches_closed_forms() {
+        // A cube face-on: a² exactly on a pixel grid aligned with it; a sphere: πr².
+        let cube = shapes::cuboid(0.02, 0.02, 0.02);
+        let (m, _) = both(&cube, &Vector3::z(), 200, 0.0001);
+        assert_eq!(m.count(), 200 * 200);
+        let sphere = shapes::sphere(0.03, 5);
+        let scale = 0.04 / 512.0;
+        let (m, _) = both(
+            &sphere,
+            &Vector3::new(0.3, -0.5, 0.8).normalize(),
+            512,
+            scale,
+        );
+        let area = m.count() as f64 * scale * scale;
+        // The icosphere's polygon silhouette is slightly smaller than the circle.
+        let circle = std::f64::consts::PI * 0.015f64.powi(2);
+        assert!((area / circle - 1.0).abs() < 0.004, "{}", area / circle);
+    }
+
+    #[test]
+    fn shapes_outside_the_image_are_clipped() {
+        let cube = shapes::cuboid(0.02, 0.02, 0.02);
+        let table = EdgeTable::new(&cube);
+        let pts: Vec<[f64; 2]> = cube
+            .vertices
+            .iter()
+            .map(|v| [v.x / 0.0001 - 50.0, v.y / 0.0001 + 30.0])
+            .collect();
+        let mut m = Mask::new(64, 64);
+        rasterize(&table, &cube.faces, &pts, &mut m, &mut Scratch::default());
+        let mut r = Mask::new(64, 64);
+        rasterize_faces(&cube.faces, &pts, &mut r);
+        assert_eq!(m, r);
+        assert_eq!(m.count(), 50 * 64);
+    }
+}

@@ -1,0 +1,87 @@
+//! Named columns of a table artifact as plain vectors, with the artifact's origin in
+//! every message (what the measurement and report kinds read from tracks and truth).
+
+use polars::prelude::{DataFrame, DataType};
+
+use dragflow_engine::{Artifact, NodeContext, NodeError};
+
+use super::{TABLE_FILE, read_table};
+
+/// A table read from an input port.
+pub struct Columns {
+    /// The table.
+    pub df: DataFrame,
+    /// `input `port``, for messages.
+    pub origin: String,
+}
+
+impl Columns {
+    /// Reads the table of `a`, an input on `port`.
+    pub fn load(ctx: &NodeContext<'_>, a: &Artifact, port: &str) -> Result<Columns, NodeError> {
+        let origin = format!("input `{port}`");
+        let df = read_table(ctx.read_file(a, TABLE_FILE)?, &origin)?;
+        Ok(Columns { df, origin })
+    }
+
+    /// Rows.
+    pub fn len(&self) -> usize {
+        self.df.height()
+    }
+
+    /// Whether the table has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.df.height() == 0
+    }
+
+    /// A numeric column as f64 (nulls as NaN).
+    pub fn f64(&self, name: &str) -> Result<Vec<f64>, NodeError> {
+        let c = self
+            .df
+            .column(name)
+            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
+        let c = c
+            .cast(&DataType::Float64)
+            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
+        let ca = c
+            .f64()
+            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
+        Ok((0..ca.len())
+            .map(|i| ca.get(i).unwrap_or(f64::NAN))
+            .collect())
+    }
+
+    /// A boolean column (nulls as false).
+    pub fn bool(&self, name: &str) -> Result<Vec<bool>, NodeError> {
+        let c = self
+            .df
+            .column(name)
+            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
+        let ca = c
+            .bool()
+            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
+        Ok((0..ca.len()).map(|i| ca.get(i).unwrap_or(false)).collect())
+    }
+
+    /// An integer column (frame numbers); non-integers are an error naming the row.
+    pub fn i64(&self, name: &str) -> Result<Vec<i64>, NodeError> {
+        self.f64(name)?
+            .into_iter()
+            .enumerate()
+            .map(|(k, v)| {
+                if v.is_finite() && v.fract() == 0.0 {
+                    Ok(v as i64)
+                } else {
+                    Err(NodeError::new(format!(
+                        "{}: column `{name}`, row {k}: {v} is not a whole number",
+                        self.origin
+                    )))
+                }
+            })
+            .collect()
+    }
+
+    /// The `valid` column.
+    pub fn valid(&self) -> Result<Vec<bool>, NodeError> {
+        self.bool("valid")
+    }
+}
