@@ -11,10 +11,8 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 
 use crate::matching::{ORIENTATIONS, load_bank, load_body};
 use crate::mesh::MESH;
-use crate::render::bank::view_rotation;
-use crate::render::raster::Scratch;
 use crate::render::sphere::nearest;
-use crate::render::{Mask, SilhouetteBody, VIEW_BANK};
+use crate::render::{AreaBuffers, VIEW_BANK};
 use crate::table::{Columns, TABLE_FILE, write_table};
 use crate::track::TRACK;
 
@@ -69,22 +67,6 @@ impl Default for FlowArea {
     }
 }
 
-/// The silhouette area of `body` along unit direction `e` on a `grid`² raster, m².
-pub fn projected_area(
-    body: &SilhouetteBody,
-    e: &Vector3<f64>,
-    grid: usize,
-    mask: &mut Mask,
-    pts: &mut Vec<[f64; 2]>,
-    s: &mut Scratch,
-) -> f64 {
-    let pixel = 2.04 * body.radius / grid as f64;
-    let c = grid as f64 / 2.0;
-    body.project_ortho(&view_rotation(e), pixel, [c, c], pts);
-    body.draw(pts, mask, s);
-    mask.count() as f64 * pixel * pixel
-}
-
 struct Row {
     frame: i64,
     e: Option<Vector3<f64>>,
@@ -136,66 +118,63 @@ impl NodeKind for FlowArea {
         let grid = p.area_grid;
         let rows: Vec<Row> = (0..tf.len())
             .into_par_iter()
-            .map_init(
-                || (Mask::new(grid, grid), Vec::new(), Scratch::default()),
-                |(mask, pts, s), k| {
-                    let mut r = Row {
-                        frame: tf[k],
-                        e: None,
-                        speed: f64::NAN,
-                        area: f64::NAN,
-                        paper: f64::NAN,
-                        view: -1,
-                        angle: f64::NAN,
-                        reason: String::new(),
-                    };
-                    let vel = Vector3::new(v[0][k], v[1][k], v[2][k]);
-                    let Some(&j) = by_frame.get(&tf[k]) else {
-                        r.reason = "no orientation for this frame".into();
-                        return r;
-                    };
-                    if !ov[j] {
-                        r.reason = format!(
-                            "no orientation: {}",
-                            reasons
-                                .as_ref()
-                                .and_then(|c| c.get(j))
-                                .unwrap_or("not matched")
-                        );
-                        return r;
-                    }
-                    if !tv[k] || !vel.iter().all(|c| c.is_finite()) || vel.norm() <= 0.0 {
-                        r.reason = "no velocity in the track".into();
-                        return r;
-                    }
-                    let quat = nalgebra::Quaternion::new(q[0][j], q[1][j], q[2][j], q[3][j]);
-                    if !quat.coords.iter().all(|c| c.is_finite()) || quat.norm() < 1e-6 {
-                        r.reason = "the orientation is not a rotation".into();
-                        return r;
-                    }
-                    let rot = UnitQuaternion::from_quaternion(quat);
-                    let e = rot.inverse_transform_vector(&vel.normalize());
-                    r.e = Some(e);
-                    r.speed = vel.norm();
-                    r.area = projected_area(&body, &e, grid, mask, pts, s);
-                    // The silhouette along e and along −e is the same: nearest of both.
-                    let (a, b) = (nearest(&dirs, &e), nearest(&dirs, &-e));
-                    let pick = match (a, b) {
-                        (Some(a), Some(b)) => Some(if dirs[a].dot(&e) >= dirs[b].dot(&-e) {
-                            (a, e)
-                        } else {
-                            (b, -e)
-                        }),
-                        _ => None,
-                    };
-                    if let Some((view, dir)) = pick {
-                        r.view = view as i64;
-                        r.angle = dirs[view].dot(&dir).clamp(-1.0, 1.0).acos().to_degrees();
-                        r.paper = bank.views[view].pixels as f64 * bank.info.pixel_area_m2;
-                    }
-                    r
-                },
-            )
+            .map_init(AreaBuffers::default, |buf, k| {
+                let mut r = Row {
+                    frame: tf[k],
+                    e: None,
+                    speed: f64::NAN,
+                    area: f64::NAN,
+                    paper: f64::NAN,
+                    view: -1,
+                    angle: f64::NAN,
+                    reason: String::new(),
+                };
+                let vel = Vector3::new(v[0][k], v[1][k], v[2][k]);
+                let Some(&j) = by_frame.get(&tf[k]) else {
+                    r.reason = "no orientation for this frame".into();
+                    return r;
+                };
+                if !ov[j] {
+                    r.reason = format!(
+                        "no orientation: {}",
+                        reasons
+                            .as_ref()
+                            .and_then(|c| c.get(j))
+                            .unwrap_or("not matched")
+                    );
+                    return r;
+                }
+                if !tv[k] || !vel.iter().all(|c| c.is_finite()) || vel.norm() <= 0.0 {
+                    r.reason = "no velocity in the track".into();
+                    return r;
+                }
+                let quat = nalgebra::Quaternion::new(q[0][j], q[1][j], q[2][j], q[3][j]);
+                if !quat.coords.iter().all(|c| c.is_finite()) || quat.norm() < 1e-6 {
+                    r.reason = "the orientation is not a rotation".into();
+                    return r;
+                }
+                let rot = UnitQuaternion::from_quaternion(quat);
+                let e = rot.inverse_transform_vector(&vel.normalize());
+                r.e = Some(e);
+                r.speed = vel.norm();
+                r.area = body.projected_area(&e, grid, buf);
+                // The silhouette along e and along −e is the same: nearest of both.
+                let (a, b) = (nearest(&dirs, &e), nearest(&dirs, &-e));
+                let pick = match (a, b) {
+                    (Some(a), Some(b)) => Some(if dirs[a].dot(&e) >= dirs[b].dot(&-e) {
+                        (a, e)
+                    } else {
+                        (b, -e)
+                    }),
+                    _ => None,
+                };
+                if let Some((view, dir)) = pick {
+                    r.view = view as i64;
+                    r.angle = dirs[view].dot(&dir).clamp(-1.0, 1.0).acos().to_degrees();
+                    r.paper = bank.views[view].pixels as f64 * bank.info.pixel_area_m2;
+                }
+                r
+            })
             .collect();
         let f = |name: &str, g: &dyn Fn(&Row) -> f64| {
             Column::new(name.into(), rows.iter().map(g).collect::<Vec<f64>>())

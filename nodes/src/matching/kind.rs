@@ -17,7 +17,7 @@ use crate::calib::{JSON_FILE, STEREO_CALIBRATION, StereoCalibration};
 use crate::camera::world_to_left;
 use crate::frames::{PairSource, STEREO_FRAMES};
 use crate::mesh::MESH;
-use crate::render::{SilhouetteBody, VIEW_BANK, ViewBank};
+use crate::render::{AreaBuffers, SilhouetteBody, VIEW_BANK, ViewBank};
 use crate::table::{Columns, TABLE_FILE, write_table};
 use crate::track::{TRACK, Threshold};
 
@@ -43,6 +43,7 @@ struct Params {
     prior: bool,
     ambiguity_margin: f64,
     blur_px: f64,
+    edge_level: f64,
 }
 
 impl MatchOrientation {
@@ -115,9 +116,17 @@ impl MatchOrientation {
                         "ambiguity_margin",
                         ParamType::Float,
                         json!(0.01),
-                        "a frame is ambiguous when a rotation more than 10° away scores within this of the best",
+                        "a frame is ambiguous when another rotation scores within this of the best but gives a flow area more than 3 % different",
                     )
                     .range(Some(0.0), Some(2.0)),
+                    ParamSpec::optional(
+                        "edge_level",
+                        ParamType::Float,
+                        json!(0.5),
+                        "cut the silhouette at this share of the particle's bright level (90th percentile) where that \
+                         is above `threshold`: blur spreads edges about half the level (0: at `threshold`)",
+                    )
+                    .range(Some(0.0), Some(1.0)),
                     ParamSpec::optional("blur_px", ParamType::Float, json!(1.0), "paper: Gaussian σ of the blurred bank crops")
                         .unit("px")
                         .range(Some(0.0), Some(20.0)),
@@ -170,6 +179,7 @@ struct FrameResult {
 /// What was seen in one frame.
 struct Seen {
     frame: i64,
+    row: usize,
     obs: Result<Vec<Observed>, String>,
 }
 
@@ -185,6 +195,7 @@ fn refined(
     p: &Params,
     extra: &[UnitQuaternion<f64>],
     step0: f64,
+    velocity: &Vector3<f64>,
     s: &mut EvalScratch,
 ) -> (Candidate, bool) {
     let mut starts: Vec<(UnitQuaternion<f64>, f64)> = Vec::new();
@@ -208,11 +219,42 @@ fn refined(
         score: 0.0,
         view: usize::MAX,
     });
-    let ambiguous = results
+    (
+        best,
+        ambiguous(
+            body,
+            &best,
+            &results[1.min(results.len())..],
+            p.ambiguity_margin,
+            velocity,
+        ),
+    )
+}
+
+/// Whether another solution explains the silhouettes about as well (score within
+/// `margin`) but gives a flow area along `velocity` that differs by more than 3 %:
+/// symmetric equivalents of the best rotation (a cube's 24) give the same area and
+/// are no ambiguity.
+fn ambiguous(
+    body: &SilhouetteBody,
+    best: &Candidate,
+    others: &[Candidate],
+    margin: f64,
+    velocity: &Vector3<f64>,
+) -> bool {
+    if !velocity.iter().all(|c| c.is_finite()) || velocity.norm() <= 0.0 {
+        return false;
+    }
+    let v = velocity.normalize();
+    let mut buf = AreaBuffers::default();
+    let area = |q: &UnitQuaternion<f64>, buf: &mut AreaBuffers| {
+        body.projected_area(&q.inverse_transform_vector(&v), 256, buf)
+    };
+    let a = area(&best.q, &mut buf);
+    others
         .iter()
-        .skip(1)
-        .any(|c| best.score - c.score <= p.ambiguity_margin && angle_deg(&c.q, &best.q) > 10.0);
-    (best, ambiguous)
+        .filter(|c| best.score - c.score <= margin)
+        .any(|c| (area(&c.q, &mut buf) / a - 1.0).abs() > 0.03)
 }
 
 impl NodeKind for MatchOrientation {
@@ -230,6 +272,16 @@ impl NodeKind for MatchOrientation {
         let (frames, valid) = (track.i64("frame")?, track.valid()?);
         let pos: Vec<Vector3<f64>> = {
             let (x, y, z) = (track.f64("x_m")?, track.f64("y_m")?, track.f64("z_m")?);
+            (0..track.len())
+                .map(|k| Vector3::new(x[k], y[k], z[k]))
+                .collect()
+        };
+        let vel: Vec<Vector3<f64>> = {
+            let (x, y, z) = (
+                track.f64("vx_mps")?,
+                track.f64("vy_mps")?,
+                track.f64("vz_mps")?,
+            );
             (0..track.len())
                 .map(|k| Vector3::new(x[k], y[k], z[k]))
                 .collect()
@@ -254,6 +306,7 @@ impl NodeKind for MatchOrientation {
             },
             supersample: p.supersample,
             min_area_px: p.min_area_px,
+            edge_level: p.edge_level,
         };
         let paper = p.method == "paper";
         let wanted: std::collections::BTreeMap<i64, usize> = frames
@@ -282,6 +335,7 @@ impl NodeKind for MatchOrientation {
                             Ok(i) => i,
                             Err(e) => {
                                 return Some(Seen {
+                                    row,
                                     frame: n,
                                     obs: Err(format!("{name} image: {e}")),
                                 });
@@ -291,6 +345,7 @@ impl NodeKind for MatchOrientation {
                             Ok(o) => out.push(o),
                             Err(e) => {
                                 return Some(Seen {
+                                    row,
                                     frame: n,
                                     obs: Err(e),
                                 });
@@ -298,6 +353,7 @@ impl NodeKind for MatchOrientation {
                         }
                     }
                     Some(Seen {
+                        row,
                         frame: n,
                         obs: Ok(out),
                     })
@@ -340,7 +396,8 @@ impl NodeKind for MatchOrientation {
                     }
                     return r;
                 }
-                let (best, ambiguous) = refined(&body, &bank, &refs, &p, &[], step0, s);
+                let (best, ambiguous) =
+                    refined(&body, &bank, &refs, &p, &[], step0, &vel[f.row], s);
                 r.q = Some(best.q);
                 r.score = best.score;
                 r.ambiguous = ambiguous;

@@ -40,6 +40,11 @@ pub struct ObserveParams {
     pub supersample: usize,
     /// Smallest blob, px.
     pub min_area_px: f64,
+    /// Cut the outline at this share of the blob's bright level (its 90th
+    /// percentile) instead of at the threshold, when that is higher: the optics blur
+    /// spreads an edge symmetrically about half the level, so a low threshold dilates
+    /// the silhouette (0: cut at the threshold).
+    pub edge_level: f64,
 }
 
 /// The observed silhouette of one camera in one frame.
@@ -152,7 +157,23 @@ pub fn observe(
             dist(&blob)
         ));
     }
-    let t = found.threshold;
+    let mut t = found.threshold;
+    if params.edge_level > 0.0 {
+        let mut vals: Vec<u8> = Vec::new();
+        for y in blob.y.max(0)..(blob.y + blob.h).min(h as i32) {
+            for x in blob.x.max(0)..(blob.x + blob.w).min(w as i32) {
+                let g = img.data[y as usize * w as usize + x as usize];
+                if f64::from(g) > t {
+                    vals.push(g);
+                }
+            }
+        }
+        if !vals.is_empty() {
+            vals.sort_unstable();
+            let p90 = f64::from(vals[(vals.len() * 9 / 10).min(vals.len() - 1)]);
+            t = t.max(params.edge_level * p90);
+        }
+    }
     let r = pc / d;
     let world_to_ray = ray_frame(&cam.rotation, &r);
     // Half-extent of the grid in metres: the blob's box around the projected position.

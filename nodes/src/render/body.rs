@@ -139,4 +139,34 @@ impl SilhouetteBody {
         }
         Some(())
     }
+
+    /// The silhouette area along unit direction `e` on a `grid`² raster over the
+    /// bounding sphere, m² (orthographic; error ≈ perimeter × sample / 4 at most).
+    pub fn projected_area(&self, e: &Vector3<f64>, grid: usize, buf: &mut AreaBuffers) -> f64 {
+        let pixel = 2.04 * self.radius / grid as f64;
+        let c = grid as f64 / 2.0;
+        if buf.mask.width != grid || buf.mask.height != grid {
+            buf.mask = Mask::new(grid, grid);
+        }
+        self.project_ortho(&super::bank::view_rotation(e), pixel, [c, c], &mut buf.pts);
+        self.draw(&buf.pts, &mut buf.mask, &mut buf.scratch);
+        buf.mask.count() as f64 * pixel * pixel
+    }
+}
+
+/// Reusable buffers of [`SilhouetteBody::projected_area`].
+pub struct AreaBuffers {
+    mask: Mask,
+    pts: Vec<[f64; 2]>,
+    scratch: Scratch,
+}
+
+impl Default for AreaBuffers {
+    fn default() -> Self {
+        AreaBuffers {
+            mask: Mask::new(0, 0),
+            pts: Vec::new(),
+            scratch: Scratch::default(),
+        }
+    }
 }

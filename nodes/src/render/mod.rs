@@ -12,6 +12,6 @@ pub mod raster;
 pub mod sphere;
 
 pub use bank::{BANK_FILE, BankInfo, MASKS_FILE, Projection, VIEW_BANK, VIEWS_FILE, ViewBank};
-pub use body::SilhouetteBody;
+pub use body::{AreaBuffers, SilhouetteBody};
 pub use kind::RenderViews;
 pub use mask::Mask;

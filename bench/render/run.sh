@@ -1,0 +1,269 @@
+#!/usr/bin/env bash
+# View rendering benchmark: render.views' bank of N binary silhouettes (orthographic,
+# directions on a Fibonacci sphere, RES × RES) against Open3D's RaycastingScene casting
+# one ray per pixel centre for the same views, side by side, with the masks compared
+# pixel by pixel. Three meshes:
+#   sphere  synth.shape sphere, resolution 5 (icosphere, 20480 triangles; convex)
+#   torus   a bent torus from Open3D (20000 triangles; not convex, holes in most views),
+#           through mesh.import
+#   cube    the validation pipeline's reconstructed 20 mm cube (synth.photogrammetry →
+#           sfm.colmap → pointcloud.clean → mesh.reconstruct → mesh.scale, ~800k faces)
+#
+#   bash bench/render/run.sh        (from the repository root; ~7 minutes on 2 cores plus
+#                                    the build and, once, pip's Open3D download)
+#
+# dragflow: `dragflow run P --json --force views` with -j 1 and -j 2 (render.views runs
+# its views on rayon's pool, all cores, whatever -j), and -j 1 with RAYON_NUM_THREADS=1;
+# the figure is the views node's "seconds" (reading the mesh, rendering, the descriptors
+# of every view, writing and storing the bank). Open3D: the loop over the N views
+# (rays, test_occlusions, masks) with nthreads 0 (all cores) and 1.
+#
+# Knobs: BENCH_REPS=3 (repetitions of the headline figures, medians reported),
+# BENCH_VIEWS=2000, BENCH_RES=256, BENCH_CUBE_VIEWS=2000, BENCH_ONLY="sphere torus cube",
+# DRAGFLOW=/path/to/bin, O3D_PY=/path/to/python-with-open3d.
+# Results: bench/results/render.json and .md.
+set -euo pipefail
+
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+cd "$ROOT"
+REPS=${BENCH_REPS:-3}
+VIEWS=${BENCH_VIEWS:-2000}
+RES=${BENCH_RES:-256}
+CUBE_VIEWS=${BENCH_CUBE_VIEWS:-2000}
+ONLY=${BENCH_ONLY:-sphere torus cube}
+WORK=$ROOT/bench/work/render
+RESULTS=$ROOT/bench/results
+mkdir -p "$RESULTS"
+log() { printf '\033[1m==> %s\033[0m\n' "$*" >&2; }
+T_START=$EPOCHREALTIME
+
+source scripts/setup.sh
+if [[ -z "${DRAGFLOW:-}" ]]; then
+  log "building dragflow (release)"
+  cargo build --release --bin dragflow
+fi
+DF=${DRAGFLOW:-$CARGO_TARGET_DIR/release/dragflow}
+
+if [[ -z "${O3D_PY:-}" ]]; then
+  VENV=$ROOT/bench/.venv-open3d
+  if ! "$VENV/bin/python" -c "import open3d" 2>/dev/null; then
+    log "installing open3d into bench/.venv-open3d"
+    python3 -m venv "$VENV"
+    "$VENV/bin/pip" install -q open3d numpy
+  fi
+  O3D_PY=$VENV/bin/python
+fi
+
+load=$(cut -d' ' -f1 /proc/loadavg)
+if awk -v l="$load" 'BEGIN { exit !(l > 0.5) }'; then
+  log "warning: load average $load: something else is running, the timings will suffer"
+fi
+
+rm -rf "$WORK"
+mkdir -p "$WORK"
+
+views_node() { # N: the render.views node on mesh input $1
+  cat <<TOML
+
+[nodes.views]
+kind = "render.views"
+inputs = { mesh = "$1" }
+views = $2
+resolution_px = $RES
+TOML
+}
+
+mkdir -p "$WORK/sphere" "$WORK/torus" "$WORK/cube"
+{
+  cat <<'TOML'
+[nodes.shape]
+kind = "synth.shape"
+shape = "sphere"
+resolution = 5
+TOML
+  views_node shape.mesh "$VIEWS"
+} >"$WORK/sphere/p.toml"
+
+# A torus (major radius 15 mm, tube 6 mm, 100 × 100 segments) bent along z and tilted,
+# so that no view is symmetric: closed, consistently oriented, not convex.
+"$O3D_PY" - "$WORK/torus/torus.ply" <<'PY'
+import sys
+import numpy as np
+import open3d as o3d
+m = o3d.geometry.TriangleMesh.create_torus(torus_radius=0.015, tube_radius=0.006,
+                                          radial_resolution=100, tubular_resolution=100)
+v = np.asarray(m.vertices).copy()
+v[:, 2] += 25.0 * v[:, 0] ** 2  # bend: 5.6 mm at the rim
+a, b = 0.4, 0.7
+rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+m.vertices = o3d.utility.Vector3dVector(v @ (ry @ rx).T)
+m.compute_vertex_normals()
+o3d.io.write_triangle_mesh(sys.argv[1], m, write_ascii=False, write_vertex_normals=False)
+PY
+{
+  cat <<'TOML'
+[nodes.file]
+kind = "files"
+paths = ["torus.ply"]
+
+[nodes.shape]
+kind = "mesh.import"
+inputs = { file = "file" }
+units = "m"
+TOML
+  views_node shape.mesh "$VIEWS"
+} >"$WORK/torus/p.toml"
+
+# The validation pipeline's cube (pipelines/validation.toml), up to the metric mesh.
+{
+  cat <<'TOML'
+[nodes.cube]
+kind = "synth.shape"
+shape = "cube"
+edge_mm = 20
+mass_g = 0.245
+
+[nodes.cube_photos]
+kind = "synth.photogrammetry"
+inputs = { mesh = "cube.mesh" }
+seed = 21
+
+[nodes.cube_sfm]
+kind = "sfm.colmap"
+inputs = { model = "cube_photos.model" }
+
+[nodes.cube_cloud]
+kind = "pointcloud.clean"
+inputs = { cloud = "cube_sfm.cloud" }
+
+[nodes.cube_surface]
+kind = "mesh.reconstruct"
+inputs = { cloud = "cube_cloud.cloud" }
+
+[nodes.cube_metric]
+kind = "mesh.scale"
+inputs = { mesh = "cube_surface.mesh", reference = "cube_sfm.cloud" }
+reference_mm = 50
+TOML
+  views_node cube_metric.mesh "$CUBE_VIEWS"
+} >"$WORK/cube/p.toml"
+
+seconds_of() { # the views node's seconds in a `run --json` report on stdin
+  python3 -c 'import json, sys
+r = json.load(sys.stdin)
+n = next(n for n in r["nodes"] if n["id"] == "views")
+assert n["status"] == "ran", n
+print(n["seconds"])'
+}
+
+for case in $ONLY; do
+  dir=$WORK/$case
+  mesh_node=shape
+  n=$VIEWS
+  if [[ $case == cube ]]; then
+    mesh_node=cube_metric
+    n=$CUBE_VIEWS
+  fi
+  log "$case: computing the pipeline"
+  t0=$EPOCHREALTIME
+  "$DF" run "$dir/p.toml" -q
+  echo "$(python3 -c "print($EPOCHREALTIME - $t0)")" >"$dir/pipeline_s.txt"
+  "$DF" show "$dir/p.toml" "$mesh_node" --out "$dir/mesh" >/dev/null
+  "$DF" show "$dir/p.toml" views --out "$dir/bank" >/dev/null
+  : >"$dir/dragflow.txt"
+  for ((r = 0; r < REPS; r++)); do
+    log "$case: dragflow, repetition $((r + 1))/$REPS"
+    for j in 1 2; do
+      s=$("$DF" run "$dir/p.toml" --json -j "$j" --force views 2>/dev/null | seconds_of)
+      echo "j$j $s" >>"$dir/dragflow.txt"
+    done
+  done
+  s=$(RAYON_NUM_THREADS=1 "$DF" run "$dir/p.toml" --json -j 1 --force views 2>/dev/null | seconds_of)
+  echo "t1 $s" >>"$dir/dragflow.txt"
+  # The bank must be the same on every run (the masks compared are the first run's).
+  "$DF" show "$dir/p.toml" views --out "$dir/bank_again" >/dev/null
+  cmp -s "$dir/bank/bank.json" "$dir/bank_again/bank.json" || { echo "FAIL: $case: bank.json changed between runs" >&2; exit 1; }
+  log "$case: Open3D ($n views)"
+  extra=()
+  [[ $case == sphere ]] && extra=(--cast-rays-check)
+  "$O3D_PY" "$ROOT/bench/render/open3d_views.py" "$dir/mesh/mesh.ply" "$dir/bank" "$n" "$RES" \
+    --reps "$REPS" --threads 0 1 "${extra[@]}" >"$dir/open3d.json"
+done
+
+python3 - "$WORK" "$RESULTS" "$ONLY" "$(python3 -c "print($EPOCHREALTIME - $T_START)")" <<'PY'
+import datetime, json, os, platform, statistics, sys
+work, results, only, total_s = sys.argv[1], sys.argv[2], sys.argv[3].split(), float(sys.argv[4])
+med = statistics.median
+names = {"sphere": "sphere (icosphere, synth.shape resolution 5)",
+         "torus": "bent torus (Open3D, mesh.import)",
+         "cube": "reconstructed 20 mm cube (mesh.reconstruct → mesh.scale)"}
+cases = {}
+for case in only:
+    d = f"{work}/{case}"
+    runs = {}
+    for line in open(f"{d}/dragflow.txt"):
+        k, s = line.split()
+        runs.setdefault(k, []).append(float(s))
+    o3 = json.load(open(f"{d}/open3d.json"))
+    bank = json.load(open(f"{d}/bank/bank.json"))
+    n = o3["views"]
+    assert bank["views"] == n and bank["resolution_px"] == o3["resolution_px"]
+    df = {k: {"seconds": v, "median_s": med(v), "views_per_s": n / med(v)} for k, v in runs.items()}
+    o = {k: {"seconds": o3["seconds"][k], "median_s": o3["median_s"][k], "views_per_s": o3["views_per_s"][k]}
+         for k in o3["seconds"]}
+    cases[case] = {
+        "mesh": names[case],
+        "faces": bank["mesh_faces"],
+        "vertices": bank["mesh_vertices"],
+        "closed": bank["mesh_closed"],
+        "views": n,
+        "resolution_px": bank["resolution_px"],
+        "pipeline_first_run_s": float(open(f"{d}/pipeline_s.txt").read()),
+        "dragflow": df,
+        "open3d": o,
+        # All cores (2) on both sides; -j 2 does not change render.views' threads.
+        "ratio_all_cores": df["j1"]["views_per_s"] / o["0"]["views_per_s"],
+        "ratio_j2": df["j2"]["views_per_s"] / o["0"]["views_per_s"],
+        "ratio_one_thread": df["t1"]["views_per_s"] / o["1"]["views_per_s"],
+        "masks": o3["masks"],
+        "open3d_detail": {k: o3[k] for k in o3 if k not in ("seconds", "median_s", "views_per_s", "masks")},
+    }
+goal = cases.get("sphere")
+out = {
+    "date": datetime.date.today().isoformat(),
+    "machine": {"cpus": os.cpu_count(), "cpu": next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo")
+                                                    if l.startswith("model name")), platform.processor()),
+                "system": platform.platform()},
+    "open3d_version": next(iter(cases.values()))["open3d_detail"]["open3d"] if cases else None,
+    "goal": {"what": "dragflow views/s >= 20 x Open3D's for the 20k-triangle mesh (sphere), all cores",
+             "ratio": goal["ratio_all_cores"] if goal else None,
+             "met": bool(goal and goal["ratio_all_cores"] >= 20.0)},
+    "cases": cases,
+    "script_seconds": total_s,
+}
+json.dump(out, open(f"{results}/render.json", "w"), indent=2)
+
+cores = out["machine"]["cpus"]
+rows = [f"| mesh ({cores} cores) | faces | views | dragflow -j 1 | dragflow -j 2 | Open3D {out['open3d_version']} | "
+        "ratio | 1 thread: dragflow / Open3D | mask: mean \\|Δ count\\| / count | pixels differing |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
+for case, c in cases.items():
+    m = c["masks"]
+    rows.append(
+        f"| {c['mesh']} | {c['faces']} | {c['views']} × {c['resolution_px']}² | "
+        f"{c['dragflow']['j1']['views_per_s']:,.0f} views/s | {c['dragflow']['j2']['views_per_s']:,.0f} views/s | "
+        f"{c['open3d']['0']['views_per_s']:,.0f} views/s | **{c['ratio_all_cores']:.1f}×** | "
+        f"{c['dragflow']['t1']['views_per_s']:,.0f} / {c['open3d']['1']['views_per_s']:,.0f} views/s = "
+        f"{c['ratio_one_thread']:.1f}× | {m['mean_abs_count_diff_rel']:.2e} | "
+        f"{m['differing_pixels']} ({m['differing_fraction_of_all']:.1e} of all, "
+        f"{m['differing_fraction_of_silhouette']:.1e} of the silhouettes) |")
+g = out["goal"]
+md = "\n".join(rows) + "\n"
+if g["ratio"] is not None:
+    md += (f"\nGoal (≥ 20× Open3D's views/s on the 20k-triangle mesh, all cores): "
+           f"{g['ratio']:.1f}×, {'met' if g['met'] else 'NOT met'}.\n")
+md += f"\n{out['date']}, {out['machine']['cpu']}, {cores} cores; script {total_s:.0f} s.\n"
+open(f"{results}/render.md", "w").write(md)
+print(md)
+PY
