@@ -20,6 +20,7 @@
 #
 # Knobs: BENCH_REPS=3 (repetitions of the headline figures, medians reported),
 # BENCH_VIEWS=2000, BENCH_RES=256, BENCH_CUBE_VIEWS=2000, BENCH_ONLY="sphere torus cube",
+# BENCH_WAIT_IDLE=SECONDS (first wait until the 1-minute load average drops below 0.5),
 # DRAGFLOW=/path/to/bin, O3D_PY=/path/to/python-with-open3d.
 # Results: bench/results/render.json and .md.
 set -euo pipefail
@@ -54,10 +55,19 @@ if [[ -z "${O3D_PY:-}" ]]; then
   O3D_PY=$VENV/bin/python
 fi
 
-load=$(cut -d' ' -f1 /proc/loadavg)
-if awk -v l="$load" 'BEGIN { exit !(l > 0.5) }'; then
-  log "warning: load average $load: something else is running, the timings will suffer"
+# BENCH_WAIT_IDLE=SECONDS: first wait (at most that long) for the 1-minute load to drop below 0.5.
+if [[ -n "${BENCH_WAIT_IDLE:-}" ]]; then
+  waited=0
+  while awk '{ exit !($1 > 0.5) }' /proc/loadavg && ((waited < BENCH_WAIT_IDLE)); do
+    ((waited % 60 == 0)) && log "waiting for an idle machine (load $(cut -d' ' -f1 /proc/loadavg))"
+    sleep 10
+    waited=$((waited + 10))
+  done
 fi
+if awk '{ exit !($1 > 0.5) }' /proc/loadavg; then
+  log "warning: load average is $(cut -d' ' -f1-3 /proc/loadavg): timings will be noisy"
+fi
+LOAD_START=$(cut -d' ' -f1-3 /proc/loadavg)
 
 rm -rf "$WORK"
 mkdir -p "$WORK"
@@ -191,9 +201,11 @@ for case in $ONLY; do
     --reps "$REPS" --threads 0 1 "${extra[@]}" >"$dir/open3d.json"
 done
 
-python3 - "$WORK" "$RESULTS" "$ONLY" "$(python3 -c "print($EPOCHREALTIME - $T_START)")" <<'PY'
+python3 - "$WORK" "$RESULTS" "$ONLY" "$(python3 -c "print($EPOCHREALTIME - $T_START)")" \
+  "$LOAD_START" "$(cut -d' ' -f1-3 /proc/loadavg)" <<'PY'
 import datetime, json, os, platform, statistics, sys
 work, results, only, total_s = sys.argv[1], sys.argv[2], sys.argv[3].split(), float(sys.argv[4])
+load = {"start": sys.argv[5], "end": sys.argv[6]}
 med = statistics.median
 names = {"sphere": "sphere (icosphere, synth.shape resolution 5)",
          "torus": "bent torus (Open3D, mesh.import)",
@@ -241,6 +253,7 @@ out = {
              "met": bool(goal and goal["ratio_all_cores"] >= 20.0)},
     "cases": cases,
     "script_seconds": total_s,
+    "load_average": load,
 }
 json.dump(out, open(f"{results}/render.json", "w"), indent=2)
 

@@ -188,6 +188,7 @@ fn angle_deg(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
 }
 
 /// The refined match of one frame from its own bank candidates and `extra` starts.
+#[allow(clippy::too_many_arguments)] // one frame's whole context; a struct would only rename it
 fn refined(
     body: &SilhouetteBody,
     bank: &ViewBank,

@@ -192,7 +192,7 @@ impl ViewBank {
                     render_view(body, &info, d, &mut mask, pts, scratch);
                     let desc = describe(*d, &mask);
                     let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                    if n % 64 == 0 || n == views as u64 {
+                    if n.is_multiple_of(64) || n == views as u64 {
                         progress(n);
                     }
                     (mask, desc)
