@@ -10,11 +10,13 @@ from it, the pixel edge s = 2 · 1.04 · R / RES for every view, and pixel (i, j
 row) has its centre at centre + (i + ½ − RES/2)·s·x + (j + ½ − RES/2)·s·y. The rays start
 on the plane at 2R from the centre on the camera's side and run along −d.
 
-Timed: the whole loop over the N views (ray generation, the ray query, the threshold
-into masks), not reading the mesh or building the scene (reported separately). Rays
+Timed: building the scene (RaycastingScene, add_triangles, and Embree's BVH, which it
+builds on the first query) and the whole loop over the N views (ray generation, the ray
+query, the threshold into masks), both also reported apart; not reading the mesh. Rays
 go to Open3D BATCH views at a time. Then the masks are compared with dragflow's
-(BANK/masks/NNNNNN.png from `dragflow show PIPELINE views --out BANK`, 255 = inside).
-Prints one JSON object.
+(BANK/masks/NNNNNN.png from `dragflow show PIPELINE views --out BANK`, 255 = inside),
+and for the pixels that differ, the distance of their centre from the nearest projected
+mesh edge. Prints one JSON object.
 
     python open3d_views.py MESH.ply BANK VIEWS RES [--reps R] [--threads T ...]
         [--batch B] [--cast-rays-check]
@@ -115,36 +117,42 @@ def main():
     v = np.asarray(legacy.vertices, dtype=np.float64)
     f = np.asarray(legacy.triangles, dtype=np.int64)
     read_s = time.perf_counter() - t0
+    if len(f) == 0:
+        raise SystemExit(f"{a.mesh}: no triangles read")
     centre, volume = centre_of_volume(v, f)
     radius = float(np.linalg.norm(v - centre, axis=1).max())
     s = 2.0 * 1.04 * radius / a.res
     bank = json.load(open(os.path.join(a.bank, "bank.json")))
 
-    # The scene holds the mesh centred in float64 first, then in Embree's float32.
-    t0 = time.perf_counter()
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor((v - centre).astype(np.float32)),
-        o3d.core.Tensor(f.astype(np.uint32)),
-    )
-    scene_s = time.perf_counter() - t0
     dirs = fibonacci(a.views)
     dist = 2.0 * radius
+    vc = o3d.core.Tensor((v - centre).astype(np.float32))
+    fc = o3d.core.Tensor(f.astype(np.uint32))
+    one_ray = o3d.core.Tensor(np.array([[0, 0, dist, 0, 0, -1]], dtype=np.float32))
 
-    # Warm-up (Embree builds its BVH lazily on the first query).
-    t0 = time.perf_counter()
-    render(scene, dirs[:a.batch], a.res, s, dist, a.batch, a.threads[0], "occlusions")
-    warm_s = time.perf_counter() - t0
+    def scene_of(nthreads):
+        # The mesh is centred in float64 first, then handed to Embree in float32. Embree
+        # builds its BVH on the first query: the one-ray query makes that part of the
+        # scene's time, not of the loop's.
+        scene = o3d.t.geometry.RaycastingScene(nthreads=nthreads)
+        scene.add_triangles(vc, fc)
+        scene.test_occlusions(one_ray, nthreads=nthreads)
+        return scene
 
-    timings = {}
+    timings, scene_times, loop_times = {}, {}, {}
     masks = None
     for th in a.threads:
-        ts = []
+        ts, ss, ls = [], [], []
         for _ in range(a.reps if th == a.threads[0] else 1):
             t0 = time.perf_counter()
+            scene = scene_of(th)
+            t1 = time.perf_counter()
             m = render(scene, dirs, a.res, s, dist, a.batch, th, "occlusions")
-            ts.append(time.perf_counter() - t0)
-        timings[str(th)] = ts
+            t2 = time.perf_counter()
+            ts.append(t2 - t0)
+            ss.append(t1 - t0)
+            ls.append(t2 - t1)
+        timings[str(th)], scene_times[str(th)], loop_times[str(th)] = ts, ss, ls
         if masks is None:
             masks = m
     out = {
@@ -157,9 +165,9 @@ def main():
         "batch_views": a.batch,
         "query": "test_occlusions",
         "read_s": read_s,
-        "scene_s": scene_s,
-        "first_batch_s": warm_s,
         "seconds": timings,
+        "scene_s": scene_times,
+        "loop_s": loop_times,
         "median_s": {k: statistics.median(t) for k, t in timings.items()},
         "views_per_s": {k: a.views / statistics.median(t) for k, t in timings.items()},
         "centre_m": centre.tolist(),
@@ -170,6 +178,7 @@ def main():
     }
     if a.cast_rays_check:
         t0 = time.perf_counter()
+        scene = scene_of(a.threads[0])
         mc = render(scene, dirs, a.res, s, dist, a.batch, a.threads[0], "cast")
         out["cast_rays_s"] = time.perf_counter() - t0
         out["cast_rays_views_per_s"] = a.views / out["cast_rays_s"]
@@ -186,7 +195,26 @@ def main():
     xor = (ours != masks).reshape(a.views, -1).sum(axis=1).astype(np.int64)
     nz = n_df > 0
     rel = np.abs(n_df - n_o3)[nz] / n_df[nz]
+    # How far the centre of each differing pixel is from the nearest projected mesh edge
+    # (pixels; at most 200 pixels checked): ~1e-5 px is float32's reach at 128 px from the
+    # centre, i.e. a centre on an edge up to Embree's precision.
+    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    vcen = v - centre
+    diff_at = np.argwhere(ours != masks)[:200]
+    edge_px = []
+    for k, j, i in diff_at:
+        x, y = image_axes(-dirs[k])
+        p = np.stack([vcen @ x / s + a.res / 2.0, vcen @ y / s + a.res / 2.0], axis=1)
+        pa, pb = p[edges[:, 0]], p[edges[:, 1]]
+        q = np.array([i + 0.5, j + 0.5])
+        ab = pb - pa
+        t = np.clip(((q - pa) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-300), 0.0, 1.0)
+        edge_px.append(float(np.linalg.norm(pa + t[:, None] * ab - q, axis=1).min()))
     out["masks"] = {
+        "differing_checked": len(edge_px),
+        "differing_max_edge_distance_px": max(edge_px) if edge_px else None,
+        "differing_median_edge_distance_px": float(np.median(edge_px)) if edge_px else None,
+        "differing_inside_dragflow": int(sum(ours[k, j, i] for k, j, i in diff_at)),
         "pixels_dragflow": int(n_df.sum()),
         "pixels_open3d": int(n_o3.sum()),
         "mean_abs_count_diff_rel": float(rel.mean()) if nz.any() else 0.0,
