@@ -146,12 +146,12 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
 fn export_view_masks(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, NodeError> {
     let info = context::read_file(store, a, render::BANK_FILE)?;
     let masks = context::read_file(store, a, render::MASKS_FILE)?;
-    let bank = render::ViewBank::decode(&info, &masks).map_err(NodeError::new)?;
+    let (_, masks) = render::ViewBank::decode_masks(&info, &masks).map_err(NodeError::new)?;
     let out = dir.join("masks");
     std::fs::create_dir_all(&out)
         .map_err(|e| NodeError::new(format!("creating {}: {e}", out.display())))?;
     let mut written = Vec::new();
-    for (k, m) in bank.masks.iter().enumerate() {
+    for (k, m) in masks.iter().enumerate() {
         let name = format!("masks/{k:06}.png");
         let png = encode_gray_png(&m.to_gray(), m.width as u32, m.height as u32)
             .map_err(NodeError::new)?;

@@ -11,9 +11,8 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 
 use crate::matching::{ORIENTATIONS, load_bank, load_body};
 use crate::mesh::MESH;
-use crate::render::sphere::nearest;
 use crate::render::{AreaBuffers, VIEW_BANK};
-use crate::table::{Columns, TABLE_FILE, write_table};
+use crate::table::{Columns, TABLE_FILE, frame_status_columns, write_table};
 use crate::track::TRACK;
 
 /// Artifact type of per-frame flow areas (a table).
@@ -158,16 +157,18 @@ impl NodeKind for FlowArea {
                 r.e = Some(e);
                 r.speed = vel.norm();
                 r.area = body.projected_area(&e, grid, buf);
-                // The silhouette along e and along −e is the same: nearest of both.
-                let (a, b) = (nearest(&dirs, &e), nearest(&dirs, &-e));
-                let pick = match (a, b) {
-                    (Some(a), Some(b)) => Some(if dirs[a].dot(&e) >= dirs[b].dot(&-e) {
-                        (a, e)
-                    } else {
-                        (b, -e)
-                    }),
-                    _ => None,
-                };
+                // The silhouette along e and along −e is the same (mirrored): the
+                // view nearest to either.
+                let pick = dirs
+                    .iter()
+                    .enumerate()
+                    .max_by(|a, b| {
+                        a.1.dot(&e)
+                            .abs()
+                            .total_cmp(&b.1.dot(&e).abs())
+                            .then(b.0.cmp(&a.0))
+                    })
+                    .map(|(v, d)| (v, if d.dot(&e) >= 0.0 { e } else { -e }));
                 if let Some((view, dir)) = pick {
                     r.view = view as i64;
                     r.angle = dirs[view].dot(&dir).clamp(-1.0, 1.0).acos().to_degrees();
@@ -179,21 +180,11 @@ impl NodeKind for FlowArea {
         let f = |name: &str, g: &dyn Fn(&Row) -> f64| {
             Column::new(name.into(), rows.iter().map(g).collect::<Vec<f64>>())
         };
-        let mut table = DataFrame::new_infer_height(vec![
-            Column::new(
-                "frame".into(),
-                rows.iter().map(|r| r.frame).collect::<Vec<i64>>(),
-            ),
-            Column::new(
-                "valid".into(),
-                rows.iter().map(|r| r.e.is_some()).collect::<Vec<bool>>(),
-            ),
-            Column::new(
-                "reason".into(),
-                rows.iter()
-                    .map(|r| r.reason.clone())
-                    .collect::<Vec<String>>(),
-            ),
+        let mut columns = Vec::from(frame_status_columns(
+            rows.iter()
+                .map(|r| (r.frame, r.e.is_some(), r.reason.clone())),
+        ));
+        columns.extend([
             f("ex", &|r| r.e.map_or(f64::NAN, |e| e.x)),
             f("ey", &|r| r.e.map_or(f64::NAN, |e| e.y)),
             f("ez", &|r| r.e.map_or(f64::NAN, |e| e.z)),
@@ -217,8 +208,9 @@ impl NodeKind for FlowArea {
                 "mesh".into(),
                 rows.iter().map(|_| source.clone()).collect::<Vec<String>>(),
             ),
-        ])
-        .map_err(|e| NodeError::new(format!("flow table: {e}")))?;
+        ]);
+        let mut table = DataFrame::new_infer_height(columns)
+            .map_err(|e| NodeError::new(format!("flow table: {e}")))?;
         write_table(&mut table, &ctx.out_dir("flow")?.join(TABLE_FILE))
     }
 }

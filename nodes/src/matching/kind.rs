@@ -18,8 +18,8 @@ use crate::camera::world_to_left;
 use crate::frames::{PairSource, STEREO_FRAMES};
 use crate::mesh::MESH;
 use crate::render::{AreaBuffers, SilhouetteBody, VIEW_BANK, ViewBank};
-use crate::table::{Columns, TABLE_FILE, write_table};
-use crate::track::{TRACK, Threshold};
+use crate::table::{Columns, TABLE_FILE, frame_status_columns, write_table};
+use crate::track::{TRACK, Threshold, threshold_param_specs};
 
 /// Frame pairs decoded at once.
 const CHUNK: usize = 16;
@@ -76,22 +76,14 @@ impl MatchOrientation {
                 ],
                 any_inputs: None,
                 outputs: vec![PortSpec::new("orientations", ORIENTATIONS, "one row per frame")],
-                params: vec![
+                params: [vec![
                     ParamSpec::optional(
                         "method",
                         ParamType::Choice(vec!["refined".into(), "paper".into()]),
                         json!("refined"),
                         "refined: bank candidates + IoU over both cameras; paper: Hu moments and rectangle check (left camera)",
                     ),
-                    ParamSpec::optional("threshold", ParamType::Float, json!(40.0), "grey value above which a pixel is particle")
-                        .unit("DN")
-                        .range(Some(0.0), Some(65535.0)),
-                    ParamSpec::optional(
-                        "threshold_method",
-                        ParamType::Choice(vec!["fixed".into(), "otsu".into()]),
-                        json!("fixed"),
-                        "fixed: `threshold`; otsu: Otsu's threshold around the particle",
-                    ),
+                ], threshold_param_specs(), vec![
                     ParamSpec::optional("supersample", ParamType::Int, json!(4), "silhouette samples per image pixel and axis")
                         .range(Some(1.0), Some(16.0)),
                     ParamSpec::optional("min_area_px", ParamType::Float, json!(3.0), "smallest silhouette")
@@ -130,7 +122,7 @@ impl MatchOrientation {
                     ParamSpec::optional("blur_px", ParamType::Float, json!(1.0), "paper: Gaussian σ of the blurred bank crops")
                         .unit("px")
                         .range(Some(0.0), Some(20.0)),
-                ],
+                ]].concat(),
             },
         }
     }
@@ -300,11 +292,7 @@ impl NodeKind for MatchOrientation {
             )));
         }
         let op = ObserveParams {
-            threshold: if p.threshold_method == "otsu" {
-                Threshold::Otsu
-            } else {
-                Threshold::Fixed(p.threshold)
-            },
+            threshold: Threshold::from_params(&p.threshold_method, p.threshold),
             supersample: p.supersample,
             min_area_px: p.min_area_px,
             edge_level: p.edge_level,
@@ -495,21 +483,11 @@ fn write_orientations(
     let f = |name: &str, g: &dyn Fn(&FrameResult) -> f64| {
         Column::new(name.into(), rows.iter().map(g).collect::<Vec<f64>>())
     };
-    let mut table = DataFrame::new_infer_height(vec![
-        Column::new(
-            "frame".into(),
-            rows.iter().map(|r| r.frame).collect::<Vec<i64>>(),
-        ),
-        Column::new(
-            "valid".into(),
-            rows.iter().map(|r| r.q.is_some()).collect::<Vec<bool>>(),
-        ),
-        Column::new(
-            "reason".into(),
-            rows.iter()
-                .map(|r| r.reason.clone())
-                .collect::<Vec<String>>(),
-        ),
+    let mut columns = Vec::from(frame_status_columns(
+        rows.iter()
+            .map(|r| (r.frame, r.q.is_some(), r.reason.clone())),
+    ));
+    columns.extend([
         f("qw", &|r| q(r, 0)),
         f("qx", &|r| q(r, 1)),
         f("qy", &|r| q(r, 2)),
@@ -535,7 +513,8 @@ fn write_orientations(
             "bank_views".into(),
             rows.iter().map(|_| views as i64).collect::<Vec<i64>>(),
         ),
-    ])
-    .map_err(|e| NodeError::new(format!("orientations table: {e}")))?;
+    ]);
+    let mut table = DataFrame::new_infer_height(columns)
+        .map_err(|e| NodeError::new(format!("orientations table: {e}")))?;
     write_table(&mut table, &ctx.out_dir("orientations")?.join(TABLE_FILE))
 }

@@ -25,19 +25,6 @@ pub struct PaperMatch {
     pub hu_distance: f64,
 }
 
-/// Bounding box of the set pixels: (x0, y0, x1, y1) exclusive, or `None`.
-fn bbox(mask: &crate::render::Mask) -> Option<(usize, usize, usize, usize)> {
-    let mut b: Option<(usize, usize, usize, usize)> = None;
-    mask.for_each_set(|i, j| {
-        let e = b.get_or_insert((i, j, i + 1, j + 1));
-        e.0 = e.0.min(i);
-        e.1 = e.1.min(j);
-        e.2 = e.2.max(i + 1);
-        e.3 = e.3.max(j + 1);
-    });
-    b
-}
-
 /// Separable Gaussian blur of a `w` × `h` grey image.
 fn blur(img: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
     if sigma <= 0.0 {
@@ -72,7 +59,7 @@ fn blur(img: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
 /// same rectangle side.
 pub fn paper_match(bank: &ViewBank, left: &Observed, blur_px: f64) -> Option<PaperMatch> {
     let obs = &left.raw;
-    let (ox0, oy0, ox1, oy1) = bbox(obs)?;
+    let (ox0, oy0, ox1, oy1) = obs.bbox()?;
     let (ow, oh) = (ox1 - ox0, oy1 - oy0);
     let obs_hu = Moments::of_mask(obs).hu();
     let obs_rect = min_area_rect(obs)?;
@@ -89,7 +76,7 @@ pub fn paper_match(bank: &ViewBank, left: &Observed, blur_px: f64) -> Option<Pap
             continue;
         }
         let m = &bank.masks[v];
-        let Some((bx0, by0, bx1, by1)) = bbox(m) else {
+        let Some((bx0, by0, bx1, by1)) = d.bbox else {
             continue;
         };
         let (bcx, bcy) = ((bx0 + bx1) as f64 / 2.0, (by0 + by1) as f64 / 2.0);

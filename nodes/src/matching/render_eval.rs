@@ -6,7 +6,6 @@
 use nalgebra::{Matrix3, UnitQuaternion};
 
 use super::observe::Observed;
-use crate::render::descriptors::Moments;
 use crate::render::raster::Scratch;
 use crate::render::{Mask, SilhouetteBody};
 
@@ -46,12 +45,11 @@ pub fn render(body: &SilhouetteBody, obs: &Observed, m: &Matrix3<f64>, s: &mut E
         }
         body.draw(&s.pts, &mut mask, &mut s.raster);
         if pass == 0 {
-            let mo = Moments::of_mask(&mask);
-            if mo.m00 <= 0.0 {
+            let Some((cx, cy)) = mask.centroid() else {
                 break;
-            }
-            offset[0] += obs.moments.cx - mo.cx;
-            offset[1] += obs.moments.cy - mo.cy;
+            };
+            offset[0] += obs.moments.cx - cx;
+            offset[1] += obs.moments.cy - cy;
         }
     }
     let count = mask.count();

@@ -47,7 +47,6 @@ fn bank_iou(
     mirror: bool,
     psi: f64,
     pts: &[[f64; 2]],
-    obs_px: f64,
     scale: f64,
 ) -> f64 {
     let (m, d) = (&bank.masks[v], &bank.views[v]);
@@ -64,7 +63,7 @@ fn bank_iou(
         }
     }
     let bank_px = d.pixels as f64 * scale;
-    let union = obs_px + bank_px - hits as f64;
+    let union = pts.len() as f64 + bank_px - hits as f64;
     if union > 0.0 {
         hits as f64 / union
     } else {
@@ -103,10 +102,7 @@ fn predicted_iou(
     let a = m * view_rotation(&dirs[v]).transpose();
     let psi = a[(1, 0)].atan2(a[(0, 0)]);
     let scale = (bank.info.pixel_size_m / obs.coarse_spacing_m).powi(2);
-    (
-        bank_iou(bank, v, false, psi, pts, pts.len() as f64, scale),
-        v,
-    )
+    (bank_iou(bank, v, false, psi, pts, scale), v)
 }
 
 /// The best bank poses for one camera's silhouette.
@@ -135,7 +131,7 @@ fn one_camera(
             };
             for flip in [0.0, PI] {
                 let psi = base + flip;
-                let s = bank_iou(bank, v, mirror, psi, pts, pts.len() as f64, scale);
+                let s = bank_iou(bank, v, mirror, psi, pts, scale);
                 best.push((s, v, mirror, psi));
             }
         }

@@ -77,6 +77,8 @@ pub struct ViewDescriptor {
     pub moments: Moments,
     /// Minimum-area rectangle, if any pixel is set.
     pub rect: Option<Rectangle>,
+    /// Bounding box of the set pixels (x0, y0, x1, y1), ends exclusive.
+    pub bbox: Option<(usize, usize, usize, usize)>,
 }
 
 /// A rendered bank in memory.
@@ -151,6 +153,7 @@ pub fn describe(direction: Vector3<f64>, mask: &Mask) -> ViewDescriptor {
         hu: moments.hu(),
         moments,
         rect: min_area_rect(mask),
+        bbox: mask.bbox(),
     }
 }
 
@@ -250,9 +253,8 @@ impl ViewBank {
         self.masks.iter().flat_map(|m| m.to_bytes()).collect()
     }
 
-    /// A bank from its three files (descriptors recomputed from the masks, so the
-    /// table cannot disagree with them).
-    pub fn decode(info_json: &[u8], masks: &[u8]) -> Result<ViewBank, String> {
+    /// `bank.json` and the masks of a bank, without descriptors (for export).
+    pub fn decode_masks(info_json: &[u8], masks: &[u8]) -> Result<(BankInfo, Vec<Mask>), String> {
         let info: BankInfo =
             serde_json::from_slice(info_json).map_err(|e| format!("{BANK_FILE}: {e}"))?;
         let r = info.resolution_px;
@@ -271,17 +273,25 @@ impl ViewBank {
                 per * info.views
             ));
         }
+        Ok((
+            info,
+            masks
+                .chunks_exact(per)
+                .filter_map(|bytes| Mask::from_bytes(r, r, bytes))
+                .collect(),
+        ))
+    }
+
+    /// A bank from its files; the descriptors are recomputed from the masks, so they
+    /// cannot disagree with them.
+    pub fn decode(info_json: &[u8], masks: &[u8]) -> Result<ViewBank, String> {
+        let (info, masks) = ViewBank::decode_masks(info_json, masks)?;
         let dirs = fibonacci(info.views);
-        let decoded: Vec<(Mask, ViewDescriptor)> = masks
-            .par_chunks(per)
+        let views = masks
+            .par_iter()
             .zip(dirs.par_iter())
-            .map(|(bytes, d)| {
-                let m = Mask::from_bytes(r, r, bytes).unwrap_or_else(|| Mask::new(r, r));
-                let desc = describe(*d, &m);
-                (m, desc)
-            })
+            .map(|(m, d)| describe(*d, m))
             .collect();
-        let (masks, views) = decoded.into_iter().unzip();
         Ok(ViewBank { info, masks, views })
     }
 }

@@ -43,10 +43,9 @@ impl Moments {
             let mut xp = 1.0;
             for row in mu.iter_mut() {
                 let mut yq = 1.0;
-                for (q, v) in row.iter_mut().enumerate() {
+                for v in row.iter_mut() {
                     *v += w * xp * yq;
                     yq *= dy;
-                    let _ = q;
                 }
                 xp *= dx;
             }

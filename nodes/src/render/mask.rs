@@ -102,6 +102,31 @@ impl Mask {
         }
     }
 
+    /// Centroid of the set pixels (pixel (i, j) at (i, j), as [`Moments`](super::descriptors::Moments)),
+    /// without collecting them: the renderer's hot path needs only this.
+    pub fn centroid(&self) -> Option<(f64, f64)> {
+        let (mut n, mut sx, mut sy) = (0u64, 0u64, 0u64);
+        self.for_each_set(|i, j| {
+            n += 1;
+            sx += i as u64;
+            sy += j as u64;
+        });
+        (n > 0).then(|| (sx as f64 / n as f64, sy as f64 / n as f64))
+    }
+
+    /// Bounding box of the set pixels: (x0, y0, x1, y1), the ends exclusive.
+    pub fn bbox(&self) -> Option<(usize, usize, usize, usize)> {
+        let mut b: Option<(usize, usize, usize, usize)> = None;
+        self.for_each_set(|i, j| {
+            let e = b.get_or_insert((i, j, i + 1, j + 1));
+            e.0 = e.0.min(i);
+            e.1 = e.1.min(j);
+            e.2 = e.2.max(i + 1);
+            e.3 = e.3.max(j + 1);
+        });
+        b
+    }
+
     /// Clears every pixel.
     pub fn clear(&mut self) {
         self.bits.iter_mut().for_each(|w| *w = 0);

@@ -1,7 +1,7 @@
 //! Named columns of a table artifact as plain vectors, with the artifact's origin in
 //! every message (what the measurement and report kinds read from tracks and truth).
 
-use polars::prelude::{DataFrame, DataType};
+use polars::prelude::{Column, DataFrame, DataType};
 
 use dragflow_engine::{Artifact, NodeContext, NodeError};
 
@@ -84,4 +84,20 @@ impl Columns {
     pub fn valid(&self) -> Result<Vec<bool>, NodeError> {
         self.bool("valid")
     }
+}
+
+/// The `frame`, `valid` and `reason` columns that every per-frame table starts with
+/// (tracks, orientations, flow areas): a skipped frame keeps its row and says why.
+pub fn frame_status_columns(rows: impl Iterator<Item = (i64, bool, String)>) -> [Column; 3] {
+    let (mut frame, mut valid, mut reason) = (Vec::new(), Vec::new(), Vec::new());
+    for (f, v, r) in rows {
+        frame.push(f);
+        valid.push(v);
+        reason.push(r);
+    }
+    [
+        Column::new("frame".into(), frame),
+        Column::new("valid".into(), valid),
+        Column::new("reason".into(), reason),
+    ]
 }

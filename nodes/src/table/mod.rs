@@ -9,7 +9,7 @@ pub mod codec;
 pub mod columns;
 
 pub use codec::{TABLE_FILE, concat, read_csv, read_table, write_csv, write_table};
-pub use columns::Columns;
+pub use columns::{Columns, frame_status_columns};
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 use polars::prelude::Column;

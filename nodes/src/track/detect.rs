@@ -16,6 +16,42 @@ pub enum Threshold {
     Otsu,
 }
 
+impl Threshold {
+    /// The threshold a `threshold_method` parameter (`fixed` or `otsu`) and a
+    /// `threshold` value name.
+    pub fn from_params(method: &str, value: f64) -> Threshold {
+        if method == "otsu" {
+            Threshold::Otsu
+        } else {
+            Threshold::Fixed(value)
+        }
+    }
+}
+
+/// The `threshold` and `threshold_method` parameters of every kind that finds the
+/// particle in camera images (`track.stereo`, `match.orientation`), so they cut it the
+/// same way.
+pub fn threshold_param_specs() -> Vec<dragflow_engine::ParamSpec> {
+    use dragflow_engine::{ParamSpec, ParamType};
+    use serde_json::json;
+    vec![
+        ParamSpec::optional(
+            "threshold",
+            ParamType::Float,
+            json!(40.0),
+            "grey value above which a pixel is particle",
+        )
+        .unit("DN")
+        .range(Some(0.0), Some(65535.0)),
+        ParamSpec::optional(
+            "threshold_method",
+            ParamType::Choice(vec!["fixed".into(), "otsu".into()]),
+            json!("fixed"),
+            "fixed: `threshold`; otsu: Otsu's threshold of each searched region",
+        ),
+    ]
+}
+
 /// The outer contours found in a region.
 #[derive(Clone, Debug)]
 pub struct Search {

@@ -12,7 +12,7 @@ mod detect;
 mod rectify;
 mod velocity;
 
-pub use detect::{Centroid, Search, Threshold, centroid, search};
+pub use detect::{Centroid, Search, Threshold, centroid, search, threshold_param_specs};
 pub use rectify::{Rect, Rectifier};
 pub use velocity::{Fitted, fit, ptv};
 
@@ -84,16 +84,7 @@ impl TrackStereo {
                 ],
                 any_inputs: None,
                 outputs: vec![PortSpec::new("track", TRACK, "one row per frame")],
-                params: vec![
-                    ParamSpec::optional("threshold", ParamType::Float, json!(40.0), "grey value above which a pixel is particle")
-                        .unit("DN")
-                        .range(Some(0.0), Some(65535.0)),
-                    ParamSpec::optional(
-                        "threshold_method",
-                        ParamType::Choice(vec!["fixed".into(), "otsu".into()]),
-                        json!("fixed"),
-                        "fixed: `threshold`; otsu: Otsu's threshold of each searched region",
-                    ),
+                params: [threshold_param_specs(), vec![
                     ParamSpec::optional(
                         "centroid",
                         ParamType::Choice(vec!["binary".into(), "intensity".into()]),
@@ -129,7 +120,7 @@ impl TrackStereo {
                     ParamSpec::optional("fps", ParamType::Float, json!(500.0), "frame rate of `left`/`right` image sets (StereoFrames carry their own)")
                         .unit("1/s")
                         .range(Some(0.001), None),
-                ],
+                ]].concat(),
             },
         }
     }
@@ -187,11 +178,7 @@ fn measure_side(
     side: usize,
 ) -> Result<(Option<Centroid>, i64, Option<String>), String> {
     let (w, h) = (img.width, img.height);
-    let method = if p.threshold_method == "otsu" {
-        Threshold::Otsu
-    } else {
-        Threshold::Fixed(p.threshold)
-    };
+    let method = Threshold::from_params(&p.threshold_method, p.threshold);
     let full = Rect {
         x: 0,
         y: 0,
