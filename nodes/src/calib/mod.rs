@@ -1,5 +1,5 @@
 //! Camera calibration: `calibrate.stereo`, `calibrate.mono` and `calibration.import`
-//! (METHOD.md §2.1, paper §2.3).
+//! (docs/method.md §2.1, paper §2.3).
 
 mod detect;
 mod import;

@@ -2,7 +2,7 @@
 //! (`synth.checkerboard` now, the drop-shaft simulator later), so that all of them
 //! describe the same rig with the same names and defaults.
 //!
-//! Defaults are the drop shaft of METHOD.md §5 and the paper §2.3: 1920×1080 px,
+//! Defaults are the drop shaft of docs/method.md §5 and the paper §2.3: 1920×1080 px,
 //! f = 4.8 mm, 4.5 µm pixels (the Baumer VLXT-28's sensor), both cameras looking down
 //! the shaft. The baseline follows from "overlap of the fields of view from about
 //! 0.5 m": with a half field of view of atan(960 · 4.5 µm / 4.8 mm) = 42°, two parallel

@@ -1,5 +1,5 @@
 //! The stereo rig of the drop shaft: two cameras and the pose of the right one relative
-//! to the left one, plus the world frame of METHOD.md §1.
+//! to the left one, plus the world frame of docs/method.md §1.
 //!
 //! World frame: origin in the optical centre of the left camera, y down the shaft (the
 //! viewing direction), x along the baseline towards the right camera, z = x × y. The left
@@ -54,7 +54,7 @@ pub fn left_to_world(p: &Vector3<f64>) -> Vector3<f64> {
 
 impl Rig {
     /// Two copies of `camera` with parallel optical axes along the shaft, `baseline_m`
-    /// apart along x (the drop-shaft default of METHOD.md §5).
+    /// apart along x (the drop-shaft default of docs/method.md §5).
     pub fn parallel(camera: Camera, baseline_m: f64) -> Rig {
         Rig {
             left: camera.clone(),

@@ -1,6 +1,6 @@
 //! Closed triangle meshes of the simulator's particles: the model particles of the paper
 //! (sphere, cube, cylinder, flat plate) and seeded random shapes for the RDF fractions
-//! (METHOD.md §5): 3D plastics as irregular solids, cardboard as thick flat pieces, foils
+//! (docs/method.md §5): 3D plastics as irregular solids, cardboard as thick flat pieces, foils
 //! as thin curved sheets, textiles as light crumpled pieces. Every generator returns a
 //! closed, outward-oriented mesh with its volume centroid at the origin; flat pieces lie
 //! in the x-y plane (thin along z), cylinders along z.

@@ -1,6 +1,6 @@
 //! The camera's optics and sensor after the scene: Gaussian blur (lens and focus), then
 //! photon shot noise on the signal and read noise around the black level, quantised to
-//! 8 bit with clipping, as METHOD.md §5 describes. A dark background therefore stays
+//! 8 bit with clipping, as docs/method.md §5 describes. A dark background therefore stays
 //! mostly at the black level (0 by default) and compresses well.
 //!
 //! Everything here is plain Rust arithmetic in a fixed order, so the same seed gives the

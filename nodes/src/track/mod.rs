@@ -1,4 +1,4 @@
-//! `track.stereo`: the particle's 3D track from stereo frames (METHOD.md §2.5, paper
+//! `track.stereo`: the particle's 3D track from stereo frames (docs/method.md §2.5, paper
 //! §2.3). Per frame and camera: threshold, keep frames whose image holds exactly one
 //! outer contour in both cameras, centroid from image moments in rectified
 //! coordinates, triangulation (eqs. 4–6), the depth limit, then velocities by PTV
@@ -71,7 +71,7 @@ impl TrackStereo {
                       images hold exactly one outer contour of at least min_area_px that does not touch the \
                       border, the rectified rows agree within max_vertical_disparity_px, and the depth is \
                       within max_depth_m; otherwise `reason` says why. Positions in the world frame of \
-                      METHOD.md §1 (left camera centre, y down the shaft). Velocities: `fit` (default, local \
+                      docs/method.md §1 (left camera centre, y down the shaft). Velocities: `fit` (default, local \
                       polynomial over `window` frames) or `ptv` (eq. 7) in vx/vy/vz_mps; the PTV values are \
                       always in v*_ptv_mps. u/v_*_px are rectified centroids. t_s is the middle of the \
                       exposure when the frames record it (frame / fps otherwise)."

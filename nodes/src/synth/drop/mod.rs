@@ -1,4 +1,4 @@
-//! `synth.drop`: the drop-shaft simulator of METHOD.md §5. A particle mesh falls (or,
+//! `synth.drop`: the drop-shaft simulator of docs/method.md §5. A particle mesh falls (or,
 //! in the static mode, hangs at given depths like the paper's thread experiment, Table
 //! 2) in front of the stereo rig; both cameras record it through their distorted
 //! models with motion blur over the exposure, the lighting from the top of the shaft,
@@ -162,7 +162,7 @@ impl SynthDrop {
         ];
         // A high-speed CMOS reads out with ~10 e⁻ of noise, 0.3 DN at the default gain: the
         // black shaft then stays at 0 in 95 % of the pixels, and a frame is ~0.15 MB of PNG
-        // rather than the ~0.6 MB of the checkerboard sensor's 1 DN (METHOD.md §5, storage).
+        // rather than the ~0.6 MB of the checkerboard sensor's 1 DN (docs/method.md §5, storage).
         params.extend(sensor_param_specs().into_iter().map(|mut s| {
             if s.name == "read_noise_dn" {
                 s.default = Some(json!(DROP_READ_NOISE_DN));
