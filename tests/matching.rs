@@ -247,8 +247,9 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
     );
     // The cylinder meets the issue's targets. The cube does on the validation
     // pipeline's drop (seed 31: 2.1°, 1.0 %) but not yet on this one (seed 41: the
-    // refinement follows a wrong basin for ~40 frames, 10.7° and 6.2 %): regression
-    // bounds here until the matcher escapes it (the matching issue stays open).
+    // best-scoring rotation is wrong on most frames whatever the search effort, 10.7°
+    // and 6.2 %; docs/matching.md): regression bounds here until that is found (the
+    // matching issue stays open).
     assert!(cyl_err < ORIENTATION_MEDIAN_DEG, "cylinder {cyl_err}°");
     assert!(cyl_flow < FLOW_AREA_MEDIAN_PCT, "cylinder {cyl_flow} %");
     assert!(cube_err < CUBE_REGRESSION_DEG, "cube {cube_err}°");
