@@ -15,9 +15,6 @@ use serde_json::Value;
 /// The issue's bounds.
 const ORIENTATION_MEDIAN_DEG: f64 = 5.0;
 const FLOW_AREA_MEDIAN_PCT: f64 = 3.0;
-/// What the cube of this test's drop reaches today (see the test).
-const CUBE_REGRESSION_DEG: f64 = 12.0;
-const CUBE_REGRESSION_PCT: f64 = 7.0;
 
 const PIPELINE: &str = r#"
 [nodes.boards]
@@ -245,15 +242,8 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
         "refined: cube {cube_err:.2}° ({cube_n} frames), cylinder axis {cyl_err:.2}° ({cyl_n} frames); paper (cube) {paper_err:.2}°; \
          flow area cube {cube_flow:.2} %, cylinder {cyl_flow:.2} %, paper (cube, eq. 8) {paper_flow:.2} %"
     );
-    // The cylinder meets the issue's targets. The cube does on the validation
-    // pipeline's drop (seed 31: 2.1°, 1.0 %) but not yet on this one (seed 41: the
-    // best-scoring rotation is wrong on most frames whatever the search effort, 10.7°
-    // and 6.2 %; docs/matching.md): regression bounds here until that is found (the
-    // matching issue stays open).
-    assert!(cyl_err < ORIENTATION_MEDIAN_DEG, "cylinder {cyl_err}°");
-    assert!(cyl_flow < FLOW_AREA_MEDIAN_PCT, "cylinder {cyl_flow} %");
-    assert!(cube_err < CUBE_REGRESSION_DEG, "cube {cube_err}°");
-    assert!(cube_flow < CUBE_REGRESSION_PCT, "cube {cube_flow} %");
+    assert!(cube_err < ORIENTATION_MEDIAN_DEG && cyl_err < ORIENTATION_MEDIAN_DEG);
+    assert!(cube_flow < FLOW_AREA_MEDIAN_PCT && cyl_flow < FLOW_AREA_MEDIAN_PCT);
     // Every valid frame of the tracks is matched (none skipped silently).
     let valid = |id: &str| rows(&p, id).iter().filter(|r| r["valid"] == "true").count();
     assert_eq!(cube_n, valid("cube_track"));

@@ -114,9 +114,10 @@ impl MatchOrientation {
                     ParamSpec::optional(
                         "edge_level",
                         ParamType::Float,
-                        json!(0.5),
+                        json!(0.3),
                         "cut the silhouette at this share of the particle's bright level (90th percentile) where that \
-                         is above `threshold`: blur spreads edges about half the level (0: at `threshold`)",
+                         is above `threshold`: a low threshold dilates the outline through the blur, a high one loses \
+                         faces in shade (0: at `threshold`)",
                     )
                     .range(Some(0.0), Some(1.0)),
                     ParamSpec::optional("blur_px", ParamType::Float, json!(1.0), "paper: Gaussian σ of the blurred bank crops")

@@ -41,9 +41,10 @@ pub struct ObserveParams {
     /// Smallest blob, px.
     pub min_area_px: f64,
     /// Cut the outline at this share of the blob's bright level (its 90th
-    /// percentile) instead of at the threshold, when that is higher: the optics blur
-    /// spreads an edge symmetrically about half the level, so a low threshold dilates
-    /// the silhouette (0: cut at the threshold).
+    /// percentile) instead of at the threshold, when that is higher. The optics blur
+    /// spreads an edge about half its level, so a low threshold dilates the
+    /// silhouette; but faces in shade are darker than the bright level, and a level
+    /// above theirs cuts them out of the silhouette (0: cut at the threshold).
     pub edge_level: f64,
 }
 
