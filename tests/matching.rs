@@ -8,8 +8,10 @@ mod common;
 
 use std::collections::BTreeMap;
 
+use common::orientation::{
+    flow_errors, flow_from_tables, median, num, orientation_from_tables, rows,
+};
 use common::{Project, sorted};
-use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde_json::Value;
 
 /// The issue's bounds.
@@ -104,109 +106,6 @@ kind = "report.validation"
 inputs = { cube_tumble_truth = "cube_tumble.truth", cube_orientations = "cube_orient", cube_orientations_paper = "cube_orient_paper", cube_flow = "cube_flow", cube_flow_paper = "cube_flow_paper", cylinder_tumble_truth = "cylinder_tumble.truth", cylinder_orientations = "cylinder_orient", cylinder_flow = "cylinder_flow" }
 "#;
 
-/// Exports `id` and returns its rows.
-fn rows(p: &Project, id: &str) -> Vec<BTreeMap<String, String>> {
-    let dir = format!("out/{id}");
-    let r = p.dragflow(&["show", "p.toml", id, "--out", &dir]);
-    assert_eq!(r.code, 0, "{}", r.stderr);
-    p.csv_rows(&format!("{dir}/table.csv"))
-}
-
-fn num(r: &BTreeMap<String, String>, k: &str) -> f64 {
-    r[k].parse().unwrap_or(f64::NAN)
-}
-
-fn quat(r: &BTreeMap<String, String>) -> Option<UnitQuaternion<f64>> {
-    let q = Quaternion::new(num(r, "qw"), num(r, "qx"), num(r, "qy"), num(r, "qz"));
-    q.coords
-        .iter()
-        .all(|c| c.is_finite())
-        .then(|| UnitQuaternion::from_quaternion(q))
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    assert!(n > 0);
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
-}
-
-/// The angle between two orientations modulo the cube's rotations, computed here on
-/// its own: the smallest angle of R_true⁻¹ R_meas S over the 24 rotations S that map
-/// the axes onto ± axes.
-fn cube_error_deg(t: &UnitQuaternion<f64>, m: &UnitQuaternion<f64>) -> f64 {
-    let rel = (t.inverse() * m).to_rotation_matrix().into_inner();
-    let mut best = f64::INFINITY;
-    for a in 0..3 {
-        for b in 0..3 {
-            if a == b {
-                continue;
-            }
-            for sa in [-1.0, 1.0] {
-                for sb in [-1.0, 1.0] {
-                    let (ea, eb) = (Vector3::ith(a, sa), Vector3::ith(b, sb));
-                    let s = Matrix3::from_columns(&[ea, eb, ea.cross(&eb)]);
-                    let c = (((rel * s).trace() - 1.0) / 2.0).clamp(-1.0, 1.0);
-                    best = best.min(c.acos().to_degrees());
-                }
-            }
-        }
-    }
-    best
-}
-
-/// Median orientation error (cube symmetry or the cylinder's axis) from the exported
-/// orientation and truth tables, and the number of matched frames.
-fn orientation_from_tables(
-    orient: &[BTreeMap<String, String>],
-    truth: &[BTreeMap<String, String>],
-    cube: bool,
-) -> (f64, usize) {
-    let by_frame: BTreeMap<String, &BTreeMap<String, String>> =
-        truth.iter().map(|r| (r["frame"].clone(), r)).collect();
-    let errs: Vec<f64> = orient
-        .iter()
-        .filter(|r| r["valid"] == "true")
-        .filter_map(|r| Some((quat(r)?, quat(by_frame.get(&r["frame"])?)?)))
-        .map(|(m, t)| {
-            if cube {
-                cube_error_deg(&t, &m)
-            } else {
-                (t * Vector3::z())
-                    .dot(&(m * Vector3::z()))
-                    .abs()
-                    .min(1.0)
-                    .acos()
-                    .to_degrees()
-            }
-        })
-        .collect();
-    let n = errs.len();
-    (median(errs), n)
-}
-
-/// Median |flow area − true| / true from the exported tables, %.
-fn flow_from_tables(
-    flow: &[BTreeMap<String, String>],
-    truth: &[BTreeMap<String, String>],
-    column: &str,
-) -> f64 {
-    let by_frame: BTreeMap<String, f64> = truth
-        .iter()
-        .map(|r| (r["frame"].clone(), num(r, "flow_area_m2")))
-        .collect();
-    median(
-        flow.iter()
-            .filter(|r| r["valid"] == "true")
-            .map(|r| (num(r, column) - by_frame[&r["frame"]]).abs() / by_frame[&r["frame"]] * 100.0)
-            .collect(),
-    )
-}
-
 #[test]
 fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
     let p = Project::new();
@@ -249,6 +148,42 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
     assert_eq!(cube_n, valid("cube_track"));
     assert_eq!(cyl_n, valid("cylinder_track"));
     assert!(cube_n > 60 && cyl_n > 60, "{cube_n} {cyl_n}");
+    // The ambiguity flag marks few frames, and the frames it marks are the doubtful
+    // ones: their flow areas are further off than the others'.
+    let (mut flagged, mut clear) = (Vec::new(), Vec::new());
+    for (orient, flow, truth) in [
+        (&cube_o, "cube_flow", &cube_truth),
+        (&cyl_o, "cylinder_flow", &cyl_truth),
+    ] {
+        let amb: BTreeMap<String, bool> = orient
+            .iter()
+            .map(|r| (r["frame"].clone(), r["ambiguous"] == "true"))
+            .collect();
+        for (frame, e) in flow_errors(&rows(&p, flow), truth, "flow_area_m2") {
+            if amb[&frame] {
+                flagged.push(e)
+            } else {
+                clear.push(e)
+            }
+        }
+    }
+    eprintln!(
+        "ambiguous: {} of {} frames, flow-area error median {:.2} % (the others {:.2} %)",
+        flagged.len(),
+        flagged.len() + clear.len(),
+        if flagged.is_empty() {
+            f64::NAN
+        } else {
+            median(flagged.clone())
+        },
+        median(clear.clone())
+    );
+    assert!(
+        flagged.len() * 5 <= flagged.len() + clear.len(),
+        "{} of {} frames ambiguous",
+        flagged.len(),
+        flagged.len() + clear.len()
+    );
     // The report says the same: worst shape, and the paper's figure beside it.
     let close = |key: &str, want: f64| {
         let got = v[key].as_f64().unwrap_or(f64::NAN);

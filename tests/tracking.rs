@@ -8,6 +8,7 @@ mod common;
 use std::path::Path;
 
 use common::Project;
+use common::orientation::{flow_from_tables, orientation_from_tables, rows};
 use opencv::core::{Mat, Point, Scalar, Size};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc, videoio};
@@ -88,6 +89,63 @@ fn shipped_validation_pipeline_meets_the_targets() {
     // Eight depths as in Table 2.
     assert_eq!(v["position_table"].as_array().unwrap().len(), 8);
     assert_geometry(&v);
+    assert_orientation(&p, &v);
+}
+
+/// Orientation and flow area of the tumbling cube and cylinder (bounds of the matching
+/// issue: median < 5°, < 3 %), also through the reconstructed cube, recomputed from the
+/// exported tables and compared with the report's keys.
+fn assert_orientation(p: &Project, v: &Value) {
+    let cube_truth = rows(p, "cube_tumble.truth");
+    let cyl_truth = rows(p, "cylinder_tumble.truth");
+    let (cube_err, _) = orientation_from_tables(&rows(p, "cube_orient"), &cube_truth, true);
+    let (cyl_err, _) = orientation_from_tables(&rows(p, "cylinder_orient"), &cyl_truth, false);
+    let flow = |id: &str, truth| flow_from_tables(&rows(p, id), truth, "flow_area_m2");
+    let (cube_flow, cyl_flow) = (
+        flow("cube_flow", &cube_truth),
+        flow("cylinder_flow", &cyl_truth),
+    );
+    let recon = flow("cube_flow_reconstructed", &cube_truth);
+    eprintln!(
+        "orientation: cube {cube_err:.2}°, cylinder {cyl_err:.2}°; flow area: cube {cube_flow:.2} %, \
+         cylinder {cyl_flow:.2} %, cube through the reconstructed mesh {recon:.2} %"
+    );
+    assert!(cube_err < 5.0 && cyl_err < 5.0);
+    assert!(cube_flow < 3.0 && cyl_flow < 3.0 && recon < 3.0);
+    let close = |key: &str, want: f64| {
+        let got = v[key].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            (got - want).abs() < 1e-9,
+            "{key}: report {got}, tables {want}"
+        );
+    };
+    close("orientation_median_err_deg", cube_err.max(cyl_err));
+    close("flow_area_median_err_pct", cube_flow.max(cyl_flow));
+    close("flow_area_median_err_pct_reconstructed", recon);
+    // The sweep over bank sizes covers both shapes: every size has a figure.
+    let sweep = v["orientation_err_vs_views"].as_object().unwrap();
+    let sizes: Vec<&str> = sweep.keys().map(String::as_str).collect();
+    assert_eq!(sizes, ["100", "10000", "2000", "500"]);
+    assert!(
+        sweep.values().all(|e| e.as_f64().is_some_and(|e| e < 5.0)),
+        "{sweep:?}"
+    );
+    // The reconstructed mesh was drawn from a simplified copy within the 0.2 % bound.
+    let r = p.dragflow(&[
+        "show",
+        "p.toml",
+        "cube_views_reconstructed",
+        "--out",
+        "out/recon_views",
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let bank: Value = serde_json::from_str(&p.read("out/recon_views/bank.json")).unwrap();
+    let s = &bank["simplification"];
+    assert!(s["max_area_error_pct"].as_f64().unwrap() <= 0.2, "{s}");
+    assert!(
+        s["faces"].as_u64().unwrap() * 20 < s["faces_full"].as_u64().unwrap(),
+        "{s}"
+    );
 }
 
 /// Table 1 through the photogrammetry chain: the issue's bounds for the cube (area

@@ -2,6 +2,8 @@
 //! a temporary directory and read its `--json` reports.
 #![allow(dead_code)]
 
+pub mod orientation;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -52,7 +52,7 @@ impl MatchOrientation {
         MatchOrientation {
             spec: KindSpec {
                 name: "match.orientation".into(),
-                version: 1,
+                version: 2,
                 summary: "The particle's orientation per frame, from its silhouettes against the mesh".into(),
                 doc: "For every valid frame of `track`: the silhouette in each camera image near the tracked \
                       position (threshold as track.stereo), resampled onto the plane across the camera's ray \
@@ -107,7 +107,7 @@ impl MatchOrientation {
                     ParamSpec::optional(
                         "ambiguity_margin",
                         ParamType::Float,
-                        json!(0.01),
+                        json!(0.02),
                         "a frame is ambiguous when another rotation scores within this of the best but gives a flow area more than 3 % different",
                     )
                     .range(Some(0.0), Some(2.0)),
@@ -236,19 +236,29 @@ fn ambiguous(
     margin: f64,
     velocity: &Vector3<f64>,
 ) -> bool {
+    others
+        .iter()
+        .filter(|c| best.score - c.score <= margin)
+        .any(|c| areas_differ(body, &best.q, &c.q, velocity))
+}
+
+/// Whether two orientations give flow areas along `velocity` more than 3 % apart.
+fn areas_differ(
+    body: &SilhouetteBody,
+    a: &UnitQuaternion<f64>,
+    b: &UnitQuaternion<f64>,
+    velocity: &Vector3<f64>,
+) -> bool {
     if !velocity.iter().all(|c| c.is_finite()) || velocity.norm() <= 0.0 {
         return false;
     }
     let v = velocity.normalize();
     let mut buf = AreaBuffers::default();
-    let area = |q: &UnitQuaternion<f64>, buf: &mut AreaBuffers| {
-        body.projected_area(&q.inverse_transform_vector(&v), 256, buf)
+    let mut area = |q: &UnitQuaternion<f64>| {
+        body.projected_area(&q.inverse_transform_vector(&v), 256, &mut buf)
     };
-    let a = area(&best.q, &mut buf);
-    others
-        .iter()
-        .filter(|c| best.score - c.score <= margin)
-        .any(|c| (area(&c.q, &mut buf) / a - 1.0).abs() > 0.03)
+    let (x, y) = (area(a), area(b));
+    (y / x - 1.0).abs() > 0.03
 }
 
 impl NodeKind for MatchOrientation {
@@ -280,8 +290,11 @@ impl NodeKind for MatchOrientation {
                 .map(|k| Vector3::new(x[k], y[k], z[k]))
                 .collect()
         };
-        let (body, _) = load_body(ctx, ctx.input("mesh")?)?;
-        let bank = load_bank(ctx, ctx.input("views")?, &body)?;
+        let (full, _) = load_body(ctx, ctx.input("mesh")?)?;
+        let bank = load_bank(ctx, ctx.input("views")?, &full)?;
+        // The refinement renders the mesh a few hundred times a frame: draw it from the
+        // bank's simplified copy, whose silhouette error render.views measured.
+        let body = super::simplified_like_bank(&full, &bank).unwrap_or(full);
         let scratch = ctx.scratch().join("frames");
         let mut source = PairSource::from_frames(ctx, ctx.input("frames")?, &scratch)?;
         if let Some(size) = source.size
@@ -414,9 +427,16 @@ impl NodeKind for MatchOrientation {
                             .collect();
                         for nq in near {
                             let c = refine(&body, &refs, nq, 2.0, p.min_step_deg, s);
+                            // A neighbour's pose that explains this frame nearly as
+                            // well (better or worse) with another flow area makes it
+                            // ambiguous; the same pose refined a little further does not.
+                            let current = r.q.unwrap_or(q);
+                            if (c.score - r.score).abs() <= p.ambiguity_margin
+                                && areas_differ(&body, &current, &c.q, &vel[seen[k].row])
+                            {
+                                r.ambiguous = true;
+                            }
                             if c.score > r.score + 1e-9 {
-                                r.ambiguous =
-                                    r.ambiguous || r.score >= c.score - p.ambiguity_margin;
                                 r.q = Some(c.q);
                                 r.score = c.score;
                             }

@@ -15,6 +15,7 @@ use dragflow_engine::{Artifact, NodeContext, NodeError};
 
 use crate::mesh::{MESH_FILE, load_mesh};
 use crate::pointcloud::Units;
+use crate::render::simplify::coarse_mesh;
 use crate::render::{BANK_FILE, MASKS_FILE, SilhouetteBody, ViewBank};
 
 /// Artifact type of per-frame orientations (a table).
@@ -65,4 +66,29 @@ pub fn load_bank(
         )));
     }
     Ok(bank)
+}
+
+/// The simplified copy of `body` its bank was drawn from (the same deterministic
+/// simplification, so the same faces), or `None` when the bank drew the mesh itself.
+pub fn simplified_like_bank(body: &SilhouetteBody, bank: &ViewBank) -> Option<SilhouetteBody> {
+    let s = bank.info.simplification.as_ref()?;
+    let coarse = body.with_mesh(coarse_mesh(
+        &body.mesh,
+        s.base_deviation_m,
+        s.max_deviation_m,
+    ));
+    if coarse.mesh.faces.len() != s.faces {
+        tracing::warn!(
+            "the simplified mesh has {} faces where the bank's had {}: another meshoptimizer build?",
+            coarse.mesh.faces.len(),
+            s.faces
+        );
+    }
+    tracing::info!(
+        "matching against {} of the mesh's {} faces (the bank's simplification, silhouette areas within {:.3} %)",
+        coarse.mesh.faces.len(),
+        s.faces_full,
+        s.max_area_error_pct
+    );
+    Some(coarse)
 }

@@ -34,22 +34,16 @@ pub fn render(body: &SilhouetteBody, obs: &Observed, m: &Matrix3<f64>, s: &mut E
         mask = Mask::new(n, obs.mask.height);
     }
     let c = n as f64 / 2.0;
-    let mut offset = [c, c];
-    for pass in 0..2 {
-        if body
-            .project_pinhole(m, obs.distance_m, obs.spacing_m, offset, &mut s.pts)
-            .is_none()
-        {
-            mask.clear();
-            break;
-        }
+    if body
+        .project_pinhole(m, obs.distance_m, obs.spacing_m, [c, c], &mut s.pts)
+        .is_none()
+    {
+        mask.clear();
+    } else {
         body.draw(&s.pts, &mut mask, &mut s.raster);
-        if pass == 0 {
-            let Some((cx, cy)) = mask.centroid() else {
-                break;
-            };
-            offset[0] += obs.moments.cx - cx;
-            offset[1] += obs.moments.cy - cy;
+        if let Some((cx, cy)) = mask.centroid() {
+            let shift = [obs.moments.cx - cx, obs.moments.cy - cy];
+            body.redraw_shifted(&mut s.pts, shift, &mut mask, &mut s.raster);
         }
     }
     let count = mask.count();

@@ -12,6 +12,7 @@ use super::body::SilhouetteBody;
 use super::descriptors::{Moments, Rectangle, min_area_rect};
 use super::mask::{Mask, words};
 use super::raster::Scratch;
+use super::simplify::SimplificationInfo;
 use super::sphere::{fibonacci, image_axes};
 
 /// Artifact type of a view bank.
@@ -62,6 +63,23 @@ pub struct BankInfo {
     pub mesh_closed: bool,
     /// How the image axes of a view follow from its direction.
     pub axes: String,
+    /// The simplified mesh the silhouettes were drawn from, and its measured error;
+    /// absent when they were drawn from the mesh itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub simplification: Option<SimplificationInfo>,
+}
+
+/// What a bank is made of: N views of `resolution` px through `projection`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BankSpec {
+    /// Number of views.
+    pub views: usize,
+    /// Width and height of every mask, px.
+    pub resolution: usize,
+    /// Projection of the virtual cameras.
+    pub projection: Projection,
+    /// Camera distance from the centre (perspective), m.
+    pub distance_m: f64,
 }
 
 /// One view's descriptors.
@@ -99,23 +117,18 @@ pub fn view_rotation(direction: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::from_rows(&[x.transpose(), y.transpose(), look.transpose()])
 }
 
-/// The edge of a pixel that fits the bounding sphere into `resolution` pixels with a
-/// small margin.
-fn pixel_size(
-    body: &SilhouetteBody,
-    resolution: usize,
-    projection: Projection,
-    distance: f64,
-) -> f64 {
+/// The edge of a pixel (at the centre) that fits the bounding sphere of `body` into
+/// the bank's `resolution` pixels with a small margin.
+pub fn pixel_size(body: &SilhouetteBody, spec: &BankSpec) -> f64 {
     let r = body.radius * 1.04;
-    let half = match projection {
+    let half = match spec.projection {
         Projection::Orthographic => r,
         Projection::Perspective => {
-            let s = (r / distance).min(0.95);
+            let s = (r / spec.distance_m).min(0.95);
             r / (1.0 - s * s).sqrt()
         }
     };
-    2.0 * half / resolution as f64
+    2.0 * half / spec.resolution as f64
 }
 
 /// Renders one view into `mask`.
@@ -158,16 +171,26 @@ pub fn describe(direction: Vector3<f64>, mask: &Mask) -> ViewDescriptor {
 }
 
 impl ViewBank {
-    /// Renders `views` directions at `resolution` px, in parallel over views.
+    /// Renders the bank of `body` (`spec.views` directions, in parallel over views),
+    /// drawing the silhouettes from `simplified` where given: a coarser copy of the
+    /// body with its measured error.
     pub fn render(
         body: &SilhouetteBody,
-        views: usize,
-        resolution: usize,
-        projection: Projection,
-        distance_m: f64,
+        simplified: Option<(&SilhouetteBody, SimplificationInfo)>,
+        spec: &BankSpec,
         progress: &(dyn Fn(u64) + Sync),
     ) -> ViewBank {
-        let pixel = pixel_size(body, resolution, projection, distance_m);
+        let BankSpec {
+            views,
+            resolution,
+            projection,
+            distance_m,
+        } = *spec;
+        let pixel = pixel_size(body, spec);
+        let (drawn, simplification) = match simplified {
+            Some((b, info)) => (b, Some(info)),
+            None => (body, None),
+        };
         let info = BankInfo {
             views,
             resolution_px: resolution,
@@ -179,10 +202,11 @@ impl ViewBank {
             radius_m: body.radius,
             mesh_vertices: body.mesh.vertices.len(),
             mesh_faces: body.mesh.faces.len(),
-            mesh_closed: body.uses_contours(),
+            mesh_closed: drawn.uses_contours(),
             axes: "camera at centre + direction, looking along −direction; image x = normalize(−up × look), \
                    y = look × x (down), up = body z (body x within 8° of ±z)"
                 .into(),
+            simplification,
         };
         let dirs = fibonacci(views);
         let done = std::sync::atomic::AtomicU64::new(0);
@@ -192,7 +216,7 @@ impl ViewBank {
                 || (Vec::new(), Scratch::default()),
                 |(pts, scratch), d| {
                     let mut mask = Mask::new(resolution, resolution);
-                    render_view(body, &info, d, &mut mask, pts, scratch);
+                    render_view(drawn, &info, d, &mut mask, pts, scratch);
                     let desc = describe(*d, &mask);
                     let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                     if n.is_multiple_of(64) || n == views as u64 {

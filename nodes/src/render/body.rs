@@ -6,7 +6,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::mask::Mask;
-use super::raster::{EdgeTable, Scratch, rasterize, rasterize_faces};
+use super::raster::{EdgeTable, Scratch, rasterize, rasterize_faces, refill_shifted};
 use crate::mesh::TriMesh;
 
 /// A mesh ready to be rendered as silhouettes.
@@ -81,6 +81,20 @@ impl SilhouetteBody {
         })
     }
 
+    /// The same body (centre, radius: the body frame and the bank's pixel size) drawn
+    /// from `mesh`, given in the body frame: a simplified copy of this body's mesh.
+    pub fn with_mesh(&self, mesh: TriMesh) -> SilhouetteBody {
+        let table = EdgeTable::new(&mesh);
+        let closed = table.is_cycle() && mesh.volume_integrals().volume > 0.0;
+        SilhouetteBody {
+            table: closed.then_some(table),
+            mesh,
+            centre: self.centre,
+            radius: self.radius,
+            closed,
+        }
+    }
+
     /// Whether silhouettes come from the contour edges (closed meshes) rather than
     /// from filling every face.
     pub fn uses_contours(&self) -> bool {
@@ -91,6 +105,26 @@ impl SilhouetteBody {
     pub fn draw(&self, pts: &[[f64; 2]], mask: &mut Mask, scratch: &mut Scratch) {
         match &self.table {
             Some(t) => rasterize(t, &self.mesh.faces, pts, mask, scratch),
+            None => rasterize_faces(&self.mesh.faces, pts, mask),
+        }
+    }
+
+    /// The silhouette of the last [`draw`](Self::draw) (with the same `pts` and
+    /// `scratch`) moved by `shift` pixels; `pts` are moved too. For closed meshes only
+    /// the contour is scanned again.
+    pub fn redraw_shifted(
+        &self,
+        pts: &mut [[f64; 2]],
+        shift: [f64; 2],
+        mask: &mut Mask,
+        scratch: &mut Scratch,
+    ) {
+        for p in pts.iter_mut() {
+            p[0] += shift[0];
+            p[1] += shift[1];
+        }
+        match &self.table {
+            Some(_) => refill_shifted(scratch, shift, mask),
             None => rasterize_faces(&self.mesh.faces, pts, mask),
         }
     }

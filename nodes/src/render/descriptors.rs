@@ -18,11 +18,39 @@ pub struct Moments {
 }
 
 impl Moments {
-    /// Moments of the set pixels of `mask`.
+    /// Moments of the set pixels of `mask`, summed run by run in closed form (two
+    /// passes over the runs: the centroid, then the central moments about it).
     pub fn of_mask(mask: &Mask) -> Moments {
-        let mut pts = Vec::with_capacity(mask.count() as usize);
-        mask.for_each_set(|i, j| pts.push((i as f64, j as f64, 1.0)));
-        Moments::of_points(pts.into_iter())
+        let (mut m00, mut m10, mut m01) = (0.0, 0.0, 0.0);
+        mask.for_each_run(|j, i0, i1| {
+            let n = (i1 - i0) as f64;
+            m00 += n;
+            m10 += run_power_sum(1, i0 as f64, i1 as f64);
+            m01 += n * j as f64;
+        });
+        if m00 <= 0.0 {
+            return Moments::default();
+        }
+        let (cx, cy) = (m10 / m00, m01 / m00);
+        let mut mu = [[0.0; 4]; 4];
+        mask.for_each_run(|j, i0, i1| {
+            let (a, b) = (i0 as f64 - cx, i1 as f64 - cx);
+            let sx = [
+                (i1 - i0) as f64,
+                run_power_sum(1, a, b),
+                run_power_sum(2, a, b),
+                run_power_sum(3, a, b),
+            ];
+            let dy = j as f64 - cy;
+            let mut yq = 1.0;
+            for q in 0..4 {
+                for p in 0..4 - q {
+                    mu[p][q] += sx[p] * yq;
+                }
+                yq *= dy;
+            }
+        });
+        Moments { m00, cx, cy, mu }
     }
 
     /// Moments of weighted points (x, y, w): two passes, centred, for accuracy.
@@ -102,6 +130,18 @@ impl Moments {
             (l2.max(0.0) / l1).sqrt()
         }
     }
+}
+
+/// Σ x^p over x = a, a + 1, …, b − 1 (b − a a whole number, a and b any reals), from
+/// the polynomials F_p with F_p(t + 1) − F_p(t) = t^p: F_1 = t(t−1)/2,
+/// F_2 = t(t−1)(2t−1)/6, F_3 = F_1².
+fn run_power_sum(p: u32, a: f64, b: f64) -> f64 {
+    let f = |t: f64| match p {
+        1 => t * (t - 1.0) / 2.0,
+        2 => t * (t - 1.0) * (2.0 * t - 1.0) / 6.0,
+        _ => (t * (t - 1.0) / 2.0).powi(2),
+    };
+    f(b) - f(a)
 }
 
 /// The log-scaled distance of two Hu vectors as OpenCV's `matchShapes`
@@ -189,19 +229,18 @@ pub fn convex_hull(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
 /// The minimum-area rectangle around the set pixels of `mask` (pixel squares, so a
 /// single pixel is 1 × 1), or `None` for an empty mask.
 pub fn min_area_rect(mask: &Mask) -> Option<Rectangle> {
-    let mut rows: Vec<Option<(usize, usize)>> = vec![None; mask.height];
-    mask.for_each_set(|i, j| {
-        let r = rows[j].get_or_insert((i, i));
-        r.0 = r.0.min(i);
-        r.1 = r.1.max(i);
+    // The hull of the pixel squares is the hull of the outer corners of each row's
+    // first and last run.
+    let mut rows: Vec<(usize, usize, usize)> = Vec::new(); // row, first, end of last
+    mask.for_each_run(|j, i0, i1| match rows.last_mut() {
+        Some(r) if r.0 == j => r.2 = i1,
+        _ => rows.push((j, i0, i1)),
     });
-    let mut pts = Vec::new();
-    for (j, r) in rows.iter().enumerate() {
-        if let Some((first, last)) = r {
-            let (y0, y1) = (j as f64, j as f64 + 1.0);
-            let (x0, x1) = (*first as f64, *last as f64 + 1.0);
-            pts.extend([[x0, y0], [x0, y1], [x1, y0], [x1, y1]]);
-        }
+    let mut pts = Vec::with_capacity(rows.len() * 4);
+    for &(j, first, end) in &rows {
+        let (y0, y1) = (j as f64, j as f64 + 1.0);
+        let (x0, x1) = (first as f64, end as f64);
+        pts.extend([[x0, y0], [x0, y1], [x1, y0], [x1, y1]]);
     }
     rect_of_points(pts)
 }
@@ -327,6 +366,28 @@ mod tests {
         let mine = Moments::of_mask(&a);
         assert!((mine.m00 - m.m00).abs() < 1e-9);
         assert!((mine.cx - m.m10 / m.m00).abs() < 1e-9);
+    }
+
+    #[test]
+    fn run_moments_equal_pixel_sums() {
+        for (w, h, deg) in [(90.0, 30.0, 20.0), (41.0, 40.0, 161.0), (7.0, 120.0, 33.0)] {
+            let m = rotated(w, h, deg, 150);
+            let mut pts = Vec::new();
+            m.for_each_set(|i, j| pts.push((i as f64, j as f64, 1.0)));
+            let (runs, pixels) = (Moments::of_mask(&m), Moments::of_points(pts.into_iter()));
+            assert_eq!(runs.m00, pixels.m00);
+            assert!((runs.cx - pixels.cx).abs() < 1e-9 && (runs.cy - pixels.cy).abs() < 1e-9);
+            for p in 0..4 {
+                for q in 0..4 - p {
+                    let (a, b) = (runs.mu[p][q], pixels.mu[p][q]);
+                    assert!(
+                        (a - b).abs() <= 1e-9 * b.abs().max(1e3),
+                        "mu{p}{q}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+        assert_eq!(Moments::of_mask(&Mask::new(8, 8)), Moments::default());
     }
 
     #[test]

@@ -5,8 +5,11 @@ use serde_json::json;
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
-use super::bank::{BANK_FILE, MASKS_FILE, Projection, VIEW_BANK, VIEWS_FILE, ViewBank};
+use super::bank::{
+    BANK_FILE, BankSpec, MASKS_FILE, Projection, VIEW_BANK, VIEWS_FILE, ViewBank, pixel_size,
+};
 use super::body::SilhouetteBody;
+use super::simplify::simplify_for_silhouettes;
 use crate::mesh::{MESH, MESH_FILE, load_mesh};
 use crate::pointcloud::Units;
 use crate::table::write_table;
@@ -22,7 +25,13 @@ struct Params {
     resolution_px: usize,
     projection: String,
     distance_m: f64,
+    simplify_above_faces: usize,
+    max_area_error_pct: f64,
 }
+
+/// How far (in bank pixels) the first simplification tried may move the surface; it
+/// is divided by √2 until the check passes, so the coarsest mesh within the bound is used.
+const DEVIATION_PX: f64 = 1.0;
 
 impl RenderViews {
     /// The kind with its spec.
@@ -30,7 +39,7 @@ impl RenderViews {
         RenderViews {
             spec: KindSpec {
                 name: "render.views".into(),
-                version: 1,
+                version: 2,
                 summary: "Silhouettes of a mesh from the N directions of a Fibonacci sphere (the view bank)".into(),
                 doc: "Paper §2.1, Fig. 2 (docs/matching.md). View i of N looks at the mesh's centre of volume \
                       from d_i: z = 1 − (2i+1)/N, r = √(1 − z²), φ = i·π(3 − √5). Each silhouette is a binary \
@@ -39,7 +48,11 @@ impl RenderViews {
                       filling all faces; open meshes fill all faces). The pixel size is the same for every view, \
                       so pixels × pixel_area_m2 is the projected area (orthographic). Per view in views.parquet: \
                       direction, pixels, area, Hu moments, the paper's rectangle angle, side and side ratio, \
-                      principal axis. `show --out` also writes every mask as masks/NNNNNN.png."
+                      principal axis. `show --out` also writes every mask as masks/NNNNNN.png. Meshes with more \
+                      than simplify_above_faces faces (reconstructions: ~800 k) are drawn from a simplified \
+                      copy (meshoptimizer edge collapse, surface moved by at most 1, 1/√2, ½ … pixel, the coarsest that passes) when its silhouette \
+                      areas on 64 check views at twice the resolution stay within max_area_error_pct of the \
+                      full mesh's; the measured error is in bank.json (`simplification`)."
                     .into(),
                 inputs: vec![PortSpec::new("mesh", MESH, "the particle mesh in metres (synth.shape, mesh.scale, mesh.import)")],
                 any_inputs: None,
@@ -64,6 +77,21 @@ impl RenderViews {
                     ParamSpec::optional("distance_m", ParamType::Float, json!(1.0), "perspective: camera distance from the centre")
                         .unit("m")
                         .range(Some(1e-4), Some(1e4)),
+                    ParamSpec::optional(
+                        "simplify_above_faces",
+                        ParamType::Int,
+                        json!(50_000),
+                        "meshes with more faces are drawn from a simplified copy, checked against max_area_error_pct",
+                    )
+                    .range(Some(0.0), None),
+                    ParamSpec::optional(
+                        "max_area_error_pct",
+                        ParamType::Float,
+                        json!(0.2),
+                        "largest silhouette-area error a simplification may cause on the check views (0: never simplify)",
+                    )
+                    .unit("%")
+                    .range(Some(0.0), Some(5.0)),
                 ],
             },
         }
@@ -108,14 +136,42 @@ impl NodeKind for RenderViews {
                 p.distance_m, body.radius
             )));
         }
+        let spec = BankSpec {
+            views: p.views,
+            resolution: p.resolution_px,
+            projection,
+            distance_m: p.distance_m,
+        };
+        let simplified = if p.max_area_error_pct > 0.0
+            && body.mesh.faces.len() > p.simplify_above_faces
+        {
+            let pixel = pixel_size(&body, &spec);
+            let found = simplify_for_silhouettes(&body, pixel, DEVIATION_PX, p.max_area_error_pct);
+            match &found {
+                Some((_, s)) => tracing::info!(
+                    "drawing from {} of {} faces: silhouette areas within {:.3} % (mean {:.3} %) on {} check views",
+                    s.faces,
+                    s.faces_full,
+                    s.max_area_error_pct,
+                    s.mean_area_error_pct,
+                    s.check_views
+                ),
+                None => tracing::info!(
+                    "no simplification of the {} faces keeps the silhouettes within {} %: drawing the full mesh",
+                    body.mesh.faces.len(),
+                    p.max_area_error_pct
+                ),
+            }
+            found
+        } else {
+            None
+        };
         let total = p.views as u64;
         let ctx_ref: &NodeContext<'_> = ctx;
         let bank = ViewBank::render(
             &body,
-            p.views,
-            p.resolution_px,
-            projection,
-            p.distance_m,
+            simplified.as_ref().map(|(b, s)| (b, s.clone())),
+            &spec,
             &|n| ctx_ref.progress(n, total, "views"),
         );
         let dir = ctx.out_dir("views")?;

@@ -102,14 +102,48 @@ impl Mask {
         }
     }
 
+    /// The first bit at or after `k` (and before `end`) that equals `value`, else `end`.
+    fn next_bit(&self, mut k: usize, end: usize, value: bool) -> usize {
+        while k < end {
+            let (w, b) = (k / 64, k % 64);
+            let word = if value { self.bits[w] } else { !self.bits[w] } >> b;
+            if word != 0 {
+                return (k + word.trailing_zeros() as usize).min(end);
+            }
+            k += 64 - b;
+        }
+        end
+    }
+
+    /// Calls `f(j, i0, i1)` for every run of set pixels `i0 .. i1` of row `j`, rows in
+    /// order: a silhouette has a few runs per row, so whatever sums over its pixels
+    /// in closed form per run costs the outline, not the area.
+    pub fn for_each_run(&self, mut f: impl FnMut(usize, usize, usize)) {
+        for j in 0..self.height {
+            let (row, end) = (j * self.width, (j + 1) * self.width);
+            let mut k = row;
+            while k < end {
+                let start = self.next_bit(k, end, true);
+                if start == end {
+                    break;
+                }
+                let stop = self.next_bit(start, end, false);
+                f(j, start - row, stop - row);
+                k = stop;
+            }
+        }
+    }
+
     /// Centroid of the set pixels (pixel (i, j) at (i, j), as [`Moments`](super::descriptors::Moments)),
     /// without collecting them: the renderer's hot path needs only this.
     pub fn centroid(&self) -> Option<(f64, f64)> {
         let (mut n, mut sx, mut sy) = (0u64, 0u64, 0u64);
-        self.for_each_set(|i, j| {
-            n += 1;
-            sx += i as u64;
-            sy += j as u64;
+        self.for_each_run(|j, i0, i1| {
+            let len = (i1 - i0) as u64;
+            n += len;
+            // Σ i over i0 .. i1.
+            sx += (i0 + i1 - 1) as u64 * len / 2;
+            sy += j as u64 * len;
         });
         (n > 0).then(|| (sx as f64 / n as f64, sy as f64 / n as f64))
     }
@@ -117,12 +151,11 @@ impl Mask {
     /// Bounding box of the set pixels: (x0, y0, x1, y1), the ends exclusive.
     pub fn bbox(&self) -> Option<(usize, usize, usize, usize)> {
         let mut b: Option<(usize, usize, usize, usize)> = None;
-        self.for_each_set(|i, j| {
-            let e = b.get_or_insert((i, j, i + 1, j + 1));
-            e.0 = e.0.min(i);
-            e.1 = e.1.min(j);
-            e.2 = e.2.max(i + 1);
-            e.3 = e.3.max(j + 1);
+        self.for_each_run(|j, i0, i1| {
+            let e = b.get_or_insert((i0, j, i1, j + 1));
+            e.0 = e.0.min(i0);
+            e.2 = e.2.max(i1);
+            e.3 = j + 1;
         });
         b
     }
@@ -182,7 +215,50 @@ mod tests {
         assert!(Mask::from_bytes(100, 8, &m.to_bytes()).is_none());
         let mut n = Mask::new(100, 7);
         n.set_span(3, 50, 100);
+        assert_eq!(n.bbox(), Some((50, 3, 100, 4)));
         assert_eq!(m.and_count(&n), 40);
         assert!((m.iou(&n) - 40.0 / (181.0 + 10.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn runs_centroid_and_bbox_equal_the_pixel_by_pixel_answers() {
+        use rand_core::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(9);
+        // Widths that do and do not divide into words, runs across word boundaries.
+        for (w, h) in [(64, 5), (100, 9), (37, 13), (256, 4), (1, 3)] {
+            let mut m = Mask::new(w, h);
+            for _ in 0..20 {
+                let j = (rng.next_u32() as usize) % h;
+                let a = (rng.next_u32() as usize) % w;
+                let b = a + (rng.next_u32() as usize) % (w - a + 1);
+                m.set_span(j, a, b);
+            }
+            let mut from_runs = Mask::new(w, h);
+            let mut last = (0, 0);
+            m.for_each_run(|j, i0, i1| {
+                assert!(i0 < i1 && i1 <= w && (j, i0) >= last);
+                assert!(i1 == w || !m.get(i1, j), "run ends at a set pixel");
+                assert!(i0 == 0 || !m.get(i0 - 1, j), "run starts after a set pixel");
+                last = (j, i1);
+                from_runs.set_span(j, i0, i1);
+            });
+            assert_eq!(from_runs, m);
+            let (mut n, mut sx, mut sy) = (0.0, 0.0, 0.0);
+            let mut bb: Option<(usize, usize, usize, usize)> = None;
+            m.for_each_set(|i, j| {
+                n += 1.0;
+                sx += i as f64;
+                sy += j as f64;
+                let e = bb.get_or_insert((i, j, i + 1, j + 1));
+                *e = (e.0.min(i), e.1.min(j), e.2.max(i + 1), e.3.max(j + 1));
+            });
+            assert_eq!(m.bbox(), bb);
+            match m.centroid() {
+                Some((cx, cy)) => {
+                    assert!((cx - sx / n).abs() < 1e-12 && (cy - sy / n).abs() < 1e-12)
+                }
+                None => assert_eq!(n, 0.0),
+            }
+        }
     }
 }

@@ -62,6 +62,22 @@ impl EdgeTable {
         }
     }
 
+    /// Whether the faces form a 2-cycle: every edge is run as often forwards as
+    /// backwards (closed and consistently oriented, though perhaps not manifold: an
+    /// edge of four faces, two each way, is fine). That, not manifoldness, is what
+    /// makes the contour fill exact.
+    pub fn is_cycle(&self) -> bool {
+        !self.edges.is_empty()
+            && (0..self.edges.len()).all(|e| {
+                let (s, t) = (self.offsets[e] as usize, self.offsets[e + 1] as usize);
+                self.incidence[s..t]
+                    .iter()
+                    .map(|(_, sign)| i32::from(*sign))
+                    .sum::<i32>()
+                    == 0
+            })
+    }
+
     /// Number of undirected edges.
     pub fn len(&self) -> usize {
         self.edges.len()
@@ -77,12 +93,18 @@ impl EdgeTable {
 #[derive(Default)]
 pub struct Scratch {
     positive: Vec<bool>,
+    /// The contour of the last [`rasterize`]: (from, to, multiplicity) in pixels.
+    contour: Vec<([f64; 2], [f64; 2], i32)>,
     crossings: Vec<(u32, f32, i32)>,
+    /// Start of each row's crossings in `by_row` (a counting sort by row).
+    row_start: Vec<u32>,
+    by_row: Vec<(f32, i32)>,
 }
 
 /// Fills `mask` with the silhouette of the mesh whose vertices project to `pts`
 /// (pixel coordinates, pixel (i, j) has its centre at (i + ½, j + ½)). `mask` is
-/// cleared first. Exact for closed meshes (see the module doc).
+/// cleared first. Exact for closed meshes (see the module doc). The contour stays in
+/// `scratch` for [`refill_shifted`].
 pub fn rasterize(
     table: &EdgeTable,
     faces: &[[u32; 3]],
@@ -90,16 +112,14 @@ pub fn rasterize(
     mask: &mut Mask,
     scratch: &mut Scratch,
 ) {
-    mask.clear();
     let positive = &mut scratch.positive;
     positive.clear();
     positive.extend(faces.iter().map(|f| {
         let [a, b, c] = f.map(|i| pts[i as usize]);
         (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) > 0.0
     }));
-    let crossings = &mut scratch.crossings;
-    crossings.clear();
-    let h = mask.height as f64;
+    let contour = &mut scratch.contour;
+    contour.clear();
     for (e, &[lo, hi]) in table.edges.iter().enumerate() {
         let (s, t) = (table.offsets[e] as usize, table.offsets[e + 1] as usize);
         let w: i32 = table.incidence[s..t]
@@ -107,11 +127,27 @@ pub fn rasterize(
             .filter(|(f, _)| positive[*f as usize])
             .map(|(_, sign)| i32::from(*sign))
             .sum();
-        if w == 0 {
-            continue;
+        if w != 0 {
+            // The contour runs lo → hi with multiplicity w.
+            contour.push((pts[lo as usize], pts[hi as usize], w));
         }
-        // The contour runs lo → hi with multiplicity w.
-        let (a, b) = (pts[lo as usize], pts[hi as usize]);
+    }
+    refill_shifted(scratch, [0.0, 0.0], mask);
+}
+
+/// Fills `mask` (cleared first) with the silhouette of the last [`rasterize`] with
+/// `scratch`, moved by `shift` pixels: which faces face the camera does not change
+/// with a shift, so only the contour is scanned again.
+pub fn refill_shifted(scratch: &mut Scratch, shift: [f64; 2], mask: &mut Mask) {
+    mask.clear();
+    let crossings = &mut scratch.crossings;
+    crossings.clear();
+    let h = mask.height as f64;
+    for &(a, b, w) in &scratch.contour {
+        let (a, b) = (
+            [a[0] + shift[0], a[1] + shift[1]],
+            [b[0] + shift[0], b[1] + shift[1]],
+        );
         let (dw, top, bottom) = if b[1] > a[1] { (w, a, b) } else { (-w, b, a) };
         // Rows whose centre y = j + ½ lies in [top.y, bottom.y).
         let j0 = (top[1] - 0.5).ceil().max(0.0);
@@ -126,19 +162,41 @@ pub fn rasterize(
             crossings.push((j, x as f32, dw));
         }
     }
-    crossings.sort_unstable_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
+    // Counting sort by row (linear), then each row's few crossings by x.
+    let rows = mask.height;
+    let starts = &mut scratch.row_start;
+    starts.clear();
+    starts.resize(rows + 1, 0);
+    for c in crossings.iter() {
+        starts[c.0 as usize + 1] += 1;
+    }
+    for j in 0..rows {
+        starts[j + 1] += starts[j];
+    }
+    let by_row = &mut scratch.by_row;
+    by_row.clear();
+    by_row.resize(crossings.len(), (0.0, 0));
+    for c in crossings.iter() {
+        let slot = &mut starts[c.0 as usize];
+        by_row[*slot as usize] = (c.1, c.2);
+        *slot += 1;
+    }
+    // `starts[j]` is now the end of row j (the start of row j + 1).
     let width = mask.width as f32;
-    let mut k = 0;
-    while k < crossings.len() {
-        let row = crossings[k].0 as usize;
+    let mut begin = 0usize;
+    for (row, &end) in starts.iter().take(rows).enumerate() {
+        let line = &mut by_row[begin..end as usize];
+        begin = end as usize;
+        if line.len() < 2 {
+            continue;
+        }
+        line.sort_unstable_by(|p, q| p.0.total_cmp(&q.0));
         let mut winding = 0;
-        while k < crossings.len() && crossings[k].0 as usize == row {
-            winding += crossings[k].2;
-            let x0 = crossings[k].1;
-            k += 1;
-            if winding != 0 && k < crossings.len() && crossings[k].0 as usize == row {
+        for k in 0..line.len() - 1 {
+            winding += line[k].1;
+            if winding != 0 {
                 // Pixels with centre in [x0, x1).
-                let x1 = crossings[k].1;
+                let (x0, x1) = (line[k].0, line[k + 1].0);
                 let i0 = (x0 - 0.5).ceil().clamp(0.0, width) as usize;
                 let i1 = (x1 - 0.5).ceil().clamp(0.0, width) as usize;
                 mask.set_span(row, i0, i1);
@@ -241,6 +299,27 @@ mod tests {
         // The icosphere's polygon silhouette is slightly smaller than the circle.
         let circle = std::f64::consts::PI * 0.015f64.powi(2);
         assert!((area / circle - 1.0).abs() < 0.004, "{}", area / circle);
+    }
+
+    #[test]
+    fn a_shifted_refill_equals_drawing_the_shifted_mesh() {
+        let mut rng = Pcg64Mcg::seed_from_u64(8);
+        let mesh = shapes::plastic(0.04, &mut rng);
+        let table = EdgeTable::new(&mesh);
+        let d = Vector3::new(0.2, 0.7, -0.4).normalize();
+        let pts = project(&mesh, &d, 90, 2.2 * mesh.radius() / 90.0);
+        let mut scratch = Scratch::default();
+        let (mut a, mut b) = (Mask::new(90, 90), Mask::new(90, 90));
+        rasterize(&table, &mesh.faces, &pts, &mut a, &mut scratch);
+        let shift = [3.37, -5.81];
+        refill_shifted(&mut scratch, shift, &mut a);
+        let moved: Vec<[f64; 2]> = pts
+            .iter()
+            .map(|p| [p[0] + shift[0], p[1] + shift[1]])
+            .collect();
+        rasterize_faces(&mesh.faces, &moved, &mut b);
+        assert_eq!(a, b);
+        assert!(a.count() > 500);
     }
 
     #[test]
