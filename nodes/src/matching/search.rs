@@ -31,44 +31,53 @@ pub struct Candidate {
     pub view: usize,
 }
 
-/// Observed set pixels relative to the centroid, in metres.
-fn centred_points(obs: &Observed) -> Vec<[f64; 2]> {
+/// Observed set pixels relative to the centroid, in metres: all of them, and those on
+/// even rows and columns (a quarter, for a first estimate of every candidate).
+fn centred_points(obs: &Observed) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
     let (m, s) = (&obs.coarse_moments, obs.coarse_spacing_m);
     let mut pts = Vec::with_capacity(obs.coarse.count() as usize);
-    obs.coarse
-        .for_each_set(|i, j| pts.push([(i as f64 - m.cx) * s, (j as f64 - m.cy) * s]));
-    pts
+    let mut sparse = Vec::with_capacity(pts.capacity() / 4 + 1);
+    obs.coarse.for_each_set(|i, j| {
+        let p = [(i as f64 - m.cx) * s, (j as f64 - m.cy) * s];
+        pts.push(p);
+        if i % 2 == 0 && j % 2 == 0 {
+            sparse.push(p);
+        }
+    });
+    (pts, sparse)
 }
 
-/// IoU of bank view `v` (mirrored or not) turned by `psi` against centred points.
+/// IoU of bank view `v` (mirrored or not) turned by `psi` against the centred points
+/// `pts`, `all` of them or a sample of them (the hits are scaled up to `all`).
 fn bank_iou(
     bank: &ViewBank,
     v: usize,
     mirror: bool,
     psi: f64,
     pts: &[[f64; 2]],
+    all: usize,
     scale: f64,
 ) -> f64 {
     let (m, d) = (&bank.masks[v], &bank.views[v]);
     let (s, c) = (-psi).sin_cos();
-    let p_b = bank.info.pixel_size_m;
+    let k = 1.0 / bank.info.pixel_size_m;
+    // Bank pixel coordinates + ½ as one affine map of the point (mirror folded in).
+    let sx = if mirror { -k } else { k };
+    let (a, b, e, f) = (sx * c, -sx * s, k * s, k * c);
+    let (ou, ow) = (d.moments.cx + 0.5, d.moments.cy + 0.5);
     let mut hits = 0u64;
     for o in pts {
-        let (x, y) = (c * o[0] - s * o[1], s * o[0] + c * o[1]);
-        let x = if mirror { -x } else { x };
-        let u = (x / p_b + d.moments.cx + 0.5).floor();
-        let w = (y / p_b + d.moments.cy + 0.5).floor();
+        let u = a * o[0] + b * o[1] + ou;
+        let w = e * o[0] + f * o[1] + ow;
+        // Truncation is the floor for the non-negative values that can hit.
         if u >= 0.0 && w >= 0.0 && m.get(u as usize, w as usize) {
             hits += 1;
         }
     }
+    let hits = hits as f64 * all as f64 / pts.len().max(1) as f64;
     let bank_px = d.pixels as f64 * scale;
-    let union = pts.len() as f64 + bank_px - hits as f64;
-    if union > 0.0 {
-        hits as f64 / union
-    } else {
-        0.0
-    }
+    let union = all as f64 + bank_px - hits;
+    if union > 0.0 { hits / union } else { 0.0 }
 }
 
 /// World rotation of bank view `v` (mirrored or not) turned by `psi` in `obs`'s ray frame.
@@ -102,14 +111,15 @@ fn predicted_iou(
     let a = m * view_rotation(&dirs[v]).transpose();
     let psi = a[(1, 0)].atan2(a[(0, 0)]);
     let scale = (bank.info.pixel_size_m / obs.coarse_spacing_m).powi(2);
-    (bank_iou(bank, v, false, psi, pts, scale), v)
+    (bank_iou(bank, v, false, psi, pts, pts.len(), scale), v)
 }
 
-/// The best bank poses for one camera's silhouette.
+/// The best bank poses for one camera's silhouette: every pose scored on a quarter
+/// of the points, the best 4 × `keep` of them again on all.
 fn one_camera(
     bank: &ViewBank,
     obs: &Observed,
-    pts: &[[f64; 2]],
+    (pts, sparse): (&[[f64; 2]], &[[f64; 2]]),
     tolerance: f64,
     keep: usize,
 ) -> Vec<(f64, usize, bool, f64)> {
@@ -131,12 +141,23 @@ fn one_camera(
             };
             for flip in [0.0, PI] {
                 let psi = base + flip;
-                let s = bank_iou(bank, v, mirror, psi, pts, scale);
+                let s = bank_iou(bank, v, mirror, psi, sparse, pts.len(), scale);
                 best.push((s, v, mirror, psi));
             }
         }
     }
-    best.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let order = |a: &(f64, usize, bool, f64), b: &(f64, usize, bool, f64)| {
+        b.0.total_cmp(&a.0)
+            .then(a.1.cmp(&b.1))
+            .then(a.2.cmp(&b.2))
+            .then(a.3.total_cmp(&b.3))
+    };
+    best.sort_by(order);
+    best.truncate(4 * keep);
+    for c in best.iter_mut() {
+        c.0 = bank_iou(bank, c.1, c.2, c.3, pts, pts.len(), scale);
+    }
+    best.sort_by(order);
     best.truncate(keep);
     best
 }
@@ -149,15 +170,16 @@ pub fn bank_candidates(
     keep: usize,
 ) -> Vec<Candidate> {
     let dirs: Vec<Vector3<f64>> = bank.views.iter().map(|d| d.direction).collect();
-    let pts: Vec<Vec<[f64; 2]>> = obs.iter().map(|o| centred_points(o)).collect();
+    let pts: Vec<(Vec<[f64; 2]>, Vec<[f64; 2]>)> = obs.iter().map(|o| centred_points(o)).collect();
     let mut out = Vec::new();
     for (c, o) in obs.iter().enumerate() {
-        for (s, v, mirror, psi) in one_camera(bank, o, &pts[c], tolerance, keep) {
+        let (all, sparse) = &pts[c];
+        for (s, v, mirror, psi) in one_camera(bank, o, (all, sparse), tolerance, keep) {
             let q = pose(bank, v, mirror, psi, o);
             let mut score = s;
             for (k, other) in obs.iter().enumerate() {
                 if k != c {
-                    score += predicted_iou(bank, &q, other, &pts[k], &dirs).0;
+                    score += predicted_iou(bank, &q, other, &pts[k].0, &dirs).0;
                 }
             }
             out.push(Candidate { q, score, view: v });
