@@ -31,9 +31,12 @@ pub struct Candidate {
     pub view: usize,
 }
 
+/// Observed points: all set pixels, and those on even rows and columns.
+type PointSets = (Vec<[f64; 2]>, Vec<[f64; 2]>);
+
 /// Observed set pixels relative to the centroid, in metres: all of them, and those on
 /// even rows and columns (a quarter, for a first estimate of every candidate).
-fn centred_points(obs: &Observed) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+fn centred_points(obs: &Observed) -> PointSets {
     let (m, s) = (&obs.coarse_moments, obs.coarse_spacing_m);
     let mut pts = Vec::with_capacity(obs.coarse.count() as usize);
     let mut sparse = Vec::with_capacity(pts.capacity() / 4 + 1);
@@ -170,7 +173,7 @@ pub fn bank_candidates(
     keep: usize,
 ) -> Vec<Candidate> {
     let dirs: Vec<Vector3<f64>> = bank.views.iter().map(|d| d.direction).collect();
-    let pts: Vec<(Vec<[f64; 2]>, Vec<[f64; 2]>)> = obs.iter().map(|o| centred_points(o)).collect();
+    let pts: Vec<PointSets> = obs.iter().map(|o| centred_points(o)).collect();
     let mut out = Vec::new();
     for (c, o) in obs.iter().enumerate() {
         let (all, sparse) = &pts[c];

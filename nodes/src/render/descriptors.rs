@@ -44,8 +44,8 @@ impl Moments {
             let dy = j as f64 - cy;
             let mut yq = 1.0;
             for q in 0..4 {
-                for p in 0..4 - q {
-                    mu[p][q] += sx[p] * yq;
+                for (p, row) in mu.iter_mut().enumerate().take(4 - q) {
+                    row[q] += sx[p] * yq;
                 }
                 yq *= dy;
             }
