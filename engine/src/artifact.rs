@@ -39,9 +39,9 @@ impl Artifact {
 /// the receiving kind checking the content when it runs.
 const FILE_SET_REFINEMENTS: [&str; 1] = ["ImageSet"];
 
-/// Tables with a known set of columns (a particle `Track`, its `Orientations` and `FlowAreas`): they feed any `Table` port,
+/// Tables with a known set of columns (a particle `Track`, its `Orientations`, `FlowAreas` and `Coefficients`): they feed any `Table` port,
 /// but a plain `Table` does not feed theirs.
-const TABLE_REFINEMENTS: [&str; 3] = ["Track", "Orientations", "FlowAreas"];
+const TABLE_REFINEMENTS: [&str; 4] = ["Track", "Orientations", "FlowAreas", "Coefficients"];
 
 /// Whether an output of type `produced` may feed an input port of type `accepted`.
 pub fn types_compatible(produced: &str, accepted: &str) -> bool {

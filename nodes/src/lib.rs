@@ -9,6 +9,7 @@
 pub mod artifacts;
 pub mod calib;
 pub mod camera;
+pub mod coeffs;
 pub mod exec;
 pub mod flow;
 pub mod frames;
@@ -52,6 +53,7 @@ pub fn registry() -> Registry {
     r.register(render::RenderViews::new());
     r.register(matching::MatchOrientation::new());
     r.register(flow::FlowArea::new());
+    r.register(coeffs::ForceBalance::new());
     r.register(report::ReportValidation::new());
     r
 }

@@ -1,0 +1,178 @@
+//! Drag and lift coefficients against the simulator's truth, through the binary: a
+//! tumbling cube (seed 41) tracked, matched and balanced with the paper's and the full
+//! model; the arithmetic recomputed here from the exported tables, the figures against
+//! the truth's c_D and c_L, and bad input.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use common::Project;
+use common::orientation::{median, num, rows};
+
+const PIPELINE: &str = r#"
+[nodes.boards]
+kind = "synth.checkerboard"
+board_cols = 9
+board_rows = 6
+square_mm = 60
+views = 14
+seed = 11
+
+[nodes.calib]
+kind = "calibrate.stereo"
+inputs = { left = "boards.left", right = "boards.right" }
+board_cols = 9
+board_rows = 6
+square_mm = 60
+
+[nodes.cube]
+kind = "synth.shape"
+shape = "cube"
+edge_mm = 20
+mass_g = 0.245
+
+[nodes.drop]
+kind = "synth.drop"
+inputs = { particle = "cube.mesh" }
+duration_s = 0.3
+spin_rps = 3
+seed = 41
+
+[nodes.track]
+kind = "track.stereo"
+inputs = { frames = "drop.frames", calibration = "calib" }
+
+[nodes.views]
+kind = "render.views"
+inputs = { mesh = "cube.mesh" }
+
+[nodes.orient]
+kind = "match.orientation"
+inputs = { track = "track", frames = "drop.frames", calibration = "calib", mesh = "cube.mesh", views = "views" }
+
+[nodes.flow]
+kind = "flow.area"
+inputs = { track = "track", orientations = "orient", mesh = "cube.mesh", views = "views" }
+
+[nodes.geometry]
+kind = "mesh.properties"
+inputs = { mesh = "cube.mesh" }
+
+[nodes.paper]
+kind = "coeffs.force_balance"
+inputs = { track = "track", flow = "flow", geometry = "geometry" }
+
+[nodes.full]
+kind = "coeffs.force_balance"
+inputs = { track = "track", flow = "flow", geometry = "geometry" }
+model = "full"
+"#;
+
+type Row = BTreeMap<String, String>;
+
+fn by_frame(rows: &[Row]) -> BTreeMap<String, &Row> {
+    rows.iter().map(|r| (r["frame"].clone(), r)).collect()
+}
+
+#[test]
+fn coefficients_of_a_tumbling_cube_against_the_truth() {
+    let p = Project::new();
+    p.write("p.toml", PIPELINE);
+    p.run_ok("p.toml", &["-q"]);
+    let (track, flow, truth) = (rows(&p, "track"), rows(&p, "flow"), rows(&p, "drop.truth"));
+    let (paper, full) = (rows(&p, "paper"), rows(&p, "full"));
+    let (track_f, flow_f, truth_f) = (by_frame(&track), by_frame(&flow), by_frame(&truth));
+    let (rho, g, mass) = (1.204, 9.81, 0.245e-3);
+
+    // The paper's arithmetic (eqs. 9–13), recomputed here from the track and flow tables.
+    let mut checked = 0;
+    for r in paper.iter().filter(|r| r["valid"] == "true") {
+        let (t, f) = (track_f[&r["frame"]], flow_f[&r["frame"]]);
+        let v = [num(t, "vx_mps"), num(t, "vy_mps"), num(t, "vz_mps")];
+        let speed = v.iter().map(|c| c * c).sum::<f64>().sqrt();
+        let alpha = (v[1].abs() / speed).asin();
+        let q = 0.5 * rho * speed * speed * num(f, "flow_area_m2");
+        let (cd, cl) = (mass * g * alpha.sin() / q, mass * g * alpha.cos() / q);
+        assert!(
+            (num(r, "cd") - cd).abs() < 1e-9 * cd,
+            "frame {}",
+            r["frame"]
+        );
+        assert!(
+            (num(r, "cl") - cl).abs() < 1e-9 * cd.max(cl),
+            "frame {}",
+            r["frame"]
+        );
+        assert!((num(r, "alpha_deg") - alpha.to_degrees()).abs() < 1e-9);
+        // Re with d_v of a 20 mm cube: (6/π)^(1/3) · 20 mm.
+        let d_v = (6.0f64 / std::f64::consts::PI).cbrt() * 0.02;
+        let re = rho * speed * d_v / 1.813e-5;
+        assert!(
+            (num(r, "re") / re - 1.0).abs() < 1e-6,
+            "{} vs {re}",
+            num(r, "re")
+        );
+        checked += 1;
+    }
+    // Every frame with a flow area has coefficients, and no other.
+    let with_flow = flow.iter().filter(|r| r["valid"] == "true").count();
+    assert_eq!(checked, with_flow);
+    assert!(checked > 60, "{checked}");
+
+    // Against the truth's c_D and c_L (on the true flow area).
+    let errors = |table: &[Row], col: &str| -> Vec<f64> {
+        table
+            .iter()
+            .filter(|r| r["valid"] == "true")
+            .map(|r| {
+                let t = truth_f[&r["frame"]];
+                (num(r, col) - num(t, col)).abs()
+            })
+            .collect()
+    };
+    let truth_cd = median(truth.iter().map(|r| num(r, "cd")).collect());
+    let (full_cd, full_cl) = (median(errors(&full, "cd")), median(errors(&full, "cl")));
+    let (paper_cd, paper_cl) = (median(errors(&paper, "cd")), median(errors(&paper, "cl")));
+    // The σ the node gives covers the errors: the share of |error| < 2σ.
+    let covered = full
+        .iter()
+        .filter(|r| r["valid"] == "true")
+        .filter(|r| {
+            (num(r, "cd") - num(truth_f[&r["frame"]], "cd")).abs() < 2.0 * num(r, "sigma_cd")
+        })
+        .count() as f64
+        / full.iter().filter(|r| r["valid"] == "true").count() as f64;
+    eprintln!(
+        "median |c_D − truth| (truth median {truth_cd:.3}): full {full_cd:.4}, paper {paper_cd:.4}; \
+         |c_L − truth|: full {full_cl:.4}, paper {paper_cl:.4}; |Δc_D| < 2σ on {:.0} % of frames",
+        covered * 100.0
+    );
+    assert!(full_cd < 0.05 * truth_cd, "full model c_D error {full_cd}");
+    assert!(
+        paper_cd < 0.08 * truth_cd,
+        "paper model c_D error {paper_cd}"
+    );
+    assert!(full_cl < 0.05, "full model c_L error {full_cl}");
+    assert!(covered > 0.8, "σ covers {covered}");
+    // The full model removes the acceleration the paper's balance ignores.
+    assert!(full_cd < paper_cd, "full {full_cd} vs paper {paper_cd}");
+}
+
+#[test]
+fn bad_coefficient_parameters_are_refused() {
+    let p = Project::new();
+    for (param, value) in [
+        ("model", "\"newton\""),
+        ("air_density_kg_m3", "-1.0"),
+        ("accel_half_window_s", "0.0"),
+    ] {
+        let text = format!(
+            "{PIPELINE}\n[nodes.bad]\nkind = \"coeffs.force_balance\"\ninputs = {{ track = \"track\", flow = \"flow\", geometry = \"geometry\" }}\n{param} = {value}\n"
+        );
+        p.write("bad.toml", &text);
+        let r = p.dragflow(&["plan", "bad.toml"]);
+        assert_eq!(r.code, 2, "{param}: {}", r.stderr);
+        assert!(r.stderr.contains(param), "{}", r.stderr);
+    }
+}
