@@ -51,8 +51,9 @@ impl ForceBalance {
                       (flow_area_sigma_pct) and, for `full`, the fitted acceleration's standard error. \
                       model = \"paper\": constant velocity, no buoyancy, F_D = m·g·sin α (10), F_L = m·g·cos α \
                       (11). model = \"full\": F_aero = m·a − (m − ρV)·g with a the least-squares slope of the \
-                      velocity over the valid frames within ± accel_half_window_s (0.08 s: a tracked velocity's errors drift \
-                      over tens of milliseconds, so a narrower window turns them into accelerations); F_D = −F_aero·v̂, F_L = |F_aero − (F_aero·v̂)v̂|. \
+                      velocity over the valid frames within ± accel_half_window_s (0.05 s: a tracked velocity's errors drift \
+                      over tens of milliseconds, so a narrower window turns them into accelerations, a wider one \
+                      smooths away a tumbling particle's real ones); F_D = −F_aero·v̂, F_L = |F_aero − (F_aero·v̂)v̂|. \
                       Mass, volume and d_v come from the geometry (mesh.properties)."
                     .into(),
                 inputs: vec![
@@ -89,7 +90,7 @@ impl ForceBalance {
                     ParamSpec::optional(
                         "accel_half_window_s",
                         ParamType::Float,
-                        json!(0.08),
+                        json!(0.05),
                         "full: the acceleration is the velocity's least-squares slope over the valid frames within this time on either side",
                     )
                     .unit("s")
