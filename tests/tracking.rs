@@ -90,6 +90,43 @@ fn shipped_validation_pipeline_meets_the_targets() {
     assert_eq!(v["position_table"].as_array().unwrap().len(), 8);
     assert_geometry(&v);
     assert_orientation(&p, &v);
+    assert_sphere_drag(&p, &v);
+}
+
+/// The falling sphere's c_D (paper §4.1: 0.48 against 0.47) through the reconstructed
+/// ball, recomputed from the exported coefficient and truth tables.
+fn assert_sphere_drag(p: &Project, v: &Value) {
+    let coeffs = rows(p, "sphere_coeffs");
+    let truth = rows(p, "falling.truth");
+    let truth_cd: std::collections::BTreeMap<String, f64> = truth
+        .iter()
+        .map(|r| (r["frame"].clone(), r["cd"].parse().unwrap_or(f64::NAN)))
+        .collect();
+    let (mut m, mut t) = (Vec::new(), Vec::new());
+    for r in coeffs.iter().filter(|r| r["valid"] == "true") {
+        m.push(r["cd"].parse::<f64>().unwrap());
+        t.push(truth_cd[&r["frame"]]);
+    }
+    let mean = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+    let (cd, cd_true) = (mean(&m), mean(&t));
+    let dev = (cd - cd_true).abs() / cd_true * 100.0;
+    eprintln!(
+        "sphere c_D {cd:.4} against {cd_true:.4} ({dev:.2} %, {} frames)",
+        m.len()
+    );
+    assert!(m.len() > 100, "{}", m.len());
+    assert!(dev < 3.0, "sphere c_D {cd} vs {cd_true}");
+    let close = |key: &str, want: f64| {
+        let got = v[key].as_f64().unwrap_or(f64::NAN);
+        assert!(
+            (got - want).abs() < 1e-9,
+            "{key}: report {got}, tables {want}"
+        );
+    };
+    close("sphere_cd_mean", cd);
+    close("sphere_cd_truth", cd_true);
+    close("sphere_cd_dev_pct", dev);
+    assert_eq!(v["sphere_cd_frames"].as_u64(), Some(m.len() as u64));
 }
 
 /// Orientation and flow area of the tumbling cube and cylinder (bounds of the matching

@@ -337,7 +337,7 @@ mod tests {
         let t: Vec<f64> = (0..40).map(|k| k as f64 * 0.002).collect();
         let v: Vec<Vector3<f64>> = t
             .iter()
-            .map(|&t| Vector3::new(0.1, 3.0 + 2.5 * t, -1.0 * t))
+            .map(|&t| Vector3::new(0.1, 3.0 + 2.5 * t, -t))
             .collect();
         let mut valid = vec![true; 40];
         valid[10] = false;

@@ -5,7 +5,6 @@ pub mod balance;
 
 use std::collections::BTreeMap;
 
-use nalgebra::Vector3;
 use polars::prelude::{Column, DataFrame};
 use serde::Deserialize;
 use serde_json::json;
@@ -139,16 +138,7 @@ impl NodeKind for ForceBalance {
             g: p.g_mps2,
         };
         let (frames, valid, t) = (track.i64("frame")?, track.valid()?, track.f64("t_s")?);
-        let v: Vec<Vector3<f64>> = {
-            let (x, y, z) = (
-                track.f64("vx_mps")?,
-                track.f64("vy_mps")?,
-                track.f64("vz_mps")?,
-            );
-            (0..track.len())
-                .map(|k| Vector3::new(x[k], y[k], z[k]))
-                .collect()
-        };
+        let v = track.vec3(["vx_mps", "vy_mps", "vz_mps"])?;
         let sigma_vy = track.f64("sigma_vy_mps")?;
         let accel = fitted_acceleration(&t, &v, &valid, &sigma_vy, p.accel_half_window_s);
         let (ff, fv, fa) = (flow.i64("frame")?, flow.valid()?, flow.f64("flow_area_m2")?);

@@ -274,22 +274,8 @@ impl NodeKind for MatchOrientation {
         let cams = world_cameras(&cal);
         let track = Columns::load(ctx, ctx.input("track")?, "track")?;
         let (frames, valid) = (track.i64("frame")?, track.valid()?);
-        let pos: Vec<Vector3<f64>> = {
-            let (x, y, z) = (track.f64("x_m")?, track.f64("y_m")?, track.f64("z_m")?);
-            (0..track.len())
-                .map(|k| Vector3::new(x[k], y[k], z[k]))
-                .collect()
-        };
-        let vel: Vec<Vector3<f64>> = {
-            let (x, y, z) = (
-                track.f64("vx_mps")?,
-                track.f64("vy_mps")?,
-                track.f64("vz_mps")?,
-            );
-            (0..track.len())
-                .map(|k| Vector3::new(x[k], y[k], z[k]))
-                .collect()
-        };
+        let pos = track.vec3(["x_m", "y_m", "z_m"])?;
+        let vel = track.vec3(["vx_mps", "vy_mps", "vz_mps"])?;
         let (full, _) = load_body(ctx, ctx.input("mesh")?)?;
         let bank = load_bank(ctx, ctx.input("views")?, &full)?;
         // The refinement renders the mesh a few hundred times a frame: draw it from the

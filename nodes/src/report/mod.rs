@@ -2,6 +2,7 @@
 //! reproduced against the simulator's truth, written as `validation.json`. Each group
 //! of keys appears when its inputs are connected, so later stages add theirs.
 
+mod coefficients;
 mod geometry;
 pub mod orientation;
 
@@ -12,6 +13,7 @@ use serde_json::{Value, json};
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
+use crate::coeffs::COEFFICIENTS;
 use crate::flow::FLOW_AREAS;
 use crate::matching::ORIENTATIONS;
 use crate::mesh::{GEOMETRY, MESH, load_geometry, load_mesh};
@@ -51,13 +53,17 @@ impl ReportValidation {
                       Velocity (falling sphere, Table 3): terminal_velocity_mps = mean measured v_y over the \
                       valid track within max_depth_m, against √(2mg/(ρ·A·c_D)) from the parameters \
                       (terminal_velocity_dev_pct); velocity_rms_error_mps = RMS of |v − v_true| for eq. 7 \
-                      (ptv) and the fitted velocity (fit) over the same frames."
+                      (ptv) and the fitted velocity (fit) over the same frames. Drag (the falling sphere, \
+                      §4.1): sphere_cd_mean and _median of the measured c_D (coeffs.force_balance) against \
+                      sphere_cd_truth, the simulator's mean c_D over the same frames (sphere_cd_dev_pct), \
+                      with sphere_cd_frames used and sphere_cd_frames_skipped."
                     .into(),
                 inputs: vec![
                     PortSpec::new("static_track", TRACK, "track of the static sphere").optional(),
                     PortSpec::new("static_truth", "Table", "its truth").optional(),
                     PortSpec::new("drop_track", TRACK, "track of the falling sphere").optional(),
                     PortSpec::new("drop_truth", "Table", "its truth").optional(),
+                    PortSpec::new("sphere_coefficients", COEFFICIENTS, "coefficients of the falling sphere (with drop_truth)").optional(),
                     PortSpec::new("cube_geometry", GEOMETRY, "reconstructed cube (Table 1)").optional(),
                     PortSpec::new("cube_truth", MESH, "the cube it was photographed from").optional(),
                     PortSpec::new("sphere_geometry", GEOMETRY, "reconstructed sphere").optional(),
@@ -252,6 +258,15 @@ impl NodeKind for ReportValidation {
         }
         if let Some((track, truth)) = pair("drop_track", "drop_truth")? {
             report.extend(velocity(&p, &track, &truth)?);
+        }
+        if let Some(c) = ctx.inputs_at("sphere_coefficients").first() {
+            let truth = ctx.inputs_at("drop_truth").first().ok_or_else(|| {
+                NodeError::new("`sphere_coefficients` needs `drop_truth`, the truth of its drop")
+            })?;
+            report.extend(coefficients::sphere_drag(
+                &Columns::load(ctx, &c.artifact, "sphere_coefficients")?,
+                &Columns::load(ctx, &truth.artifact, "drop_truth")?,
+            )?);
         }
         let mut table = Vec::new();
         for name in ["cube", "sphere", "foil"] {

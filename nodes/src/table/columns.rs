@@ -50,6 +50,18 @@ impl Columns {
             .collect())
     }
 
+    /// Three numeric columns as vectors (e.g. `["vx_mps", "vy_mps", "vz_mps"]`).
+    pub fn vec3(&self, names: [&str; 3]) -> Result<Vec<nalgebra::Vector3<f64>>, NodeError> {
+        let [x, y, z] = [
+            self.f64(names[0])?,
+            self.f64(names[1])?,
+            self.f64(names[2])?,
+        ];
+        Ok((0..x.len())
+            .map(|k| nalgebra::Vector3::new(x[k], y[k], z[k]))
+            .collect())
+    }
+
     /// A boolean column (nulls as false).
     pub fn bool(&self, name: &str) -> Result<Vec<bool>, NodeError> {
         let c = self
