@@ -232,3 +232,178 @@ fn bad_coefficient_parameters_are_refused() {
         assert!(r.stderr.contains(param), "{}", r.stderr);
     }
 }
+
+/// Two drops of the cube, fanned out, gathered by `coeffs.distributions`.
+const TWO_DROPS: &str = r#"
+[items.drop]
+values = ["41", "43"]
+
+[nodes.boards]
+kind = "synth.checkerboard"
+board_cols = 9
+board_rows = 6
+square_mm = 60
+views = 14
+seed = 11
+
+[nodes.calib]
+kind = "calibrate.stereo"
+inputs = { left = "boards.left", right = "boards.right" }
+board_cols = 9
+board_rows = 6
+square_mm = 60
+
+[nodes.cube]
+kind = "synth.shape"
+shape = "cube"
+edge_mm = 20
+mass_g = 0.245
+
+[nodes.drop]
+kind = "synth.drop"
+foreach = "drop"
+inputs = { particle = "cube.mesh" }
+duration_s = 0.2
+spin_rps = 3
+seed = "${drop.key}"
+
+[nodes.track]
+kind = "track.stereo"
+foreach = "drop"
+inputs = { frames = "drop.frames", calibration = "calib" }
+
+[nodes.views]
+kind = "render.views"
+inputs = { mesh = "cube.mesh" }
+
+[nodes.orient]
+kind = "match.orientation"
+foreach = "drop"
+inputs = { track = "track", frames = "drop.frames", calibration = "calib", mesh = "cube.mesh", views = "views" }
+
+[nodes.flow]
+kind = "flow.area"
+foreach = "drop"
+inputs = { track = "track", orientations = "orient", mesh = "cube.mesh", views = "views" }
+
+[nodes.geometry]
+kind = "mesh.properties"
+inputs = { mesh = "cube.mesh" }
+
+[nodes.coeffs]
+kind = "coeffs.force_balance"
+foreach = "drop"
+inputs = { track = "track", flow = "flow", geometry = "geometry" }
+fraction = "cubes"
+
+[nodes.dist]
+kind = "coeffs.distributions"
+inputs = { coefficients = "coeffs" }
+cd_bins = [0.0, 0.5, 0.8, 0.9, 1.0, 1.2, 2.0]
+"#;
+
+/// Linear-interpolation quantile of sorted values (numpy's default, Polars' `linear`).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let h = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+}
+
+#[test]
+fn distributions_of_two_drops_recomputed_from_the_coefficients() {
+    let p = Project::new();
+    p.write("p.toml", TWO_DROPS);
+    p.run_ok("p.toml", &["-q"]);
+    let r = p.dragflow(&["show", "p.toml", "dist", "--out", "out/dist"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    // The coefficient tables of both drops, read back independently.
+    let mut all: Vec<(String, f64, f64)> = Vec::new(); // particle, cd, cl
+    for key in ["41", "43"] {
+        let id = format!("coeffs[drop={key}]");
+        for row in rows(&p, &id).iter().filter(|r| r["valid"] == "true") {
+            assert_eq!(row["fraction"], "cubes");
+            all.push((key.to_string(), num(row, "cd"), num(row, "cl")));
+        }
+    }
+    assert!(all.len() > 80, "{}", all.len());
+    // The quartile rule over the fraction, on c_D and on c_L.
+    let fence = |i: usize| {
+        let mut v: Vec<f64> = all.iter().map(|r| if i == 0 { r.1 } else { r.2 }).collect();
+        v.sort_by(f64::total_cmp);
+        let (q1, q3) = (quantile(&v, 0.25), quantile(&v, 0.75));
+        (q1 - 1.5 * (q3 - q1), q3 + 1.5 * (q3 - q1))
+    };
+    let (fd, fl) = (fence(0), fence(1));
+    let kept = |r: &(String, f64, f64)| r.1 >= fd.0 && r.1 <= fd.1 && r.2 >= fl.0 && r.2 <= fl.1;
+    let out_rows = p.csv_rows("out/dist/rows.csv");
+    assert_eq!(out_rows.len(), all.len());
+    let flagged = out_rows.iter().filter(|r| r["outlier"] == "true").count();
+    assert_eq!(flagged, all.iter().filter(|r| !kept(r)).count());
+    // Per particle: n, mean and median of c_D over the kept rows.
+    let particles = p.csv_rows("out/dist/particles.csv");
+    assert_eq!(particles.len(), 2);
+    for row in &particles {
+        let mut v: Vec<f64> = all
+            .iter()
+            .filter(|r| r.0 == row["particle"] && kept(r))
+            .map(|r| r.1)
+            .collect();
+        v.sort_by(f64::total_cmp);
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        assert_eq!(num(row, "n") as usize, v.len());
+        assert!((num(row, "cd_mean") - mean).abs() < 1e-9, "{row:?}");
+        assert!((num(row, "cd_median") - quantile(&v, 0.5)).abs() < 1e-9);
+        assert!((num(row, "cd_q1") - quantile(&v, 0.25)).abs() < 1e-9);
+        assert!(
+            num(row, "cd_mean_lo") < mean && mean < num(row, "cd_mean_hi"),
+            "{row:?}"
+        );
+    }
+    // Per fraction, and the histogram counts every kept row once.
+    let fractions = p.csv_rows("out/dist/fractions.csv");
+    assert_eq!(fractions.len(), 1);
+    let n_kept = all.iter().filter(|r| kept(r)).count();
+    assert_eq!(num(&fractions[0], "n") as usize, n_kept);
+    assert_eq!(num(&fractions[0], "n_particles"), 2.0);
+    let hist = p.csv_rows("out/dist/histograms.csv");
+    let cd_bins: Vec<_> = hist.iter().filter(|r| r["metric"] == "cd").collect();
+    assert_eq!(cd_bins.len(), 6);
+    let inside = all
+        .iter()
+        .filter(|r| kept(r) && r.1 >= 0.0 && r.1 <= 2.0)
+        .count();
+    assert_eq!(
+        cd_bins
+            .iter()
+            .map(|r| num(r, "count") as usize)
+            .sum::<usize>(),
+        inside
+    );
+    eprintln!(
+        "two drops: {} rows, {flagged} outliers; c_D per particle {} / {}, fraction {} [{}, {}]",
+        all.len(),
+        particles[0]["cd_mean"],
+        particles[1]["cd_mean"],
+        fractions[0]["cd_mean"],
+        fractions[0]["cd_mean_lo"],
+        fractions[0]["cd_mean_hi"]
+    );
+    // Byte-identical when run again from scratch (seeded bootstrap, sorted rows).
+    let again = Project::new();
+    again.write("p.toml", TWO_DROPS);
+    again.run_ok("p.toml", &["-q"]);
+    let r = again.dragflow(&["show", "p.toml", "dist", "--out", "out/dist"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    for f in [
+        "rows.csv",
+        "particles.csv",
+        "fractions.csv",
+        "histograms.csv",
+    ] {
+        assert_eq!(
+            p.read(&format!("out/dist/{f}")),
+            again.read(&format!("out/dist/{f}")),
+            "{f}"
+        );
+    }
+}

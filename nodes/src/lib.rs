@@ -54,6 +54,7 @@ pub fn registry() -> Registry {
     r.register(matching::MatchOrientation::new());
     r.register(flow::FlowArea::new());
     r.register(coeffs::ForceBalance::new());
+    r.register(coeffs::distributions::Distributions::new());
     r.register(report::ReportValidation::new());
     r
 }

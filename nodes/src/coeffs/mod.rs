@@ -1,7 +1,9 @@
 //! Drag and lift coefficients (paper §3, eqs. 9–13): the force balance of one frame
-//! (`balance`) and the `coeffs.force_balance` kind, one row per frame of the track.
+//! (`balance`), the `coeffs.force_balance` kind, one row per frame of the track, and
+//! their per-particle and per-fraction statistics (`distributions`).
 
 pub mod balance;
+pub mod distributions;
 
 use std::collections::BTreeMap;
 
@@ -33,6 +35,8 @@ struct Params {
     g_mps2: f64,
     flow_area_sigma_pct: f64,
     accel_half_window_s: f64,
+    particle: String,
+    fraction: String,
 }
 
 impl ForceBalance {
@@ -94,6 +98,8 @@ impl ForceBalance {
                     )
                     .unit("s")
                     .range(Some(1e-4), Some(100.0)),
+                    ParamSpec::optional("particle", ParamType::Str, json!(""), "label of the particle in the `particle` column (coeffs.distributions groups by it)"),
+                    ParamSpec::optional("fraction", ParamType::Str, json!(""), "label of its fraction in the `fraction` column (e.g. 3D plastics, foils)"),
                 ],
             },
         }
@@ -243,6 +249,8 @@ impl NodeKind for ForceBalance {
                     .map(|_| p.model.clone())
                     .collect::<Vec<String>>(),
             ),
+            Column::new("particle".into(), vec![p.particle.clone(); rows.len()]),
+            Column::new("fraction".into(), vec![p.fraction.clone(); rows.len()]),
         ]);
         let mut table = DataFrame::new_infer_height(columns)
             .map_err(|e| NodeError::new(format!("coefficients table: {e}")))?;

@@ -11,6 +11,7 @@ use std::path::Path;
 
 use dragflow_engine::NodeError;
 use polars::prelude::*;
+use polars_io::prelude::*;
 
 /// The file name of a `Table` artifact.
 pub const TABLE_FILE: &str = "table.parquet";
