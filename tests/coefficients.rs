@@ -7,24 +7,10 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use common::Project;
 use common::orientation::{median, num, rows};
+use common::{CALIBRATION, Project};
 
 const PIPELINE: &str = r#"
-[nodes.boards]
-kind = "synth.checkerboard"
-board_cols = 9
-board_rows = 6
-square_mm = 60
-views = 14
-seed = 11
-
-[nodes.calib]
-kind = "calibrate.stereo"
-inputs = { left = "boards.left", right = "boards.right" }
-board_cols = 9
-board_rows = 6
-square_mm = 60
 
 [nodes.cube]
 kind = "synth.shape"
@@ -75,7 +61,7 @@ fn by_frame(rows: &[Row]) -> BTreeMap<String, &Row> {
 
 /// The pipeline for a shape (`synth.shape` lines) and a drop seed.
 fn pipeline(shape: &str, seed: u64) -> String {
-    PIPELINE
+    format!("{CALIBRATION}{PIPELINE}")
         .replace("SHAPE", shape)
         .replace("SEED", &format!("seed = {seed}"))
 }
@@ -238,21 +224,6 @@ const TWO_DROPS: &str = r#"
 [items.drop]
 values = ["41", "43"]
 
-[nodes.boards]
-kind = "synth.checkerboard"
-board_cols = 9
-board_rows = 6
-square_mm = 60
-views = 14
-seed = 11
-
-[nodes.calib]
-kind = "calibrate.stereo"
-inputs = { left = "boards.left", right = "boards.right" }
-board_cols = 9
-board_rows = 6
-square_mm = 60
-
 [nodes.cube]
 kind = "synth.shape"
 shape = "cube"
@@ -312,7 +283,7 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 #[test]
 fn distributions_of_two_drops_recomputed_from_the_coefficients() {
     let p = Project::new();
-    p.write("p.toml", TWO_DROPS);
+    p.write("p.toml", &format!("{TWO_DROPS}{CALIBRATION}"));
     p.run_ok("p.toml", &["-q"]);
     let r = p.dragflow(&["show", "p.toml", "dist", "--out", "out/dist"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
@@ -390,7 +361,7 @@ fn distributions_of_two_drops_recomputed_from_the_coefficients() {
     );
     // Byte-identical when run again from scratch (seeded bootstrap, sorted rows).
     let again = Project::new();
-    again.write("p.toml", TWO_DROPS);
+    again.write("p.toml", &format!("{TWO_DROPS}{CALIBRATION}"));
     again.run_ok("p.toml", &["-q"]);
     let r = again.dragflow(&["show", "p.toml", "dist", "--out", "out/dist"]);
     assert_eq!(r.code, 0, "{}", r.stderr);

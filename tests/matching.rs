@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use common::orientation::{
     flow_errors, flow_from_tables, median, num, orientation_from_tables, rows,
 };
-use common::{Project, sorted};
+use common::{CALIBRATION, Project, sorted};
 use serde_json::Value;
 
 /// The issue's bounds.
@@ -19,20 +19,6 @@ const ORIENTATION_MEDIAN_DEG: f64 = 5.0;
 const FLOW_AREA_MEDIAN_PCT: f64 = 3.0;
 
 const PIPELINE: &str = r#"
-[nodes.boards]
-kind = "synth.checkerboard"
-board_cols = 9
-board_rows = 6
-square_mm = 60
-views = 14
-seed = 11
-
-[nodes.calib]
-kind = "calibrate.stereo"
-inputs = { left = "boards.left", right = "boards.right" }
-board_cols = 9
-board_rows = 6
-square_mm = 60
 
 [nodes.cube]
 kind = "synth.shape"
@@ -109,7 +95,7 @@ inputs = { cube_tumble_truth = "cube_tumble.truth", cube_orientations = "cube_or
 #[test]
 fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
     let p = Project::new();
-    p.write("p.toml", PIPELINE);
+    p.write("p.toml", &format!("{CALIBRATION}{PIPELINE}"));
     p.run_ok("p.toml", &["-q"]);
     let r = p.dragflow(&["show", "p.toml", "report", "--out", "out/report"]);
     assert_eq!(r.code, 0, "{}", r.stderr);

@@ -4,6 +4,25 @@
 
 pub mod orientation;
 
+/// The calibration the matching and coefficient tests share: 14 simulated checkerboard
+/// pairs (9 × 6, 60 mm) and `calibrate.stereo` on them (nodes `boards`, `calib`).
+pub const CALIBRATION: &str = r#"
+[nodes.boards]
+kind = "synth.checkerboard"
+board_cols = 9
+board_rows = 6
+square_mm = 60
+views = 14
+seed = 11
+
+[nodes.calib]
+kind = "calibrate.stereo"
+inputs = { left = "boards.left", right = "boards.right" }
+board_cols = 9
+board_rows = 6
+square_mm = 60
+"#;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
