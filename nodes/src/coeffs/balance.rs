@@ -188,14 +188,19 @@ pub fn fitted_acceleration(
 ) -> Vec<Option<(Vector3<f64>, Vector3<f64>)>> {
     let n = t.len();
     let usable = |j: usize| valid[j] && t[j].is_finite() && v[j].iter().all(|c| c.is_finite());
+    // The usable samples ordered by time, so each window is a slice found by bisection
+    // (the track's order is the frames', not necessarily the times').
+    let mut by_time: Vec<usize> = (0..n).filter(|&j| usable(j)).collect();
+    by_time.sort_by(|&a, &b| t[a].total_cmp(&t[b]).then(a.cmp(&b)));
     (0..n)
         .map(|k| {
             if !usable(k) {
                 return None;
             }
-            let idx: Vec<usize> = (0..n)
-                .filter(|&j| usable(j) && (t[j] - t[k]).abs() <= half_s + 1e-12)
-                .collect();
+            let from = by_time.partition_point(|&j| t[j] < t[k] - half_s - 1e-12);
+            let to = by_time.partition_point(|&j| t[j] <= t[k] + half_s + 1e-12);
+            let mut idx = by_time[from..to].to_vec();
+            idx.sort_unstable();
             if idx.len() < 3 {
                 return None;
             }
