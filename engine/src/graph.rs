@@ -482,13 +482,22 @@ fn wire_inputs(
                 .map(|(_, f)| f.clone()),
             _ => None,
         };
+        // A lookup: the consumer's items name a producer item in a field called after the
+        // producer's axis (`drops.csv` with a `particle` column reads `particle`-axis
+        // outputs), so each consumer instance receives that one artifact.
+        let lookup_field = match (&prod_axis, &my_axis) {
+            (Some(pa), Some(ma)) if pa != ma && group_field.is_none() => {
+                p.axes[ma].field_names().contains(pa).then(|| pa.clone())
+            }
+            _ => None,
+        };
         let mut by_match: HashMap<&str, Vec<usize>> = HashMap::new();
         if prod_axis.is_some() && my_axis.is_some() {
             for &pi in producers {
                 if let Some((_, it)) = &instances[pi].item {
-                    let k = match &group_field {
-                        Some(f) => it.fields.get(f).map(String::as_str),
-                        None => Some(it.key.as_str()),
+                    let k = match (&group_field, &lookup_field) {
+                        (Some(f), _) => it.fields.get(f).map(String::as_str),
+                        _ => Some(it.key.as_str()),
                     };
                     if let Some(k) = k {
                         by_match.entry(k).or_default().push(pi);
@@ -513,6 +522,34 @@ fn wire_inputs(
                 (None, _) => vec![first_prod],
                 (Some(pa), Some(ma)) if pa == ma => lookup(),
                 (Some(_), Some(_)) if group_field.is_some() => lookup(),
+                (Some(pa), Some(ma)) if lookup_field.is_some() => {
+                    let named = instances[me]
+                        .item
+                        .as_ref()
+                        .and_then(|(_, it)| it.fields.get(pa.as_str()))
+                        .cloned()
+                        .unwrap_or_default();
+                    match by_match.get(&named) {
+                        Some(found) => found.clone(),
+                        None => {
+                            errors.push(
+                                src.error(
+                                    r.span,
+                                    format!(
+                                        "`{}` item `{}` names {pa} `{named}`, which axis `{pa}` does not have",
+                                        ma,
+                                        my_key.clone().unwrap_or_default()
+                                    ),
+                                )
+                                .with_hint_opt(did_you_mean(
+                                    &named,
+                                    p.axes[pa].items.iter().map(|i| i.key.as_str()),
+                                )),
+                            );
+                            continue;
+                        }
+                    }
+                }
                 (Some(_), None) => producers.clone(),
                 (Some(pa), Some(ma)) => {
                     errors.push(
@@ -527,7 +564,9 @@ fn wire_inputs(
                     return;
                 }
             };
-            let gathers = prod_axis.is_some() && my_axis.as_ref() != prod_axis.as_ref();
+            let gathers = prod_axis.is_some()
+                && my_axis.as_ref() != prod_axis.as_ref()
+                && lookup_field.is_none();
             if gathers && !port.many {
                 errors.push(
                     src.error(

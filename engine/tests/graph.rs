@@ -69,6 +69,12 @@ fn registry() -> Registry {
         ],
     ));
     r.register(kind(
+        "drop.make",
+        vec![PortSpec::new("particle", "Mesh", "")],
+        vec![PortSpec::new("track", "Track", "")],
+        vec![],
+    ));
+    r.register(kind(
         "gather",
         vec![PortSpec::new("tracks", "Track", "").many()],
         vec![PortSpec::new("table", "Table", "")],
@@ -242,4 +248,73 @@ inputs = { tracks = "track" }
         })
         .collect();
     assert_eq!(counts.values().sum::<usize>(), 10_000);
+}
+
+#[test]
+fn a_manifest_naming_another_axis_item_receives_that_items_artifact() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "particles.csv",
+        "particle,fraction\np1,foils\np2,cardboard\n",
+    );
+    write(
+        d.path(),
+        "drops.csv",
+        "drop,particle,seed\nd1,p2,1\nd2,p1,2\nd3,p2,3\n",
+    );
+    let text = |drops: &str| {
+        format!(
+            r#"
+[items.particle]
+csv = "particles.csv"
+
+[items.drop]
+csv = "{drops}"
+
+[nodes.mesh]
+kind = "mesh.make"
+foreach = "particle"
+
+[nodes.fall]
+kind = "drop.make"
+foreach = "drop"
+inputs = {{ particle = "mesh" }}
+
+[nodes.all]
+kind = "gather"
+inputs = {{ tracks = "fall" }}
+"#
+        )
+    };
+    let p = write(d.path(), "p.toml", &text("drops.csv"));
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let g = build(&pipeline, &reg).unwrap();
+    for (drop, particle) in [("d1", "p2"), ("d2", "p1"), ("d3", "p2")] {
+        let fall = &g.instances[g.find(&format!("fall[drop={drop}]")).unwrap()];
+        assert_eq!(fall.inputs.len(), 1);
+        assert!(!fall.inputs[0].gather, "one artifact, not a gathered list");
+        let sources: Vec<&str> = fall.inputs[0]
+            .sources
+            .iter()
+            .map(|s| g.instances[s.instance].id.as_str())
+            .collect();
+        assert_eq!(sources, [format!("mesh[particle={particle}]")]);
+    }
+    assert_eq!(
+        g.instances[g.find("all").unwrap()].inputs[0].sources.len(),
+        3
+    );
+
+    write(d.path(), "bad.csv", "drop,particle\nd1,p1\nd2,p3\n");
+    let p = write(d.path(), "bad.toml", &text("bad.csv"));
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let errors = build(&pipeline, &reg).err().unwrap();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    let shown = format!("{}", errors[0]);
+    assert!(
+        shown.contains("`drop` item `d2` names particle `p3`"),
+        "{shown}"
+    );
 }
