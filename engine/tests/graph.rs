@@ -318,3 +318,49 @@ inputs = {{ tracks = "fall" }}
         "{shown}"
     );
 }
+
+#[test]
+fn a_manifest_path_may_name_a_pipeline_parameter_that_set_changes() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "small.csv", "particle\np1\np2\n");
+    write(d.path(), "large.csv", "particle\np1\np2\np3\np4\n");
+    let p = write(
+        d.path(),
+        "p.toml",
+        r#"
+[params]
+particles = "small"
+
+[items.particle]
+csv = "${params.particles}.csv"
+
+[nodes.mesh]
+kind = "mesh.make"
+foreach = "particle"
+"#,
+    );
+    let reg = registry();
+    let g = build(&load(&p, &[], &reg).unwrap(), &reg).unwrap();
+    assert_eq!(g.instances.len(), 2);
+    let set = [parse_override("params.particles=large").unwrap()];
+    let g = build(&load(&p, &set, &reg).unwrap(), &reg).unwrap();
+    assert_eq!(g.instances.len(), 4);
+    let set = [parse_override("params.particles=missing").unwrap()];
+    let errors = load(&p, &set, &reg).err().unwrap();
+    assert!(
+        format!("{}", errors[0]).contains("missing.csv"),
+        "{}",
+        errors[0]
+    );
+    let bad = write(
+        d.path(),
+        "bad.toml",
+        "[items.particle]\ncsv = \"${params.nope}.csv\"\n[nodes.mesh]\nkind = \"mesh.make\"\nforeach = \"particle\"\n",
+    );
+    let errors = load(&bad, &[], &reg).err().unwrap();
+    assert!(
+        format!("{}", errors[0]).contains("unknown parameter `params.nope`"),
+        "{}",
+        errors[0]
+    );
+}

@@ -49,6 +49,7 @@ pub fn parse_axes(
     src: &Source,
     base_dir: &Path,
     table: &[(String, Span, Raw)],
+    params: &BTreeMap<String, serde_json::Value>,
     errors: &mut Vec<Diagnostic>,
 ) -> BTreeMap<String, Axis> {
     let mut axes = BTreeMap::new();
@@ -99,6 +100,19 @@ pub fn parse_axes(
                 continue;
             };
             let key_col = get("key").and_then(Raw::as_str);
+            let rel = match with_params(rel, params) {
+                Ok(rel) => rel,
+                Err(name) => {
+                    errors.push(
+                        src.error(
+                            csv.span,
+                            format!("`csv` names unknown parameter `params.{name}`"),
+                        )
+                        .with_hint_opt(did_you_mean(&name, params.keys().map(String::as_str))),
+                    );
+                    continue;
+                }
+            };
             let path = base_dir.join(rel);
             match csv_items(src, csv.span, &path, key_col, get("key").map(|k| k.span)) {
                 Ok(items) => {
@@ -172,6 +186,30 @@ pub fn parse_axes(
         );
     }
     axes
+}
+
+/// `text` with every `${params.NAME}` replaced by the parameter's value (strings as they
+/// are, other values as JSON); the unknown name as the error.
+fn with_params(text: &str, params: &BTreeMap<String, serde_json::Value>) -> Result<String, String> {
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(at) = rest.find("${params.") {
+        out.push_str(&rest[..at]);
+        let after = &rest[at + "${params.".len()..];
+        let Some(end) = after.find('}') else {
+            out.push_str(&rest[at..]);
+            return Ok(out);
+        };
+        let name = &after[..end];
+        match params.get(name) {
+            Some(serde_json::Value::String(v)) => out.push_str(v),
+            Some(v) => out.push_str(&v.to_string()),
+            None => return Err(name.to_string()),
+        }
+        rest = &after[end + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
 }
 
 fn literal_items(src: &Source, values: &Raw, errors: &mut Vec<Diagnostic>) -> Option<Vec<Item>> {

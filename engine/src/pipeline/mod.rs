@@ -222,6 +222,7 @@ pub fn load(
         overrides: overrides.to_vec(),
     };
     let mut sweep_raw = None;
+    let mut items_raw = None;
     for (key, kspan, value) in &top {
         let as_table = |what: &str, errors: &mut Vec<Diagnostic>| match value.as_table() {
             Some(t) => Some(t.to_vec()),
@@ -257,11 +258,9 @@ pub fn load(
                     }
                 }
             }
-            "items" => {
-                if let Some(t) = as_table("items.NAME", &mut errors) {
-                    p.axes = items::parse_axes(&source, &p.base_dir, &t, &mut errors);
-                }
-            }
+            // Axes are read after the overrides: a manifest path may name a pipeline
+            // parameter (`csv = "${params.particles}"`) that `--set` changes.
+            "items" => items_raw = as_table("items.NAME", &mut errors),
             "nodes" => {
                 if let Some(t) = as_table("nodes.ID", &mut errors) {
                     for (id, id_span, v) in t {
@@ -288,6 +287,9 @@ pub fn load(
         );
     }
     apply_overrides(&mut p, registry, &mut errors);
+    if let Some(t) = items_raw {
+        p.axes = items::parse_axes(&source, &p.base_dir, &t, &p.params, &mut errors);
+    }
     if let Some(t) = sweep_raw {
         p.sweep = sweep::parse_sweep(&p, registry, &t, &mut errors);
     }
