@@ -316,6 +316,7 @@ fn resolve_all(
     let env = Env {
         params: &p.params,
         item: item.map(|(a, i)| (a.as_str(), i)),
+        axes: Some(&p.axes),
     };
     let mut params = Params::new();
     let mut ok = true;

@@ -256,7 +256,7 @@ fn a_manifest_naming_another_axis_item_receives_that_items_artifact() {
     write(
         d.path(),
         "particles.csv",
-        "particle,fraction\np1,foils\np2,cardboard\n",
+        "particle,fraction,mode\np1,foils,ptv\np2,cardboard,fit\n",
     );
     write(
         d.path(),
@@ -280,6 +280,15 @@ foreach = "particle"
 kind = "drop.make"
 foreach = "drop"
 inputs = {{ particle = "mesh" }}
+
+[nodes.label]
+kind = "track.stereo"
+foreach = "drop"
+inputs = {{ calibration = "c" }}
+mode = "${{particle.mode}}"
+
+[nodes.c]
+kind = "calib.make"
 
 [nodes.all]
 kind = "gather"
@@ -306,12 +315,17 @@ inputs = {{ tracks = "fall" }}
         g.instances[g.find("all").unwrap()].inputs[0].sources.len(),
         3
     );
+    // A drop's parameters read its particle's fields through the same lookup.
+    for (drop, mode) in [("d1", "fit"), ("d2", "ptv"), ("d3", "fit")] {
+        let label = &g.instances[g.find(&format!("label[drop={drop}]")).unwrap()];
+        assert_eq!(label.params["mode"], json!(mode));
+    }
 
     write(d.path(), "bad.csv", "drop,particle\nd1,p1\nd2,p3\n");
     let p = write(d.path(), "bad.toml", &text("bad.csv"));
     let pipeline = load(&p, &[], &reg).unwrap();
     let errors = build(&pipeline, &reg).err().unwrap();
-    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert_eq!(errors.len(), 2, "the input and the parameter: {errors:?}");
     let shown = format!("{}", errors[0]);
     assert!(
         shown.contains("`drop` item `d2` names particle `p3`"),

@@ -20,6 +20,9 @@ pub struct Env<'a> {
     pub params: &'a BTreeMap<String, Value>,
     /// The node's axis name and the current item, for fanned-out nodes.
     pub item: Option<(&'a str, &'a Item)>,
+    /// Every axis, for references through a lookup: in a node over `drop` whose rows
+    /// have a `particle` column, `${particle.fraction}` is that particle's field.
+    pub axes: Option<&'a BTreeMap<String, crate::pipeline::items::Axis>>,
 }
 
 /// A resolution error: where, what, and a hint.
@@ -91,6 +94,37 @@ fn lookup(reference: &str, span: Span, env: &Env<'_>) -> Result<Looked, ResolveE
                     ))),
                 )
             }),
+        Some((_, item))
+            if item.fields.contains_key(scope)
+                && env.axes.is_some_and(|a| a.contains_key(scope)) =>
+        {
+            let key = &item.fields[scope];
+            let other = env
+                .axes
+                .and_then(|a| a.get(scope))
+                .and_then(|a| a.items.iter().find(|i| &i.key == key));
+            let Some(other) = other else {
+                return Err(err(
+                    span,
+                    format!("this item names {scope} `{key}`, which axis `{scope}` does not have"),
+                    None,
+                ));
+            };
+            other
+                .fields
+                .get(name)
+                .map(|v| Looked {
+                    value: Value::String(v.clone()),
+                    from_item: true,
+                })
+                .ok_or_else(|| {
+                    err(
+                        span,
+                        format!("axis `{scope}` has no field `{name}`"),
+                        did_you_mean(name, other.fields.keys().map(String::as_str)),
+                    )
+                })
+        }
         Some((axis, _)) => Err(err(
             span,
             format!("unknown reference scope `{scope}`"),
@@ -388,6 +422,7 @@ mod tests {
         let env = Env {
             params: &params,
             item: Some(("particle", &item)),
+            axes: None,
         };
         let int = ParamSpec::required("x", ParamType::Int, "");
         assert_eq!(
@@ -425,6 +460,7 @@ mod tests {
         let env = Env {
             params: &BTreeMap::new(),
             item: None,
+            axes: None,
         };
         let spec = ParamSpec::required("thr", ParamType::Int, "").range(Some(0.0), Some(255.0));
         assert!(

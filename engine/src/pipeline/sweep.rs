@@ -88,6 +88,7 @@ pub(crate) fn parse_sweep(
             let env = Env {
                 params: &p.params,
                 item: None,
+                axes: None,
             };
             let mut ok = true;
             for v in values {
