@@ -475,12 +475,15 @@ fn wire_inputs(
         let my_axis = n.foreach.as_ref().map(|(a, _)| a.clone());
         // How consumer items find their producers: by item key (same axis) or by the
         // grouping field (grouped axis). An index keeps this linear in the item count.
+        // A manifest whose rows name the consumer's items (drops.csv's `particle` column,
+        // read by a node over particles) groups the same way, by that column.
         let group_field = match (&prod_axis, &my_axis) {
             (Some(pa), Some(ma)) if pa != ma => p.axes[ma]
                 .group_of
                 .as_ref()
                 .filter(|(parent, _)| parent == pa)
-                .map(|(_, f)| f.clone()),
+                .map(|(_, f)| f.clone())
+                .or_else(|| p.axes[pa].field_names().contains(ma).then(|| ma.clone())),
             _ => None,
         };
         // A lookup: the consumer's items name a producer item in a field called after the

@@ -290,6 +290,11 @@ mode = "${{particle.mode}}"
 [nodes.c]
 kind = "calib.make"
 
+[nodes.per_particle]
+kind = "gather"
+foreach = "particle"
+inputs = {{ tracks = "fall" }}
+
 [nodes.all]
 kind = "gather"
 inputs = {{ tracks = "fall" }}
@@ -315,6 +320,22 @@ inputs = {{ tracks = "fall" }}
         g.instances[g.find("all").unwrap()].inputs[0].sources.len(),
         3
     );
+    // The other way round: a node over particles gathers the drops that name it.
+    for (particle, drops) in [
+        ("p1", vec!["fall[drop=d2]"]),
+        ("p2", vec!["fall[drop=d1]", "fall[drop=d3]"]),
+    ] {
+        let per = &g.instances[g
+            .find(&format!("per_particle[particle={particle}]"))
+            .unwrap()];
+        assert!(per.inputs[0].gather);
+        let got: Vec<&str> = per.inputs[0]
+            .sources
+            .iter()
+            .map(|s| g.instances[s.instance].id.as_str())
+            .collect();
+        assert_eq!(got, drops);
+    }
     // A drop's parameters read its particle's fields through the same lookup.
     for (drop, mode) in [("d1", "fit"), ("d2", "ptv"), ("d3", "fit")] {
         let label = &g.instances[g.find(&format!("label[drop={drop}]")).unwrap()];
