@@ -3,6 +3,7 @@
 //! their per-particle and per-fraction statistics (`distributions`).
 
 pub mod balance;
+pub mod correlations;
 pub mod distributions;
 
 use std::collections::BTreeMap;
@@ -45,7 +46,7 @@ impl ForceBalance {
         ForceBalance {
             spec: KindSpec {
                 name: "coeffs.force_balance".into(),
-                version: 1,
+                version: 2,
                 summary: "Drag and lift coefficients per frame from the track, the flow area and the mass".into(),
                 doc: "Paper §3 (docs/coefficients.md). Per frame with a velocity (track) and a flow area \
                       (flow.area): alpha_deg = arcsin(|v_y|/|v|) (eq. 9; y is the fall axis), the drag and \
@@ -148,6 +149,9 @@ impl NodeKind for ForceBalance {
         let sigma_vy = track.f64("sigma_vy_mps")?;
         let accel = fitted_acceleration(&t, &v, &valid, &sigma_vy, p.accel_half_window_s);
         let (ff, fv, fa) = (flow.i64("frame")?, flow.valid()?, flow.f64("flow_area_m2")?);
+        // The flow direction in the body frame travels with the row: the shape
+        // correlations need the particle's projections across and along it.
+        let fe = flow.vec3(["ex", "ey", "ez"])?;
         let flow_reason = flow
             .df
             .column("reason")
@@ -200,6 +204,8 @@ impl NodeKind for ForceBalance {
             )
         };
         let area_of = |k: usize| by_frame.get(&frames[k]).map_or(f64::NAN, |&j| fa[j]);
+        let dir_of =
+            |k: usize, axis: usize| by_frame.get(&frames[k]).map_or(f64::NAN, |&j| fe[j][axis]);
         let acc = |axis: usize| {
             rows.iter()
                 .map(|r| match (model, accel[r.2]) {
@@ -231,6 +237,18 @@ impl NodeKind for ForceBalance {
             Column::new(
                 "flow_area_m2".into(),
                 rows.iter().map(|r| area_of(r.2)).collect::<Vec<f64>>(),
+            ),
+            Column::new(
+                "ex".into(),
+                rows.iter().map(|r| dir_of(r.2, 0)).collect::<Vec<f64>>(),
+            ),
+            Column::new(
+                "ey".into(),
+                rows.iter().map(|r| dir_of(r.2, 1)).collect::<Vec<f64>>(),
+            ),
+            Column::new(
+                "ez".into(),
+                rows.iter().map(|r| dir_of(r.2, 2)).collect::<Vec<f64>>(),
             ),
             f("alpha_deg", &|c| c.alpha_deg),
             f("drag_n", &|c| c.drag_n),
