@@ -16,6 +16,7 @@ pub mod frames;
 pub mod image;
 pub mod matching;
 pub mod mesh;
+pub mod plot;
 mod ply_scalar;
 pub mod pointcloud;
 pub mod render;
@@ -55,6 +56,9 @@ pub fn registry() -> Registry {
     r.register(flow::FlowArea::new());
     r.register(coeffs::ForceBalance::new());
     r.register(coeffs::distributions::Distributions::new());
+    r.register(coeffs::correlations::Correlations::new());
     r.register(report::ReportValidation::new());
+    r.register(report::plots::ReportPlots::new());
+    r.register(report::html::ReportHtml::new());
     r
 }
