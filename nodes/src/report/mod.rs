@@ -4,7 +4,9 @@
 
 mod coefficients;
 mod geometry;
+pub mod html;
 pub mod orientation;
+pub mod plots;
 
 use std::collections::BTreeMap;
 

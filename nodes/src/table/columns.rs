@@ -23,6 +23,33 @@ impl Columns {
         Ok(Columns { df, origin })
     }
 
+    /// Reads the table `file` (Parquet) of `a`, an input on `port` (artifacts with
+    /// several tables, e.g. distributions).
+    pub fn load_file(
+        ctx: &NodeContext<'_>,
+        a: &Artifact,
+        file: &str,
+        port: &str,
+    ) -> Result<Columns, NodeError> {
+        let origin = format!("input `{port}`, {file}");
+        let df = read_table(ctx.read_file(a, file)?, &origin)?;
+        Ok(Columns { df, origin })
+    }
+
+    /// A text column (nulls as empty strings).
+    pub fn strs(&self, name: &str) -> Result<Vec<String>, NodeError> {
+        let c = self
+            .df
+            .column(name)
+            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
+        let ca = c
+            .str()
+            .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
+        Ok((0..ca.len())
+            .map(|i| ca.get(i).unwrap_or_default().to_string())
+            .collect())
+    }
+
     /// Rows.
     pub fn len(&self) -> usize {
         self.df.height()
