@@ -3,4 +3,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/setup.sh
+# The report test opens the study's report.html in headless Chromium (tests only).
+if ! command -v chromium >/dev/null 2>&1; then
+  echo "test: installing chromium" >&2
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
+fi
 cargo test --workspace --locked "$@"
