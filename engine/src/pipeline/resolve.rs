@@ -51,6 +51,26 @@ struct Looked {
     from_item: bool,
 }
 
+/// Field `name` of `item` (of axis `axis`), manifest text.
+fn field_of(item: &Item, axis: &str, name: &str, span: Span) -> Result<Looked, ResolveError> {
+    item.fields
+        .get(name)
+        .map(|v| Looked {
+            value: Value::String(v.clone()),
+            from_item: true,
+        })
+        .ok_or_else(|| {
+            err(
+                span,
+                format!("axis `{axis}` has no field `{name}`"),
+                did_you_mean(name, item.fields.keys().map(String::as_str)).or(Some(format!(
+                    "fields are: {}",
+                    item.fields.keys().cloned().collect::<Vec<_>>().join(", ")
+                ))),
+            )
+        })
+}
+
 fn lookup(reference: &str, span: Span, env: &Env<'_>) -> Result<Looked, ResolveError> {
     let Some((scope, name)) = reference.split_once('.') else {
         return Err(err(
@@ -77,23 +97,7 @@ fn lookup(reference: &str, span: Span, env: &Env<'_>) -> Result<Looked, ResolveE
             });
     }
     match env.item {
-        Some((axis, item)) if axis == scope => item
-            .fields
-            .get(name)
-            .map(|v| Looked {
-                value: Value::String(v.clone()),
-                from_item: true,
-            })
-            .ok_or_else(|| {
-                err(
-                    span,
-                    format!("axis `{axis}` has no field `{name}`"),
-                    did_you_mean(name, item.fields.keys().map(String::as_str)).or(Some(format!(
-                        "fields are: {}",
-                        item.fields.keys().cloned().collect::<Vec<_>>().join(", ")
-                    ))),
-                )
-            }),
+        Some((axis, item)) if axis == scope => field_of(item, axis, name, span),
         Some((_, item))
             if item.fields.contains_key(scope)
                 && env.axes.is_some_and(|a| a.contains_key(scope)) =>
@@ -110,20 +114,7 @@ fn lookup(reference: &str, span: Span, env: &Env<'_>) -> Result<Looked, ResolveE
                     None,
                 ));
             };
-            other
-                .fields
-                .get(name)
-                .map(|v| Looked {
-                    value: Value::String(v.clone()),
-                    from_item: true,
-                })
-                .ok_or_else(|| {
-                    err(
-                        span,
-                        format!("axis `{scope}` has no field `{name}`"),
-                        did_you_mean(name, other.fields.keys().map(String::as_str)),
-                    )
-                })
+            field_of(other, scope, name, span)
         }
         Some((axis, _)) => Err(err(
             span,

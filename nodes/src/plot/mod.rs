@@ -325,10 +325,16 @@ impl Axes {
                 "#333333",
             );
         }
+        self.x_label(c, label);
+    }
+
+    /// The label under the x axis.
+    fn x_label(&self, c: &mut Canvas, label: &str) {
+        let y = self.top + self.height + 36.0;
         c.text(
             label,
             self.left + self.width / 2.0,
-            bottom + 36.0,
+            y,
             13.0,
             Anchor::Middle,
             "#000000",
@@ -339,23 +345,10 @@ impl Axes {
     pub fn draw_categories(&self, c: &mut Canvas, names: &[String], label: &str) {
         let bottom = self.top + self.height;
         for (k, n) in names.iter().enumerate() {
-            c.text(
-                n,
-                self.px(k as f64),
-                bottom + 17.0,
-                11.0,
-                Anchor::Middle,
-                "#333333",
-            );
+            let x = self.px(k as f64);
+            c.text(n, x, bottom + 17.0, 11.0, Anchor::Middle, "#333333");
         }
-        c.text(
-            label,
-            self.left + self.width / 2.0,
-            bottom + 36.0,
-            13.0,
-            Anchor::Middle,
-            "#000000",
-        );
+        self.x_label(c, label);
     }
 
     /// The frame around the plot area.
