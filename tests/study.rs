@@ -49,7 +49,7 @@ fn ran(r: &common::Run) -> BTreeSet<String> {
 #[test]
 fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     let p = study_project();
-    let first = p.run_ok("study.toml", &["--json", "-q"]);
+    let first = p.run_ok("study.toml", &["-q"]);
     assert!(first.with_status("failed").is_empty());
     let particles = p.csv_rows("study/particles.csv");
     let drops = p.csv_rows("study/drops.csv");
@@ -189,21 +189,19 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
 
     // ---- reruns ---------------------------------------------------------------------------
     // A matching parameter: matching and what follows rerun, nothing before it.
-    let r = p.run_ok(
-        "study.toml",
-        &["--json", "-q", "--set", "orient.candidates=10"],
-    );
+    let r = p.run_ok("study.toml", &["-q", "--set", "orient.candidates=10"]);
     let again = ran(&r);
+    // Every drop's matching reruns; what follows reruns where the orientations changed
+    // (identical ones are cut off early: their consumers' inputs did not change).
     let per_drop = ["orient", "flow", "coeffs"];
     for d in &drops {
-        for n in per_drop {
-            assert!(
-                again.contains(&format!("{n}[drop={}]", d["drop"])),
-                "{n} {}",
-                d["drop"]
-            );
-        }
+        let id = format!("orient[drop={}]", d["drop"]);
+        assert!(again.contains(&id), "{id} did not rerun");
     }
+    assert!(
+        again.iter().any(|id| id.starts_with("coeffs[")),
+        "{again:?}"
+    );
     for id in &again {
         let node = id.split('[').next().unwrap();
         assert!(
@@ -229,10 +227,7 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         .collect::<Vec<_>>()
         .join("\n");
     p.write("study/particles.csv", &(edited + "\n"));
-    let r = p.run_ok(
-        "study.toml",
-        &["--json", "-q", "--set", "orient.candidates=10"],
-    );
+    let r = p.run_ok("study.toml", &["-q", "--set", "orient.candidates=10"]);
     let again = ran(&r);
     let of_changed: BTreeSet<String> = drops
         .iter()
