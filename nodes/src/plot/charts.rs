@@ -51,8 +51,9 @@ pub fn histograms(title: &str, metric: &str, panels: &[HistPanel]) -> String {
             y: (0.0, if top > 0.0 { top * 1.1 } else { 1.0 }),
         };
         a.draw_y(&mut c, "frames (%)");
-        for (b, s) in share.iter().enumerate() {
-            let (x0, x1) = (a.px(p.edges[b]), a.px(p.edges[b + 1]));
+        // Bins pair counts with consecutive edges; surplus counts or edges are not drawn.
+        for (s, e) in share.iter().zip(p.edges.windows(2)) {
+            let (x0, x1) = (a.px(e[0]), a.px(e[1]));
             c.rect(
                 x0 + 0.5,
                 a.py(*s),
