@@ -122,14 +122,10 @@ impl Canvas {
         if points.len() < 2 {
             return;
         }
-        let mut p = String::new();
-        for (x, y) in points {
-            let _ = write!(p, "{x:.2},{y:.2} ");
-        }
         let _ = writeln!(
             self.body,
             r#"<polyline points="{}" {} stroke-linejoin="round"/>"#,
-            p.trim_end(),
+            points_attr(points),
             s.attrs()
         );
     }
@@ -139,14 +135,10 @@ impl Canvas {
         if points.len() < 3 {
             return;
         }
-        let mut p = String::new();
-        for (x, y) in points {
-            let _ = write!(p, "{x:.2},{y:.2} ");
-        }
         let _ = writeln!(
             self.body,
             r#"<polygon points="{}" fill="{fill}" fill-opacity="{opacity:.2}"/>"#,
-            p.trim_end()
+            points_attr(points)
         );
     }
 
@@ -186,6 +178,15 @@ impl Canvas {
             h = self.height
         )
     }
+}
+
+/// An SVG `points` attribute: `x,y` pairs separated by spaces.
+fn points_attr(points: &[(f64, f64)]) -> String {
+    let mut p = String::new();
+    for (x, y) in points {
+        let _ = write!(p, "{x:.2},{y:.2} ");
+    }
+    p.trim_end().to_string()
 }
 
 /// Round tick positions covering `lo`..`hi`, about `n` of them, and the step.

@@ -38,16 +38,20 @@ impl Columns {
 
     /// A text column (nulls as empty strings).
     pub fn strs(&self, name: &str) -> Result<Vec<String>, NodeError> {
-        let c = self
-            .df
-            .column(name)
-            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
+        let c = self.column(name)?;
         let ca = c
             .str()
             .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
         Ok((0..ca.len())
             .map(|i| ca.get(i).unwrap_or_default().to_string())
             .collect())
+    }
+
+    /// Column `name`, or an error naming the table.
+    fn column(&self, name: &str) -> Result<&Column, NodeError> {
+        self.df
+            .column(name)
+            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))
     }
 
     /// Rows.
@@ -62,10 +66,7 @@ impl Columns {
 
     /// A numeric column as f64 (nulls as NaN).
     pub fn f64(&self, name: &str) -> Result<Vec<f64>, NodeError> {
-        let c = self
-            .df
-            .column(name)
-            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
+        let c = self.column(name)?;
         let c = c
             .cast(&DataType::Float64)
             .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
@@ -91,10 +92,7 @@ impl Columns {
 
     /// A boolean column (nulls as false).
     pub fn bool(&self, name: &str) -> Result<Vec<bool>, NodeError> {
-        let c = self
-            .df
-            .column(name)
-            .map_err(|_| NodeError::new(format!("{}: no column `{name}`", self.origin)))?;
+        let c = self.column(name)?;
         let ca = c
             .bool()
             .map_err(|e| NodeError::new(format!("{}: column `{name}`: {e}", self.origin)))?;
