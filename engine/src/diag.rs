@@ -27,6 +27,10 @@ impl From<std::ops::Range<usize>> for Span {
 }
 
 /// The text of a pipeline file, with a line index for turning spans into positions.
+///
+/// Files the pipeline includes (`[pipeline] include`) are appended as parts: their spans
+/// are shifted past this file's text, so one span type addresses every file and a
+/// diagnostic names the file its span falls in.
 #[derive(Clone, Debug)]
 pub struct Source {
     /// The file (as given by the user).
@@ -34,6 +38,8 @@ pub struct Source {
     /// Its content.
     pub text: String,
     line_starts: Vec<usize>,
+    /// Included files, each with the offset its spans are shifted by, in ascending order.
+    parts: Vec<(usize, Source)>,
 }
 
 impl Source {
@@ -45,7 +51,33 @@ impl Source {
             path: path.into(),
             text,
             line_starts,
+            parts: Vec::new(),
         }
+    }
+
+    /// Appends an included file; returns the offset its spans must be shifted by.
+    pub fn include(&mut self, part: Source) -> usize {
+        let offset = self.end();
+        self.parts.push((offset, part));
+        offset
+    }
+
+    /// One past the last byte any span of this source (with its parts) can address.
+    fn end(&self) -> usize {
+        match self.parts.last() {
+            Some((o, p)) => o + p.text.len() + 1,
+            None => self.text.len() + 1,
+        }
+    }
+
+    /// The texts of this file and of the files it includes, in order (what a pipeline's
+    /// hash covers).
+    pub fn texts(&self) -> impl Iterator<Item = (&Path, &str)> {
+        std::iter::once((self.path.as_path(), self.text.as_str())).chain(
+            self.parts
+                .iter()
+                .map(|(_, p)| (p.path.as_path(), p.text.as_str())),
+        )
     }
 
     /// 1-based line and column (in characters) of a byte offset.
@@ -59,6 +91,10 @@ impl Source {
 
     /// A diagnostic pointing at `span`.
     pub fn error(&self, span: Span, message: impl Into<String>) -> Diagnostic {
+        if let Some((offset, part)) = self.parts.iter().rev().find(|(o, _)| span.start >= *o) {
+            let local = Span::new(span.start - offset, span.end.saturating_sub(*offset));
+            return part.error(local, message);
+        }
         let (line, col) = self.position(span.start);
         let line_text = self
             .text

@@ -399,3 +399,117 @@ foreach = "particle"
         errors[0]
     );
 }
+
+#[test]
+fn an_included_pipeline_lends_its_nodes_axes_and_parameters_and_errors_name_its_file() {
+    let d = tempfile::tempdir().unwrap();
+    write(d.path(), "particles.csv", "particle\np1\np2\n");
+    write(
+        d.path(),
+        "study.toml",
+        r#"[pipeline]
+name = "study"
+
+[params]
+edge = 20.0
+threshold = 40
+
+[items.particle]
+csv = "particles.csv"
+
+[nodes.mesh]
+kind = "mesh.make"
+foreach = "particle"
+edge_mm = "${params.edge}"
+
+[nodes.calib]
+kind = "calib.make"
+"#,
+    );
+    let p = write(
+        d.path(),
+        "validation.toml",
+        r#"[pipeline]
+include = ["study.toml"]
+
+[params]
+edge = 25.0
+
+[nodes.track]
+kind = "track.stereo"
+inputs = { calibration = "calib" }
+"#,
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    assert_eq!(pipeline.name, "validation");
+    assert_eq!(pipeline.params["edge"], json!(25.0));
+    assert_eq!(pipeline.params["threshold"], json!(40));
+    assert_eq!(pipeline.axes["particle"].items.len(), 2);
+    let g = build(&pipeline, &reg).unwrap();
+    // Two meshes (one per particle), the calibration and the track.
+    assert_eq!(g.instances.len(), 4);
+    let texts: Vec<_> = pipeline
+        .source
+        .texts()
+        .map(|(p, _)| p.to_path_buf())
+        .collect();
+    assert_eq!(texts.len(), 2);
+    assert!(texts[1].ends_with("study.toml"), "{texts:?}");
+
+    // An error in an included node points into the included file.
+    write(
+        d.path(),
+        "study.toml",
+        "[nodes.calib]\nkind = \"calib.make\"\n\n[nodes.mesh]\nkind = \"mesh.make\"\nedge_mm = -3.0\n",
+    );
+    let errs = build(&load(&p, &[], &reg).unwrap(), &reg).err().unwrap();
+    assert_eq!(errs.len(), 1);
+    assert!(errs[0].file.ends_with("study.toml"), "{}", errs[0]);
+    assert_eq!(errs[0].line, 6, "{}", errs[0]);
+    assert!(errs[0].message.contains("below the minimum"), "{}", errs[0]);
+
+    // A node declared in both files is refused at the second, naming the first.
+    let twice = write(
+        d.path(),
+        "twice.toml",
+        "[pipeline]\ninclude = \"study.toml\"\n\n[nodes.calib]\nkind = \"calib.make\"\n",
+    );
+    let errs = load(&twice, &[], &reg).err().unwrap();
+    assert_eq!(errs.len(), 1);
+    assert_eq!(errs[0].message, "node `calib` is declared twice");
+    assert!(errs[0].file.ends_with("twice.toml"), "{}", errs[0]);
+    assert!(
+        errs[0].hint.as_deref().unwrap().contains("study.toml:1"),
+        "{}",
+        errs[0]
+    );
+
+    // A missing file and a file outside the directory are refused at the name.
+    let missing = write(
+        d.path(),
+        "missing.toml",
+        "[pipeline]\ninclude = [\"nope.toml\"]\n[nodes.c]\nkind = \"calib.make\"\n",
+    );
+    let errs = load(&missing, &[], &reg).err().unwrap();
+    assert!(
+        errs[0].message.contains("cannot read included file"),
+        "{}",
+        errs[0]
+    );
+    assert_eq!((errs[0].line, errs[0].col), (2, 12));
+    let sub = d.path().join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    write(&sub, "other.toml", "[nodes.o]\nkind = \"calib.make\"\n");
+    let outside = write(
+        d.path(),
+        "outside.toml",
+        "[pipeline]\ninclude = [\"sub/other.toml\"]\n[nodes.c]\nkind = \"calib.make\"\n",
+    );
+    let errs = load(&outside, &[], &reg).err().unwrap();
+    assert!(
+        errs[0].message.contains("not in this pipeline's directory"),
+        "{}",
+        errs[0]
+    );
+}

@@ -142,9 +142,16 @@ pub fn init_logging(verbose: u8, quiet: bool) {
         .try_init();
 }
 
-/// The pipeline hash recorded in runs: the file's bytes and the overrides.
+/// The pipeline hash recorded in runs: the bytes of the file and of the files it
+/// includes, and the overrides.
 pub fn pipeline_hash(l: &Loaded) -> dragflow_cache::Hash {
-    let mut bytes = l.pipeline.source.text.clone().into_bytes();
+    let mut bytes = Vec::new();
+    for (i, (_, text)) in l.pipeline.source.texts().enumerate() {
+        if i > 0 {
+            bytes.push(0);
+        }
+        bytes.extend_from_slice(text.as_bytes());
+    }
     for s in &l.sets {
         bytes.push(0);
         bytes.extend_from_slice(s.as_bytes());

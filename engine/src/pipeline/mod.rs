@@ -206,6 +206,26 @@ pub fn load(
     };
     let top = table_from_de(doc.get_ref()).map_err(|(s, m)| vec![source.error(s, m)])?;
     let mut errors = Vec::new();
+    let mut source = source;
+    // Included files' tables come first, so this file's parameters override theirs.
+    let mut top_all = Vec::new();
+    for (path, span) in include_list(&top, &source, &mut errors) {
+        match read_included(&base_dir, &path, &source, span) {
+            Ok((part, entries)) => {
+                let offset = source.include(part);
+                for (key, kspan, mut value) in entries {
+                    if key == "pipeline" {
+                        continue;
+                    }
+                    offset_spans(&mut value, offset);
+                    top_all.push((key, offset_span(kspan, offset), value));
+                }
+            }
+            Err(d) => errors.push(d),
+        }
+    }
+    top_all.extend(top);
+    let top = top_all;
     let mut p = Pipeline {
         name: path
             .file_stem()
@@ -214,15 +234,15 @@ pub fn load(
         path: path.to_path_buf(),
         abs_path,
         base_dir,
-        source: source.clone(),
+        source: Source::new(path, String::new()),
         params: BTreeMap::new(),
         axes: BTreeMap::new(),
         nodes: BTreeMap::new(),
         sweep: Vec::new(),
         overrides: overrides.to_vec(),
     };
-    let mut sweep_raw = None;
-    let mut items_raw = None;
+    let mut sweep_raw: Option<Vec<_>> = None;
+    let mut items_raw: Option<Vec<(String, Span, Raw)>> = None;
     for (key, kspan, value) in &top {
         let as_table = |what: &str, errors: &mut Vec<Diagnostic>| match value.as_table() {
             Some(t) => Some(t.to_vec()),
@@ -241,11 +261,11 @@ pub fn load(
                     for (k, ks, v) in t {
                         match (k.as_str(), v.as_str()) {
                             ("name", Some(n)) => p.name = n.to_string(),
-                            ("description", Some(_)) => {}
+                            ("description", Some(_)) | ("include", _) => {}
                             _ => errors.push(
                                 source
                                     .error(ks, format!("unknown or ill-typed key `pipeline.{k}`"))
-                                    .with_hint("`[pipeline]` takes `name` and `description` (strings)"),
+                                    .with_hint("`[pipeline]` takes `name`, `description` (strings) and `include` (file names)"),
                             ),
                         }
                     }
@@ -260,17 +280,34 @@ pub fn load(
             }
             // Axes are read after the overrides: a manifest path may name a pipeline
             // parameter (`csv = "${params.particles}"`) that `--set` changes.
-            "items" => items_raw = as_table("items.NAME", &mut errors),
+            "items" => {
+                for (name, span, raw) in as_table("items.NAME", &mut errors).unwrap_or_default() {
+                    let all = items_raw.get_or_insert_with(Vec::new);
+                    if let Some((_, first, _)) = all.iter().find(|(n, _, _)| *n == name) {
+                        errors.push(twice(&source, "axis", &name, span, *first));
+                    } else {
+                        all.push((name, span, raw));
+                    }
+                }
+            }
             "nodes" => {
                 if let Some(t) = as_table("nodes.ID", &mut errors) {
                     for (id, id_span, v) in t {
-                        if let Some(n) = parse_node(&source, registry, &id, id_span, &v, &mut errors) {
+                        if let Some(first) = p.nodes.get(&id) {
+                            errors.push(twice(&source, "node", &id, id_span, first.id_span));
+                        } else if let Some(n) =
+                            parse_node(&source, registry, &id, id_span, &v, &mut errors)
+                        {
                             p.nodes.insert(id, n);
                         }
                     }
                 }
             }
-            "sweep" => sweep_raw = as_table("sweep", &mut errors),
+            "sweep" => {
+                if let Some(t) = as_table("sweep", &mut errors) {
+                    sweep_raw.get_or_insert_with(Vec::new).extend(t);
+                }
+            }
             _ => errors.push(
                 source
                     .error(*kspan, format!("unknown top-level key `{key}`"))
@@ -286,6 +323,7 @@ pub fn load(
                 .with_hint("add a `[nodes.ID]` table with a `kind`"),
         );
     }
+    p.source = source.clone();
     apply_overrides(&mut p, registry, &mut errors);
     if let Some(t) = items_raw {
         p.axes = items::parse_axes(&source, &p.base_dir, &t, &p.params, &mut errors);
@@ -299,6 +337,121 @@ pub fn load(
         errors.sort_by_key(|d| (d.file.clone(), d.line, d.col));
         Err(errors)
     }
+}
+
+/// The files `[pipeline] include` names, with where each is written.
+fn include_list(
+    top: &[(String, Span, Raw)],
+    source: &Source,
+    errors: &mut Vec<Diagnostic>,
+) -> Vec<(String, Span)> {
+    let Some(raw) = top
+        .iter()
+        .filter(|(k, _, _)| k == "pipeline")
+        .filter_map(|(_, _, v)| v.as_table())
+        .flat_map(|t| t.iter())
+        .find(|(k, _, _)| k == "include")
+        .map(|(_, _, v)| v)
+    else {
+        return Vec::new();
+    };
+    let items: Vec<&Raw> = match &raw.value {
+        RawValue::List(l) => l.iter().collect(),
+        _ => vec![raw],
+    };
+    let mut out = Vec::new();
+    for r in items {
+        match r.as_str() {
+            Some(name) => out.push((name.to_string(), r.span)),
+            None => errors.push(
+                source
+                    .error(r.span, "`include` takes file names")
+                    .with_hint("e.g. `include = [\"study.toml\"]`"),
+            ),
+        }
+    }
+    out
+}
+
+/// Reads an included pipeline file: its source and top-level tables. It must lie in the
+/// including file's directory (so relative paths mean the same in both) and include
+/// nothing itself.
+fn read_included(
+    base_dir: &Path,
+    name: &str,
+    includer: &Source,
+    span: Span,
+) -> Result<(Source, Vec<(String, Span, Raw)>), Diagnostic> {
+    let path = base_dir.join(name);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        includer.error(
+            span,
+            format!("cannot read included file {}: {e}", path.display()),
+        )
+    })?;
+    let same_dir = path
+        .canonicalize()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .is_some_and(|d| d == base_dir);
+    if !same_dir {
+        return Err(includer
+            .error(
+                span,
+                format!("included file {name} is not in this pipeline's directory"),
+            )
+            .with_hint("relative paths in both files must mean the same: keep them side by side"));
+    }
+    let shown = includer
+        .path
+        .parent()
+        .map(|d| d.join(name))
+        .unwrap_or_else(|| PathBuf::from(name));
+    let part = Source::new(shown, text);
+    let doc = DeTable::parse(&part.text).map_err(|e| {
+        let at = e.span().map(Span::from).unwrap_or_default();
+        part.error(at, format!("TOML syntax: {}", e.message().trim()))
+            .with_hint("this is not valid TOML")
+    })?;
+    let entries = table_from_de(doc.get_ref()).map_err(|(s, m)| part.error(s, m))?;
+    if let Some((_, ks, _)) = include_list(&entries, &part, &mut Vec::new())
+        .first()
+        .map(|(n, s)| (n, *s, ()))
+    {
+        return Err(part
+            .error(ks, "an included file may not include others")
+            .with_hint("include every file from the top-level pipeline"));
+    }
+    Ok((part, entries))
+}
+
+/// A span moved into an included file's range.
+fn offset_span(s: Span, offset: usize) -> Span {
+    Span::new(s.start + offset, s.end + offset)
+}
+
+/// Moves every span of `r` into an included file's range.
+fn offset_spans(r: &mut Raw, offset: usize) {
+    r.span = offset_span(r.span, offset);
+    match &mut r.value {
+        RawValue::List(l) => l.iter_mut().for_each(|x| offset_spans(x, offset)),
+        RawValue::Table(t) => t.iter_mut().for_each(|(_, s, x)| {
+            *s = offset_span(*s, offset);
+            offset_spans(x, offset)
+        }),
+        _ => {}
+    }
+}
+
+/// A name declared in two files (or twice): points at the second, names the first.
+fn twice(src: &Source, what: &str, name: &str, second: Span, first: Span) -> Diagnostic {
+    let at = src.error(first, "");
+    src.error(second, format!("{what} `{name}` is declared twice"))
+        .with_hint(format!(
+            "it is already declared at {}:{}; rename one of them",
+            at.file.display(),
+            at.line
+        ))
 }
 
 fn parse_node(
