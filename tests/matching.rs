@@ -278,3 +278,139 @@ fn view_bank_areas_masks_and_bad_parameters() {
         assert!(r.stderr.contains(param), "{}", r.stderr);
     }
 }
+
+/// A foil and a textile piece, tumbling (seeds not in the study's manifests).
+const SHEETS: &str = r#"
+[nodes.foil]
+kind = "synth.shape"
+shape = "foil"
+mass_g = 0.38
+seed = 311
+
+[nodes.textile]
+kind = "synth.shape"
+shape = "textile"
+mass_g = 0.85
+seed = 411
+
+[nodes.foil_drop]
+kind = "synth.drop"
+inputs = { particle = "foil.mesh" }
+duration_s = 0.3
+tube_m = 3
+spin_rps = 3
+seed = 4311
+
+[nodes.textile_drop]
+kind = "synth.drop"
+inputs = { particle = "textile.mesh" }
+duration_s = 0.3
+tube_m = 3
+spin_rps = 3
+seed = 5411
+
+[nodes.foil_track]
+kind = "track.stereo"
+inputs = { frames = "foil_drop.frames", calibration = "calib" }
+max_vertical_disparity_px = 20
+
+[nodes.textile_track]
+kind = "track.stereo"
+inputs = { frames = "textile_drop.frames", calibration = "calib" }
+max_vertical_disparity_px = 15
+
+[nodes.foil_views]
+kind = "render.views"
+inputs = { mesh = "foil.mesh" }
+views = 2000
+
+[nodes.textile_views]
+kind = "render.views"
+inputs = { mesh = "textile.mesh" }
+views = 2000
+
+[nodes.foil_orient]
+kind = "match.orientation"
+inputs = { track = "foil_track", frames = "foil_drop.frames", calibration = "calib", mesh = "foil.mesh", views = "foil_views" }
+
+[nodes.textile_orient]
+kind = "match.orientation"
+inputs = { track = "textile_track", frames = "textile_drop.frames", calibration = "calib", mesh = "textile.mesh", views = "textile_views" }
+
+[nodes.foil_centre]
+kind = "track.centre"
+inputs = { track = "foil_track", orientations = "foil_orient" }
+
+[nodes.textile_centre]
+kind = "track.centre"
+inputs = { track = "textile_track", orientations = "textile_orient" }
+"#;
+
+/// RMS position error (m) and mean speed over mean true speed − 1 of a track's valid
+/// frames against the truth, and how many frames.
+fn track_errors(
+    track: &[BTreeMap<String, String>],
+    truth: &[BTreeMap<String, String>],
+) -> (f64, f64, usize) {
+    let by_frame: BTreeMap<&str, &BTreeMap<String, String>> =
+        truth.iter().map(|r| (r["frame"].as_str(), r)).collect();
+    let (mut se, mut speed, mut speed_true, mut n) = (0.0, 0.0, 0.0, 0usize);
+    for r in track.iter().filter(|r| r["valid"] == "true") {
+        let t = by_frame[r["frame"].as_str()];
+        let v: Vec<f64> = ["vx_mps", "vy_mps", "vz_mps"]
+            .iter()
+            .map(|c| num(r, c))
+            .collect();
+        if !v.iter().all(|x| x.is_finite()) {
+            continue;
+        }
+        se += ["x_m", "y_m", "z_m"]
+            .iter()
+            .map(|c| (num(r, c) - num(t, c)).powi(2))
+            .sum::<f64>();
+        speed += v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        speed_true += ["vx_mps", "vy_mps", "vz_mps"]
+            .iter()
+            .map(|c| num(t, c).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        n += 1;
+    }
+    ((se / n as f64).sqrt(), speed / speed_true - 1.0, n)
+}
+
+#[test]
+fn a_sheets_centre_track_follows_its_centre_where_the_silhouette_centroids_do_not() {
+    let p = Project::new();
+    p.write("p.toml", &format!("{CALIBRATION}{SHEETS}"));
+    p.run_ok("p.toml", &["-q"]);
+    for name in ["foil", "textile"] {
+        let truth = rows(&p, &format!("{name}_drop.truth"));
+        let (c_rms, c_speed, c_n) = track_errors(&rows(&p, &format!("{name}_track")), &truth);
+        let centre = rows(&p, &format!("{name}_centre"));
+        let (rms, speed, n) = track_errors(&centre, &truth);
+        eprintln!(
+            "{name}: centroid track {:.2} mm RMS, speed {:+.2} % ({c_n} frames); centre track {:.2} mm RMS, speed {:+.2} % ({n} frames)",
+            c_rms * 1e3,
+            c_speed * 100.0,
+            rms * 1e3,
+            speed * 100.0
+        );
+        // Most matched frames keep a centre; the centre is within a millimetre of the
+        // true one, several times closer than the centroids' triangulation.
+        assert!(n * 10 >= c_n * 8, "{name}: {n} of {c_n} frames");
+        assert!(rms < 1.0e-3, "{name}: centre RMS {rms}");
+        assert!(
+            rms * 3.0 < c_rms,
+            "{name}: centre {rms} vs centroid {c_rms}"
+        );
+        assert!(speed.abs() < 0.01, "{name}: speed {speed}");
+        // The centroids stay in the table; frames without a centre say why.
+        for r in &centre {
+            assert!(r.contains_key("x_centroid_m"));
+            if r["valid"] == "false" {
+                assert!(!r["reason"].is_empty(), "{r:?}");
+            }
+        }
+    }
+}

@@ -44,6 +44,7 @@ pub fn registry() -> Registry {
     r.register(synth::SynthDrop::new());
     r.register(frames::Video::new());
     r.register(track::TrackStereo::new());
+    r.register(track::TrackCentre::new());
     r.register(synth::SynthPhotogrammetry::new());
     r.register(sfm::SfmColmap::new());
     r.register(pointcloud::PointcloudClean::new());

@@ -52,7 +52,7 @@ impl MatchOrientation {
         MatchOrientation {
             spec: KindSpec {
                 name: "match.orientation".into(),
-                version: 2,
+                version: 3,
                 summary: "The particle's orientation per frame, from its silhouettes against the mesh".into(),
                 doc: "For every valid frame of `track`: the silhouette in each camera image near the tracked \
                       position (threshold as track.stereo), resampled onto the plane across the camera's ray \
@@ -65,7 +65,11 @@ impl MatchOrientation {
                       (blurred crops of the bank views at the same particle-to-frame ratio, Hu distance × \
                       rectangle angle difference, same rectangle side). Output: frame, valid, reason, \
                       qw qx qy qz (body → world, the body frame being the mesh's about its centre of \
-                      volume, as the simulator's truth), view, iou_left, iou_right, score, ambiguous."
+                      volume, as the simulator's truth), view, iou_left, iou_right, score, ambiguous, and \
+                      centre_x/y/z_m: the centre of volume in that pose (both cameras' silhouettes rendered \
+                      in the pose and moved onto the observed ones give a ray through the centre each; their \
+                      closest point; centre_gap_m: the rays' distance there), which track.centre puts into \
+                      the track."
                     .into(),
                 inputs: vec![
                     PortSpec::new("track", TRACK, "the particle's track (track.stereo)"),
@@ -167,6 +171,9 @@ struct FrameResult {
     score: f64,
     ambiguous: bool,
     reason: String,
+    /// The body's centre of volume found from the pose, and how far apart the two
+    /// cameras' rays through it pass, m.
+    centre: Option<(Vector3<f64>, f64)>,
 }
 
 /// What was seen in one frame.
@@ -443,6 +450,9 @@ impl NodeKind for MatchOrientation {
                 for (c, o) in obs.iter().enumerate() {
                     r.iou[c] = super::render_eval::iou(&body, o, &q, s);
                 }
+                if obs.len() == 2 {
+                    r.centre = centre(&body, obs, &cams, &pos[f.row], &q, s);
+                }
                 if !paper {
                     let m = obs[0].world_to_ray * q.to_rotation_matrix().into_inner();
                     let look = m.row(2).transpose();
@@ -452,6 +462,32 @@ impl NodeKind for MatchOrientation {
         );
         write_orientations(ctx, &frames, &results, paper, bank.info.views)
     }
+}
+
+/// The body's centre of volume in pose `q`: per camera, the ray through the tracked
+/// position `p` moved across the ray by the offset that puts the rendered silhouette
+/// onto the observed one; the closest point of the two rays, and their distance there.
+fn centre(
+    body: &SilhouetteBody,
+    obs: &[Observed],
+    cams: &[WorldCamera; 2],
+    p: &Vector3<f64>,
+    q: &UnitQuaternion<f64>,
+    s: &mut EvalScratch,
+) -> Option<(Vector3<f64>, f64)> {
+    let mut origins = [Vector3::zeros(); 2];
+    let mut dirs = [Vector3::zeros(); 2];
+    for c in 0..2 {
+        let [dx, dy] = super::render_eval::centre_offset(body, &obs[c], q, s)?;
+        let through = p + obs[c].world_to_ray.transpose() * Vector3::new(dx, dy, 0.0);
+        origins[c] = -cams[c].rotation.transpose() * cams[c].translation;
+        dirs[c] = (through - origins[c]).try_normalize(1e-12)?;
+    }
+    let x = super::render_eval::closest_point(origins, dirs)?;
+    let gap = (0..2)
+        .map(|c| (x - origins[c]).cross(&dirs[c]).norm())
+        .sum::<f64>();
+    Some((x, gap))
 }
 
 fn write_orientations(
@@ -520,6 +556,10 @@ fn write_orientations(
             "bank_views".into(),
             rows.iter().map(|_| views as i64).collect::<Vec<i64>>(),
         ),
+        f("centre_x_m", &|r| r.centre.map_or(f64::NAN, |c| c.0.x)),
+        f("centre_y_m", &|r| r.centre.map_or(f64::NAN, |c| c.0.y)),
+        f("centre_z_m", &|r| r.centre.map_or(f64::NAN, |c| c.0.z)),
+        f("centre_gap_m", &|r| r.centre.map_or(f64::NAN, |c| c.1)),
     ]);
     let mut table = DataFrame::new_infer_height(columns)
         .map_err(|e| NodeError::new(format!("orientations table: {e}")))?;

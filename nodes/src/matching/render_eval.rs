@@ -3,7 +3,7 @@
 //! centroid moved onto the observed one (the tracked position is the centroid of the
 //! image blobs, not the centre of mass), then intersection over union.
 
-use nalgebra::{Matrix3, UnitQuaternion};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::observe::Observed;
 use crate::render::raster::Scratch;
@@ -61,4 +61,73 @@ pub fn iou(
     let m = body_to_ray(obs, q);
     render(body, obs, &m, s);
     s.mask.as_ref().map_or(0.0, |r| r.iou(&obs.mask))
+}
+
+/// Where the body's centre (of volume) lies relative to the tracked position, across
+/// the camera's ray, for orientation `q`: the observed silhouette's centroid minus the
+/// centroid of the silhouette the body would cast with its centre on the ray, in
+/// metres along the ray frame's x and y. The tracked position is the blobs' centroid,
+/// which for a sheet or a crumpled piece is not the image of one body point; this is
+/// the displacement that makes the rendered silhouette sit where the observed one is.
+pub fn centre_offset(
+    body: &SilhouetteBody,
+    obs: &Observed,
+    q: &UnitQuaternion<f64>,
+    s: &mut EvalScratch,
+) -> Option<[f64; 2]> {
+    let n = obs.mask.width;
+    let mut mask = s
+        .mask
+        .take()
+        .filter(|m| m.width == n && m.height == obs.mask.height)
+        .unwrap_or_else(|| Mask::new(n, obs.mask.height));
+    let c = n as f64 / 2.0;
+    let m = body_to_ray(obs, q);
+    let drawn = body
+        .project_pinhole(&m, obs.distance_m, obs.spacing_m, [c, c], &mut s.pts)
+        .map(|_| body.draw(&s.pts, &mut mask, &mut s.raster));
+    let out = drawn.and_then(|_| mask.centroid()).map(|(cx, cy)| {
+        [
+            (obs.moments.cx - cx) * obs.spacing_m,
+            (obs.moments.cy - cy) * obs.spacing_m,
+        ]
+    });
+    s.mask = Some(mask);
+    out
+}
+
+/// The point where the rays of two cameras (centres `c`, unit directions `u`) come
+/// closest: the midpoint of their common perpendicular; `None` for parallel rays.
+pub fn closest_point(c: [Vector3<f64>; 2], u: [Vector3<f64>; 2]) -> Option<Vector3<f64>> {
+    let w = c[0] - c[1];
+    let (a, b, e) = (u[0].dot(&u[0]), u[0].dot(&u[1]), u[1].dot(&u[1]));
+    let (d, f) = (u[0].dot(&w), u[1].dot(&w));
+    let den = a * e - b * b;
+    if den.abs() <= 1e-12 * a * e {
+        return None;
+    }
+    let s = (b * f - e * d) / den;
+    let t = (a * f - b * d) / den;
+    Some((c[0] + u[0] * s + c[1] + u[1] * t) / 2.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_closest_point_of_two_rays_is_the_midpoint_of_their_common_perpendicular() {
+        // Skew rays: along x through the origin, along z through (2, 1, 0).
+        let c = [Vector3::zeros(), Vector3::new(2.0, 1.0, -5.0)];
+        let u = [Vector3::x(), Vector3::z()];
+        let p = closest_point(c, u).unwrap();
+        assert!((p - Vector3::new(2.0, 0.5, 0.0)).norm() < 1e-12, "{p}");
+        // Rays that meet: their meeting point, whatever the directions' lengths.
+        let c = [Vector3::new(-0.15, 0.0, 0.0), Vector3::new(0.15, 0.0, 0.0)];
+        let x = Vector3::new(0.02, 1.7, -0.03);
+        let u = [(x - c[0]) * 3.0, (x - c[1]) * 0.5];
+        assert!((closest_point(c, u).unwrap() - x).norm() < 1e-12);
+        // Parallel rays meet nowhere.
+        assert!(closest_point(c, [Vector3::y(), Vector3::y() * 2.0]).is_none());
+    }
 }

@@ -8,10 +8,12 @@
 //! thresholded; the whole frame is searched again when the particle is lost or leaves
 //! that region. The rectified image is resampled only around the blob.
 
+mod centre;
 mod detect;
 mod rectify;
 mod velocity;
 
+pub use centre::TrackCentre;
 pub use detect::{Centroid, Search, Threshold, centroid, search, threshold_param_specs};
 pub use rectify::{Rect, Rectifier};
 pub use velocity::{Fitted, fit, ptv};
