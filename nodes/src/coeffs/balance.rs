@@ -131,7 +131,9 @@ pub fn frame(
     }
     let (a, sigma_a) = match (model, x.a) {
         (Model::Full, Some((a, s))) if a.iter().chain(s.iter()).all(|c| c.is_finite()) => (a, s),
-        (Model::Full, _) => return Err("no fitted acceleration (too few valid neighbours)".into()),
+        (Model::Full, _) => {
+            return Err("no fitted acceleration (too few valid neighbours on either side)".into());
+        }
         (Model::Paper, _) => (Vector3::zeros(), Vector3::zeros()),
     };
     let (drag, lift) = forces(model, air, p, &x.v, &a);
@@ -174,8 +176,14 @@ pub fn frame(
     })
 }
 
+/// The share of the half window an acceleration's samples must reach on either side.
+pub const BALANCED_REACH: f64 = 0.75;
+
 /// Local least-squares slopes of `v` over time `t`: the acceleration at each valid
-/// sample from the valid samples within `half_s` seconds of it (at least 3), and its
+/// sample from the valid samples within `half_s` seconds of it (at least 3, reaching at
+/// least [`BALANCED_REACH`] of `half_s` on both sides: at the ends of a track the
+/// fitted velocities are extrapolations and a one-sided slope of them is off by
+/// several m/s², so those frames get none), and its
 /// σ per axis: the slope's standard error from the residuals, but at least what the
 /// σ of v_y (`sigma_vy`, for every axis) allows over the span, √2·σ_vy / span, because
 /// fitted velocities are smooth and their residuals understate their errors.
@@ -202,6 +210,12 @@ pub fn fitted_acceleration(
             let mut idx = by_time[from..to].to_vec();
             idx.sort_unstable();
             if idx.len() < 3 {
+                return None;
+            }
+            let (first, last) = (t[by_time[from]], t[by_time[to - 1]]);
+            if t[k] - first < BALANCED_REACH * half_s - 1e-12
+                || last - t[k] < BALANCED_REACH * half_s - 1e-12
+            {
                 return None;
             }
             let m = idx.len() as f64;
@@ -349,7 +363,15 @@ mod tests {
         let no_sigma = vec![0.0; 40];
         let a = fitted_acceleration(&t, &v, &valid, &no_sigma, 0.008);
         assert!(a[10].is_none());
-        for (k, x) in a.iter().enumerate().filter(|(k, _)| *k != 10) {
+        // Within 0.75 · 8 ms = 6 ms (3 samples) of either end the window is one-sided.
+        for k in [0, 1, 2, 37, 38, 39] {
+            assert!(a[k].is_none(), "{k}");
+        }
+        for (k, x) in a
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| ![10, 0, 1, 2, 37, 38, 39].contains(k))
+        {
             let (s, se) = x.unwrap();
             assert!((s - Vector3::new(0.0, 2.5, -1.0)).norm() < 1e-9, "{k}: {s}");
             assert!(se.norm() < 1e-9);

@@ -46,7 +46,7 @@ impl ForceBalance {
         ForceBalance {
             spec: KindSpec {
                 name: "coeffs.force_balance".into(),
-                version: 2,
+                version: 3,
                 summary: "Drag and lift coefficients per frame from the track, the flow area and the mass".into(),
                 doc: "Paper §3 (docs/coefficients.md). Per frame with a velocity (track) and a flow area \
                       (flow.area): alpha_deg = arcsin(|v_y|/|v|) (eq. 9; y is the fall axis), the drag and \
