@@ -95,8 +95,9 @@ fn perr(what: &'static str) -> impl Fn(PolarsError) -> NodeError {
     move |e| NodeError::new(format!("{what}: {e}"))
 }
 
-/// The valid rows of one coefficient table with its labels.
-fn labelled(table: &Columns, particle: &str, fraction: &str) -> Result<DataFrame, NodeError> {
+/// The valid rows of one coefficient table with its labels (`particle` and `fraction`
+/// columns where they are set, else the fallbacks).
+pub fn labelled(table: &Columns, particle: &str, fraction: &str) -> Result<DataFrame, NodeError> {
     let valid = table.valid()?;
     let text = |name: &str, fallback: &str| -> Vec<String> {
         let col = table

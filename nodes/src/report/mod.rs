@@ -3,8 +3,10 @@
 //! of keys appears when its inputs are connected, so later stages add theirs.
 
 mod coefficients;
+pub mod fractions;
 mod geometry;
 pub mod html;
+pub mod markdown;
 pub mod orientation;
 pub mod plots;
 
@@ -26,6 +28,8 @@ use crate::track::TRACK;
 pub const REPORT: &str = "Report";
 /// The file of a validation report.
 pub const VALIDATION_FILE: &str = "validation.json";
+/// Its "paper vs dragflow" table.
+pub const COMPARISON_FILE: &str = "validation.md";
 
 /// The `report.validation` kind.
 pub struct ReportValidation {
@@ -40,6 +44,11 @@ struct Params {
     rho_air_kg_m3: f64,
     g_mps2: f64,
     max_depth_m: f64,
+    model_fraction: String,
+    literature_cd: Vec<String>,
+    outliers: String,
+    iqr_factor: f64,
+    outlier_scope: String,
 }
 
 impl ReportValidation {
@@ -48,7 +57,7 @@ impl ReportValidation {
         ReportValidation {
             spec: KindSpec {
                 name: "report.validation".into(),
-                version: 2,
+                version: 3,
                 summary: "The paper's accuracy checks against simulator truth, as validation.json".into(),
                 doc: "Position (static sphere at several depths, Table 2): position_table and \
                       position_mean_dev_pct = mean over depths of |mean measured y − true y| / true y. \
@@ -58,7 +67,14 @@ impl ReportValidation {
                       (ptv) and the fitted velocity (fit) over the same frames. Drag (the falling sphere, \
                       §4.1): sphere_cd_mean and _median of the measured c_D (coeffs.force_balance) against \
                       sphere_cd_truth, the simulator's mean c_D over the same frames (sphere_cd_dev_pct), \
-                      with sphere_cd_frames used and sphere_cd_frames_skipped."
+                      with sphere_cd_frames used and sphere_cd_frames_skipped; sphere_cd is the mean. The \
+                      study (fraction_coefficients with fraction_truth, the drops paired by item): the rows coeffs.distributions keeps (valid, outside the quartile \
+                      rule of outliers, iqr_factor, outlier_scope), per fraction measured and true mean c_D, \
+                      c_L and v_y over the same frames (fraction_table), the worst deviations \
+                      fraction_cd_mean_dev_pct_max and fraction_cl_mean_dev_pct_max, their _paper twins from \
+                      fraction_coefficients_paper, and the particles of model_fraction one by one against \
+                      literature_cd (model_table, model_cd_within_literature). paper_vs_dragflow (also \
+                      validation.md): a Markdown table of every figure beside the paper's."
                     .into(),
                 inputs: vec![
                     PortSpec::new("static_track", TRACK, "track of the static sphere").optional(),
@@ -66,6 +82,9 @@ impl ReportValidation {
                     PortSpec::new("drop_track", TRACK, "track of the falling sphere").optional(),
                     PortSpec::new("drop_truth", "Table", "its truth").optional(),
                     PortSpec::new("sphere_coefficients", COEFFICIENTS, "coefficients of the falling sphere (with drop_truth)").optional(),
+                    PortSpec::new("fraction_coefficients", COEFFICIENTS, "the study's coefficients, every drop").many().optional(),
+                    PortSpec::new("fraction_coefficients_paper", COEFFICIENTS, "the same drops through the paper's balance").many().optional(),
+                    PortSpec::new("fraction_truth", "Table", "the truth of every drop (synth.drop)").many().optional(),
                     PortSpec::new("cube_geometry", GEOMETRY, "reconstructed cube (Table 1)").optional(),
                     PortSpec::new("cube_truth", MESH, "the cube it was photographed from").optional(),
                     PortSpec::new("sphere_geometry", GEOMETRY, "reconstructed sphere").optional(),
@@ -97,6 +116,11 @@ impl ReportValidation {
                     ParamSpec::optional("g_mps2", ParamType::Float, json!(9.81), "gravity").unit("m/s²"),
                     ParamSpec::optional("max_depth_m", ParamType::Float, json!(2.0), "part of the drop track used (the paper: 2 m)")
                         .unit("m"),
+                    ParamSpec::optional("model_fraction", ParamType::Str, json!("model"), "the fraction of the model particles (compared with literature_cd, not in the fraction figures)"),
+                    ParamSpec::optional("literature_cd", ParamType::List(Box::new(ParamType::Str)), plots::default_literature_cd(), "literature c_D of model particles, NAME=VALUE or NAME=LOW..HIGH"),
+                    ParamSpec::optional("outliers", ParamType::Choice(vec!["iqr".into(), "none".into()]), json!("iqr"), "as coeffs.distributions"),
+                    ParamSpec::optional("iqr_factor", ParamType::Float, json!(1.5), "as coeffs.distributions").range(Some(0.0), Some(100.0)),
+                    ParamSpec::optional("outlier_scope", ParamType::Choice(vec!["fraction".into(), "particle".into()]), json!("fraction"), "as coeffs.distributions"),
                 ],
             },
         }
@@ -270,6 +294,30 @@ impl NodeKind for ReportValidation {
                 &Columns::load(ctx, &truth.artifact, "drop_truth")?,
             )?);
         }
+        if let Some(m) = report.get("sphere_cd_mean").cloned() {
+            report.insert("sphere_cd".into(), m);
+        }
+        let full = study_drops(ctx, "fraction_coefficients")?;
+        if !full.is_empty() {
+            let paper = study_drops(ctx, "fraction_coefficients_paper")?;
+            let rule = fractions::OutlierRule {
+                k: p.iqr_factor,
+                scope: p.outlier_scope.clone(),
+                enabled: p.outliers == "iqr",
+            };
+            let literature = plots::parse_literature(&p.literature_cd)?;
+            report.extend(fractions::keys(
+                &full,
+                (!paper.is_empty()).then_some(paper.as_slice()),
+                &rule,
+                &p.model_fraction,
+                &literature,
+            )?);
+        } else if !ctx.inputs_at("fraction_truth").is_empty() {
+            return Err(NodeError::new(
+                "`fraction_truth` needs `fraction_coefficients`",
+            ));
+        }
         let mut table = Vec::new();
         for name in ["cube", "sphere", "foil"] {
             let (g, t) = (format!("{name}_geometry"), format!("{name}_truth"));
@@ -338,10 +386,55 @@ impl NodeKind for ReportValidation {
         if !shapes.is_empty() {
             report.extend(orientation::keys(&shapes));
         }
+        let comparison = markdown::paper_vs_dragflow(&report);
+        report.insert("paper_vs_dragflow".into(), json!(comparison));
         let json = serde_json::to_vec_pretty(&report)
             .map_err(|e| NodeError::new(format!("{VALIDATION_FILE}: {e}")))?;
-        let path = ctx.out_dir("report")?.join(VALIDATION_FILE);
-        std::fs::write(&path, json)
-            .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))
+        let dir = ctx.out_dir("report")?;
+        for (file, bytes) in [
+            (VALIDATION_FILE, json),
+            (COMPARISON_FILE, comparison.into_bytes()),
+        ] {
+            let path = dir.join(file);
+            std::fs::write(&path, bytes)
+                .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))?;
+        }
+        Ok(())
     }
+}
+
+/// The study's drops at `port` (coefficients) with their truth (`fraction_truth`),
+/// paired by the fan-out item (by position where the inputs carry none).
+fn study_drops(ctx: &NodeContext<'_>, port: &str) -> Result<Vec<fractions::Drop>, NodeError> {
+    let coeffs = ctx.inputs_at(port);
+    if coeffs.is_empty() {
+        return Ok(Vec::new());
+    }
+    let truths = ctx.inputs_at("fraction_truth");
+    if truths.is_empty() {
+        return Err(NodeError::new(format!(
+            "`{port}` needs `fraction_truth`, the truth of its drops"
+        )));
+    }
+    coeffs
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let truth = match &c.item {
+                Some(item) => truths.iter().find(|t| t.item.as_ref() == Some(item)),
+                None => truths.get(k),
+            }
+            .ok_or_else(|| {
+                NodeError::new(format!(
+                    "`{port}`: no truth among `fraction_truth` for drop {}",
+                    c.item.clone().unwrap_or_else(|| format!("#{k}"))
+                ))
+            })?;
+            let label = c.item.clone().unwrap_or_else(|| k.to_string());
+            Ok(fractions::Drop {
+                coefficients: Columns::load(ctx, &c.artifact, &format!("{port}[{label}]"))?,
+                truth: Columns::load(ctx, &truth.artifact, &format!("fraction_truth[{label}]"))?,
+            })
+        })
+        .collect()
 }

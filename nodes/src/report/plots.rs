@@ -46,10 +46,16 @@ struct Params {
 }
 
 /// A named literature value range (low, high; equal for a single value).
-type Literature = Vec<(String, (f64, f64))>;
+pub type Literature = Vec<(String, (f64, f64))>;
+
+/// The model particles' literature c_D (Hoerner 1965: sphere, subcritical; cube, edge-on
+/// to face-on; cylinder, along its axis to broadside), as `literature_cd` takes them.
+pub fn default_literature_cd() -> serde_json::Value {
+    json!(["sphere=0.47", "cube=0.80..1.05", "cylinder=0.82..1.20"])
+}
 
 /// A literature value `name=0.47` or range `name=0.80..1.05`.
-fn parse_literature(entries: &[String]) -> Result<Literature, NodeError> {
+pub fn parse_literature(entries: &[String]) -> Result<Literature, NodeError> {
     entries
         .iter()
         .map(|e| {
@@ -105,7 +111,7 @@ impl ReportPlots {
                     ParamSpec::optional(
                         "literature_cd",
                         ParamType::List(Box::new(ParamType::Str)),
-                        json!(["sphere=0.47", "cube=0.80..1.05", "cylinder=0.82..1.20"]),
+                        default_literature_cd(),
                         "literature c_D of model particles, NAME=VALUE or NAME=LOW..HIGH (Hoerner 1965: sphere, \
                          subcritical; cube, edge-on to face-on; cylinder, along its axis to broadside)",
                     ),
