@@ -1,8 +1,11 @@
 //! The study as users run it: `pipelines/study.toml` with its shipped manifests, from
 //! simulated recordings to the report. Its figures are recomputed here from the exported
 //! tables and compared with the simulator's truth (which the study never reads); the
-//! report page is opened in headless Chromium; and the reruns after a parameter or a
-//! manifest change are checked to touch only what depends on the change.
+//! report page is opened in headless Chromium; `pipelines/validation.toml`, which
+//! includes the study, reuses every study instance and its figures (the paper's
+//! accuracy checks and the fraction table) are checked against the same recomputation;
+//! and the reruns after a parameter or a manifest change are checked to touch only what
+//! depends on the change.
 
 mod common;
 
@@ -11,6 +14,9 @@ use std::path::Path;
 use std::process::Command;
 
 use common::Project;
+use common::validation::{
+    assert_geometry, assert_orientation, assert_sphere_drag, assert_targets, report,
+};
 
 type Row = BTreeMap<String, String>;
 
@@ -74,22 +80,21 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
             truth.insert((d["particle"].clone(), t["frame"].clone()), t);
         }
     }
-    // Bounds per fraction on |mean − true mean| (%), c_D and c_L. The targets are
-    // 5 and 10 for every fraction; two are not met yet and are bounded where they are:
-    // foils' c_D (their two silhouettes' centroids are not images of one point, so the
-    // triangulated track overstates the speed by ~5 %), textiles' c_L (lift from the
-    // full balance is the magnitude of a noisy force component, biased upwards).
-    // The model fraction's c_L is left out: the sphere's and the cube's true lift is ~0.
+    // Bounds per fraction on |mean − true mean| (%), c_D and c_L: the targets,
+    // 5 and 10 for every fraction (full balance, the centre-of-volume track). The model
+    // fraction's c_L is left out: the sphere's and the cube's true lift is ~0.
     let bounds: BTreeMap<&str, (f64, Option<f64>)> = [
         ("model", (3.0, None)),
         ("plastics", (5.0, Some(10.0))),
         ("cardboard", (5.0, Some(10.0))),
-        ("foils", (10.0, Some(10.0))),
-        ("textiles", (5.0, Some(60.0))),
+        ("foils", (5.0, Some(10.0))),
+        ("textiles", (5.0, Some(10.0))),
     ]
     .into();
     let mut worst_cd: f64 = 0.0;
     let mut worst_cl: f64 = 0.0;
+    // fraction -> (frames, c_D, true c_D, c_L, true c_L, v_y), for the validation below.
+    let mut recomputed: BTreeMap<String, [f64; 6]> = BTreeMap::new();
     for f in &fractions {
         let name = &f["fraction"];
         let kept: Vec<&Row> = rows
@@ -123,6 +128,10 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
             kept.len(),
             mean(&cd),
             mean(&cl)
+        );
+        recomputed.insert(
+            name.clone(),
+            [kept.len() as f64, mean(&cd), tcd, mean(&cl), tcl, vy],
         );
         let (bcd, bcl) = bounds[name.as_str()];
         assert!(dcd < bcd, "{name}: c_D mean off by {dcd:.2} %");
@@ -187,13 +196,114 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"));
     check_in_chromium(&p.path().join("out/report/report.html"), names.len());
 
+    // ---- the validation: the study included and compared with its truth -----------------
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    p.write(
+        "validation.toml",
+        &std::fs::read_to_string(root.join("validation.toml")).unwrap(),
+    );
+    let r = p.run_ok("validation.toml", &["-q"]);
+    // The study's instances are the same instances with the same keys: none reruns.
+    let study_ids: BTreeSet<String> = first.statuses().keys().cloned().collect();
+    for id in ran(&r) {
+        assert!(
+            !study_ids.contains(&id),
+            "{id} of the study reran under validation.toml"
+        );
+    }
+    let v = report(&p, "validation.toml", "validation");
+    assert_targets("default rig, 30 mm 0.3 g sphere", &v, 3.84);
+    // Eight depths as in Table 2.
+    assert_eq!(v["position_table"].as_array().unwrap().len(), 8);
+    assert_geometry(&v);
+    assert_orientation(&p, "validation.toml", &v);
+    assert_sphere_drag(&p, "validation.toml", &v);
+    assert_eq!(v["sphere_cd"], v["sphere_cd_mean"]);
+    assert!(
+        v["sphere_cd_dev_pct"].as_f64().unwrap() < 1.0,
+        "{}",
+        v["sphere_cd_dev_pct"]
+    );
+    // The fraction table is the one recomputed above from the exported rows and truth.
+    let table = v["fraction_table"].as_array().unwrap();
+    let expected: Vec<&String> = recomputed.keys().filter(|f| *f != "model").collect();
+    let got: Vec<&str> = table
+        .iter()
+        .map(|r| r["fraction"].as_str().unwrap())
+        .collect();
+    assert_eq!(got, expected);
+    let (mut worst_cd, mut worst_cl) = (0.0f64, 0.0f64);
+    for row in table {
+        let want = recomputed[row["fraction"].as_str().unwrap()];
+        assert_eq!(row["frames"].as_f64(), Some(want[0]), "{row}");
+        for (k, x) in [
+            "cd_mean",
+            "cd_true_mean",
+            "cl_mean",
+            "cl_true_mean",
+            "vy_mean",
+        ]
+        .iter()
+        .zip([want[1], want[2], want[3], want[4], want[5]])
+        {
+            let y = row[*k].as_f64().unwrap();
+            assert!(
+                (y - x).abs() < 1e-9 * x.abs().max(1e-3),
+                "{k}: report {y}, tables {x}"
+            );
+        }
+        worst_cd = worst_cd.max(100.0 * (want[1] - want[2]).abs() / want[2]);
+        worst_cl = worst_cl.max(100.0 * (want[3] - want[4]).abs() / want[4]);
+        // The paper's balance beside the full one.
+        assert!(
+            row["cd_mean_paper"].as_f64().is_some_and(f64::is_finite),
+            "{row}"
+        );
+    }
+    let close = |k: &str, x: f64| {
+        let y = v[k].as_f64().unwrap();
+        assert!((y - x).abs() < 1e-6, "{k}: report {y}, tables {x}");
+    };
+    close("fraction_cd_mean_dev_pct_max", worst_cd);
+    close("fraction_cl_mean_dev_pct_max", worst_cl);
+    eprintln!(
+        "validation: fractions worst c_D {worst_cd:.2} %, c_L {worst_cl:.2} % (paper's balance {:.2} %, {:.2} %)",
+        v["fraction_cd_mean_dev_pct_max_paper"].as_f64().unwrap(),
+        v["fraction_cl_mean_dev_pct_max_paper"].as_f64().unwrap()
+    );
+    // The targets, from the report.
+    assert!(
+        worst_cd < 5.0 && worst_cl < 10.0,
+        "{worst_cd} %, {worst_cl} %"
+    );
+    // The cube and the cylinder of the study inside their literature ranges, the sphere
+    // near its 0.47.
+    for m in v["model_table"].as_array().unwrap() {
+        eprintln!(
+            "model {}: c_D {} (literature {}..{})",
+            m["particle"], m["cd_mean"], m["literature_lo"], m["literature_hi"]
+        );
+        match m["particle"].as_str().unwrap() {
+            "sphere" => assert!(m["literature_dev_pct"].as_f64().unwrap() < 3.0, "{m}"),
+            _ => assert_eq!(m["within_literature"], serde_json::json!(true), "{m}"),
+        }
+    }
+    assert_eq!(v["model_cd_within_literature"], serde_json::json!(true));
+    // Paper vs dragflow: every figure a row, each marked as simulated.
+    let md = p.read("out/validation/validation.md");
+    assert_eq!(v["paper_vs_dragflow"].as_str(), Some(md.as_str()));
+    let figures: Vec<&str> = md.lines().skip(2).collect();
+    assert!(figures.len() >= 18, "{md}");
+    assert!(figures.iter().all(|l| l.ends_with("(simulated) |")), "{md}");
+    eprintln!("{md}");
+
     // ---- reruns ---------------------------------------------------------------------------
     // A matching parameter: matching and what follows rerun, nothing before it.
     let r = p.run_ok("study.toml", &["-q", "--set", "orient.candidates=10"]);
     let again = ran(&r);
     // Every drop's matching reruns; what follows reruns where the orientations changed
     // (identical ones are cut off early: their consumers' inputs did not change).
-    let per_drop = ["orient", "flow", "coeffs"];
+    let per_drop = ["orient", "centre", "flow", "coeffs"];
     for d in &drops {
         let id = format!("orient[drop={}]", d["drop"]);
         assert!(again.contains(&id), "{id} did not rerun");

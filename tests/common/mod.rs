@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod orientation;
+pub mod validation;
 
 /// The calibration the matching and coefficient tests share: 14 simulated checkerboard
 /// pairs (9 × 6, 60 mm) and `calibrate.stereo` on them (nodes `boards`, `calib`).

@@ -9,8 +9,13 @@ use super::Project;
 
 /// Exports `id` of `p.toml` and returns its rows.
 pub fn rows(p: &Project, id: &str) -> Vec<BTreeMap<String, String>> {
+    rows_of(p, "p.toml", id)
+}
+
+/// Exports `id` of `pipeline` and returns its rows.
+pub fn rows_of(p: &Project, pipeline: &str, id: &str) -> Vec<BTreeMap<String, String>> {
     let dir = format!("out/{id}");
-    let r = p.dragflow(&["show", "p.toml", id, "--out", &dir]);
+    let r = p.dragflow(&["show", pipeline, id, "--out", &dir]);
     assert_eq!(r.code, 0, "{}", r.stderr);
     p.csv_rows(&format!("{dir}/table.csv"))
 }
