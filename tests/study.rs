@@ -194,6 +194,12 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     let html = p.read("out/report/report.html");
     assert_eq!(html.matches("<img ").count(), names.len());
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"));
+    // The provenance names the pipeline as run: its name and the hash of its file.
+    let hash = dragflow_cache::hash_bytes(p.read("study.toml").as_bytes()).to_hex();
+    assert!(
+        html.contains(&format!("study {hash}")),
+        "the provenance lacks the pipeline's hash"
+    );
     check_in_chromium(&p.path().join("out/report/report.html"), names.len());
 
     // ---- the validation: the study included and compared with its truth -----------------
@@ -203,11 +209,12 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         &std::fs::read_to_string(root.join("validation.toml")).unwrap(),
     );
     let r = p.run_ok("validation.toml", &["-q"]);
-    // The study's instances are the same instances with the same keys: none reruns.
+    // The study's instances are the same instances with the same keys: none reruns but
+    // its report page, whose provenance names the pipeline as run (now validation.toml).
     let study_ids: BTreeSet<String> = first.statuses().keys().cloned().collect();
     for id in ran(&r) {
         assert!(
-            !study_ids.contains(&id),
+            !study_ids.contains(&id) || id == "report",
             "{id} of the study reran under validation.toml"
         );
     }

@@ -93,6 +93,7 @@ fn instance_id(node: &str, item: Option<&(String, Item)>) -> String {
 pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>> {
     let mut errors = Vec::new();
     let src = &p.source;
+    let info = p.info();
 
     // Node-level graph, dangling references, axes.
     let mut g: DiGraph<String, ()> = DiGraph::new();
@@ -207,6 +208,7 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
         for item in items {
             let Some(params) = resolve_all(
                 p,
+                &info,
                 n,
                 kind.as_ref(),
                 item.as_ref(),
@@ -307,6 +309,7 @@ fn cycle_path(
 
 fn resolve_all(
     p: &Pipeline,
+    info: &BTreeMap<String, serde_json::Value>,
     n: &NodeDecl,
     kind: &dyn NodeKind,
     item: Option<&(String, Item)>,
@@ -317,6 +320,7 @@ fn resolve_all(
         params: &p.params,
         item: item.map(|(a, i)| (a.as_str(), i)),
         axes: Some(&p.axes),
+        pipeline: Some(info),
     };
     let mut params = Params::new();
     let mut ok = true;

@@ -51,7 +51,7 @@ fn registry() -> Registry {
         "calib.make",
         vec![],
         vec![PortSpec::new("calibration", "StereoCalibration", "")],
-        vec![],
+        vec![ParamSpec::optional("label", ParamType::Str, json!(""), "")],
     ));
     r.register(kind(
         "track.stereo",
@@ -511,5 +511,48 @@ inputs = { calibration = "calib" }
         errs[0].message.contains("not in this pipeline's directory"),
         "{}",
         errs[0]
+    );
+}
+
+#[test]
+fn a_node_may_name_the_pipelines_hash_which_covers_its_files_and_overrides() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write(
+        d.path(),
+        "p.toml",
+        "[pipeline]\nname = \"lab\"\n\n[nodes.c]\nkind = \"calib.make\"\nlabel = \"${pipeline.name} ${pipeline.hash}\"\n",
+    );
+    let reg = registry();
+    let label = |sets: &[&str]| {
+        let o: Vec<_> = sets.iter().map(|s| parse_override(s).unwrap()).collect();
+        let pipeline = load(&p, &o, &reg).unwrap();
+        let g = build(&pipeline, &reg).unwrap();
+        let got = g.instances[0].params["label"].as_str().unwrap().to_string();
+        (got, pipeline.hash())
+    };
+    let (plain, hash) = label(&[]);
+    assert_eq!(plain, format!("lab {}", hash.to_hex()));
+    // The hash of the file's bytes, as run records have it.
+    let text = std::fs::read(&p).unwrap();
+    assert_eq!(hash, dragflow_cache::hash_bytes(&text));
+    // An override is part of the pipeline as run.
+    let (set, set_hash) = label(&["c.label=x"]);
+    assert_eq!(set, "x");
+    assert_ne!(set_hash, hash);
+    let bad = write(
+        d.path(),
+        "bad.toml",
+        "[nodes.c]\nkind = \"calib.make\"\nlabel = \"${pipeline.nope}\"\n",
+    );
+    let errs = build(&load(&bad, &[], &reg).unwrap(), &reg).err().unwrap();
+    assert!(
+        errs[0].message.contains("unknown `${pipeline.nope}`"),
+        "{}",
+        errs[0]
+    );
+    assert!(
+        errs[0].hint.as_deref().unwrap().contains("hash, name"),
+        "{:?}",
+        errs[0].hint
     );
 }

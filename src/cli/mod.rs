@@ -77,8 +77,6 @@ pub struct Loaded {
     pub pipeline: Pipeline,
     /// Its instance graph.
     pub graph: Graph,
-    /// `--set` arguments as given (part of the pipeline hash).
-    pub sets: Vec<String>,
 }
 
 /// Loads and validates a pipeline, or reports every problem (exit 2).
@@ -98,11 +96,7 @@ pub fn load(path: &Path, sets: &[String]) -> Result<Loaded, CliError> {
     let p =
         pipeline::load(path, &overrides, &registry).map_err(|d| CliError::bad_input(render(&d)))?;
     let graph = build(&p, &registry).map_err(|d| CliError::bad_input(render(&d)))?;
-    Ok(Loaded {
-        pipeline: p,
-        graph,
-        sets: sets.to_vec(),
-    })
+    Ok(Loaded { pipeline: p, graph })
 }
 
 /// Where the cache is: `--cache`/`DRAGFLOW_CACHE`, else `.dragflow/` beside the pipeline
@@ -142,21 +136,9 @@ pub fn init_logging(verbose: u8, quiet: bool) {
         .try_init();
 }
 
-/// The pipeline hash recorded in runs: the bytes of the file and of the files it
-/// includes, and the overrides.
+/// The pipeline hash recorded in runs (docs/pipelines.md: the files and the overrides).
 pub fn pipeline_hash(l: &Loaded) -> dragflow_cache::Hash {
-    let mut bytes = Vec::new();
-    for (i, (_, text)) in l.pipeline.source.texts().enumerate() {
-        if i > 0 {
-            bytes.push(0);
-        }
-        bytes.extend_from_slice(text.as_bytes());
-    }
-    for s in &l.sets {
-        bytes.push(0);
-        bytes.extend_from_slice(s.as_bytes());
-    }
-    dragflow_cache::hash_bytes(&bytes)
+    l.pipeline.hash()
 }
 
 /// Instances selected by a node or instance id (exit 2 if none).

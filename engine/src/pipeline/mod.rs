@@ -15,7 +15,7 @@ use toml::de::DeTable;
 use crate::diag::{Diagnostic, Source, Span, did_you_mean};
 use crate::spec::Registry;
 use items::Axis;
-use raw::{Raw, RawValue, table_from_de};
+use raw::{Entries, Raw, RawValue, table_from_de};
 pub use sweep::{SweepDim, SweepPoint};
 
 /// The reserved keys of a node table; every other key is a parameter of its kind.
@@ -381,7 +381,7 @@ fn read_included(
     name: &str,
     includer: &Source,
     span: Span,
-) -> Result<(Source, Vec<(String, Span, Raw)>), Diagnostic> {
+) -> Result<(Source, Entries), Diagnostic> {
     let path = base_dir.join(name);
     let text = std::fs::read_to_string(&path).map_err(|e| {
         includer.error(
@@ -663,6 +663,33 @@ impl Pipeline {
             Some(o) => command_line_source(&o.arg),
             None => self.source.clone(),
         }
+    }
+
+    /// The pipeline's hash: the bytes of its file and of the files it includes, and the
+    /// `--set` arguments, each part separated by a zero byte (run records keep it, and
+    /// `${pipeline.hash}` gives it to a node, e.g. for a report's provenance).
+    pub fn hash(&self) -> dragflow_cache::Hash {
+        let mut bytes = Vec::new();
+        for (i, (_, text)) in self.source.texts().enumerate() {
+            if i > 0 {
+                bytes.push(0);
+            }
+            bytes.extend_from_slice(text.as_bytes());
+        }
+        for o in &self.overrides {
+            bytes.push(0);
+            bytes.extend_from_slice(o.arg.as_bytes());
+        }
+        dragflow_cache::hash_bytes(&bytes)
+    }
+
+    /// What `${pipeline.NAME}` names: `hash` (hex) and `name`.
+    pub fn info(&self) -> BTreeMap<String, Value> {
+        [
+            ("hash".to_string(), Value::String(self.hash().to_hex())),
+            ("name".to_string(), Value::String(self.name.clone())),
+        ]
+        .into()
     }
 
     /// Ids of nodes in a stable order.

@@ -23,6 +23,9 @@ pub struct Env<'a> {
     /// Every axis, for references through a lookup: in a node over `drop` whose rows
     /// have a `particle` column, `${particle.fraction}` is that particle's field.
     pub axes: Option<&'a BTreeMap<String, crate::pipeline::items::Axis>>,
+    /// What `${pipeline.NAME}` can name: `hash` (of the files and the overrides, as run
+    /// records have it) and `name`.
+    pub pipeline: Option<&'a BTreeMap<String, Value>>,
 }
 
 /// A resolution error: where, what, and a hint.
@@ -93,6 +96,26 @@ fn lookup(reference: &str, span: Span, env: &Env<'_>) -> Result<Looked, ResolveE
                     format!("unknown pipeline parameter `{name}`"),
                     did_you_mean(name, env.params.keys().map(String::as_str))
                         .or(Some("declare it under `[params]`".into())),
+                )
+            });
+    }
+    if scope == "pipeline" {
+        let known = env.pipeline.map(|p| p.keys().cloned().collect::<Vec<_>>());
+        return env
+            .pipeline
+            .and_then(|p| p.get(name))
+            .map(|v| Looked {
+                value: v.clone(),
+                from_item: false,
+            })
+            .ok_or_else(|| {
+                err(
+                    span,
+                    format!("unknown `${{pipeline.{name}}}`"),
+                    Some(match known {
+                        Some(k) => format!("`pipeline` has: {}", k.join(", ")),
+                        None => "`${pipeline.…}` is known only in node parameters".into(),
+                    }),
                 )
             });
     }
@@ -414,6 +437,7 @@ mod tests {
             params: &params,
             item: Some(("particle", &item)),
             axes: None,
+            pipeline: None,
         };
         let int = ParamSpec::required("x", ParamType::Int, "");
         assert_eq!(
@@ -452,6 +476,7 @@ mod tests {
             params: &BTreeMap::new(),
             item: None,
             axes: None,
+            pipeline: None,
         };
         let spec = ParamSpec::required("thr", ParamType::Int, "").range(Some(0.0), Some(255.0));
         assert!(

@@ -89,6 +89,7 @@ pub(crate) fn parse_sweep(
                 params: &p.params,
                 item: None,
                 axes: None,
+                pipeline: None,
             };
             let mut ok = true;
             for v in values {

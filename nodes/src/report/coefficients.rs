@@ -63,13 +63,10 @@ pub fn sphere_drag(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use polars::prelude::{Column, DataFrame};
+    use polars::prelude::Column;
 
     fn table(cols: Vec<Column>) -> Columns {
-        Columns {
-            df: DataFrame::new_infer_height(cols).unwrap(),
-            origin: "test".into(),
-        }
+        Columns::from_columns(cols, "test").unwrap()
     }
 
     #[test]

@@ -274,10 +274,7 @@ mod tests {
     use super::*;
 
     fn table(cols: Vec<Column>) -> Columns {
-        Columns {
-            df: DataFrame::new_infer_height(cols).unwrap(),
-            origin: "test".into(),
-        }
+        Columns::from_columns(cols, "test").unwrap()
     }
 
     /// A drop of `n` frames: measured c_D = true c_D · (1 + bias), c_L alike.
@@ -391,7 +388,7 @@ mod tests {
         let c = drop("cube", "model", &[0.9; 3], &[0.9; 3], &[0.0; 3], &[0.0; 3]);
         let k = keys(&[c], None, &rule(), "model", &lit).unwrap();
         assert_eq!(k["model_cd_within_literature"], json!(true));
-        assert!(k.get("fraction_cd_mean_dev_pct_max_paper").is_none());
+        assert!(!k.contains_key("fraction_cd_mean_dev_pct_max_paper"));
     }
 
     #[test]
@@ -408,6 +405,6 @@ mod tests {
         assert!((row["cl_dev_pct_paper"].as_f64().unwrap() - 50.0).abs() < 1e-9);
         assert!((k["fraction_cd_mean_dev_pct_max_paper"].as_f64().unwrap() - 10.0).abs() < 1e-9);
         assert!(k["fraction_cd_mean_dev_pct_max"].as_f64().unwrap() < 1e-9);
-        assert!(k.get("model_table").is_none());
+        assert!(!k.contains_key("model_table"));
     }
 }

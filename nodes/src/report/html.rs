@@ -149,6 +149,7 @@ pub struct ReportHtml {
 #[derive(Deserialize)]
 struct Params {
     title: String,
+    pipeline: String,
 }
 
 impl ReportHtml {
@@ -157,15 +158,16 @@ impl ReportHtml {
         ReportHtml {
             spec: KindSpec {
                 name: "report.html".into(),
-                version: 1,
+                version: 2,
                 summary: "One self-contained HTML page of a run: statistics, correlations, plots, validation, provenance".into(),
                 doc: "report.html holds everything inline (styles, the plots as PNG data), so it can be mailed \
                       or archived alone. Sections: per-fraction and per-particle statistics \
                       (coeffs.distributions), each particle's measured c_D beside Haider–Levenspiel, Ganser and \
                       Hölzer–Sommerfeld (coeffs.correlations, when connected), the plots (report.plots), the \
                       validation figures (report.validation, when connected; measured on simulated data), and \
-                      the provenance: dragflow's version, this kind's version and the content hash (blake3) of \
-                      every input, which identifies the results exactly. No timestamps or host names: the same \
+                      the provenance: the pipeline (`pipeline`: its name and hash), dragflow's version, this \
+                      kind's version and the content hash (blake3) of every input, which identifies the results \
+                      exactly. The validation's paper-vs-dragflow table is drawn as a table. No timestamps or host names: the same \
                       inputs give the same bytes."
                     .into(),
                 inputs: vec![
@@ -176,7 +178,16 @@ impl ReportHtml {
                 ],
                 any_inputs: None,
                 outputs: vec![PortSpec::new("report", HTML_REPORT, "report.html")],
-                params: vec![ParamSpec::optional("title", ParamType::Str, json!("dragflow study"), "heading of the page")],
+                params: vec![
+                    ParamSpec::optional("title", ParamType::Str, json!("dragflow study"), "heading of the page"),
+                    ParamSpec::optional(
+                        "pipeline",
+                        ParamType::Str,
+                        json!(""),
+                        "the pipeline as run, for the provenance: write `${pipeline.name} ${pipeline.hash}` \
+                         (its files and overrides; the report reruns when they change)",
+                    ),
+                ],
             },
         }
     }
@@ -320,8 +331,28 @@ impl NodeKind for ReportHtml {
                  (the drop-shaft simulator's truth), not on real recordings.</p>\n",
             );
             let mut rows = Vec::new();
+            if let Some(md) = json.get("paper_vs_dragflow").and_then(Value::as_str) {
+                let cells = |l: &str| -> Vec<String> {
+                    l.trim()
+                        .trim_matches('|')
+                        .split('|')
+                        .map(|c| c.trim().to_string())
+                        .collect()
+                };
+                let mut lines = md.lines();
+                if let Some(head) = lines.next() {
+                    let head = cells(head);
+                    let body: Vec<Vec<String>> = lines.skip(1).map(cells).collect();
+                    let head: Vec<&str> = head.iter().map(String::as_str).collect();
+                    h.push_str("<h3>Paper vs dragflow</h3>\n");
+                    h.push_str(&table(&head, &body));
+                }
+            }
             if let Some(map) = json.as_object() {
                 for (k, val) in map {
+                    if k == "paper_vs_dragflow" {
+                        continue;
+                    }
                     let cell = match val {
                         Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |x| num(x, 4)),
                         Value::String(s) => s.clone(),
@@ -335,7 +366,11 @@ impl NodeKind for ReportHtml {
         }
 
         h.push_str("<h2>Provenance</h2>\n");
-        let mut rows = vec![
+        let mut rows = Vec::new();
+        if !p.pipeline.is_empty() {
+            rows.push(vec!["pipeline".to_string(), p.pipeline.clone()]);
+        }
+        rows.extend([
             vec![
                 "dragflow".to_string(),
                 env!("CARGO_PKG_VERSION").to_string(),
@@ -344,7 +379,7 @@ impl NodeKind for ReportHtml {
                 "report.html".to_string(),
                 format!("version {}", self.spec.version),
             ],
-        ];
+        ]);
         for port in ["distributions", "plots", "correlations", "validation"] {
             for (k, input) in ctx.inputs_at(port).iter().enumerate() {
                 let name = match &input.item {

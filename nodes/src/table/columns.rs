@@ -16,6 +16,17 @@ pub struct Columns {
 }
 
 impl Columns {
+    /// A table of `cols` with `origin` for its messages (frames already in memory, and
+    /// the tests' tables). Columns of unequal length are an error.
+    pub fn from_columns(cols: Vec<Column>, origin: &str) -> Result<Columns, NodeError> {
+        let df = DataFrame::new_infer_height(cols)
+            .map_err(|e| NodeError::new(format!("{origin}: {e}")))?;
+        Ok(Columns {
+            df,
+            origin: origin.to_string(),
+        })
+    }
+
     /// Reads the table of `a`, an input on `port`.
     pub fn load(ctx: &NodeContext<'_>, a: &Artifact, port: &str) -> Result<Columns, NodeError> {
         let origin = format!("input `{port}`");

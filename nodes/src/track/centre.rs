@@ -19,7 +19,7 @@ use serde_json::json;
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
 use super::TRACK;
-use super::velocity::{fit, ptv};
+use super::velocity::row_velocities;
 use crate::matching::ORIENTATIONS;
 use crate::table::{Columns, TABLE_FILE, write_table};
 
@@ -145,29 +145,18 @@ impl NodeKind for TrackCentre {
             }
         }
         let used: Vec<usize> = (0..n).filter(|&k| pos[k].is_some()).collect();
-        let f: Vec<i64> = used.iter().map(|&k| frames[k]).collect();
-        let x: Vec<Vector3<f64>> = used.iter().filter_map(|&k| pos[k]).collect();
-        let s: Vec<f64> = used.iter().map(|&k| sigma_y[k]).collect();
-        let raw = ptv(&f, &x, fps);
-        let fitted = fit(&f, &x, &s, fps, p.window, p.fit_order);
-        let (mut v_fit, mut v_ptv, mut s_v) = (vec![None; n], vec![None; n], vec![f64::NAN; n]);
-        for (i, &k) in used.iter().enumerate() {
-            v_ptv[k] = raw[i];
-            if let Some(fv) = fitted[i] {
-                v_fit[k] = Some(fv.v);
-                s_v[k] = fv.sigma_vy;
-            }
-        }
-        let chosen = if p.velocity == "ptv" { &v_ptv } else { &v_fit };
-        if p.velocity == "ptv" {
-            for k in 0..n {
-                s_v[k] = if v_ptv[k].is_some() {
-                    sigma_y[k] * std::f64::consts::SQRT_2 * fps
-                } else {
-                    f64::NAN
-                };
-            }
-        }
+        let at: Vec<Vector3<f64>> = pos.iter().map(|x| x.unwrap_or_default()).collect();
+        let v = row_velocities(
+            n,
+            &used,
+            &frames,
+            &at,
+            &sigma_y,
+            fps,
+            p.window,
+            p.fit_order,
+            p.velocity == "ptv",
+        );
         tracing::info!(
             "centre of volume in {} of {} valid frames",
             used.len(),
@@ -188,14 +177,14 @@ impl NodeKind for TrackCentre {
             set(&format!("{a}_m"), Column::new("".into(), col(&pos, axis)))?;
             set(
                 &format!("v{a}_mps"),
-                Column::new("".into(), col(chosen, axis)),
+                Column::new("".into(), col(&v.chosen, axis)),
             )?;
             set(
                 &format!("v{a}_ptv_mps"),
-                Column::new("".into(), col(&v_ptv, axis)),
+                Column::new("".into(), col(&v.ptv, axis)),
             )?;
         }
-        set("sigma_vy_mps", Column::new("".into(), s_v))?;
+        set("sigma_vy_mps", Column::new("".into(), v.sigma_vy.clone()))?;
         set(
             "valid",
             Column::new(

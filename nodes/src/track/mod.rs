@@ -16,7 +16,7 @@ mod velocity;
 pub use centre::TrackCentre;
 pub use detect::{Centroid, Search, Threshold, centroid, search, threshold_param_specs};
 pub use rectify::{Rect, Rectifier};
-pub use velocity::{Fitted, fit, ptv};
+pub use velocity::{Fitted, RowVelocities, fit, ptv, row_velocities};
 
 use nalgebra::{Matrix3, Vector3};
 use polars::prelude::{Column, DataFrame};
@@ -524,24 +524,22 @@ fn build_table(
         }
     }
     let valid: Vec<usize> = (0..rows.len()).filter(|&k| rows[k].valid).collect();
-    let frames: Vec<i64> = valid.iter().map(|&k| rows[k].frame).collect();
-    let pos: Vec<Vector3<f64>> = valid
-        .iter()
-        .map(|&k| rows[k].pos.unwrap_or_default())
-        .collect();
-    let sig: Vec<f64> = valid.iter().map(|&k| rows[k].sigma_y).collect();
-    let raw = ptv(&frames, &pos, fps);
-    let fitted = fit(&frames, &pos, &sig, fps, p.window, p.fit_order);
     let n = rows.len();
-    let (mut v_fit, mut v_ptv, mut s_v) = (vec![None; n], vec![None; n], vec![f64::NAN; n]);
-    for (i, &k) in valid.iter().enumerate() {
-        v_ptv[k] = raw[i];
-        if let Some(f) = fitted[i] {
-            v_fit[k] = Some(f.v);
-            s_v[k] = f.sigma_vy;
-        }
-    }
-    let chosen = if p.velocity == "ptv" { &v_ptv } else { &v_fit };
+    let frames: Vec<i64> = rows.iter().map(|r| r.frame).collect();
+    let pos: Vec<Vector3<f64>> = rows.iter().map(|r| r.pos.unwrap_or_default()).collect();
+    let sigma_y: Vec<f64> = rows.iter().map(|r| r.sigma_y).collect();
+    let vel_rows = row_velocities(
+        n,
+        &valid,
+        &frames,
+        &pos,
+        &sigma_y,
+        fps,
+        p.window,
+        p.fit_order,
+        p.velocity == "ptv",
+    );
+    let (chosen, v_ptv) = (&vel_rows.chosen, &vel_rows.ptv);
     let f64s = |f: &dyn Fn(usize) -> f64| (0..n).map(f).collect::<Vec<f64>>();
     let cent = |side: usize, u: bool| {
         f64s(&|k| rows[k].c[side].map_or(f64::NAN, |c| if u { c.u } else { c.v }))
@@ -594,24 +592,11 @@ fn build_table(
         Column::new("vx_mps".into(), vel(chosen, 0)),
         Column::new("vy_mps".into(), vel(chosen, 1)),
         Column::new("vz_mps".into(), vel(chosen, 2)),
-        Column::new("vx_ptv_mps".into(), vel(&v_ptv, 0)),
-        Column::new("vy_ptv_mps".into(), vel(&v_ptv, 1)),
-        Column::new("vz_ptv_mps".into(), vel(&v_ptv, 2)),
+        Column::new("vx_ptv_mps".into(), vel(v_ptv, 0)),
+        Column::new("vy_ptv_mps".into(), vel(v_ptv, 1)),
+        Column::new("vz_ptv_mps".into(), vel(v_ptv, 2)),
         Column::new("sigma_y_m".into(), f64s(&|k| rows[k].sigma_y)),
-        Column::new(
-            "sigma_vy_mps".into(),
-            if p.velocity == "ptv" {
-                f64s(&|k| {
-                    if v_ptv[k].is_some() {
-                        rows[k].sigma_y * std::f64::consts::SQRT_2 * fps
-                    } else {
-                        f64::NAN
-                    }
-                })
-            } else {
-                s_v
-            },
-        ),
+        Column::new("sigma_vy_mps".into(), vel_rows.sigma_vy.clone()),
     ])
     .map_err(|e| NodeError::new(format!("track table: {e}")))
 }

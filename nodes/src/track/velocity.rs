@@ -100,6 +100,56 @@ fn fit_one(
     })
 }
 
+/// The velocities of a track's rows, by row (`None`/NaN where a row has none).
+#[derive(Clone, Debug)]
+pub struct RowVelocities {
+    /// What the track reports: the fit, or eq. 7 with `ptv`.
+    pub chosen: Vec<Option<Vector3<f64>>>,
+    /// Eq. 7 always.
+    pub ptv: Vec<Option<Vector3<f64>>>,
+    /// σ of the chosen v_y: the fit's, or √2·σ_y·fps for eq. 7.
+    pub sigma_vy: Vec<f64>,
+}
+
+/// Velocities of `n` rows of which `used` (ascending) have positions: `frames`, `pos`
+/// and `sigma_y` are indexed by row; eq. 7 and the local fits run over the used rows.
+#[allow(clippy::too_many_arguments)] // the track's rows and its fit settings, as track.stereo has them
+pub fn row_velocities(
+    n: usize,
+    used: &[usize],
+    frames: &[i64],
+    pos: &[Vector3<f64>],
+    sigma_y: &[f64],
+    fps: f64,
+    window: usize,
+    order: usize,
+    use_ptv: bool,
+) -> RowVelocities {
+    let f: Vec<i64> = used.iter().map(|&k| frames[k]).collect();
+    let x: Vec<Vector3<f64>> = used.iter().map(|&k| pos[k]).collect();
+    let s: Vec<f64> = used.iter().map(|&k| sigma_y[k]).collect();
+    let raw = ptv(&f, &x, fps);
+    let fitted = fit(&f, &x, &s, fps, window, order);
+    let mut out = RowVelocities {
+        chosen: vec![None; n],
+        ptv: vec![None; n],
+        sigma_vy: vec![f64::NAN; n],
+    };
+    for (i, &k) in used.iter().enumerate() {
+        out.ptv[k] = raw[i];
+        if use_ptv {
+            out.chosen[k] = raw[i];
+            if raw[i].is_some() {
+                out.sigma_vy[k] = sigma_y[k] * std::f64::consts::SQRT_2 * fps;
+            }
+        } else if let Some(fv) = fitted[i] {
+            out.chosen[k] = Some(fv.v);
+            out.sigma_vy[k] = fv.sigma_vy;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
