@@ -9,11 +9,10 @@ use std::path::Path;
 use std::process::Command;
 
 use common::Project;
+use common::images::{read_gray, write_gray};
 use dragflow_nodes::calib::{RejectedView, StereoCalibration};
 use dragflow_nodes::camera::Rig;
 use nalgebra::{Matrix3, Rotation3};
-use opencv::core::Vector;
-use opencv::imgcodecs;
 use opencv::prelude::*;
 
 /// Relative error bound on fx, fy, cx, cy and |T| (the 0.3 %).
@@ -292,12 +291,11 @@ fn filestorage_yaml_round_trips_and_cv2_reads_it() {
     assert_eq!(v["image_width"], 1920);
 }
 
-/// Re-encodes a PNG in another format with OpenCV.
+/// Re-encodes a PNG in another format (JPEG at quality 95).
 fn convert(src: &Path, dest: &Path) {
-    let img = imgcodecs::imread(&*src.to_string_lossy(), imgcodecs::IMREAD_GRAYSCALE).unwrap();
+    let img = read_gray(src);
     assert!(!img.empty());
-    let params = Vector::<i32>::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, 95]);
-    assert!(imgcodecs::imwrite(dest, &img, &params).unwrap());
+    write_gray(dest, &img);
 }
 
 #[test]
@@ -350,7 +348,7 @@ fn images_from_disk_in_several_formats_and_bad_input() {
         .to_mat()
         .unwrap();
     let blank = p.path().join("rec/cam1/frame_0002.bmp");
-    assert!(imgcodecs::imwrite(&blank, &black, &Vector::new()).unwrap());
+    write_gray(&blank, &black);
     std::fs::write(
         p.path().join("rec/cam2/frame_0005.tif"),
         b"II*\0 this is not really a TIFF",

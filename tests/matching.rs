@@ -259,12 +259,8 @@ fn view_bank_areas_masks_and_bad_parameters() {
     assert!(mean < 0.004 && worst < 0.02, "mean {mean} worst {worst}");
     // The masks on disk are the pixel counts of the table.
     let png = std::fs::read(p.path().join("out/views/masks/000007.png")).unwrap();
-    let img = opencv::imgcodecs::imdecode(
-        &opencv::core::Vector::from_slice(&png),
-        opencv::imgcodecs::IMREAD_GRAYSCALE,
-    )
-    .unwrap();
-    let white = opencv::core::count_non_zero(&img).unwrap();
+    let img = image::load_from_memory(&png).unwrap().to_luma8();
+    let white = img.pixels().filter(|p| p.0[0] != 0).count();
     assert_eq!(white as f64, num(&views[7], "pixels"));
 
     // N < 20 and a resolution too small are validation errors naming the parameter.

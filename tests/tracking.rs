@@ -9,10 +9,11 @@ mod common;
 use std::path::Path;
 
 use common::Project;
+use common::images::{read_gray, write_ffv1, write_gray};
 use common::validation::{assert_targets, validation};
-use opencv::core::{Mat, Point, Scalar, Size};
+use opencv::core::{Mat, Point, Scalar};
+use opencv::imgproc;
 use opencv::prelude::*;
-use opencv::{imgcodecs, imgproc, videoio};
 
 /// The validation pipeline for another rig (`rig` lines go into every simulator node)
 /// and another particle.
@@ -76,7 +77,7 @@ fn run_fails(p: &Project, needles: &[&str]) {
 }
 
 fn write_png(path: &Path, img: &Mat) {
-    imgcodecs::imwrite(path.to_str().unwrap(), img, &opencv::core::Vector::new()).unwrap();
+    write_gray(path, img);
 }
 
 #[test]
@@ -87,9 +88,7 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     export(&p, "hanging.frames", "rec");
     export(&p, "track", "out/reference");
     let dir = p.path().join("rec");
-    let read = |rel: &str| {
-        imgcodecs::imread(dir.join(rel).to_str().unwrap(), imgcodecs::IMREAD_GRAYSCALE).unwrap()
-    };
+    let read = |rel: &str| read_gray(&dir.join(rel));
     // 0: the particle is missing on the left.
     let black = Mat::zeros(1080, 1920, opencv::core::CV_8U)
         .unwrap()
@@ -229,27 +228,12 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
     export(&p, "track", "out/png");
     // The same frames as two lossless FFV1 videos, as camera software writes them.
     let write_video = |name: &str, side: &str, frames: usize| {
-        let mut w = videoio::VideoWriter::new(
-            p.path().join(name).to_str().unwrap(),
-            videoio::VideoWriter::fourcc('F', 'F', 'V', '1').unwrap(),
+        write_ffv1(
+            &p.path().join(format!("rec/{side}")),
+            frames,
             500.0,
-            Size::new(1920, 1080),
-            false,
-        )
-        .unwrap();
-        assert!(w.is_opened().unwrap(), "FFV1 writer");
-        for n in 0..frames {
-            let img = imgcodecs::imread(
-                p.path()
-                    .join(format!("rec/{side}/{n:06}.png"))
-                    .to_str()
-                    .unwrap(),
-                imgcodecs::IMREAD_GRAYSCALE,
-            )
-            .unwrap();
-            w.write(&img).unwrap();
-        }
-        w.release().unwrap();
+            &p.path().join(name),
+        );
     };
     write_video("left.avi", "left", 60);
     write_video("right.avi", "right", 60);
@@ -274,6 +258,24 @@ fn video_frames_track_like_the_png_frames_and_runs_are_byte_identical() {
     let short = video.replace("glob = [\"right.avi\"]", "glob = [\"short.avi\"]");
     p.write("p.toml", &short);
     run_fails(&p, &["left.avi has 60 frames", "short.avi has 59"]);
+    // A file that is no video: ffmpeg's reason, naming the user's file, not a scratch copy.
+    std::fs::write(p.path().join("garbage.avi"), b"not a video at all").unwrap();
+    p.write(
+        "p.toml",
+        &video.replace("glob = [\"right.avi\"]", "glob = [\"garbage.avi\"]"),
+    );
+    let r = p.dragflow(&["run", "p.toml", "-q"]);
+    assert_ne!(r.code, 0);
+    let line = r
+        .stderr
+        .lines()
+        .find(|l| l.contains("garbage.avi"))
+        .unwrap_or_else(|| panic!("no message names garbage.avi:\n{}", r.stderr));
+    assert!(
+        line.contains("not a video ffmpeg can open (Invalid data found"),
+        "{line}"
+    );
+    assert!(!line.contains(".dragflow"), "{line}");
     p.write("p.toml", &video);
 
     // A second project renders the same bytes.

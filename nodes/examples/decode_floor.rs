@@ -37,7 +37,7 @@ fn main() {
                     let dec = |p: &Path| {
                         std::fs::read(p)
                             .map_err(|e| e.to_string())
-                            .and_then(|bytes| dragflow_nodes::frames::decode_gray(&bytes))
+                            .and_then(|bytes| dragflow_nodes::image::decode_gray(&bytes))
                             .map(|g| g.data.len())
                             .unwrap_or(0)
                     };

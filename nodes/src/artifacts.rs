@@ -12,7 +12,7 @@ use dragflow_cache::Store;
 use dragflow_engine::{Artifact, NodeError, context};
 
 use crate::calib;
-use crate::frames::encode_gray_png;
+use crate::image::encode_gray_png;
 use crate::render;
 use crate::table::{TABLE_FILE, read_table, write_csv};
 

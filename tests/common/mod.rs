@@ -2,6 +2,7 @@
 //! a temporary directory and read its `--json` reports.
 #![allow(dead_code)]
 
+pub mod images;
 pub mod orientation;
 pub mod validation;
 

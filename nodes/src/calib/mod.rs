@@ -280,7 +280,8 @@ impl CalibrateStereo {
         CalibrateStereo {
             spec: KindSpec {
                 name: "calibrate.stereo".into(),
-                version: 1,
+                // 2: images decoded by the png and image crates instead of OpenCV (JPEG pixels may differ)
+                version: 2,
                 summary: "Stereo calibration and rectification from checkerboard image pairs".into(),
                 doc: "Pairs left and right images by sorted order. Corners are detected in parallel, each camera is \
                       calibrated with Zhang's method, pairs whose relative camera pose does not fit the \
@@ -535,7 +536,8 @@ impl CalibrateMono {
         CalibrateMono {
             spec: KindSpec {
                 name: "calibrate.mono".into(),
-                version: 1,
+                // 2: images decoded by the png and image crates instead of OpenCV (JPEG pixels may differ)
+                version: 2,
                 summary: "Single-camera calibration (Zhang) from checkerboard images".into(),
                 doc: "Corners are detected in parallel; images without a board are listed as rejected.".into(),
                 inputs: vec![PortSpec::new("images", IMAGE_SET, "checkerboard images")],

@@ -1,12 +1,12 @@
 //! Stereo frame sequences: the `StereoFrames` artifact (what a pair of synchronised
 //! high-speed cameras writes: two lossless image sequences or two video files, plus
-//! `frames.json`), the fast PNG codec, and the `video` kind.
+//! `frames.json`), their decoding (images through `crate::image`, videos through an
+//! `ffmpeg` child), and the `video` kind.
 
-mod png;
+pub mod ffmpeg;
 mod source;
 mod video;
 
-pub use png::{Gray, decode_gray, encode_gray_png};
 pub use source::{DecodedPair, FrameSource, PairSource};
 pub use video::Video;
 

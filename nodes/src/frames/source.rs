@@ -4,14 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
-use opencv::prelude::*;
-use opencv::{core, imgproc, videoio};
 use rayon::prelude::*;
 
 use dragflow_engine::{Artifact, NodeContext, NodeError};
 
-use super::{FRAMES_FILE, FrameStorage, FramesManifest, Gray, decode_gray};
-use crate::image::{image_names, origin};
+use super::ffmpeg::VideoDecoder;
+use super::{FRAMES_FILE, FrameStorage, FramesManifest};
+use crate::image::{Gray, decode_gray, image_names, origin};
 
 /// One decoded pair; each side is the image or why it could not be read.
 pub type DecodedPair = (Result<Gray, String>, Result<Gray, String>);
@@ -27,8 +26,8 @@ pub enum FrameSource<'a> {
     },
     /// Two video files, decoded in order.
     Video {
-        /// Open captures, left and right.
-        captures: Box<[videoio::VideoCapture; 2]>,
+        /// Running decoders, left and right.
+        decoders: Box<[VideoDecoder; 2]>,
         /// Their paths, for messages.
         paths: [PathBuf; 2],
         /// Frames read so far.
@@ -85,7 +84,7 @@ impl<'a> PairSource<'a> {
                 ctx.materialize(frames, scratch)?;
                 let paths = [scratch.join(left), scratch.join(right)];
                 FrameSource::Video {
-                    captures: Box::new([open_video(&paths[0])?, open_video(&paths[1])?]),
+                    decoders: Box::new([open_video(&paths[0])?, open_video(&paths[1])?]),
                     paths,
                     next: 0,
                 }
@@ -170,69 +169,18 @@ impl<'a> PairSource<'a> {
                     (l, r)
                 })
                 .collect(),
-            FrameSource::Video { captures, next, .. } => {
-                let [lc, rc] = &mut **captures;
+            FrameSource::Video { decoders, next, .. } => {
+                let [ld, rd] = &mut **decoders;
                 let count = end.saturating_sub(start);
                 *next = end;
-                let (l, r) = rayon::join(|| read_video(lc, count), || read_video(rc, count));
+                let (l, r) = rayon::join(|| ld.read(count), || rd.read(count));
                 l.into_iter().zip(r).collect()
             }
         }
     }
 }
 
-/// Opens a video file with OpenCV's FFmpeg backend (any backend if that fails).
-pub fn open_video(path: &Path) -> Result<videoio::VideoCapture, NodeError> {
-    let name = path.to_string_lossy().to_string();
-    let cap = videoio::VideoCapture::from_file(&name, videoio::CAP_FFMPEG)
-        .ok()
-        .filter(|c| c.is_opened().unwrap_or(false))
-        .or_else(|| {
-            videoio::VideoCapture::from_file(&name, videoio::CAP_ANY)
-                .ok()
-                .filter(|c| c.is_opened().unwrap_or(false))
-        });
-    cap.ok_or_else(|| NodeError::new(format!("{}: not a video OpenCV can open", path.display())))
-}
-
-/// Reads the next `n` frames of a capture as grey images.
-pub fn read_video(cap: &mut videoio::VideoCapture, n: usize) -> Vec<Result<Gray, String>> {
-    (0..n)
-        .map(|_| {
-            let mut frame = core::Mat::default();
-            match cap.read(&mut frame) {
-                Ok(true) if !frame.empty() => to_gray(&frame),
-                Ok(_) => Err("the video ends before this frame".into()),
-                Err(e) => Err(format!("decoding the video: {e}")),
-            }
-        })
-        .collect()
-}
-
-fn to_gray(frame: &core::Mat) -> Result<Gray, String> {
-    let gray = if frame.channels() == 1 {
-        frame.clone()
-    } else {
-        let mut g = core::Mat::default();
-        imgproc::cvt_color_def(frame, &mut g, imgproc::COLOR_BGR2GRAY)
-            .map_err(|e| format!("converting to grey: {e}"))?;
-        g
-    };
-    let gray8 = if gray.depth() == core::CV_8U {
-        gray
-    } else {
-        let mut g = core::Mat::default();
-        gray.convert_to(&mut g, core::CV_8U, 1.0 / 256.0, 0.0)
-            .map_err(|e| format!("converting to 8 bit: {e}"))?;
-        g
-    };
-    let data = gray8
-        .data_bytes()
-        .map_err(|e| format!("reading pixels: {e}"))?
-        .to_vec();
-    Ok(Gray {
-        width: gray8.cols() as u32,
-        height: gray8.rows() as u32,
-        data,
-    })
+/// Starts decoding a video file (an `ffmpeg` child); errors name the file.
+pub fn open_video(path: &Path) -> Result<VideoDecoder, NodeError> {
+    VideoDecoder::open(path).map_err(|e| NodeError::new(format!("{}: {e}", path.display())))
 }

@@ -1,9 +1,7 @@
 //! `video`: two video files (one per camera, e.g. AVI or MP4 from the cameras' software)
-//! as a `StereoFrames` artifact. Both are decoded once through OpenCV's `VideoCapture`
-//! to count the frames and check that they pair up.
+//! as a `StereoFrames` artifact. Both are decoded once (by `ffprobe`, see `ffmpeg`) to
+//! count the frames and check that they pair up.
 
-use opencv::prelude::*;
-use opencv::videoio;
 use serde::Deserialize;
 use serde_json::json;
 
@@ -11,7 +9,7 @@ use dragflow_engine::{
     Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
 };
 
-use super::source::{open_video, read_video};
+use super::ffmpeg;
 use super::{FRAMES_FILE, FrameStorage, FramesManifest, STEREO_FRAMES};
 
 /// The `video` kind.
@@ -31,10 +29,12 @@ impl Video {
         Video {
             spec: KindSpec {
                 name: "video".into(),
-                version: 1,
+                // 2: decoded by an ffmpeg child process instead of OpenCV's VideoCapture.
+                version: 2,
                 summary: "Two video files (left and right camera) as stereo frames".into(),
                 doc: "Inputs `left` and `right` each hold one video file (from `files`). Both are decoded \
-                      with OpenCV's VideoCapture to count the frames; differing counts or sizes are an error. \
+                      by FFmpeg (`ffprobe` and `ffmpeg` on PATH, version 5.1 or later) to count the frames; \
+                      differing counts or sizes are an error. \
                       The frame rate comes from `fps`, or from the container when `fps` is 0. Use a lossless \
                       codec (FFV1, HuffYUV, uncompressed) for measurements: lossy compression moves edges."
                     .into(),
@@ -90,32 +90,9 @@ fn copy_single(
 
 /// Frame count, size and container frame rate, by decoding every frame.
 fn probe(path: &std::path::Path, shown: &str) -> Result<(usize, u32, u32, f64), NodeError> {
-    let mut cap = open_video(path)
-        .map_err(|_| NodeError::new(format!("{shown}: not a video OpenCV can open")))?;
-    let fps = cap.get(videoio::CAP_PROP_FPS).unwrap_or(0.0);
-    let mut count = 0;
-    let mut size = None;
-    loop {
-        let mut frames = read_video(&mut cap, 1);
-        match frames.pop() {
-            Some(Ok(g)) => {
-                if let Some((w, h)) = size
-                    && (w, h) != (g.width, g.height)
-                {
-                    return Err(NodeError::new(format!(
-                        "{shown}: frame {count} is {}×{}, earlier frames {w}×{h}",
-                        g.width, g.height
-                    )));
-                }
-                size = Some((g.width, g.height));
-                count += 1;
-            }
-            _ => break,
-        }
-    }
-    let (w, h) =
-        size.ok_or_else(|| NodeError::new(format!("{shown}: the video has no readable frame")))?;
-    Ok((count, w, h, fps))
+    let (info, count) =
+        ffmpeg::count_frames(path).map_err(|e| NodeError::new(format!("{shown}: {e}")))?;
+    Ok((count, info.width, info.height, info.fps))
 }
 
 impl NodeKind for Video {

@@ -52,7 +52,8 @@ impl MatchOrientation {
         MatchOrientation {
             spec: KindSpec {
                 name: "match.orientation".into(),
-                version: 3,
+                // 4: colour and 16-bit frames reduced to grey like OpenCV did, videos through ffmpeg
+                version: 4,
                 summary: "The particle's orientation per frame, from its silhouettes against the mesh".into(),
                 doc: "For every valid frame of `track`: the silhouette in each camera image near the tracked \
                       position (threshold as track.stereo), resampled onto the plane across the camera's ray \

@@ -8,7 +8,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::camera::Camera;
-use crate::frames::Gray;
+use crate::image::Gray;
 use crate::render::Mask;
 use crate::render::descriptors::Moments;
 use crate::track::{Rect, Threshold, search};

@@ -17,7 +17,7 @@ use super::random::{stable_seed, uniform};
 use super::render::{PlanePose, RayGrid, render_board};
 use super::sensor::{SensorParams, sensor_param_specs};
 use crate::camera::{Camera, Rig, RigParams, rig_param_specs};
-use crate::image::{IMAGE_SET, encode_png};
+use crate::image::{IMAGE_SET, encode_gray_png};
 use crate::table::{TABLE_FILE, write_table};
 
 /// Artifact type of a true rig (`rig.json`).
@@ -30,8 +30,6 @@ const POSE_ATTEMPTS: usize = 20_000;
 const BORDER_PX: f64 = 8.0;
 /// Steepest allowed angle between the board normal and the line of sight, degrees.
 const MAX_OBLIQUITY_DEG: f64 = 65.0;
-/// PNG compression level: fast, and still lossless.
-const PNG_COMPRESSION: i32 = 3;
 
 /// The `synth.checkerboard` kind.
 pub struct SynthCheckerboard {
@@ -132,7 +130,8 @@ impl SynthCheckerboard {
         SynthCheckerboard {
             spec: KindSpec {
                 name: "synth.checkerboard".into(),
-                version: 1,
+                // 2: PNGs written by the `png` crate instead of OpenCV (same pixels, other bytes).
+                version: 2,
                 summary: "Renders stereo pairs of a checkerboard through a simulated rig, with the truth".into(),
                 doc: "Boards in seeded random poses, fully visible in both cameras, rendered anti-aliased \
                       through the distorted camera models, then blurred, with shot and read noise, 8-bit PNG. \
@@ -308,12 +307,9 @@ impl NodeKind for SynthCheckerboard {
                 let pixels = p
                     .sensor
                     .expose(radiance, w, h, image_seed(p.seed, view, c as u32));
-                let mat = opencv::core::Mat::new_rows_cols_with_data(h as i32, w as i32, &pixels)
-                    .map_err(crate::image::cv_err("wrapping the rendered image"))?;
-                write(
-                    &dirs[c].join(format!("{view:04}.png")),
-                    &encode_png(&mat, PNG_COMPRESSION)?,
-                )?;
+                let png =
+                    encode_gray_png(&pixels, cam.width, cam.height).map_err(NodeError::new)?;
+                write(&dirs[c].join(format!("{view:04}.png")), &png)?;
                 for (k, px) in project_corners(cam, &board, plane).iter().enumerate() {
                     views.push(i64::from(view));
                     cameras.push(if c == 0 { "left" } else { "right" });

@@ -30,7 +30,8 @@ use dragflow_engine::{
 
 use crate::calib::{JSON_FILE, STEREO_CALIBRATION, StereoCalibration};
 use crate::camera::left_to_world;
-use crate::frames::{Gray, PairSource, STEREO_FRAMES};
+use crate::frames::{PairSource, STEREO_FRAMES};
+use crate::image::Gray;
 use crate::image::IMAGE_SET;
 use crate::table::{TABLE_FILE, write_table};
 
@@ -66,7 +67,8 @@ impl TrackStereo {
         TrackStereo {
             spec: KindSpec {
                 name: "track.stereo".into(),
-                version: 1,
+                // 2: colour and 16-bit frames reduced to grey like OpenCV did, videos through ffmpeg
+                version: 2,
                 summary: "3D track and velocity of the particle from stereo frames".into(),
                 doc: "Frames from `frames` (StereoFrames: synth.drop, video) or from `left` + `right` image \
                       sets paired by sorted name (files), with `calibration`. A frame is valid when both \

@@ -28,7 +28,8 @@ use super::random::{stable_seed, uniform};
 use super::sensor::{SensorParams, sensor_param_specs};
 use super::{RIG, RIG_FILE};
 use crate::camera::{RigParams, rig_param_specs};
-use crate::frames::{FRAMES_FILE, FrameStorage, FramesManifest, STEREO_FRAMES, encode_gray_png};
+use crate::frames::{FRAMES_FILE, FrameStorage, FramesManifest, STEREO_FRAMES};
+use crate::image::encode_gray_png;
 use crate::mesh::{AeroModel, MESH, load_particle, silhouette_area};
 use crate::table::{TABLE_FILE, write_table};
 

@@ -1,0 +1,258 @@
+//! Image decoding and encoding without OpenCV's imgcodecs (which would load GDAL, OpenEXR,
+//! libcurl and a hundred more shared libraries into every process). PNG goes through the
+//! `png` crate (fdeflate: several times faster than libpng on the mostly dark frames of a
+//! drop shaft), JPEG, TIFF, BMP and PNM through `image`. Every image comes out as 8-bit
+//! grey, converted the way OpenCV's `imdecode` + `cvtColor` + `convertTo` did, so
+//! measurements on colour or 16-bit recordings did not change with the codec.
+
+use std::io::Cursor;
+
+/// The eight bytes every PNG file starts with.
+const PNG_MAGIC: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+/// What every undecodable file is called, so that callers and users can rely on it.
+const UNREADABLE: &str = "not a readable image (corrupt, truncated or unsupported format";
+
+/// A decoded 8-bit grey image.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Gray {
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Pixels row by row.
+    pub data: Vec<u8>,
+}
+
+/// Encodes an 8-bit grey image as PNG (no row filter: dark noisy frames compress best
+/// unfiltered; fast deflate). The bytes depend only on the pixels.
+pub fn encode_gray_png(pixels: &[u8], width: u32, height: u32) -> Result<Vec<u8>, String> {
+    let mut out = Vec::with_capacity(pixels.len() / 4);
+    {
+        let mut enc = png::Encoder::new(&mut out, width, height);
+        enc.set_color(png::ColorType::Grayscale);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Fast);
+        enc.set_filter(png::Filter::NoFilter);
+        let mut w = enc.write_header().map_err(|e| format!("PNG header: {e}"))?;
+        w.write_image_data(pixels)
+            .map_err(|e| format!("PNG data: {e}"))?;
+        w.finish().map_err(|e| format!("PNG end: {e}"))?;
+    }
+    Ok(out)
+}
+
+/// Decodes PNG, JPEG, TIFF, BMP or PNM bytes to 8-bit grey. Colour is reduced with
+/// OpenCV's BT.601 weights, alpha dropped, 16-bit samples scaled by 1/257. Errors say
+/// why: empty, corrupt or truncated, unsupported format or pixel type.
+pub fn decode_gray(bytes: &[u8]) -> Result<Gray, String> {
+    if bytes.is_empty() {
+        return Err("the file is empty".into());
+    }
+    if bytes.starts_with(PNG_MAGIC) {
+        decode_png(bytes)
+    } else {
+        decode_other(bytes)
+    }
+}
+
+/// PNG through the `png` crate: palettes and sub-byte depths expanded, 16 bit kept so
+/// that it is scaled exactly like the other formats.
+fn decode_png(bytes: &[u8]) -> Result<Gray, String> {
+    let mut dec = png::Decoder::new(Cursor::new(bytes));
+    dec.set_transformations(png::Transformations::EXPAND);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| format!("not a readable PNG ({e})"))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or("the PNG is too large to decode")?;
+    let mut buf = vec![0u8; size];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| format!("not a readable PNG (corrupt or truncated: {e})"))?;
+    buf.truncate(info.buffer_size());
+    let channels = info.color_type.samples();
+    let data = match info.bit_depth {
+        png::BitDepth::Sixteen => {
+            let samples: Vec<u16> = buf
+                .chunks_exact(2)
+                .map(|b| u16::from_be_bytes([b[0], b[1]]))
+                .collect();
+            gray16_to_8(&samples, channels)?
+        }
+        _ => gray8(buf, channels)?,
+    };
+    Ok(Gray {
+        width: info.width,
+        height: info.height,
+        data,
+    })
+}
+
+/// JPEG, TIFF, BMP and PNM through `image`, whose default limits refuse a header that
+/// declares more pixels than fit in 512 MiB before anything is allocated.
+fn decode_other(bytes: &[u8]) -> Result<Gray, String> {
+    let reader = image::ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| format!("{UNREADABLE}: {e})"))?;
+    if reader.format().is_none() {
+        return Err(format!("{UNREADABLE})"));
+    }
+    let img = reader.decode().map_err(|e| format!("{UNREADABLE}: {e})"))?;
+    let (width, height) = (img.width(), img.height());
+    use image::DynamicImage as D;
+    let data = match img {
+        D::ImageLuma8(b) => b.into_raw(),
+        D::ImageLumaA8(b) => gray8(b.into_raw(), 2)?,
+        D::ImageRgb8(b) => gray8(b.into_raw(), 3)?,
+        D::ImageRgba8(b) => gray8(b.into_raw(), 4)?,
+        D::ImageLuma16(b) => gray16_to_8(&b.into_raw(), 1)?,
+        D::ImageLumaA16(b) => gray16_to_8(&b.into_raw(), 2)?,
+        D::ImageRgb16(b) => gray16_to_8(&b.into_raw(), 3)?,
+        D::ImageRgba16(b) => gray16_to_8(&b.into_raw(), 4)?,
+        other => {
+            return Err(format!(
+                "unsupported pixel type {:?}: 8- and 16-bit images only",
+                other.color()
+            ));
+        }
+    };
+    Ok(Gray {
+        width,
+        height,
+        data,
+    })
+}
+
+/// OpenCV's fixed-point RGB → grey (`cvtColor`, 14-bit weights of 0.299, 0.587, 0.114,
+/// rounded); the weights sum to 2¹⁴, so grey stored as RGB comes back unchanged.
+fn luminance(r: u32, g: u32, b: u32) -> u32 {
+    (r * 4899 + g * 9617 + b * 1868 + (1 << 13)) >> 14
+}
+
+/// 8-bit samples with `channels` per pixel (grey, grey+alpha, RGB, RGBA) to grey.
+fn gray8(samples: Vec<u8>, channels: usize) -> Result<Vec<u8>, String> {
+    Ok(match channels {
+        1 => samples,
+        2 => samples.chunks_exact(2).map(|p| p[0]).collect(),
+        3 | 4 => samples
+            .chunks_exact(channels)
+            .map(|p| luminance(p[0].into(), p[1].into(), p[2].into()) as u8)
+            .collect(),
+        n => return Err(format!("unsupported image with {n} channels")),
+    })
+}
+
+/// 16-bit samples to 8-bit grey: luminance at 16 bit, then ×1/257 rounded (65535 → 255).
+fn gray16_to_8(samples: &[u16], channels: usize) -> Result<Vec<u8>, String> {
+    let scale = |v: u32| ((v + 128) / 257) as u8;
+    Ok(match channels {
+        1 => samples.iter().map(|&v| scale(v.into())).collect(),
+        2 => samples
+            .chunks_exact(2)
+            .map(|p| scale(p[0].into()))
+            .collect(),
+        3 | 4 => samples
+            .chunks_exact(channels)
+            .map(|p| scale(luminance(p[0].into(), p[1].into(), p[2].into())))
+            .collect(),
+        n => return Err(format!("unsupported image with {n} channels")),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn encode(img: image::DynamicImage, format: image::ImageFormat) -> Vec<u8> {
+        let mut out = Cursor::new(Vec::new());
+        img.write_to(&mut out, format).unwrap();
+        out.into_inner()
+    }
+
+    #[test]
+    fn round_trip_and_bad_bytes() {
+        let px: Vec<u8> = (0..64 * 48).map(|k| (k * 7 % 251) as u8).collect();
+        let png = encode_gray_png(&px, 64, 48).unwrap();
+        let g = decode_gray(&png).unwrap();
+        assert_eq!((g.width, g.height), (64, 48));
+        assert_eq!(g.data, px);
+        assert!(
+            decode_gray(&png[..png.len() / 2])
+                .unwrap_err()
+                .contains("corrupt or truncated")
+        );
+        assert!(decode_gray(b"").unwrap_err().contains("empty"));
+        assert!(
+            decode_gray(b"garbage bytes")
+                .unwrap_err()
+                .starts_with(UNREADABLE)
+        );
+        let tiff = decode_gray(b"II*\0 this is not really a TIFF").unwrap_err();
+        assert!(tiff.starts_with(UNREADABLE), "{tiff}");
+    }
+
+    #[test]
+    fn lossless_formats_give_the_same_pixels() {
+        let px: Vec<u8> = (0..40 * 30).map(|k| (k * 13 % 256) as u8).collect();
+        let img = image::GrayImage::from_raw(40, 30, px.clone()).unwrap();
+        for format in [
+            image::ImageFormat::Png,
+            image::ImageFormat::Tiff,
+            image::ImageFormat::Bmp,
+            image::ImageFormat::Pnm,
+        ] {
+            let bytes = encode(image::DynamicImage::ImageLuma8(img.clone()), format);
+            let g = decode_gray(&bytes).unwrap_or_else(|e| panic!("{format:?}: {e}"));
+            assert_eq!((g.width, g.height), (40, 30), "{format:?}");
+            assert_eq!(g.data, px, "{format:?}");
+        }
+        // Grey stored as RGB comes back unchanged (the weights sum to one).
+        let rgb = image::DynamicImage::ImageLuma8(img).to_rgb8();
+        let g = decode_gray(&encode(rgb.into(), image::ImageFormat::Tiff)).unwrap();
+        assert_eq!(g.data, px);
+    }
+
+    #[test]
+    fn colour_and_16_bit_follow_opencv_arithmetic() {
+        // Pure red, green, blue and a 16-bit ramp, against 0.299 R + 0.587 G + 0.114 B
+        // and v / 257 computed here in floating point.
+        let rgb = image::RgbImage::from_raw(3, 1, vec![255, 0, 0, 0, 255, 0, 0, 0, 255]).unwrap();
+        let g = decode_gray(&encode(rgb.into(), image::ImageFormat::Png)).unwrap();
+        let want: Vec<u8> = [0.299f64, 0.587, 0.114]
+            .iter()
+            .map(|w| (w * 255.0).round() as u8)
+            .collect();
+        assert_eq!(g.data, want);
+        let ramp: Vec<u16> = (0..256).map(|k| (k * 257 + k % 200) as u16).collect();
+        let img =
+            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(256, 1, ramp.clone()).unwrap();
+        for format in [image::ImageFormat::Png, image::ImageFormat::Tiff] {
+            let g = decode_gray(&encode(img.clone().into(), format)).unwrap();
+            let want: Vec<u8> = ramp
+                .iter()
+                .map(|&v| (f64::from(v) / 257.0).round() as u8)
+                .collect();
+            assert_eq!(g.data, want, "{format:?}");
+        }
+    }
+
+    #[test]
+    fn jpeg_is_close_and_float_images_are_refused() {
+        let px: Vec<u8> = (0..64 * 64).map(|k| ((k % 64) * 4) as u8).collect();
+        let img = image::GrayImage::from_raw(64, 64, px.clone()).unwrap();
+        let g = decode_gray(&encode(img.into(), image::ImageFormat::Jpeg)).unwrap();
+        let worst = g
+            .data
+            .iter()
+            .zip(&px)
+            .map(|(a, b)| a.abs_diff(*b))
+            .max()
+            .unwrap();
+        assert!(worst <= 8, "JPEG differs by {worst} grey levels");
+        let float = image::Rgb32FImage::from_raw(2, 2, vec![0.5; 12]).unwrap();
+        let err = decode_gray(&encode(float.into(), image::ImageFormat::Tiff)).unwrap_err();
+        assert!(err.contains("unsupported pixel type"), "{err}");
+    }
+}
