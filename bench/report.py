@@ -126,10 +126,45 @@ def main():
                 "pass": worst >= 20,
             })
 
+    if any(k[0] == "startup" for k in med):
+        md.append("### Workload S: start-up (`--version`)\n")
+        md.append(
+            "What every command pays before it does any work: process start, the dynamic loader "
+            f"resolving the shared libraries ({extra.get('dragflow_shared_libraries', '?')} for dragflow, "
+            f"named directly: {extra.get('dragflow_needed', '?')}), argument parsing. Medians; (n) repetitions.\n"
+        )
+        md.append("| command | median | min | max | ÷ dragflow |")
+        md.append("|---|---|---|---|---|")
+        df = g("startup", "dragflow", "version")
+        for tool, label in (("dragflow", "`dragflow --version`"), ("snakemake", "`snakemake --version`"),
+                            ("dvc", "`dvc --version`")):
+            v = groups.get(("startup", tool, "version"))
+            if not v:
+                continue
+            md.append(f"| {label} | {fmt(statistics.median(v))} ({len(v)}) | {fmt(min(v))} | {fmt(max(v))} "
+                      f"| {ratio(statistics.median(v), df)} |")
+        md.append("")
+        goals.append({
+            "goal": "S: `dragflow --version` ≤ 15 ms",
+            "measured": fmt(df),
+            "value": df,
+            "pass": df <= 0.015,
+        })
+
     flow_table("chain", f"Workload A: chain of {n} dependent steps", extra.get("chain_jobs", "1"),
                f"steps {c}..{int(n) - 1} rerun")
     flow_table("fanin", f"Workload B: fan-in, {n} independent steps + 1 gathering step",
                extra.get("fanin_jobs", "2"), f"step {c} and the gathering step rerun")
+
+    for m, label in (("noop", "no-op rerun"), ("dry", "`plan`")):
+        df = g("chain", "dragflow", m)
+        if df is not None:
+            goals.append({
+                "goal": f"A: {label} of the chain ≤ 60 ms",
+                "measured": fmt(df),
+                "value": df,
+                "pass": df <= 0.060,
+            })
 
     df, sh = g("chain", "dragflow", "cold"), g("chain", "shell", "cold")
     if df and sh:

@@ -3,8 +3,9 @@
 #
 #   bash bench/run.sh            (from the repository root; ~8 minutes on 2 cores, plus the build)
 #
-# Workloads (see bench/README.md): A chain (200 dependent steps), B fan-in (200 independent
-# steps + 1 gathering step), C hashing (1 GiB through blake3), D planning 10,000 items.
+# Workloads (see bench/README.md): S start-up (`--version` of each tool), A chain (200
+# dependent steps), B fan-in (200 independent steps + 1 gathering step), C hashing (1 GiB
+# through blake3), D planning 10,000 items.
 # Results: bench/results/latest.json (machine-readable), bench/results/latest.md (tables).
 #
 # Environment knobs (defaults are what the README reports):
@@ -16,7 +17,8 @@
 #   BENCH_CHANGE_REPS=3      parameter-change reruns (each with a different new value)
 #   BENCH_HASH_FILES=16 BENCH_HASH_MIB=64   workload C: 16 x 64 MiB = 1 GiB
 #   BENCH_PLAN_ROWS=10000    workload D
-#   BENCH_ONLY="A B C D"     run a subset of the workloads
+#   BENCH_STARTUP_REPS=20    workload S: `dragflow --version` runs (peers: BENCH_REPS, BENCH_DVC_REPS)
+#   BENCH_ONLY="S A B C D"   run a subset of the workloads
 #   DRAGFLOW=/path/to/bin    use this binary instead of building one
 set -euo pipefail
 
@@ -36,7 +38,8 @@ CHANGE_REPS=${BENCH_CHANGE_REPS:-3}
 HASH_FILES=${BENCH_HASH_FILES:-16}
 HASH_MIB=${BENCH_HASH_MIB:-64}
 PLAN_ROWS=${BENCH_PLAN_ROWS:-10000}
-ONLY=${BENCH_ONLY:-A B C D}
+STARTUP_REPS=${BENCH_STARTUP_REPS:-20}
+ONLY=${BENCH_ONLY:-S A B C D}
 CHANGED=195 # the step that the parameter change edits (see gen.py)
 if ((N <= CHANGED + 1)); then CHANGED=$((N - 5)); fi
 export DVC_NO_ANALYTICS=1 # no network calls from DVC
@@ -151,6 +154,27 @@ changed_files() { diff <(echo "$1") <(echo "$2") | grep -c '^>' || true; }
 # Expected final outputs (variant K changes step/item CHANGED).
 expect_chain() { seq 0 $((N - 1)) | awk -v c=$CHANGED -v k="$1" '{ print ($1 == c && k > 0) ? $1 "-v" k : $1 }'; }
 expect_fanin() { seq 0 $((N - 1)) | awk -v c=$CHANGED -v k="$1" '{ print $1, ($1 == c && k > 0) ? "v" k : "w" }'; }
+
+# ------------------------------------------------------------------ workload S
+# What every invocation pays before it does anything: process start, the dynamic loader
+# resolving the shared libraries, argument parsing.
+bench_startup() {
+  local W=$WORK/startup L=$WORK/logs/startup
+  mkdir -p "$W" "$L"
+  extra dragflow_shared_libraries "$(ldd "$DF" | wc -l)"
+  extra dragflow_needed "$(readelf -d -W "$DF" | sed -n 's/.*(NEEDED).*\[\(.*\)\]/\1/p' | xargs)"
+  log "startup: --version"
+  "$DF" --version >/dev/null # page cache
+  for r in $(seq "$STARTUP_REPS"); do
+    t startup dragflow version "$r" "$W" "$L/df-$r" -- "$DF" --version
+  done
+  for r in $(seq "$REPS"); do
+    t startup snakemake version "$r" "$W" "$L/sm-$r" -- "$SM" --version
+  done
+  for r in $(seq "$DVC_REPS"); do
+    t startup dvc version "$r" "$W" "$L/dvc-$r" -- "$DVC" --version
+  done
+}
 
 # ------------------------------------------------------------------ workloads A and B
 # bench_flow WORKLOAD(chain|fanin) JOBS
@@ -379,6 +403,7 @@ bench_plan() {
 
 # ------------------------------------------------------------------ run
 T_START=$EPOCHREALTIME
+want S && bench_startup
 want A && bench_flow chain 1
 want B && bench_flow fanin 2
 want C && bench_hash
