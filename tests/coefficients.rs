@@ -42,6 +42,8 @@ inputs = { track = "track", orientations = "orient", mesh = "cube.mesh", views =
 [nodes.geometry]
 kind = "mesh.properties"
 inputs = { mesh = "cube.mesh" }
+# The weighed mass (the shape's, as the particle manifest would give it).
+MASS
 
 [nodes.paper]
 kind = "coeffs.force_balance"
@@ -59,10 +61,11 @@ fn by_frame(rows: &[Row]) -> BTreeMap<String, &Row> {
     rows.iter().map(|r| (r["frame"].clone(), r)).collect()
 }
 
-/// The pipeline for a shape (`synth.shape` lines) and a drop seed.
-fn pipeline(shape: &str, seed: u64) -> String {
+/// The pipeline for a shape (`synth.shape` lines), its mass and a drop seed.
+fn pipeline(shape: &str, mass_kg: f64, seed: u64) -> String {
     format!("{CALIBRATION}{PIPELINE}")
         .replace("SHAPE", shape)
+        .replace("MASS", &format!("mass_g = {}", mass_kg * 1e3))
         .replace("SEED", &format!("seed = {seed}"))
 }
 
@@ -109,7 +112,7 @@ struct Figures {
 /// `d_v`: the closed form where there is one, else the geometry's.
 fn check(shape: &str, seed: u64, mass: f64, d_v: Option<f64>) -> Figures {
     let p = Project::new();
-    p.write("p.toml", &pipeline(shape, seed));
+    p.write("p.toml", &pipeline(shape, mass, seed));
     p.run_ok("p.toml", &["-q"]);
     let r = p.dragflow(&["show", "p.toml", "geometry", "--out", "out/geometry"]);
     assert_eq!(r.code, 0, "{}", r.stderr);
@@ -208,7 +211,7 @@ fn bad_coefficient_parameters_are_refused() {
         ("air_density_kg_m3", "-1.0"),
         ("accel_half_window_s", "0.0"),
     ] {
-        let base = pipeline("shape = \"cube\"", 1);
+        let base = pipeline("shape = \"cube\"", 0.245e-3, 1);
         let text = format!(
             "{base}\n[nodes.bad]\nkind = \"coeffs.force_balance\"\ninputs = {{ track = \"track\", flow = \"flow\", geometry = \"geometry\" }}\n{param} = {value}\n"
         );
@@ -260,6 +263,8 @@ inputs = { track = "track", orientations = "orient", mesh = "cube.mesh", views =
 [nodes.geometry]
 kind = "mesh.properties"
 inputs = { mesh = "cube.mesh" }
+# The cube's weighed mass (synth.shape's 20 mm cube).
+mass_g = 0.245
 
 [nodes.coeffs]
 kind = "coeffs.force_balance"

@@ -61,7 +61,10 @@ pub struct Particle {
     pub seed: u64,
 }
 
-/// Reads the mesh and the particle description of a `Mesh` artifact.
+/// Reads the mesh and the particle description (`particle.json`: the simulator's
+/// truth) of a simulated particle's `Mesh` artifact. Only the simulator and the reports
+/// that compare with the truth call this; a measurement reads `load_mesh`
+/// (tests/truth_boundary.rs checks that).
 pub fn load_particle(
     ctx: &NodeContext<'_>,
     a: &Artifact,
@@ -112,29 +115,21 @@ pub struct MeshInfo {
 /// The mesh information file of a `Mesh` artifact (optional).
 pub const MESH_INFO_FILE: &str = "mesh.json";
 
-/// A mesh with whatever its artifact says about it.
+/// A mesh as a measurement sees it: the surface and how it was made, never what a
+/// simulator knows about the particle (`particle.json` is truth; only `load_particle`
+/// reads it, for the simulator and the reports that compare with it).
 pub struct LoadedMesh {
     /// The mesh.
     pub mesh: TriMesh,
-    /// `particle.json`, if present.
-    pub particle: Option<Particle>,
     /// `mesh.json`, or metres from a generator when absent.
     pub info: MeshInfo,
 }
 
-/// Reads any `Mesh` artifact (closed or not, with or without `particle.json`).
+/// Reads any `Mesh` artifact (closed or not) for a measurement: the mesh and
+/// `mesh.json`, not `particle.json`.
 pub fn load_mesh(ctx: &NodeContext<'_>, a: &Artifact) -> Result<LoadedMesh, NodeError> {
     let ply = ctx.read_file(a, MESH_FILE)?;
     let mesh = read_ply(&ply, MESH_FILE).map_err(NodeError::new)?;
-    let particle = if a.tree.files.contains_key(PARTICLE_FILE) {
-        let json = ctx.read_file(a, PARTICLE_FILE)?;
-        Some(
-            serde_json::from_slice::<Particle>(&json)
-                .map_err(|e| NodeError::new(format!("{PARTICLE_FILE}: {e}")))?,
-        )
-    } else {
-        None
-    };
     let info = if a.tree.files.contains_key(MESH_INFO_FILE) {
         let json = ctx.read_file(a, MESH_INFO_FILE)?;
         serde_json::from_slice::<MeshInfo>(&json)
@@ -142,9 +137,8 @@ pub fn load_mesh(ctx: &NodeContext<'_>, a: &Artifact) -> Result<LoadedMesh, Node
     } else {
         MeshInfo {
             units: crate::pointcloud::Units::M,
-            source: particle
-                .as_ref()
-                .map_or("unknown".into(), |p| format!("synth.shape {}", p.shape)),
+            // Only synth.shape writes a mesh without mesh.json.
+            source: "synth.shape".into(),
             vertices: mesh.vertices.len(),
             faces: mesh.faces.len(),
             closed: mesh.topology().is_closed(),
@@ -152,19 +146,15 @@ pub fn load_mesh(ctx: &NodeContext<'_>, a: &Artifact) -> Result<LoadedMesh, Node
             detail: serde_json::Map::new(),
         }
     };
-    Ok(LoadedMesh {
-        mesh,
-        particle,
-        info,
-    })
+    Ok(LoadedMesh { mesh, info })
 }
 
-/// Writes a `Mesh` artifact: `mesh.ply`, `mesh.json` and, if given, `particle.json`.
+/// Writes a measured `Mesh` artifact: `mesh.ply` and `mesh.json` (a measured mesh
+/// carries no `particle.json`: that is the simulator's truth).
 pub fn write_mesh_artifact(
     dir: &std::path::Path,
     mesh: &TriMesh,
     info: &MeshInfo,
-    particle: Option<&Particle>,
 ) -> Result<(), NodeError> {
     let write = |name: &str, bytes: &[u8]| {
         std::fs::write(dir.join(name), bytes)
@@ -173,11 +163,5 @@ pub fn write_mesh_artifact(
     write(MESH_FILE, &super::write_ply(mesh))?;
     let json = serde_json::to_vec_pretty(info)
         .map_err(|e| NodeError::new(format!("{MESH_INFO_FILE}: {e}")))?;
-    write(MESH_INFO_FILE, &json)?;
-    if let Some(p) = particle {
-        let json = serde_json::to_vec_pretty(p)
-            .map_err(|e| NodeError::new(format!("{PARTICLE_FILE}: {e}")))?;
-        write(PARTICLE_FILE, &json)?;
-    }
-    Ok(())
+    write(MESH_INFO_FILE, &json)
 }

@@ -27,7 +27,7 @@ pub const GEOMETRY_FILE: &str = "geometry.json";
 pub struct Geometry {
     /// Mass, kg.
     pub mass_kg: f64,
-    /// Where the mass came from (`parameter`, `particle.json`, `density`).
+    /// Where the mass came from (`parameter mass_g` or `parameter density_kg_m3 × volume`).
     pub mass_source: String,
     /// Enclosed volume, m³.
     pub volume_m3: f64,
@@ -76,9 +76,9 @@ impl MeshProperties {
         MeshProperties {
             spec: KindSpec {
                 name: "mesh.properties".into(),
-                version: 1,
+                version: 2, // 2: no mass from particle.json (truth)
                 summary: "Volume, area, centre of mass, inertia, d_v, sphericity of a closed mesh".into(),
-                doc: "Mass from mass_g, else from density_kg_m3 × volume, else from the mesh's particle.json. \
+                doc: "Mass from mass_g, else from density_kg_m3 × volume (never from a simulated particle's truth). \
                       The mesh must be closed, consistently oriented and in metres (mesh.scale converts SfM \
                       units). Inertia about the centre of mass by parry3d (exact for the polyhedron); \
                       principal moments ascending with their axes; sphericity ψ = π^⅓ (6V)^⅔ / A."
@@ -87,7 +87,7 @@ impl MeshProperties {
                 any_inputs: None,
                 outputs: vec![PortSpec::new("geometry", GEOMETRY, "geometry.json")],
                 params: vec![
-                    ParamSpec::optional("mass_g", ParamType::Float, json!(0.0), "particle mass (0: density or particle.json)")
+                    ParamSpec::optional("mass_g", ParamType::Float, json!(0.0), "particle mass (0: from density_kg_m3)")
                         .unit("g")
                         .range(Some(0.0), None),
                     ParamSpec::optional("density_kg_m3", ParamType::Float, json!(0.0), "density (when mass_g is 0)")
@@ -205,11 +205,11 @@ impl NodeKind for MeshProperties {
                 p.density_kg_m3 * volume,
                 "parameter density_kg_m3 × volume".to_string(),
             )
-        } else if let Some(part) = &loaded.particle {
-            (part.mass_kg, "particle.json".to_string())
         } else {
+            // Never particle.json: a measurement does not read the simulator's truth.
             return Err(NodeError::new(
-                "no mass: set mass_g or density_kg_m3, or give a mesh with particle.json",
+                "no mass: set mass_g (the weighed mass, e.g. `${particle.mass_g}` from the \
+                 particle manifest) or density_kg_m3",
             ));
         };
         let mut g = geometry(&loaded.mesh, mass).map_err(NodeError::new)?;

@@ -237,6 +237,6 @@ impl NodeKind for MeshReconstruct {
             scale_m_per_unit: None,
             detail,
         };
-        write_mesh_artifact(&ctx.out_dir("mesh")?, &mesh, &info, None)
+        write_mesh_artifact(&ctx.out_dir("mesh")?, &mesh, &info)
     }
 }

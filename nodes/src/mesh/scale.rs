@@ -44,7 +44,7 @@ impl MeshScale {
         MeshScale {
             spec: KindSpec {
                 name: "mesh.scale".into(),
-                version: 1,
+                version: 2, // 2: a scaled mesh no longer carries particle.json
                 summary: "Scale a mesh or cloud to metres by a reference of known length, and align it".into(),
                 doc: "Scale from, in order of precedence: m_per_unit (metres per model unit); model_length (the \
                       reference's length in model units, e.g. measured in MeshLab) with reference_mm; or the \
@@ -291,12 +291,7 @@ impl NodeKind for MeshScale {
                     scale_m_per_unit: Some(m_per_unit),
                     detail,
                 };
-                write_mesh_artifact(
-                    &ctx.out_dir("mesh")?,
-                    &mesh,
-                    &info,
-                    loaded.particle.as_ref(),
-                )
+                write_mesh_artifact(&ctx.out_dir("mesh")?, &mesh, &info)
             }
             (None, Some(a)) => {
                 let (mut cloud, manifest) = load_cloud(ctx, &a)?;
