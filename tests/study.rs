@@ -219,10 +219,20 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         );
     }
     let v = report(&p, "validation.toml", "validation");
-    assert_targets("default rig, 30 mm 0.3 g sphere", &v, 3.84);
+    // √(2 · 0.3 g · g / (ρ · π (15 mm)² · 0.47)) = 3.836 m/s (Table 3: 3.84).
+    let closed_form =
+        (2.0 * 0.3e-3 * 9.81 / (1.204 * std::f64::consts::PI * 0.015f64.powi(2) * 0.47)).sqrt();
+    assert_targets(
+        "default rig, 30 mm 0.3 g sphere",
+        &p,
+        "validation.toml",
+        &v,
+        0.3e-3,
+        closed_form,
+    );
     // Eight depths as in Table 2.
     assert_eq!(v["position_table"].as_array().unwrap().len(), 8);
-    assert_geometry(&v);
+    assert_geometry(&p, "validation.toml", &v);
     assert_orientation(&p, "validation.toml", &v);
     assert_sphere_drag(&p, "validation.toml", &v);
     assert_eq!(v["sphere_cd"], v["sphere_cd_mean"]);

@@ -10,13 +10,14 @@ use std::path::Path;
 
 use common::Project;
 use common::images::{read_gray, write_ffv1, write_gray};
-use common::validation::{assert_targets, validation};
+use common::validation::{POSITION_DEV_PCT, assert_targets, position_from_tables, validation};
 use opencv::core::{Mat, Point, Scalar};
 use opencv::imgproc;
 use opencv::prelude::*;
 
 /// The validation pipeline for another rig (`rig` lines go into every simulator node)
-/// and another particle.
+/// and another particle; the report takes the reference's mass from the simulated
+/// particle and checks the stated mass, diameter and c_D against the truth.
 fn second_pipeline(rig: &str) -> String {
     format!(
         "[nodes.boards]\nkind = \"synth.checkerboard\"\nboard_cols = 7\nboard_rows = 5\nsquare_mm = 40\n\
@@ -33,7 +34,8 @@ fn second_pipeline(rig: &str) -> String {
          [nodes.track_falling]\nkind = \"track.stereo\"\ninputs = {{ frames = \"falling.frames\", calibration = \"calib\" }}\n\
          window = 9\n\n\
          [nodes.report]\nkind = \"report.validation\"\ninputs = {{ static_track = \"track_hanging\", static_truth = \"hanging.truth\", \
-         drop_track = \"track_falling\", drop_truth = \"falling.truth\" }}\nmass_g = 0.15\ndiameter_mm = 20\ncd = 0.47\n"
+         drop_track = \"track_falling\", drop_truth = \"falling.truth\", drop_particle = \"sphere.mesh\" }}\n\
+         mass_g = 0.15\ndiameter_mm = 20\ncd = 0.47\n"
     )
 }
 
@@ -48,8 +50,113 @@ fn second_rig_and_particle_meet_the_same_targets() {
     let reference = (2.0 * 0.15e-3 * 9.81 / (1.204 * std::f64::consts::PI * 1e-4 * 0.47)).sqrt();
     assert_targets(
         "second rig (1280×1024, 8 mm, b 0.35 m, 250 fps), 20 mm 0.15 g sphere",
+        &p,
+        "p.toml",
         &v,
+        0.15e-3,
         reference,
+    );
+}
+
+/// Scenes the tracking defaults were not chosen for: (name, `synth.shape` lines of the
+/// sphere, `synth.drop` lines of the scene).
+const PERTURBED: [(&str, &str, &str); 5] = [
+    ("default scene", "", ""),
+    ("dark particle (albedo 0.35)", "albedo = 0.35", ""),
+    ("bright background (70 DN)", "", "black_level_dn = 70"),
+    (
+        "noisy sensor (read 6 DN, gain 0.12)",
+        "",
+        "read_noise_dn = 6\ngain_dn_per_e = 0.12",
+    ),
+    (
+        "all three",
+        "albedo = 0.35",
+        "black_level_dn = 70\nread_noise_dn = 6\ngain_dn_per_e = 0.12",
+    ),
+];
+
+/// The static sphere of Table 2 in each perturbed scene, tracked with the fixed default
+/// threshold, Otsu's and `auto`, every figure recomputed from the exported tables.
+/// `auto` must hold the position bound with every depth measured in every scene; the
+/// others' figures are printed for docs/tracking.md (the fixed threshold cannot hold
+/// where the background is brighter than 40 DN, Otsu's splits the noise of a noisy
+/// sensor; the run keeps going past their failures).
+#[test]
+fn perturbed_scenes_hold_the_position_bound_with_the_auto_threshold() {
+    let p = Project::new();
+    let mut text = String::from(
+        "[nodes.boards]\nkind = \"synth.checkerboard\"\nboard_cols = 9\nboard_rows = 6\nsquare_mm = 60\n\
+         views = 20\nseed = 11\n\n[nodes.calib]\nkind = \"calibrate.stereo\"\n\
+         inputs = { left = \"boards.left\", right = \"boards.right\" }\nboard_cols = 9\nboard_rows = 6\nsquare_mm = 60\n\n",
+    );
+    for (k, (_, shape, scene)) in PERTURBED.iter().enumerate() {
+        text.push_str(&format!(
+            "[nodes.sphere{k}]\nkind = \"synth.shape\"\nshape = \"sphere\"\n{shape}\n\n\
+             [nodes.hanging{k}]\nkind = \"synth.drop\"\ninputs = {{ particle = \"sphere{k}.mesh\" }}\nmode = \"static\"\n\
+             depths_m = [0.6, 1.2, 2.0, 3.0, 4.0]\nframes_per_depth = 3\nseed = {}\n{scene}\n\n",
+            40 + k
+        ));
+        for method in ["fixed", "otsu", "auto"] {
+            text.push_str(&format!(
+                "[nodes.track{k}_{method}]\nkind = \"track.stereo\"\n\
+                 inputs = {{ frames = \"hanging{k}.frames\", calibration = \"calib\" }}\n\
+                 max_depth_m = 5.0\nthreshold_method = \"{method}\"\n\n"
+            ));
+        }
+    }
+    p.write("p.toml", &text);
+    // The fixed threshold may fail outright in a bright scene: keep going past it.
+    p.dragflow(&["run", "p.toml", "-q", "--keep-going"]);
+    let mut failures = Vec::new();
+    for (k, (name, _, _)) in PERTURBED.iter().enumerate() {
+        for method in ["fixed", "otsu", "auto"] {
+            let track = format!("track{k}_{method}");
+            let truth = format!("hanging{k}.truth");
+            if p.dragflow(&["show", "p.toml", &track, "--out", &format!("out/{track}")])
+                .code
+                != 0
+            {
+                eprintln!("perturbed | {name} | {method} | track failed");
+                failures.push(format!("{name}, {method}: the track failed"));
+                continue;
+            }
+            let (dev, depths, missing) = position_from_tables(&p, "p.toml", &track, &truth);
+            eprintln!(
+                "perturbed | {name} | {method} | position mean deviation {dev:.3} % | {} of {depths} depths",
+                depths - missing
+            );
+            if missing > 0 || dev.is_nan() || dev >= POSITION_DEV_PCT {
+                failures.push(format!(
+                    "{name}, {method}: {dev:.3} %, {missing} depths missing"
+                ));
+            }
+        }
+    }
+    // `auto` holds in every scene that changes one thing. All three at once (a dark
+    // particle on a bright, noisy background) is beyond it at the nearest depth, where
+    // the sphere's shaded half is 4σ above the background and its silhouette splits in
+    // two: the depth is reported missing, the others must hold (docs/tracking.md).
+    let auto_failures: Vec<&String> = failures
+        .iter()
+        .filter(|f| f.contains(", auto:") && !f.starts_with("all three"))
+        .collect();
+    assert!(auto_failures.is_empty(), "{auto_failures:?}");
+    let k = PERTURBED.len() - 1;
+    let (dev, depths, missing) = position_from_tables(
+        &p,
+        "p.toml",
+        &format!("track{k}_auto"),
+        &format!("hanging{k}.truth"),
+    );
+    assert!(
+        missing <= 1 && depths == 5 && dev < POSITION_DEV_PCT,
+        "{dev} % with {missing} missing"
+    );
+    // The fixed default holds in the scene it was chosen for.
+    assert!(
+        !failures.iter().any(|f| f.starts_with("default scene")),
+        "{failures:?}"
     );
 }
 

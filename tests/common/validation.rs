@@ -5,7 +5,7 @@
 use serde_json::Value;
 
 use super::Project;
-use super::orientation::{flow_from_tables, orientation_from_tables, rows_of};
+use super::orientation::{flow_from_tables, num, orientation_from_tables, rows_of};
 
 /// Runs `text` as `p.toml` and returns the report's validation.json.
 pub fn validation(p: &Project, text: &str) -> Value {
@@ -27,20 +27,166 @@ pub const POSITION_DEV_PCT: f64 = 0.3;
 pub const TERMINAL_DEV_PCT: f64 = 0.5;
 pub const FIT_GAIN: f64 = 5.0;
 
-/// Checks the issue's targets and prints the figures for the closing note.
-pub fn assert_targets(label: &str, v: &Value, reference_mps: f64) {
-    let pos = v["position_mean_dev_pct"].as_f64().unwrap();
-    let term = v["terminal_velocity_dev_pct"].as_f64().unwrap();
-    let rms = &v["velocity_rms_error_mps"];
-    let (ptv, fit) = (rms["ptv"].as_f64().unwrap(), rms["fit"].as_f64().unwrap());
+/// `report.validation`'s defaults, which both validation pipelines use: the part of
+/// the drop used, air density and gravity (the simulator's too).
+const MAX_DEPTH_M: f64 = 2.0;
+const RHO_AIR: f64 = 1.204;
+const G: f64 = 9.81;
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+fn close(v: &Value, key: &str, want: f64) {
+    let got = v[key].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+        "{key}: report {got}, tables {want}"
+    );
+}
+
+/// The static sphere's figures recomputed from the exported track (`track_id`) and
+/// truth (`truth_id`) tables: (mean deviation over depths in %, depths, depths without
+/// a valid frame).
+pub fn position_from_tables(
+    p: &Project,
+    pipeline: &str,
+    track_id: &str,
+    truth_id: &str,
+) -> (f64, usize, usize) {
+    let truth = rows_of(p, pipeline, truth_id);
+    let track = rows_of(p, pipeline, track_id);
+    let depth_of: std::collections::BTreeMap<&str, f64> = truth
+        .iter()
+        .map(|r| (r["frame"].as_str(), num(r, "y_m")))
+        .collect();
+    // depth in µm -> (true depth, valid measurements)
+    let mut depths: std::collections::BTreeMap<i64, (f64, Vec<f64>)> = truth
+        .iter()
+        .map(|r| {
+            (
+                (num(r, "y_m") * 1e6).round() as i64,
+                (num(r, "y_m"), Vec::new()),
+            )
+        })
+        .collect();
+    for r in track.iter().filter(|r| r["valid"] == "true") {
+        let (Some(&t), y) = (depth_of.get(r["frame"].as_str()), num(r, "y_m")) else {
+            continue;
+        };
+        if y.is_finite() {
+            depths
+                .get_mut(&((t * 1e6).round() as i64))
+                .unwrap()
+                .1
+                .push(y);
+        }
+    }
+    let devs: Vec<f64> = depths
+        .values()
+        .filter(|(_, m)| !m.is_empty())
+        .map(|(t, m)| (mean(m) - t).abs() / t * 100.0)
+        .collect();
+    (mean(&devs), depths.len(), depths.len() - devs.len())
+}
+
+/// The falling sphere's figures recomputed from the exported `track_falling` and
+/// `falling.truth` tables: the truth's frames within 2 m, the mean fitted v_y over those
+/// with one, the reference √(2mg/(ρ·A·c_D)) with A·c_D the truth's over the same
+/// frames, and the RMS velocity errors.
+struct VelocityFigures {
+    measured: f64,
+    truth: f64,
+    reference: f64,
+    frames: usize,
+    skipped: usize,
+    rms_fit: f64,
+    rms_ptv: f64,
+    rms_frames: usize,
+}
+
+fn velocity_from_tables(p: &Project, pipeline: &str, mass_kg: f64) -> VelocityFigures {
+    let truth = rows_of(p, pipeline, "falling.truth");
+    let track = rows_of(p, pipeline, "track_falling");
+    let by_frame: std::collections::BTreeMap<&str, &std::collections::BTreeMap<String, String>> =
+        track.iter().map(|r| (r["frame"].as_str(), r)).collect();
+    let in_range: Vec<_> = truth
+        .iter()
+        .filter(|t| num(t, "y_m") <= MAX_DEPTH_M)
+        .collect();
+    let (mut vy, mut vy_true, mut area_cd) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut e_fit, mut e_ptv, mut n) = (0.0, 0.0, 0usize);
+    for t in &in_range {
+        let Some(r) = by_frame
+            .get(t["frame"].as_str())
+            .filter(|r| r["valid"] == "true")
+        else {
+            continue;
+        };
+        if num(r, "vy_mps").is_finite() {
+            vy.push(num(r, "vy_mps"));
+            vy_true.push(num(t, "vy_mps"));
+            area_cd.push(num(t, "flow_area_m2") * num(t, "cd"));
+        }
+        let err = |cols: [&str; 3]| {
+            (0..3)
+                .map(|a| (num(r, cols[a]) - num(t, ["vx_mps", "vy_mps", "vz_mps"][a])).powi(2))
+                .sum::<f64>()
+        };
+        let (ef, ep) = (
+            err(["vx_mps", "vy_mps", "vz_mps"]),
+            err(["vx_ptv_mps", "vy_ptv_mps", "vz_ptv_mps"]),
+        );
+        if ef.is_finite() && ep.is_finite() {
+            e_fit += ef;
+            e_ptv += ep;
+            n += 1;
+        }
+    }
+    VelocityFigures {
+        measured: mean(&vy),
+        truth: mean(&vy_true),
+        reference: (2.0 * mass_kg * G / (RHO_AIR * mean(&area_cd))).sqrt(),
+        frames: vy.len(),
+        skipped: in_range.len() - vy.len(),
+        rms_fit: (e_fit / n as f64).sqrt(),
+        rms_ptv: (e_ptv / n as f64).sqrt(),
+        rms_frames: n,
+    }
+}
+
+/// Checks the issue's targets on `pipeline` (run before; its report `v`), every figure
+/// recomputed from the exported track and truth tables, independently of the report's
+/// code, and compared with the report's keys; `mass_kg` is the falling sphere's true
+/// mass and `closed_form_mps` √(2mg/(ρ·π r²·c_D)) from its nominal size. Prints the
+/// figures for the closing note.
+pub fn assert_targets(
+    label: &str,
+    p: &Project,
+    pipeline: &str,
+    v: &Value,
+    mass_kg: f64,
+    closed_form_mps: f64,
+) {
+    let (pos, depths, missing) =
+        position_from_tables(p, pipeline, "track_hanging", "hanging.truth");
+    let f = velocity_from_tables(p, pipeline, mass_kg);
+    let term = (f.measured - f.reference).abs() / f.reference * 100.0;
+    let term_truth = (f.measured - f.truth).abs() / f.truth * 100.0;
     eprintln!(
-        "{label}: position mean deviation {pos:.4} %, terminal velocity {:.4} m/s vs {:.4} m/s ({term:.4} %, truth {:.4}), \
-         velocity RMS error ptv {ptv:.4} m/s, fit {fit:.4} m/s ({:.1}×) over {} frames",
-        v["terminal_velocity_mps"].as_f64().unwrap(),
-        v["terminal_velocity_reference_mps"].as_f64().unwrap(),
-        v["terminal_velocity_truth_mps"].as_f64().unwrap(),
-        ptv / fit,
-        rms["frames"]
+        "{label}: position mean deviation {pos:.4} % over {depths} depths ({missing} missing), \
+         terminal velocity {:.4} m/s vs reference {:.4} m/s ({term:.4} %; closed form {closed_form_mps:.4}) \
+         and vs the simulated {:.4} m/s ({term_truth:.4} %), {} frames ({} skipped), velocity RMS error \
+         ptv {:.4} m/s, fit {:.4} m/s ({:.1}×) over {} frames",
+        f.measured,
+        f.reference,
+        f.truth,
+        f.frames,
+        f.skipped,
+        f.rms_ptv,
+        f.rms_fit,
+        f.rms_ptv / f.rms_fit,
+        f.rms_frames
     );
     for row in v["position_table"].as_array().unwrap() {
         eprintln!(
@@ -51,15 +197,35 @@ pub fn assert_targets(label: &str, v: &Value, reference_mps: f64) {
             row["valid_frames"],
             row["frames"]
         );
-        assert_eq!(
-            row["valid_frames"], row["frames"],
-            "{label}: every static frame is measured"
-        );
     }
-    let reference = v["terminal_velocity_reference_mps"].as_f64().unwrap();
-    assert!(
-        (reference - reference_mps).abs() < 0.005,
-        "{label}: reference {reference}"
+    // The report says what the tables say.
+    close(v, "position_mean_dev_pct", pos);
+    assert_eq!(
+        v["position_depths_used"].as_u64(),
+        Some((depths - missing) as u64)
+    );
+    assert_eq!(v["position_depths_missing"].as_u64(), Some(missing as u64));
+    close(v, "terminal_velocity_mps", f.measured);
+    close(v, "terminal_velocity_truth_mps", f.truth);
+    close(v, "terminal_velocity_reference_mps", f.reference);
+    close(v, "terminal_velocity_dev_pct", term);
+    close(v, "terminal_velocity_truth_dev_pct", term_truth);
+    assert_eq!(
+        v["terminal_velocity_frames"].as_u64(),
+        Some(f.frames as u64)
+    );
+    assert_eq!(
+        v["terminal_velocity_frames_skipped"].as_u64(),
+        Some(f.skipped as u64)
+    );
+    let rms = &v["velocity_rms_error_mps"];
+    close(rms, "fit", f.rms_fit);
+    close(rms, "ptv", f.rms_ptv);
+    assert_eq!(rms["frames"].as_u64(), Some(f.rms_frames as u64));
+    // The bounds: every depth measured, and the figures within the issue's bounds.
+    assert_eq!(
+        missing, 0,
+        "{label}: a depth without a valid frame fails the check"
     );
     assert!(
         pos < POSITION_DEV_PCT,
@@ -69,10 +235,22 @@ pub fn assert_targets(label: &str, v: &Value, reference_mps: f64) {
         term < TERMINAL_DEV_PCT,
         "{label}: terminal velocity deviation {term} %"
     );
-    assert!(ptv / fit >= FIT_GAIN, "{label}: fit {fit} vs ptv {ptv}");
     assert!(
-        rms["frames"].as_u64().unwrap() > 50,
-        "{label}: a long enough track"
+        term_truth < TERMINAL_DEV_PCT,
+        "{label}: terminal velocity against the simulated {term_truth} %"
+    );
+    assert!(
+        f.rms_ptv / f.rms_fit >= FIT_GAIN,
+        "{label}: fit {} vs ptv {}",
+        f.rms_fit,
+        f.rms_ptv
+    );
+    assert!(f.rms_frames > 50, "{label}: a long enough track");
+    // The truth's A·c_D is the faceted, rasterised sphere's: within 1 % of the closed form.
+    assert!(
+        (f.reference / closed_form_mps - 1.0).abs() < 0.01,
+        "{label}: reference {} vs closed form {closed_form_mps}",
+        f.reference
     );
 }
 
@@ -170,9 +348,78 @@ pub fn assert_orientation(p: &Project, pipeline: &str, v: &Value) {
     );
 }
 
-/// Table 1 through the photogrammetry chain: the issue's bounds for the cube (area
-/// 1 %, inertia 1.5 %, volume 1 %), and the bounds stated for the sphere and the foil.
-pub fn assert_geometry(v: &Value) {
+/// The geometry figures of `name` recomputed from the exported measured geometry
+/// (`measured_id`, geometry.json) and the exported true mesh and particle (`truth_id`:
+/// mesh.ply, particle.json, through the mass-properties code that its own tests check
+/// against closed forms): (area, volume, mass, worst inertia) deviations in %.
+fn geometry_from_exports(
+    p: &Project,
+    pipeline: &str,
+    name: &str,
+    measured_id: &str,
+    truth_id: &str,
+) -> [f64; 4] {
+    let out = |id: &str| {
+        let dir = format!("out/{id}");
+        let r = p.dragflow(&["show", pipeline, id, "--out", &dir]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        dir
+    };
+    let m: Value =
+        serde_json::from_str(&p.read(&format!("{}/geometry.json", out(measured_id)))).unwrap();
+    let dir = out(truth_id);
+    let particle: Value = serde_json::from_str(&p.read(&format!("{dir}/particle.json"))).unwrap();
+    let ply = std::fs::read(p.dir.path().join(format!("{dir}/mesh.ply"))).unwrap();
+    let mesh = dragflow_nodes::mesh::read_ply(&ply, "mesh.ply").unwrap();
+    let mass = particle["mass_kg"].as_f64().unwrap();
+    let t = dragflow_nodes::mesh::geometry(&mesh, mass).unwrap();
+    let dev = |a: f64, b: f64| (a / b - 1.0).abs() * 100.0;
+    let f = |k: &str| m[k].as_f64().unwrap();
+    let inertia = if name == "cube" {
+        (0..3)
+            .map(|k| {
+                dev(
+                    m["inertia_kg_m2"][k][k].as_f64().unwrap(),
+                    t.inertia_kg_m2[k][k],
+                )
+            })
+            .fold(0.0, f64::max)
+    } else {
+        (0..3)
+            .map(|k| {
+                dev(
+                    m["principal_moments_kg_m2"][k].as_f64().unwrap(),
+                    t.principal_moments_kg_m2[k],
+                )
+            })
+            .fold(0.0, f64::max)
+    };
+    [
+        dev(f("area_m2"), t.area_m2),
+        dev(f("volume_m3"), t.volume_m3),
+        dev(f("mass_kg"), mass),
+        inertia,
+    ]
+}
+
+/// Table 1 through the photogrammetry chain of `pipeline` (validation.toml's ids): the
+/// issue's bounds for the cube (area 1 %, inertia 1.5 %, volume 1 %), and the bounds
+/// stated for the sphere and the foil; every figure recomputed from the exports.
+pub fn assert_geometry(p: &Project, pipeline: &str, v: &Value) {
+    for (name, measured, truth) in [
+        ("cube", "cube_geometry", "cube"),
+        ("sphere", "ball_geometry", "sphere"),
+        ("foil", "foil_geometry", "foil"),
+    ] {
+        let [area, volume, mass, inertia] =
+            geometry_from_exports(p, pipeline, name, measured, truth);
+        close(v, &format!("{name}_area_dev_pct"), area);
+        close(v, &format!("{name}_volume_dev_pct"), volume);
+        close(v, &format!("{name}_mass_dev_pct"), mass);
+        close(v, &format!("{name}_inertia_dev_pct_max"), inertia);
+        // The pipeline weighs each particle at its true mass.
+        assert!(mass < 1e-9, "{name}: measured mass {mass} % off the truth");
+    }
     for row in v["geometry_table"].as_array().unwrap() {
         eprintln!(
             "  {:<6} {:<14} model {:>10.3}  actual {:>10.3} {:<11} {:+.3} %",

@@ -57,10 +57,18 @@ fn figures(r: &BTreeMap<String, Value>) -> Vec<Figure> {
         (
             "static sphere 0.6–4.0 m: mean position deviation (Table 2)",
             "2.73 %",
-            pct("position_mean_dev_pct"),
+            num(r, "position_mean_dev_pct").map(|x| {
+                let used = num(r, "position_depths_used").unwrap_or(f64::NAN);
+                let missing = num(r, "position_depths_missing").unwrap_or(0.0);
+                let mut s = format!("{} % ({used} depths", f(x, 2));
+                if missing > 0.0 {
+                    s.push_str(&format!("; {missing} without a valid frame: check fails"));
+                }
+                s + ")"
+            }),
         ),
         (
-            "sphere terminal velocity (0.3 g, 30 mm; Table 3)",
+            "sphere terminal velocity (Table 3: 0.3 g, 30 mm)",
             "4.02 vs 3.84 m/s, 4.78 %",
             match (
                 num(r, "terminal_velocity_mps"),

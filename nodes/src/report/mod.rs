@@ -9,6 +9,7 @@ pub mod html;
 pub mod markdown;
 pub mod orientation;
 pub mod plots;
+pub mod tracking;
 
 use std::collections::BTreeMap;
 
@@ -20,7 +21,7 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 use crate::coeffs::COEFFICIENTS;
 use crate::flow::FLOW_AREAS;
 use crate::matching::ORIENTATIONS;
-use crate::mesh::{GEOMETRY, MESH, load_geometry, load_mesh};
+use crate::mesh::{GEOMETRY, MESH, load_geometry, load_particle};
 use crate::table::Columns;
 use crate::track::TRACK;
 
@@ -57,14 +58,20 @@ impl ReportValidation {
         ReportValidation {
             spec: KindSpec {
                 name: "report.validation".into(),
-                version: 3,
+                version: 4,
                 summary: "The paper's accuracy checks against simulator truth, as validation.json".into(),
                 doc: "Position (static sphere at several depths, Table 2): position_table and \
-                      position_mean_dev_pct = mean over depths of |mean measured y − true y| / true y. \
-                      Velocity (falling sphere, Table 3): terminal_velocity_mps = mean measured v_y over the \
-                      valid track within max_depth_m, against √(2mg/(ρ·A·c_D)) from the parameters \
-                      (terminal_velocity_dev_pct); velocity_rms_error_mps = RMS of |v − v_true| for eq. 7 \
-                      (ptv) and the fitted velocity (fit) over the same frames. Drag (the falling sphere, \
+                      position_mean_dev_pct = mean over depths of |mean measured y − true y| / true y, beside \
+                      position_depths_used and position_depths_missing (a depth without a valid frame: the check \
+                      fails) and the frame counts. Velocity (falling sphere, Table 3): terminal_velocity_mps = mean \
+                      fitted v_y over the truth's frames within max_depth_m, against √(2mg/(ρ·A·c_D)) with m from \
+                      drop_particle (the simulated particle; mass_g where none is connected) and A·c_D the truth's \
+                      over the same frames (terminal_velocity_dev_pct), and against the simulator's mean v_y \
+                      (terminal_velocity_truth_dev_pct); stated diameter_mm and cd are checked against the truth and \
+                      refused beyond 1 %; terminal_velocity_frames used and _frames_skipped; \
+                      velocity_rms_error_mps = RMS of |v − v_true| for eq. 7 (ptv) and the fitted velocity (fit) \
+                      over the same frames. Geometry (Table 1): area, volume and inertia against the true mesh, \
+                      whose inertia uses the true mass (its particle.json). Drag (the falling sphere, \
                       §4.1): sphere_cd_mean and _median of the measured c_D (coeffs.force_balance) against \
                       sphere_cd_truth, the simulator's mean c_D over the same frames (sphere_cd_dev_pct), \
                       with sphere_cd_frames used and sphere_cd_frames_skipped; sphere_cd is the mean. The \
@@ -81,6 +88,7 @@ impl ReportValidation {
                     PortSpec::new("static_truth", "Table", "its truth").optional(),
                     PortSpec::new("drop_track", TRACK, "track of the falling sphere").optional(),
                     PortSpec::new("drop_truth", "Table", "its truth").optional(),
+                    PortSpec::new("drop_particle", MESH, "the simulated particle that fell (its mass for the reference)").optional(),
                     PortSpec::new("sphere_coefficients", COEFFICIENTS, "coefficients of the falling sphere (with drop_truth)").optional(),
                     PortSpec::new("fraction_coefficients", COEFFICIENTS, "the study's coefficients, every drop").many().optional(),
                     PortSpec::new("fraction_coefficients_paper", COEFFICIENTS, "the same drops through the paper's balance").many().optional(),
@@ -109,9 +117,9 @@ impl ReportValidation {
                 any_inputs: None,
                 outputs: vec![PortSpec::new("report", REPORT, "validation.json")],
                 params: vec![
-                    ParamSpec::optional("mass_g", ParamType::Float, json!(0.3), "sphere mass (Table 3)").unit("g").range(Some(0.0), None),
-                    ParamSpec::optional("diameter_mm", ParamType::Float, json!(30.0), "sphere diameter").unit("mm").range(Some(0.0), None),
-                    ParamSpec::optional("cd", ParamType::Float, json!(0.47), "sphere drag coefficient (literature)").range(Some(0.0), None),
+                    ParamSpec::optional("mass_g", ParamType::Float, json!(0.0), "falling sphere's mass where no drop_particle is connected; else a check (0: not stated)").unit("g").range(Some(0.0), None),
+                    ParamSpec::optional("diameter_mm", ParamType::Float, json!(0.0), "a check of drop_particle's diameter (0: not stated)").unit("mm").range(Some(0.0), None),
+                    ParamSpec::optional("cd", ParamType::Float, json!(0.0), "a check of the truth's c_D (0: not stated)").range(Some(0.0), None),
                     ParamSpec::optional("rho_air_kg_m3", ParamType::Float, json!(1.204), "air density").unit("kg/m³"),
                     ParamSpec::optional("g_mps2", ParamType::Float, json!(9.81), "gravity").unit("m/s²"),
                     ParamSpec::optional("max_depth_m", ParamType::Float, json!(2.0), "part of the drop track used (the paper: 2 m)")
@@ -131,132 +139,6 @@ impl Default for ReportValidation {
     fn default() -> Self {
         ReportValidation::new()
     }
-}
-
-/// Track rows joined to truth rows by frame number.
-fn join(track: &Columns, truth: &Columns) -> Result<Vec<(usize, usize)>, NodeError> {
-    let tf = track.f64("frame")?;
-    let by_frame: BTreeMap<i64, usize> = truth
-        .f64("frame")?
-        .iter()
-        .enumerate()
-        .map(|(k, f)| (*f as i64, k))
-        .collect();
-    Ok(tf
-        .iter()
-        .enumerate()
-        .filter_map(|(k, f)| by_frame.get(&(*f as i64)).map(|&j| (k, j)))
-        .collect())
-}
-
-fn position(track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Value>, NodeError> {
-    let (valid, y) = (track.valid()?, track.f64("y_m")?);
-    let y_true = truth.f64("y_m")?;
-    // depth (µm, to group exactly) -> (true depth, measured values)
-    let mut groups: BTreeMap<i64, (f64, Vec<f64>, usize)> = BTreeMap::new();
-    for (k, j) in join(track, truth)? {
-        let g =
-            groups
-                .entry((y_true[j] * 1e6).round() as i64)
-                .or_insert((y_true[j], Vec::new(), 0));
-        g.2 += 1;
-        if valid[k] && y[k].is_finite() {
-            g.1.push(y[k]);
-        }
-    }
-    let mut rows = Vec::new();
-    let mut devs = Vec::new();
-    for (truth_y, measured, frames) in groups.values() {
-        if measured.is_empty() {
-            rows.push(json!({"true_depth_mm": truth_y * 1e3, "measured_depth_mm": null, "deviation_pct": null,
-                             "frames": frames, "valid_frames": 0}));
-            continue;
-        }
-        let mean = measured.iter().sum::<f64>() / measured.len() as f64;
-        let dev = (mean - truth_y).abs() / truth_y * 100.0;
-        devs.push(dev);
-        rows.push(json!({"true_depth_mm": truth_y * 1e3, "measured_depth_mm": mean * 1e3, "deviation_pct": dev,
-                         "frames": frames, "valid_frames": measured.len()}));
-    }
-    if devs.is_empty() {
-        return Err(NodeError::new("static track: no valid frame at any depth"));
-    }
-    let mut out = BTreeMap::new();
-    out.insert("position_table".into(), Value::Array(rows));
-    out.insert(
-        "position_mean_dev_pct".into(),
-        json!(devs.iter().sum::<f64>() / devs.len() as f64),
-    );
-    Ok(out)
-}
-
-fn velocity(
-    p: &Params,
-    track: &Columns,
-    truth: &Columns,
-) -> Result<BTreeMap<String, Value>, NodeError> {
-    let valid = track.valid()?;
-    let y = track.f64("y_m")?;
-    let fit: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"]
-        .iter()
-        .map(|c| track.f64(c))
-        .collect::<Result<_, _>>()?;
-    let raw: Vec<Vec<f64>> = ["vx_ptv_mps", "vy_ptv_mps", "vz_ptv_mps"]
-        .iter()
-        .map(|c| track.f64(c))
-        .collect::<Result<_, _>>()?;
-    let tru: Vec<Vec<f64>> = ["vx_mps", "vy_mps", "vz_mps"]
-        .iter()
-        .map(|c| truth.f64(c))
-        .collect::<Result<_, _>>()?;
-    let (mut vy, mut vy_true) = (Vec::new(), Vec::new());
-    let (mut e_fit, mut e_ptv) = (0.0, 0.0);
-    let mut n_both = 0usize;
-    for (k, j) in join(track, truth)? {
-        if !valid[k] || y[k].is_nan() || y[k] > p.max_depth_m {
-            continue;
-        }
-        if fit[1][k].is_finite() {
-            vy.push(fit[1][k]);
-            vy_true.push(tru[1][j]);
-        }
-        let err = |v: &[Vec<f64>]| (0..3).map(|a| (v[a][k] - tru[a][j]).powi(2)).sum::<f64>();
-        let (ef, ep) = (err(&fit), err(&raw));
-        if ef.is_finite() && ep.is_finite() {
-            e_fit += ef;
-            e_ptv += ep;
-            n_both += 1;
-        }
-    }
-    if vy.is_empty() || n_both == 0 {
-        return Err(NodeError::new(format!(
-            "drop track: no valid frame with a velocity within max_depth_m = {} m",
-            p.max_depth_m
-        )));
-    }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    let r = p.diameter_mm * 1e-3 / 2.0;
-    let area = std::f64::consts::PI * r * r;
-    let reference = (2.0 * p.mass_g * 1e-3 * p.g_mps2 / (p.rho_air_kg_m3 * area * p.cd)).sqrt();
-    let measured = mean(&vy);
-    let (rms_fit, rms_ptv) = (
-        (e_fit / n_both as f64).sqrt(),
-        (e_ptv / n_both as f64).sqrt(),
-    );
-    let mut out = BTreeMap::new();
-    out.insert("terminal_velocity_mps".into(), json!(measured));
-    out.insert("terminal_velocity_reference_mps".into(), json!(reference));
-    out.insert("terminal_velocity_truth_mps".into(), json!(mean(&vy_true)));
-    out.insert(
-        "terminal_velocity_dev_pct".into(),
-        json!((measured - reference).abs() / reference * 100.0),
-    );
-    out.insert("terminal_velocity_frames".into(), json!(vy.len()));
-    out.insert(
-        "velocity_rms_error_mps".into(),
-        json!({"ptv": rms_ptv, "fit": rms_fit, "ptv_over_fit": rms_ptv / rms_fit, "frames": n_both}),
-    );
-    Ok(out)
 }
 
 impl NodeKind for ReportValidation {
@@ -280,10 +162,15 @@ impl NodeKind for ReportValidation {
         };
         let mut report: BTreeMap<String, Value> = BTreeMap::new();
         if let Some((track, truth)) = pair("static_track", "static_truth")? {
-            report.extend(position(&track, &truth)?);
+            report.extend(tracking::position(&track, &truth)?);
         }
         if let Some((track, truth)) = pair("drop_track", "drop_truth")? {
-            report.extend(velocity(&p, &track, &truth)?);
+            let inputs = reference_inputs(ctx, &p)?;
+            report.extend(tracking::velocity(&inputs, p.max_depth_m, &track, &truth)?);
+        } else if !ctx.inputs_at("drop_particle").is_empty() {
+            return Err(NodeError::new(
+                "`drop_particle` needs `drop_track` and `drop_truth`",
+            ));
         }
         if let Some(c) = ctx.inputs_at("sphere_coefficients").first() {
             let truth = ctx.inputs_at("drop_truth").first().ok_or_else(|| {
@@ -324,9 +211,11 @@ impl NodeKind for ReportValidation {
             match (ctx.inputs_at(&g).first(), ctx.inputs_at(&t).first()) {
                 (Some(x), Some(y)) => {
                     let measured = load_geometry(ctx, &x.artifact)?;
-                    let truth = load_mesh(ctx, &y.artifact)?;
+                    let (truth_mesh, truth) = load_particle(ctx, &y.artifact)
+                        .map_err(|e| NodeError::new(format!("`{t}`: {e}")))?;
                     let (keys, rows) =
-                        geometry::compare(name, &measured, &truth.mesh).map_err(NodeError::new)?;
+                        geometry::compare(name, &measured, &truth_mesh, truth.mass_kg)
+                            .map_err(NodeError::new)?;
                     report.extend(keys);
                     table.extend(rows);
                 }
@@ -401,6 +290,48 @@ impl NodeKind for ReportValidation {
         }
         Ok(())
     }
+}
+
+/// The terminal-velocity reference's mass: the simulated particle's (`drop_particle`,
+/// its truth; a stated `mass_g` must agree with it), else the stated `mass_g`.
+fn reference_inputs(
+    ctx: &NodeContext<'_>,
+    p: &Params,
+) -> Result<tracking::ReferenceInputs, NodeError> {
+    let (mass_kg, mass_source, true_diameter_mm) = match ctx.inputs_at("drop_particle").first() {
+        Some(a) => {
+            let (_, particle) = load_particle(ctx, &a.artifact)
+                .map_err(|e| NodeError::new(format!("`drop_particle`: {e}")))?;
+            tracking::check_stated(
+                "mass_g",
+                p.mass_g,
+                particle.mass_kg * 1e3,
+                "the simulated particle's mass (g)",
+            )?;
+            let diameter = particle.extent_mm.iter().copied().fold(0.0, f64::max);
+            (
+                particle.mass_kg,
+                "drop_particle (simulated truth)".to_string(),
+                Some(diameter),
+            )
+        }
+        None if p.mass_g > 0.0 => (p.mass_g * 1e-3, "parameter mass_g".to_string(), None),
+        None => {
+            return Err(NodeError::new(
+                "the terminal-velocity reference needs the particle's mass: connect \
+                 `drop_particle` (the simulated particle) or set mass_g",
+            ));
+        }
+    };
+    Ok(tracking::ReferenceInputs {
+        mass_kg,
+        mass_source,
+        rho_kg_m3: p.rho_air_kg_m3,
+        g_mps2: p.g_mps2,
+        stated_diameter_mm: p.diameter_mm,
+        stated_cd: p.cd,
+        true_diameter_mm,
+    })
 }
 
 /// The study's drops at `port` (coefficients) with their truth (`fraction_truth`),

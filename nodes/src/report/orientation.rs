@@ -145,12 +145,7 @@ pub fn orientation_figures(
     o: &Columns,
 ) -> Result<OrientationFigures, NodeError> {
     let truth_q = quats(truth)?;
-    let by_frame: BTreeMap<i64, usize> = truth
-        .i64("frame")?
-        .into_iter()
-        .enumerate()
-        .map(|(k, f)| (f, k))
-        .collect();
+    let by_frame = truth.row_of_frame()?;
     let (frames, valid, q) = (o.i64("frame")?, o.valid()?, quats(o)?);
     let ambiguous = o.bool("ambiguous").unwrap_or_default();
     let mut errs = Vec::new();

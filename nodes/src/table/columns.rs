@@ -132,6 +132,16 @@ impl Columns {
     pub fn valid(&self) -> Result<Vec<bool>, NodeError> {
         self.bool("valid")
     }
+
+    /// The row of each frame number (`frame` column), to join per-frame tables.
+    pub fn row_of_frame(&self) -> Result<std::collections::BTreeMap<i64, usize>, NodeError> {
+        Ok(self
+            .i64("frame")?
+            .into_iter()
+            .enumerate()
+            .map(|(k, f)| (f, k))
+            .collect())
+    }
 }
 
 /// The `frame`, `valid` and `reason` columns that every per-frame table starts with

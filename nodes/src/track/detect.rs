@@ -1,5 +1,6 @@
-//! Finding the particle: threshold (fixed or Otsu) and outer contours in a region of
-//! the raw image (OpenCV), and the centroid from image moments of the rectified blob.
+//! Finding the particle: threshold (fixed, Otsu's, or from the region's background and
+//! particle levels) and outer contours in a region of the raw image (OpenCV), and the
+//! centroid from image moments of the rectified blob.
 
 use opencv::core::{self, Mat, Point, Scalar, Vector};
 use opencv::imgproc;
@@ -14,16 +15,28 @@ pub enum Threshold {
     Fixed(f64),
     /// Otsu's threshold of the searched region.
     Otsu,
+    /// From the searched region itself: its background level b (median) and noise σ
+    /// (1.4826 · median absolute deviation), and the particle's level p (the brightest
+    /// 3 × 3 mean): T = b + max(6σ, `MIN_CONTRAST_DN`, (p − b)/2). Half the contrast
+    /// puts the cut where a blurred edge crosses half its height, so the blob keeps its
+    /// size whatever the background, the particle's brightness or the gain; 6σ keeps
+    /// noise out (Otsu's split lands inside the noise when the particle is a few pixels
+    /// of a large dark region).
+    Auto,
 }
+
+/// The smallest contrast over the background that `Threshold::Auto` calls a particle
+/// (8-bit quantisation and compression noise stay below it).
+pub const MIN_CONTRAST_DN: f64 = 10.0;
 
 impl Threshold {
     /// The threshold a `threshold_method` parameter (`fixed` or `otsu`) and a
     /// `threshold` value name.
     pub fn from_params(method: &str, value: f64) -> Threshold {
-        if method == "otsu" {
-            Threshold::Otsu
-        } else {
-            Threshold::Fixed(value)
+        match method {
+            "otsu" => Threshold::Otsu,
+            "auto" => Threshold::Auto,
+            _ => Threshold::Fixed(value),
         }
     }
 }
@@ -45,9 +58,11 @@ pub fn threshold_param_specs() -> Vec<dragflow_engine::ParamSpec> {
         .range(Some(0.0), Some(65535.0)),
         ParamSpec::optional(
             "threshold_method",
-            ParamType::Choice(vec!["fixed".into(), "otsu".into()]),
+            ParamType::Choice(vec!["fixed".into(), "otsu".into(), "auto".into()]),
             json!("fixed"),
-            "fixed: `threshold`; otsu: Otsu's threshold of each searched region",
+            "fixed: `threshold` (the paper); otsu: Otsu's threshold of each searched region; auto: from \
+             each searched region's background, noise and particle levels (scenes with a bright \
+             background, a dark particle or strong noise)",
         ),
     ]
 }
@@ -95,6 +110,11 @@ pub fn search(
             imgproc::THRESH_BINARY | imgproc::THRESH_OTSU,
         )
         .map_err(cv)?,
+        Threshold::Auto => {
+            let t = auto_threshold(gray, width, region, &roi)?;
+            imgproc::threshold(&roi, &mut binary, t, 255.0, imgproc::THRESH_BINARY).map_err(cv)?;
+            t
+        }
     };
     let mut contours: Vector<Vector<Point>> = Vector::new();
     imgproc::find_contours(
@@ -127,6 +147,69 @@ pub fn search(
         blobs,
         threshold: t,
     })
+}
+
+/// The median of a 256-bin histogram of `n` values.
+fn histogram_median(hist: &[usize; 256], n: usize) -> f64 {
+    let mut seen = 0;
+    for (v, &c) in hist.iter().enumerate() {
+        seen += c;
+        if 2 * seen >= n {
+            return v as f64;
+        }
+    }
+    255.0
+}
+
+/// `Threshold::Auto`'s threshold of `region` (also `roi`, the same pixels as a Mat).
+fn auto_threshold(
+    gray: &[u8],
+    width: u32,
+    region: &Rect,
+    roi: &impl core::ToInputArray,
+) -> Result<f64, String> {
+    let (x0, w) = (region.x as usize, region.w as usize);
+    let mut hist = [0usize; 256];
+    for y in region.y as usize..(region.y + region.h) as usize {
+        let row = y * width as usize + x0;
+        for &v in &gray[row..row + w] {
+            hist[v as usize] += 1;
+        }
+    }
+    let n = w * region.h as usize;
+    if n == 0 {
+        return Ok(255.0);
+    }
+    let background = histogram_median(&hist, n);
+    let mut deviations = [0usize; 256];
+    for (v, &c) in hist.iter().enumerate() {
+        deviations[(v as f64 - background).abs() as usize] += c;
+    }
+    let sigma = 1.4826 * histogram_median(&deviations, n);
+    // The particle's level from 3 × 3 means, so that one noisy pixel does not set it.
+    let mut smooth = Mat::default();
+    imgproc::blur(
+        roi,
+        &mut smooth,
+        core::Size::new(3, 3),
+        Point::new(-1, -1),
+        core::BORDER_REPLICATE,
+    )
+    .map_err(cv)?;
+    let mut peak = 0.0;
+    core::min_max_loc(
+        &smooth,
+        None,
+        Some(&mut peak),
+        None,
+        None,
+        &core::no_array(),
+    )
+    .map_err(cv)?;
+    let contrast = (5.0 * sigma)
+        .max(MIN_CONTRAST_DN)
+        .max((peak - background) / 4.0);
+    Ok((background + contrast).min(254.0))
 }
 
 /// The particle's centroid in rectified coordinates.
@@ -230,4 +313,57 @@ pub fn centroid(
         v: f64::from(r.y) + m01 / m00,
         area: count,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A `w` × `h` image: background `b` plus a fixed pattern of ±`n` DN, and a disc of
+    /// radius `r` px at level `p` in the middle.
+    fn scene(w: usize, h: usize, b: f64, n: f64, r: f64, p: f64) -> Vec<u8> {
+        let mut img = Vec::with_capacity(w * h);
+        for y in 0..h {
+            for x in 0..w {
+                let noise = [-1.0, 0.0, 1.0, 0.0, -1.0, 1.0][(x * 7 + y * 3) % 6] * n;
+                let (dx, dy) = (x as f64 - w as f64 / 2.0, y as f64 - h as f64 / 2.0);
+                let v = if dx * dx + dy * dy <= r * r {
+                    p
+                } else {
+                    b + noise
+                };
+                img.push(v.round().clamp(0.0, 255.0) as u8);
+            }
+        }
+        img
+    }
+
+    fn auto(img: &[u8], w: usize, h: usize) -> f64 {
+        let region = Rect {
+            x: 0,
+            y: 0,
+            w: w as i32,
+            h: h as i32,
+        };
+        let s = search(img, w as u32, h as u32, &region, Threshold::Auto, 3.0).unwrap();
+        assert_eq!(s.blobs.len(), 1, "one particle");
+        s.threshold
+    }
+
+    #[test]
+    fn auto_threshold_follows_the_background_noise_and_contrast() {
+        // Clean black background, bright particle: a quarter of the contrast.
+        let t = auto(&scene(120, 80, 0.0, 0.0, 10.0, 200.0), 120, 80);
+        assert_eq!(t, 50.0);
+        // Bright background 70 DN: the same contrast over it.
+        let t = auto(&scene(120, 80, 70.0, 0.0, 10.0, 250.0), 120, 80);
+        assert_eq!(t, 70.0 + 45.0);
+        // Noise: the pattern's median absolute deviation is 1 · n, so 5 · 1.4826 · n over
+        // the background when that exceeds a quarter of the contrast.
+        let t = auto(&scene(120, 80, 70.0, 8.0, 10.0, 130.0), 120, 80);
+        assert!((t - (70.0 + 5.0 * 1.4826 * 8.0)).abs() < 1e-9, "{t}");
+        // Low contrast on a clean background: never below MIN_CONTRAST_DN.
+        let t = auto(&scene(120, 80, 20.0, 0.0, 10.0, 45.0), 120, 80);
+        assert_eq!(t, 20.0 + MIN_CONTRAST_DN);
+    }
 }
