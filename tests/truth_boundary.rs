@@ -2,7 +2,9 @@
 //! (`synth.*`), the reports that compare with the truth (`report.*`) and the mesh
 //! generator that writes it (`synth.shape` in mesh/kind.rs) may read or write
 //! `particle.json`. A measurement kind that reached for it (as `mesh.properties` once
-//! did for the mass) would pass its validation by reading the answer.
+//! did for the mass) would pass its validation by reading the answer. The scan covers
+//! the node kinds (`nodes/src`; the binary in `src/` only dispatches commands) and
+//! allows all of `report/`, whose kinds exist to compare with the truth.
 
 use std::path::{Path, PathBuf};
 

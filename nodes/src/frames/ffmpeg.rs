@@ -128,9 +128,17 @@ fn stream_info(p: &ProbeJson) -> Result<VideoInfo, String> {
     if width == 0 || height == 0 {
         return Err(format!("the video stream's frames are {width}×{height}"));
     }
-    let fps = parse_rate(s.r_frame_rate.as_deref())
-        .or_else(|| parse_rate(s.avg_frame_rate.as_deref()))
-        .unwrap_or(0.0);
+    // r_frame_rate is the stream's base rate; on a variable-rate file it can be a time
+    // base (90000/1) far above the frames' average, which is then the better guess.
+    let (r, avg) = (
+        parse_rate(s.r_frame_rate.as_deref()),
+        parse_rate(s.avg_frame_rate.as_deref()),
+    );
+    let fps = match (r, avg) {
+        (Some(r), Some(a)) if r > 1.5 * a => a,
+        (Some(r), _) => r,
+        (None, a) => a.unwrap_or(0.0),
+    };
     Ok(VideoInfo { width, height, fps })
 }
 
@@ -185,12 +193,15 @@ impl VideoDecoder {
     /// Starts decoding `path` from its first frame.
     pub fn open(path: &Path) -> Result<VideoDecoder, String> {
         let info = stream(path)?;
-        // `-fps_mode passthrough`: every decoded frame once, none duplicated or dropped
-        // to make a constant rate. `-pix_fmt gray`: luma as stored for grey and YUV
-        // sources, converted by swscale for RGB ones.
+        // `-noautorotate`: the frames as stored, the size ffprobe reported (a rotation
+        // tag would otherwise turn them upright, and a 90° turn keeps the byte count, so
+        // every frame would be scrambled without an error). `-fps_mode passthrough`:
+        // every decoded frame once, none duplicated or dropped to make a constant rate.
+        // `-pix_fmt gray`: swscale's conversion to full-range grey (limited-range YUV
+        // stretched to 0..255, RGB weighted), as OpenCV's grey decoding gave.
         let url = file_url(path);
         let mut child = Command::new("ffmpeg")
-            .args(["-nostdin", "-v", "error", "-i"])
+            .args(["-nostdin", "-v", "error", "-noautorotate", "-i"])
             .arg(&url)
             .args(["-map", "0:v:0", "-fps_mode", "passthrough"])
             .args(["-f", "rawvideo", "-pix_fmt", "gray", "pipe:1"])
@@ -207,8 +218,8 @@ impl VideoDecoder {
         // Drained on a thread so that a chatty ffmpeg never blocks on a full pipe.
         let stderr = std::thread::spawn(move || {
             let mut buf = Vec::new();
-            let _ = err.read_to_end(&mut buf);
-            buf.truncate(STDERR_KEEP);
+            let _ = (&mut err).take(STDERR_KEEP as u64).read_to_end(&mut buf);
+            let _ = std::io::copy(&mut err, &mut std::io::sink());
             buf
         });
         Ok(VideoDecoder {
@@ -251,15 +262,23 @@ impl VideoDecoder {
         }
     }
 
-    /// Why reading failed: ffmpeg's own message where it wrote one.
+    /// Why reading failed: ffmpeg's own message where it exited with an error, else the
+    /// end of the video or the read error. At the end of its output ffmpeg is exiting
+    /// (its stderr is drained by the thread), so it is waited for; after any other read
+    /// error it may still be blocked writing to the pipe, so it is killed first.
     fn stop(&mut self, e: std::io::Error) -> String {
-        let _ = self.child.wait();
+        if e.kind() != ErrorKind::UnexpectedEof {
+            let _ = self.child.kill();
+        }
+        let status = self.child.wait();
         let stderr = self
             .stderr
             .take()
             .and_then(|h| h.join().ok())
             .unwrap_or_default();
-        if !stderr.iter().all(u8::is_ascii_whitespace) {
+        let ended_normally =
+            e.kind() == ErrorKind::UnexpectedEof && status.as_ref().is_ok_and(|s| s.success());
+        if !ended_normally && !stderr.iter().all(u8::is_ascii_whitespace) {
             format!("decoding the video: {}", first_line(&stderr, &self.url))
         } else if e.kind() == ErrorKind::UnexpectedEof {
             "the video ends before this frame".into()

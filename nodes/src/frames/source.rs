@@ -2,7 +2,7 @@
 //! artifact (images or videos), or two image sets paired by sorted name (recordings
 //! from disk through `files`). Images of a chunk are decoded in parallel.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rayon::prelude::*;
 
@@ -28,8 +28,9 @@ pub enum FrameSource<'a> {
     Video {
         /// Running decoders, left and right.
         decoders: Box<[VideoDecoder; 2]>,
-        /// Their paths, for messages.
-        paths: [PathBuf; 2],
+        /// What to call them in messages: the video as the artifact holds it
+        /// (`left.avi`), not the scratch copy it is decoded from.
+        names: [String; 2],
         /// Frames read so far.
         next: usize,
     },
@@ -82,10 +83,13 @@ impl<'a> PairSource<'a> {
             }
             FrameStorage::Video { left, right } => {
                 ctx.materialize(frames, scratch)?;
-                let paths = [scratch.join(left), scratch.join(right)];
+                let names = [format!("left video {left}"), format!("right video {right}")];
                 FrameSource::Video {
-                    decoders: Box::new([open_video(&paths[0])?, open_video(&paths[1])?]),
-                    paths,
+                    decoders: Box::new([
+                        open_video(&scratch.join(left), &names[0])?,
+                        open_video(&scratch.join(right), &names[1])?,
+                    ]),
+                    names,
                     next: 0,
                 }
             }
@@ -149,7 +153,7 @@ impl<'a> PairSource<'a> {
                 .get(n)
                 .map(|e| e.2.clone())
                 .unwrap_or_default(),
-            FrameSource::Video { paths, .. } => format!("{} frame {n}", paths[side].display()),
+            FrameSource::Video { names, .. } => format!("{} frame {n}", names[side]),
         }
     }
 
@@ -180,7 +184,8 @@ impl<'a> PairSource<'a> {
     }
 }
 
-/// Starts decoding a video file (an `ffmpeg` child); errors name the file.
-pub fn open_video(path: &Path) -> Result<VideoDecoder, NodeError> {
-    VideoDecoder::open(path).map_err(|e| NodeError::new(format!("{}: {e}", path.display())))
+/// Starts decoding the video file at `path` (an `ffmpeg` child); errors name it as
+/// `shown`.
+pub fn open_video(path: &Path, shown: &str) -> Result<VideoDecoder, NodeError> {
+    VideoDecoder::open(path).map_err(|e| NodeError::new(format!("{shown}: {e}")))
 }

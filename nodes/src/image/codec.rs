@@ -56,6 +56,10 @@ pub fn decode_gray(bytes: &[u8]) -> Result<Gray, String> {
     }
 }
 
+/// The largest decoded image accepted (`image`'s default limit, applied to PNG too): a
+/// corrupt or hostile header must get an error, not an allocation that aborts.
+const MAX_DECODED_BYTES: usize = 512 << 20;
+
 /// PNG through the `png` crate: palettes and sub-byte depths expanded, 16 bit kept so
 /// that it is scaled exactly like the other formats.
 fn decode_png(bytes: &[u8]) -> Result<Gray, String> {
@@ -66,7 +70,16 @@ fn decode_png(bytes: &[u8]) -> Result<Gray, String> {
         .map_err(|e| format!("not a readable PNG ({e})"))?;
     let size = reader
         .output_buffer_size()
-        .ok_or("the PNG is too large to decode")?;
+        .filter(|&s| s <= MAX_DECODED_BYTES)
+        .ok_or_else(|| {
+            let i = reader.info();
+            format!(
+                "the PNG declares {} × {} pixels, more than {} MiB decoded",
+                i.width,
+                i.height,
+                MAX_DECODED_BYTES >> 20
+            )
+        })?;
     let mut buf = vec![0u8; size];
     let info = reader
         .next_frame(&mut buf)
@@ -169,6 +182,35 @@ mod tests {
         let mut out = Cursor::new(Vec::new());
         img.write_to(&mut out, format).unwrap();
         out.into_inner()
+    }
+
+    /// CRC-32 (ISO-HDLC, as PNG chunks use), bit by bit.
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = 0xFFFF_FFFFu32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 == 1 {
+                    (c >> 1) ^ 0xEDB8_8320
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    }
+
+    #[test]
+    fn a_png_header_declaring_gigapixels_is_refused_not_allocated() {
+        // A valid 1 × 1 PNG whose IHDR is rewritten to 60000 × 60000 (3.6 GB decoded).
+        let mut png = encode_gray_png(&[7], 1, 1).unwrap();
+        // Signature (8), IHDR length (4), "IHDR" (4), width and height, …, CRC.
+        png[16..20].copy_from_slice(&60000u32.to_be_bytes());
+        png[20..24].copy_from_slice(&60000u32.to_be_bytes());
+        let crc = crc32(&png[12..29]);
+        png[29..33].copy_from_slice(&crc.to_be_bytes());
+        let e = decode_gray(&png).unwrap_err();
+        assert!(e.contains("60000 × 60000 pixels, more than 512 MiB"), "{e}");
     }
 
     #[test]

@@ -315,6 +315,12 @@ fn reference_inputs(
                 Some(diameter),
             )
         }
+        None if p.diameter_mm > 0.0 => {
+            return Err(NodeError::new(
+                "diameter_mm is checked against the simulated particle: connect `drop_particle` \
+                 or remove diameter_mm (the reference's A·c_D comes from the drop's truth)",
+            ));
+        }
         None if p.mass_g > 0.0 => (p.mass_g * 1e-3, "parameter mass_g".to_string(), None),
         None => {
             return Err(NodeError::new(

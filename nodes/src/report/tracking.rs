@@ -124,8 +124,9 @@ pub const STATED_TOLERANCE: f64 = 0.01;
 /// frame the tracker lost or misplaced is counted as skipped, never silently left
 /// out). The measured terminal velocity is the mean fitted v_y over them; it is
 /// compared with the reference √(2mg/(ρ·A·c_D)), A·c_D the truth's mean over the same
-/// frames (`terminal_velocity_dev_pct`), and with the simulator's mean v_y over the
-/// same frames (`terminal_velocity_truth_dev_pct`).
+/// frames (`terminal_velocity_dev_pct`; the checked c_D is the truth's mean over them
+/// too), and with the simulator's mean v_y over the same frames
+/// (`terminal_velocity_truth_dev_pct`).
 pub fn velocity(
     r: &ReferenceInputs,
     max_depth_m: f64,
@@ -158,6 +159,7 @@ pub fn velocity(
         .map(|(k, j)| (j, k))
         .collect();
     let (mut vy, mut vy_true, mut area_cd) = (Vec::new(), Vec::new(), Vec::new());
+    let mut used_cd = Vec::new();
     let (mut e_fit, mut e_ptv) = (0.0, 0.0);
     let mut n_both = 0usize;
     for &j in &in_range {
@@ -168,6 +170,7 @@ pub fn velocity(
             vy.push(fit[1][k]);
             vy_true.push(tru[1][j]);
             area_cd.push(area[j] * cd[j]);
+            used_cd.push(cd[j]);
         }
         let err = |v: &[Vec<f64>]| (0..3).map(|a| (v[a][k] - tru[a][j]).powi(2)).sum::<f64>();
         let (ef, ep) = (err(&fit), err(&raw));
@@ -184,10 +187,8 @@ pub fn velocity(
             in_range.len()
         )));
     }
-    let (true_cd, true_area_cd) = (
-        mean(&in_range.iter().map(|&j| cd[j]).collect::<Vec<_>>()),
-        mean(&area_cd),
-    );
+    // Both truth quantities over the frames used, as the measured mean is.
+    let (true_cd, true_area_cd) = (mean(&used_cd), mean(&area_cd));
     check_stated("cd", r.stated_cd, true_cd, "the truth's mean c_D")?;
     if let Some(d) = r.true_diameter_mm {
         check_stated(
@@ -325,6 +326,25 @@ mod tests {
         assert!(
             e.to_string()
                 .contains("no valid frame at any of the 3 depths"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_frame_twice_in_the_truth_is_an_error_not_a_silent_choice() {
+        let truth = table(vec![
+            Column::new("frame".into(), vec![0i64, 1, 1]),
+            f("y_m", vec![1.0, 1.0, 2.0]),
+        ]);
+        let track = table(vec![
+            Column::new("frame".into(), vec![0i64, 1]),
+            Column::new("valid".into(), vec![true; 2]),
+            f("y_m", vec![1.0, 1.0]),
+        ]);
+        let e = position(&track, &truth).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("frame 1 appears twice (rows 1 and 2)"),
             "{e}"
         );
     }

@@ -133,14 +133,19 @@ impl Columns {
         self.bool("valid")
     }
 
-    /// The row of each frame number (`frame` column), to join per-frame tables.
+    /// The row of each frame number (`frame` column), to join per-frame tables. A frame
+    /// that appears twice is an error: a join would silently keep one of its rows.
     pub fn row_of_frame(&self) -> Result<std::collections::BTreeMap<i64, usize>, NodeError> {
-        Ok(self
-            .i64("frame")?
-            .into_iter()
-            .enumerate()
-            .map(|(k, f)| (f, k))
-            .collect())
+        let mut rows = std::collections::BTreeMap::new();
+        for (k, f) in self.i64("frame")?.into_iter().enumerate() {
+            if let Some(first) = rows.insert(f, k) {
+                return Err(NodeError::new(format!(
+                    "{}: frame {f} appears twice (rows {first} and {k})",
+                    self.origin
+                )));
+            }
+        }
+        Ok(rows)
     }
 }
 

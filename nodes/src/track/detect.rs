@@ -17,11 +17,12 @@ pub enum Threshold {
     Otsu,
     /// From the searched region itself: its background level b (median) and noise σ
     /// (1.4826 · median absolute deviation), and the particle's level p (the brightest
-    /// 3 × 3 mean): T = b + max(6σ, `MIN_CONTRAST_DN`, (p − b)/2). Half the contrast
-    /// puts the cut where a blurred edge crosses half its height, so the blob keeps its
-    /// size whatever the background, the particle's brightness or the gain; 6σ keeps
-    /// noise out (Otsu's split lands inside the noise when the particle is a few pixels
-    /// of a large dark region).
+    /// 3 × 3 mean): T = b + max(5σ, `MIN_CONTRAST_DN`, (p − b)/4). The cut sits just
+    /// above the background and its noise, so the blob is the whole silhouette whatever
+    /// the background, the particle's brightness or the gain (a higher cut keeps only
+    /// the lit side, which the two cameras see from opposite sides, and biases the
+    /// depth); 5σ keeps noise out (Otsu's split lands inside the noise when the particle
+    /// is a few pixels of a large dark region). The region must be mostly background.
     Auto,
 }
 
@@ -30,7 +31,7 @@ pub enum Threshold {
 pub const MIN_CONTRAST_DN: f64 = 10.0;
 
 impl Threshold {
-    /// The threshold a `threshold_method` parameter (`fixed` or `otsu`) and a
+    /// The threshold a `threshold_method` parameter (`fixed`, `otsu` or `auto`) and a
     /// `threshold` value name.
     pub fn from_params(method: &str, value: f64) -> Threshold {
         match method {
@@ -169,14 +170,25 @@ fn auto_threshold(
     roi: &impl core::ToInputArray,
 ) -> Result<f64, String> {
     let (x0, w) = (region.x as usize, region.w as usize);
+    let (y0, h) = (region.y as usize, region.h as usize);
+    if region.x < 0
+        || region.y < 0
+        || x0 + w > width as usize
+        || (y0 + h) * width as usize > gray.len()
+    {
+        return Err(format!(
+            "search region {}×{} at ({}, {}) outside the {width}-pixel-wide image",
+            region.w, region.h, region.x, region.y
+        ));
+    }
     let mut hist = [0usize; 256];
-    for y in region.y as usize..(region.y + region.h) as usize {
+    for y in y0..y0 + h {
         let row = y * width as usize + x0;
         for &v in &gray[row..row + w] {
             hist[v as usize] += 1;
         }
     }
-    let n = w * region.h as usize;
+    let n = w * h;
     if n == 0 {
         return Ok(255.0);
     }
