@@ -13,7 +13,7 @@ use dragflow_engine::NodeError;
 use crate::table::Columns;
 
 /// Track rows joined to truth rows by frame number: (track row, truth row).
-pub(super) fn join(track: &Columns, truth: &Columns) -> Result<Vec<(usize, usize)>, NodeError> {
+fn join(track: &Columns, truth: &Columns) -> Result<Vec<(usize, usize)>, NodeError> {
     let by_frame = truth.row_of_frame()?;
     Ok(track
         .i64("frame")?
@@ -21,6 +21,11 @@ pub(super) fn join(track: &Columns, truth: &Columns) -> Result<Vec<(usize, usize
         .enumerate()
         .filter_map(|(k, f)| by_frame.get(&f).map(|&j| (k, j)))
         .collect())
+}
+
+/// A true depth as an exact group key (µm), so that frames at one depth group together.
+fn depth_key(y_m: f64) -> i64 {
+    (y_m * 1e6).round() as i64
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -36,7 +41,7 @@ fn mean(v: &[f64]) -> f64 {
 pub fn position(track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Value>, NodeError> {
     let (valid, y) = (track.valid()?, track.f64("y_m")?);
     let y_true = truth.f64("y_m")?;
-    // depth (µm, to group exactly) -> (true depth, measured values, truth frames)
+    // depth key -> (true depth, measured values, truth frames)
     let mut groups: BTreeMap<i64, (f64, Vec<f64>, usize)> = BTreeMap::new();
     for &t in &y_true {
         if !t.is_finite() || t <= 0.0 {
@@ -45,16 +50,13 @@ pub fn position(track: &Columns, truth: &Columns) -> Result<BTreeMap<String, Val
                 truth.origin
             )));
         }
-        groups
-            .entry((t * 1e6).round() as i64)
-            .or_insert((t, Vec::new(), 0))
-            .2 += 1;
+        groups.entry(depth_key(t)).or_insert((t, Vec::new(), 0)).2 += 1;
     }
     let mut frames_valid = 0usize;
     for (k, j) in join(track, truth)? {
         if valid[k] && y[k].is_finite() {
             frames_valid += 1;
-            if let Some(g) = groups.get_mut(&((y_true[j] * 1e6).round() as i64)) {
+            if let Some(g) = groups.get_mut(&depth_key(y_true[j])) {
                 g.1.push(y[k]);
             }
         }
