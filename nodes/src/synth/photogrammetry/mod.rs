@@ -57,6 +57,9 @@ struct Params {
     reference_mm: f64,
     target_mm: f64,
     model_scale: f64,
+    background_grey: Vec<f64>,
+    target_a_rgb: Vec<f64>,
+    target_b_rgb: Vec<f64>,
     seed: u64,
 }
 
@@ -99,19 +102,21 @@ impl SynthPhotogrammetry {
         let i = |name: &str, default: i64, doc: &str| {
             ParamSpec::optional(name, ParamType::Int, json!(default), doc)
         };
+        let floats = ParamType::List(Box::new(ParamType::Float));
         SynthPhotogrammetry {
             spec: KindSpec {
                 name: "synth.photogrammetry".into(),
-                version: 1,
+                version: 2, // 2: background grey and target colours are settings; the shadow shares the background's range
                 summary: "A COLMAP reconstruction of a particle as the photogrammetry station gives it".into(),
                 doc: "Output `model`: sparse/{cameras,images,points3D}.bin, the same as text in \
                       sparse_text/, and dense/fused.ply (x y z nx ny nz red green blue), all in SfM's frame: \
                       the metric scene scaled by model_scale (0: random, 10 … 1000 units per metre), rotated \
                       and shifted at random. Scene: the particle (textured grey from its albedo), a rod of \
                       rod_diameter_mm × rod_length_mm from its lowest point downwards whose first shadow_mm \
-                      are near-black, a near-black halo at the rim (dark_fraction), outliers \
-                      (outlier_fraction, half scattered, half near the particle), and a scale bar with a red \
-                      and a blue spherical target (target_mm) reference_mm apart. Output `truth`: scene.json \
+                      are near-black, a near-black halo at the rim (dark_fraction; both of grey levels background_grey), outliers \
+                      (outlier_fraction, half scattered, half near the particle), and a scale bar with two \
+                      spherical targets (target_mm; colours target_a_rgb, target_b_rgb, red and blue by default, \
+                      shaded to 80 … 100 %) reference_mm apart. Output `truth`: scene.json \
                       with the transform, the targets' centres in the model frame and the counts."
                     .into(),
                 inputs: vec![PortSpec::new("mesh", MESH, "the particle (synth.shape or mesh.import)")],
@@ -145,6 +150,9 @@ impl SynthPhotogrammetry {
                     f("reference_mm", 50.0, "centre distance of the scale bar's targets").unit("mm").range(Some(0.0), None),
                     f("target_mm", 6.0, "target diameter").unit("mm").range(Some(0.0), None),
                     f("model_scale", 0.0, "model units per metre (0: random)").range(Some(0.0), None),
+                    ParamSpec::optional("background_grey", floats.clone(), json!([0, 28]), "grey levels of the background at the rim and the rod's shadow (lowest, highest)"),
+                    ParamSpec::optional("target_a_rgb", floats.clone(), json!(TARGET_COLOURS[0]), "colour of the scale bar's first target"),
+                    ParamSpec::optional("target_b_rgb", floats, json!(TARGET_COLOURS[1]), "colour of the scale bar's second target"),
                     i("seed", 1, "seed").range(Some(0.0), None),
                 ],
             },
@@ -160,6 +168,28 @@ impl Default for SynthPhotogrammetry {
 
 fn gauss(rng: &mut Pcg64Mcg) -> f64 {
     StandardNormal.sample(rng)
+}
+
+/// A colour parameter: three channels 0 … 255.
+fn colour(v: &[f64], name: &str) -> Result<[u8; 3], NodeError> {
+    match v {
+        [r, g, b] if [r, g, b].iter().all(|c| (0.0..=255.0).contains(*c)) => {
+            Ok([*r, *g, *b].map(|c| c.round() as u8))
+        }
+        _ => Err(NodeError::new(format!(
+            "{name} needs three channels 0 … 255 (red, green, blue), got {v:?}"
+        ))),
+    }
+}
+
+/// The background's grey range: lowest ≤ highest, both 0 … 255.
+fn grey_range(v: &[f64]) -> Result<[f64; 2], NodeError> {
+    match v {
+        [lo, hi] if 0.0 <= *lo && lo <= hi && *hi <= 255.0 => Ok([*lo, *hi]),
+        _ => Err(NodeError::new(format!(
+            "background_grey needs two grey levels, lowest and highest, 0 … 255, got {v:?}"
+        ))),
+    }
 }
 
 fn label_name(l: Label) -> &'static str {
@@ -193,6 +223,11 @@ impl NodeKind for SynthPhotogrammetry {
             reference_m: p.reference_mm * 1e-3,
             target_diameter_m: p.target_mm * 1e-3,
             albedo: particle.albedo,
+            background_grey: grey_range(&p.background_grey)?,
+            target_colours: [
+                colour(&p.target_a_rgb, "target_a_rgb")?,
+                colour(&p.target_b_rgb, "target_b_rgb")?,
+            ],
         };
         let scene = scene::build(&mesh, &settings, &mut rng);
         let sim = Similarity {
@@ -293,7 +328,7 @@ impl NodeKind for SynthPhotogrammetry {
             targets: scene
                 .targets
                 .iter()
-                .zip(TARGET_COLOURS)
+                .zip(settings.target_colours)
                 .map(|(c, rgb)| {
                     let m = sim.apply(c);
                     TargetTruth {

@@ -61,9 +61,14 @@ pub struct SceneSettings {
     pub target_diameter_m: f64,
     /// The particle's albedo (its grey level).
     pub albedo: f64,
+    /// Grey levels of the black background at the rim and of the rod's shadow: a
+    /// uniform range, lowest and highest.
+    pub background_grey: [f64; 2],
+    /// Colours of the two targets of the scale bar.
+    pub target_colours: [[u8; 3]; 2],
 }
 
-/// Colours of the two targets of the scale bar (red and blue).
+/// The simulator's default colours of the two targets of the scale bar (red and blue).
 pub const TARGET_COLOURS: [[u8; 3]; 2] = [[220, 40, 40], [40, 70, 220]];
 
 /// The scene and where the targets' centres are (m).
@@ -182,7 +187,7 @@ fn add_rod(
         let nrm = Vector3::new(phi.cos(), phi.sin(), 0.0);
         let p = top + nrm * r - Vector3::z() * along;
         let colour = if along < s.shadow_m {
-            grey(uniform(rng, 3.0, 25.0))
+            grey(uniform(rng, s.background_grey[0], s.background_grey[1]))
         } else {
             grey(uniform(rng, 140.0, 200.0))
         };
@@ -197,7 +202,7 @@ fn add_dark(points: &mut Vec<ScenePoint>, mesh: &TriMesh, s: &SceneSettings, rng
     let size = mesh.radius();
     for (p, nrm) in sample_surface(mesh, n, rng) {
         let off = uniform(rng, 0.0, 0.08 * size);
-        let colour = grey(uniform(rng, 0.0, 28.0));
+        let colour = grey(uniform(rng, s.background_grey[0], s.background_grey[1]));
         points.push(noisy(
             p + nrm * off,
             nrm,
@@ -225,7 +230,7 @@ fn add_reference(
     let per_target = ((4.0 * std::f64::consts::PI * rt * rt) / (spacing * spacing))
         .round()
         .max(200.0) as usize;
-    for (t, colour) in targets.iter().zip(TARGET_COLOURS) {
+    for (t, colour) in targets.iter().zip(s.target_colours) {
         for _ in 0..per_target {
             let d = loop {
                 let v = Vector3::new(gauss(rng), gauss(rng), gauss(rng));
@@ -233,14 +238,10 @@ fn add_reference(
                     break u;
                 }
             };
-            points.push(noisy(
-                t + d * rt,
-                d,
-                colour,
-                Label::Reference,
-                s.noise_m,
-                rng,
-            ));
+            // Shading varies over the sphere: 80 … 100 % of the colour.
+            let shade = uniform(rng, 0.8, 1.0);
+            let rgb = colour.map(|c| (c as f64 * shade).round().clamp(0.0, 255.0) as u8);
+            points.push(noisy(t + d * rt, d, rgb, Label::Reference, s.noise_m, rng));
         }
     }
     // The bar between the targets (grey, square section of a third of a target).
