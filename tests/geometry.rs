@@ -530,11 +530,21 @@ fn scaling_and_units_are_checked() {
         "scale {m_per_unit} vs 1/{scale}"
     );
     for (k, t) in truth["targets"].as_array().unwrap().iter().enumerate() {
-        let found = &step["detail"]["targets"][k]["centre"];
-        let d: f64 = (0..3)
-            .map(|i| (found[i].as_f64().unwrap() - t["centre"][i].as_f64().unwrap()).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        // The found target nearest to this true one (found targets come in order of hue).
+        let d: f64 = step["detail"]["targets"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| {
+                (0..3)
+                    .map(|i| {
+                        (f["centre"][i].as_f64().unwrap() - t["centre"][i].as_f64().unwrap())
+                            .powi(2)
+                    })
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .fold(f64::INFINITY, f64::min);
         assert!(
             d * (1.0 / scale) < 20e-6,
             "target {k} found {:.1} µm off",

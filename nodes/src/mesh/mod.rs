@@ -4,6 +4,7 @@
 //! kinds `synth.shape` (`kind`), `mesh.reconstruct`, `mesh.scale`, `mesh.import` and
 //! `mesh.properties`.
 
+mod depth;
 pub mod formats;
 mod import;
 pub mod isosurface;
@@ -17,6 +18,7 @@ mod reconstruct;
 mod scale;
 pub mod shapes;
 pub mod sheet;
+pub mod targets;
 mod trimesh;
 
 pub use import::MeshImport;
@@ -28,7 +30,8 @@ pub use particle::{
 pub use ply::{read_ply, write_ply};
 pub use properties::{GEOMETRY, GEOMETRY_FILE, Geometry, MeshProperties, geometry, load_geometry};
 pub use reconstruct::{MeshReconstruct, largest_component};
-pub use scale::{MeshScale, SphereFit, find_target, fit_sphere};
+pub use scale::MeshScale;
+pub use targets::{SphereFit, Target, find_target, find_targets_by_colour, fit_sphere};
 pub use trimesh::{
     Topology, TriMesh, VolumeIntegrals, cauchy_area, fill_triangle, silhouette_area,
 };

@@ -23,8 +23,12 @@ use crate::pointcloud::kdtree::KdTree;
 /// Settings of a reconstruction.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PoissonSettings {
-    /// Grid cells along the largest extent: 2^depth.
+    /// Grid cells along the largest extent: 2^depth (at most, with `cell`).
     pub depth: u32,
+    /// The finest cell, input units, when it is to be coarser than the depth's own
+    /// (a resolution that follows the cloud's noise rather than powers of two); the
+    /// depth still sets the number of levels and bounds the memory.
+    pub cell: Option<f64>,
     /// Screening weight α (0 = plain Poisson).
     pub screening: f64,
     /// Empty border around the samples, as a fraction of the largest extent per side.
@@ -41,6 +45,7 @@ impl Default for PoissonSettings {
     fn default() -> Self {
         PoissonSettings {
             depth: 8,
+            cell: None,
             screening: 4.0,
             margin: 0.1,
             density_neighbours: 10,
@@ -164,6 +169,21 @@ fn sample_areas(points: &[Vector3<f64>], k: usize) -> Vec<f64> {
         .collect()
 }
 
+/// The finest cell of a reconstruction at `depth` with border `margin` (a fraction of
+/// the largest extent per side): the largest extent of the points, widened by the
+/// margins, over 2^depth. None for an empty or degenerate cloud.
+pub fn cell_size(points: &[Vector3<f64>], depth: u32, margin: f64) -> Option<f64> {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for p in points {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let largest = (hi - lo).max();
+    (largest.is_finite() && largest > 0.0)
+        .then(|| largest * (1.0 + 2.0 * margin) / (1u64 << depth.min(60)) as f64)
+}
+
 /// The nested grids of the cascade, sharing one origin.
 struct Levels {
     origin: Vector3<f64>,
@@ -189,6 +209,10 @@ impl Levels {
         }
         let coarsest = s.depth.saturating_sub(5).max(2).min(s.depth);
         let h = largest * (1.0 + 2.0 * s.margin) / (1u64 << s.depth) as f64;
+        let h = match s.cell {
+            Some(c) if c.is_finite() && c > h => c,
+            _ => h,
+        };
         let step = 1usize << (s.depth - coarsest);
         let mut cells = [0usize; 3];
         for k in 0..3 {
@@ -623,6 +647,36 @@ mod tests {
             "{}",
             rep.sample_area
         );
+    }
+
+    #[test]
+    fn a_given_cell_coarser_than_the_depth_sets_the_grid() {
+        let r = 15.0;
+        let (p, n) = sphere(40_000, r);
+        let depth6 = cell_size(&p, 6, 0.1).unwrap();
+        let s = PoissonSettings {
+            depth: 7,
+            cell: Some(1.25 * depth6),
+            ..Default::default()
+        };
+        let (mesh, rep) = reconstruct(&p, &n, &s).unwrap();
+        // The finest cell is the given one (1.25 × depth 6's), not depth 7's.
+        assert!(
+            (rep.cell / (1.25 * depth6) - 1.0).abs() < 1e-12,
+            "{}",
+            rep.cell
+        );
+        let a0 = 4.0 * std::f64::consts::PI * r * r;
+        let area = mesh.area();
+        assert!((area / a0 - 1.0).abs() < 0.01, "area {area} vs {a0}");
+        // A cell finer than the depth allows is not taken: the depth bounds the memory.
+        let s = PoissonSettings {
+            depth: 5,
+            cell: Some(depth6 / 2.0),
+            ..Default::default()
+        };
+        let (_, rep) = reconstruct(&p, &n, &s).unwrap();
+        assert!((rep.cell / cell_size(&p, 5, 0.1).unwrap() - 1.0).abs() < 1e-12);
     }
 
     #[test]

@@ -9,6 +9,7 @@ use serde_json::{Map, json};
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
 use super::TriMesh;
+use super::depth::choose_resolution;
 use super::particle::{MESH, MeshInfo, write_mesh_artifact};
 use super::pivot::ball_pivot;
 use super::poisson::{PoissonSettings, reconstruct};
@@ -16,6 +17,15 @@ use super::sheet::{repair_sheet, thicken};
 use crate::pointcloud::clean::median_spacing;
 use crate::pointcloud::kdtree::KdTree;
 use crate::pointcloud::{POINT_CLOUD, Units, load_cloud};
+
+/// The default of `depth_factor`: the Poisson cell in units of √(noise × spacing).
+/// Chosen on the validation's cube (seed 21) across 0.02 … 0.15 mm of noise, where
+/// 2.0 … 3.0 keep the area within 1.2 % and 2.5 within 0.6 % (a fixed depth 8: −0.6 …
+/// +6.4 %), and validated on other stations (tests/station.rs).
+pub const DEPTH_FACTOR: f64 = 2.5;
+
+/// The coarsest depth the automatic choice goes to.
+pub const MIN_AUTO_DEPTH: u32 = 5;
 
 /// The `mesh.reconstruct` kind.
 pub struct MeshReconstruct {
@@ -26,6 +36,8 @@ pub struct MeshReconstruct {
 struct Params {
     method: String,
     depth: i64,
+    depth_factor: f64,
+    max_depth: i64,
     screening: f64,
     max_iterations: i64,
     radii: Vec<f64>,
@@ -41,11 +53,14 @@ impl MeshReconstruct {
         MeshReconstruct {
             spec: KindSpec {
                 name: "mesh.reconstruct".into(),
-                version: 1,
+                version: 2, // 2: depth chosen from the cloud's noise and spacing by default
                 summary: "Surface reconstruction: screened Poisson (solids) or ball pivoting + thickness (foils)".into(),
                 doc: "poisson: screened Poisson reconstruction (Kazhdan & Hoppe 2013) on a grid of 2^depth cells \
                       over the cloud's largest extent, needs outward normals (pointcloud.clean makes them); \
-                      the largest closed shell is kept (keep_largest). ball_pivoting: the Ball Pivoting \
+                      the largest closed shell is kept (keep_largest). depth = 0 (the default) chooses the \
+                      grid cell from the cloud: depth_factor × √(noise × spacing), both estimated from the cloud \
+                      (a finer grid resolves the noise and inflates the area), no finer than max_depth allows \
+                      and no coarser than depth 5's; mesh.json records the estimates, the cell, the depth and why. ball_pivoting: the Ball Pivoting \
                       Algorithm (Bernardini et al. 1999) with balls of `radii` median point spacings, holes of \
                       up to max_hole_edges edges filled, then the sheet is given its thickness (thickness_mm \
                       on a metric cloud, i.e. after mesh.scale, or `thickness` in the cloud's units) so that \
@@ -61,7 +76,12 @@ impl MeshReconstruct {
                         json!("poisson"),
                         "reconstruction method",
                     ),
-                    ParamSpec::optional("depth", ParamType::Int, json!(8), "Poisson grid: 2^depth cells").range(Some(3.0), Some(10.0)),
+                    ParamSpec::optional("depth", ParamType::Int, json!(0), "Poisson grid: 2^depth cells (0: from the cloud's noise and spacing)")
+                        .range(Some(0.0), Some(10.0)),
+                    ParamSpec::optional("depth_factor", ParamType::Float, json!(DEPTH_FACTOR), "automatic resolution: the cell in units of √(noise × spacing)")
+                        .range(Some(0.0), Some(100.0)),
+                    ParamSpec::optional("max_depth", ParamType::Int, json!(8), "automatic resolution: the finest depth allowed (memory)")
+                        .range(Some(MIN_AUTO_DEPTH as f64), Some(10.0)),
                     ParamSpec::optional("screening", ParamType::Float, json!(4.0), "Poisson screening weight α (0: plain Poisson)")
                         .range(Some(0.0), Some(1e6)),
                     ParamSpec::optional("max_iterations", ParamType::Int, json!(20), "conjugate-gradient iterations per level")
@@ -207,8 +227,36 @@ impl NodeKind for MeshReconstruct {
             detail.insert("thickness".into(), json!(thickness));
             solid
         } else {
+            let margin = PoissonSettings::default().margin;
+            let (depth, cell) = match p.depth {
+                0 => {
+                    let choice = choose_resolution(
+                        &cloud.positions,
+                        margin,
+                        p.depth_factor,
+                        MIN_AUTO_DEPTH,
+                        p.max_depth as u32,
+                    )
+                    .map_err(NodeError::new)?;
+                    tracing::info!("poisson depth {}: {}", choice.depth, choice.reason);
+                    detail.extend(choice.to_json());
+                    (choice.depth, Some(choice.cell))
+                }
+                d if d < 3 => {
+                    return Err(NodeError::new(format!(
+                        "depth {d} is too coarse for a surface: give 3 … 10, or 0 to choose it from the cloud"
+                    )));
+                }
+                d => {
+                    detail.insert("depth".into(), json!(d));
+                    detail.insert("depth_rule".into(), json!("given"));
+                    (d as u32, None)
+                }
+            };
             let settings = PoissonSettings {
-                depth: p.depth as u32,
+                depth,
+                cell,
+                margin,
                 screening: p.screening,
                 max_iterations: p.max_iterations as usize,
                 ..Default::default()

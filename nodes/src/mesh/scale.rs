@@ -3,13 +3,11 @@
 //! of volume (or of the points) at the origin, principal axes along x, y, z.
 //!
 //! The reference is a scale bar with two coloured spherical targets a known distance
-//! apart (photogrammetry's usual coded scale bars): each target's points are picked
-//! by colour from the raw cloud, the largest cluster of them kept, and its centre
-//! found by an algebraic least-squares sphere fit, which is unbiased by the noise and
-//! needs only part of the sphere. Alternatively the model length is given directly
+//! apart (photogrammetry's usual coded scale bars), found in the raw cloud by
+//! [`super::targets`]: by their given colours, or by colour clustering. Alternatively the model length is given directly
 //! (measured in MeshLab), or the scale factor itself.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Rotation3, SymmetricEigen, Vector3};
+use nalgebra::{Matrix3, Rotation3, SymmetricEigen, Vector3};
 use serde::Deserialize;
 use serde_json::{Map, json};
 
@@ -17,8 +15,7 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 
 use super::TriMesh;
 use super::particle::{MESH, MeshInfo, load_mesh, write_mesh_artifact};
-use crate::pointcloud::clean::{largest_cluster, median_spacing};
-use crate::pointcloud::kdtree::KdTree;
+use super::targets::{Target, find_target, find_targets_by_colour};
 use crate::pointcloud::{POINT_CLOUD, PointCloud, Units, load_cloud, write_cloud_artifact};
 
 /// The `mesh.scale` kind.
@@ -44,12 +41,15 @@ impl MeshScale {
         MeshScale {
             spec: KindSpec {
                 name: "mesh.scale".into(),
-                version: 2, // 2: a scaled mesh no longer carries particle.json
+                version: 3, // 3: targets found by colour clustering unless their colours are given
                 summary: "Scale a mesh or cloud to metres by a reference of known length, and align it".into(),
                 doc: "Scale from, in order of precedence: m_per_unit (metres per model unit); model_length (the \
                       reference's length in model units, e.g. measured in MeshLab) with reference_mm; or the \
-                      `reference` cloud (sfm.colmap's raw output): the centres of its two targets of colours \
-                      target_a_rgb and target_b_rgb (± colour_tolerance per channel) are reference_mm apart. \
+                      `reference` cloud (sfm.colmap's raw output): the centres of its two spherical targets are \
+                      reference_mm apart. The targets are the two sphere-shaped clusters of saturated colour \
+                      (grouped by hue) unless their colours are given (target_a_rgb, target_b_rgb, each ± \
+                      colour_tolerance per channel); mesh.json reports each target's points, mean colour, \
+                      colour spread and sphere fit. \
                       Scales the `mesh` input (a Mesh in model units) or the `cloud` input (a PointCloud; \
                       for ball pivoting of foils, whose thickness is metric) — connect one. align: principal \
                       (centre at the origin, principal axes of inertia — of the points for a cloud — along x, \
@@ -69,9 +69,9 @@ impl MeshScale {
                     ParamSpec::optional("reference_mm", ParamType::Float, json!(50.0), "true reference length")
                         .unit("mm")
                         .range(Some(0.0), None),
-                    ParamSpec::optional("target_a_rgb", rgb.clone(), json!([220, 40, 40]), "colour of the first target"),
-                    ParamSpec::optional("target_b_rgb", rgb, json!([40, 70, 220]), "colour of the second target"),
-                    ParamSpec::optional("colour_tolerance", ParamType::Float, json!(40.0), "per-channel colour tolerance")
+                    ParamSpec::optional("target_a_rgb", rgb.clone(), json!([]), "colour of the first target ([]: found by colour clustering)"),
+                    ParamSpec::optional("target_b_rgb", rgb, json!([]), "colour of the second target ([]: found by colour clustering)"),
+                    ParamSpec::optional("colour_tolerance", ParamType::Float, json!(40.0), "per-channel tolerance of given target colours")
                         .range(Some(0.0), Some(255.0)),
                     ParamSpec::optional("model_length", ParamType::Float, json!(0.0), "reference length in model units (0: find the targets)")
                         .range(Some(0.0), None),
@@ -95,84 +95,6 @@ impl Default for MeshScale {
     }
 }
 
-/// A sphere fitted to points: centre, radius, RMS radial residual.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SphereFit {
-    /// Centre.
-    pub centre: Vector3<f64>,
-    /// Radius.
-    pub radius: f64,
-    /// RMS of |p − c| − r.
-    pub rms: f64,
-}
-
-/// Algebraic least-squares sphere: |p|² = 2 c·p + (r² − |c|²) is linear in c and d.
-pub fn fit_sphere(points: &[Vector3<f64>]) -> Option<SphereFit> {
-    if points.len() < 4 {
-        return None;
-    }
-    // Centred for conditioning.
-    let mean = points.iter().sum::<Vector3<f64>>() / points.len() as f64;
-    let mut a = DMatrix::zeros(points.len(), 4);
-    let mut b = DVector::zeros(points.len());
-    for (i, p) in points.iter().enumerate() {
-        let q = p - mean;
-        a[(i, 0)] = 2.0 * q.x;
-        a[(i, 1)] = 2.0 * q.y;
-        a[(i, 2)] = 2.0 * q.z;
-        a[(i, 3)] = 1.0;
-        b[i] = q.norm_squared();
-    }
-    let x = a.svd(true, true).solve(&b, 1e-12).ok()?;
-    let c = Vector3::new(x[0], x[1], x[2]);
-    let r2 = x[3] + c.norm_squared();
-    if r2.is_nan() || r2 <= 0.0 {
-        return None;
-    }
-    let r = r2.sqrt();
-    let centre = c + mean;
-    let rms = (points
-        .iter()
-        .map(|p| ((p - centre).norm() - r).powi(2))
-        .sum::<f64>()
-        / points.len() as f64)
-        .sqrt();
-    Some(SphereFit {
-        centre,
-        radius: r,
-        rms,
-    })
-}
-
-/// The centre of the target of colour `rgb` in `cloud`.
-pub fn find_target(
-    cloud: &PointCloud,
-    rgb: &[f64; 3],
-    tol: f64,
-) -> Result<(SphereFit, usize), String> {
-    let colors = cloud
-        .colors
-        .as_ref()
-        .ok_or("the reference cloud has no colours")?;
-    let keep: Vec<bool> = colors
-        .iter()
-        .map(|c| (0..3).all(|k| (c[k] as f64 - rgb[k]).abs() <= tol))
-        .collect();
-    let picked = cloud.select(&keep);
-    if picked.len() < 20 {
-        return Err(format!(
-            "found {} points of colour {rgb:?} ± {tol} in the reference cloud (need 20 for a target)",
-            picked.len()
-        ));
-    }
-    let tree = KdTree::new(&picked.positions);
-    let radius = 4.0 * median_spacing(&tree);
-    let (target, _) = largest_cluster(&picked, &tree, radius);
-    let fit = fit_sphere(&target.positions)
-        .ok_or_else(|| format!("the points of colour {rgb:?} do not fit a sphere"))?;
-    Ok((fit, target.len()))
-}
-
 fn rgb3(v: &[f64], name: &str) -> Result<[f64; 3], NodeError> {
     match v {
         [r, g, b] => Ok([*r, *g, *b]),
@@ -180,6 +102,22 @@ fn rgb3(v: &[f64], name: &str) -> Result<[f64; 3], NodeError> {
             "{name} needs three values (red, green, blue), got {}",
             v.len()
         ))),
+    }
+}
+
+/// The two targets: by the given colours, or by colour clustering when none are given.
+fn targets(p: &Params, cloud: &PointCloud) -> Result<[Target; 2], NodeError> {
+    match (p.target_a_rgb.is_empty(), p.target_b_rgb.is_empty()) {
+        (true, true) => find_targets_by_colour(cloud).map_err(NodeError::new),
+        (false, false) => {
+            let tol = p.colour_tolerance;
+            let a = find_target(cloud, &rgb3(&p.target_a_rgb, "target_a_rgb")?, tol);
+            let b = find_target(cloud, &rgb3(&p.target_b_rgb, "target_b_rgb")?, tol);
+            Ok([a.map_err(NodeError::new)?, b.map_err(NodeError::new)?])
+        }
+        _ => Err(NodeError::new(
+            "give both target colours (target_a_rgb and target_b_rgb), or neither to find them by colour clustering",
+        )),
     }
 }
 
@@ -239,19 +177,12 @@ impl NodeKind for MeshScale {
                 NodeError::new("connect `reference` (the raw cloud with the scale bar), or give model_length or m_per_unit")
             })?;
             let (refc, _) = load_cloud(ctx, &item.artifact)?;
-            let tol = p.colour_tolerance;
-            let (a, na) = find_target(&refc, &rgb3(&p.target_a_rgb, "target_a_rgb")?, tol)
-                .map_err(NodeError::new)?;
-            let (b, nb) = find_target(&refc, &rgb3(&p.target_b_rgb, "target_b_rgb")?, tol)
-                .map_err(NodeError::new)?;
-            let len = (a.centre - b.centre).norm();
+            let [a, b] = targets(&p, &refc)?;
+            let len = (a.fit.centre - b.fit.centre).norm();
             if len.is_nan() || len <= 0.0 {
                 return Err(NodeError::new("the two targets coincide"));
             }
-            detail.insert("targets".into(), json!([
-                {"centre": [a.centre.x, a.centre.y, a.centre.z], "radius": a.radius, "rms": a.rms, "points": na},
-                {"centre": [b.centre.x, b.centre.y, b.centre.z], "radius": b.radius, "rms": b.rms, "points": nb},
-            ]));
+            detail.insert("targets".into(), json!([a.to_json(), b.to_json()]));
             detail.insert("model_length".into(), json!(len));
             p.reference_mm * 1e-3 / len
         };
@@ -344,29 +275,6 @@ impl NodeKind for MeshScale {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn sphere_fit_recovers_a_partial_noisy_sphere() {
-        let c = Vector3::new(3.0, -1.0, 2.0);
-        let mut s: u64 = 11;
-        let mut r = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let mut pts = Vec::new();
-        while pts.len() < 2000 {
-            let d = Vector3::new(r(), r(), r());
-            if d.norm() < 0.05 || d.z < 0.0 {
-                continue; // the upper half only
-            }
-            pts.push(c + d.normalize() * 0.7 + Vector3::new(r(), r(), r()) * 0.004);
-        }
-        let fit = fit_sphere(&pts).unwrap();
-        assert!((fit.centre - c).norm() < 1e-3, "{:?}", fit.centre);
-        assert!((fit.radius - 0.7).abs() < 1e-3);
-    }
 
     #[test]
     fn principal_frame_is_a_rotation_sorted_by_moment() {

@@ -32,6 +32,130 @@ pub fn remove_dark(cloud: &PointCloud, threshold: f64) -> PointCloud {
     }
 }
 
+/// The dark threshold a cloud's own colours call for, and what it rests on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DarkEstimate {
+    /// The luma below which points are background; None when the histogram shows no
+    /// dark population apart from the rest.
+    pub threshold: Option<f64>,
+    /// Median luma of all points (the particle's, as long as it has most points).
+    pub median: f64,
+    /// Luma of the dark population's peak, when there is one.
+    pub dark_peak: Option<f64>,
+    /// How many times fewer points lie at the valley than at the lower of the two
+    /// peaks beside it (1 = no valley).
+    pub contrast: f64,
+    /// What was found, in words.
+    pub reason: String,
+}
+
+/// Estimates the dark threshold from the luma histogram: the background and the
+/// rod's shadow are a population darker than the rest, separated from it by a valley.
+/// On the logarithm of the histogram (smoothed over 5 levels), so that a population
+/// of a few hundred points among a million counts, the deepest valley below both the
+/// median luma and mid-grey (128) is searched: its depth is the lower of the highest
+/// points left and right of it minus the valley's own height (a darker tone of the
+/// particle's own texture above mid-grey is never taken for background; one below it
+/// would be, so give a fixed threshold for such particles), and where the valley is
+/// a floor (an empty gap, or one with a thin scatter of outliers: the levels within a
+/// factor 2 of the deepest, cut at that bound) its middle is taken. A valley counts when
+/// the lower of its two peaks stands 4 times above it (in 1 + points a level) and the
+/// dark peak holds at least 5 points a level; otherwise there is no dark population and
+/// nothing is removed.
+pub fn estimate_dark_threshold(colors: &[[u8; 3]]) -> DarkEstimate {
+    let mut hist = [0f64; 256];
+    for c in colors {
+        hist[luma(c).round().clamp(0.0, 255.0) as usize] += 1.0;
+    }
+    let n: f64 = hist.iter().sum();
+    let median = {
+        let mut acc = 0.0;
+        hist.iter()
+            .position(|&h| {
+                acc += h;
+                acc >= n / 2.0
+            })
+            .unwrap_or(0) as f64
+    };
+    // A mean over the levels that exist, so that black (luma 0) is not undercounted.
+    let smooth: Vec<f64> = (0..256)
+        .map(|i: usize| {
+            let (lo, hi) = (i.saturating_sub(2), (i + 2).min(255));
+            hist[lo..=hi].iter().sum::<f64>() / (hi - lo + 1) as f64
+        })
+        .collect();
+    let v: Vec<f64> = smooth.iter().map(|h| (1.0 + h).ln()).collect();
+    let end = (median as usize).min(128);
+    let none = |reason: String, contrast: f64| DarkEstimate {
+        threshold: None,
+        median,
+        dark_peak: None,
+        contrast,
+        reason,
+    };
+    if end < 2 {
+        return none(
+            format!("the median luma is {median}: the cloud is dark throughout"),
+            1.0,
+        );
+    }
+    // Depth of the valley at every level t in 1 .. end.
+    let mut left_max = vec![0f64; end + 1];
+    for t in 1..=end {
+        left_max[t] = left_max[t - 1].max(v[t - 1]);
+    }
+    let mut right_max = vec![0f64; end + 2];
+    for t in (1..=end).rev() {
+        right_max[t] = right_max[t + 1].max(v[t]);
+    }
+    let right_peak = v[end..].iter().fold(0f64, |a, &b| a.max(b));
+    let depth_at = |t: usize| left_max[t].min(right_max[t + 1].max(right_peak)) - v[t];
+    let Some(deepest) =
+        (1..end).max_by(|&a, &b| depth_at(a).total_cmp(&depth_at(b)).then(b.cmp(&a)))
+    else {
+        return none("no valley below the median luma".into(), 1.0);
+    };
+    let best = depth_at(deepest);
+    // The valley floor: the levels around the deepest within a factor 2 of it (an
+    // empty gap, or one with a thin scatter of outliers); its middle is the threshold.
+    let floor = |t: usize| depth_at(t) >= best - std::f64::consts::LN_2;
+    let first = (1..=deepest)
+        .rev()
+        .take_while(|&t| floor(t))
+        .last()
+        .unwrap_or(deepest);
+    let last = (deepest..end)
+        .take_while(|&t| floor(t))
+        .last()
+        .unwrap_or(deepest);
+    let t = (first + last) as f64 / 2.0;
+    let contrast = best.exp();
+    let peak_points = left_max[first].exp() - 1.0;
+    if contrast < 4.0 || peak_points < 5.0 {
+        return none(
+            format!(
+                "no dark population: the deepest valley below luma {end} has a contrast of {contrast:.2} \
+                 (4 needed) beside {peak_points:.0} points a level (5 needed)"
+            ),
+            contrast,
+        );
+    }
+    let dark_peak = (0..first)
+        .max_by(|&a, &b| v[a].total_cmp(&v[b]).then(b.cmp(&a)))
+        .map(|i| i as f64);
+    DarkEstimate {
+        threshold: Some(t.ceil()),
+        median,
+        dark_peak,
+        contrast,
+        reason: format!(
+            "a dark population peaking at luma {} apart from the rest (median {median}) by a valley over {first} … {last} \
+             with {contrast:.1}× fewer points; threshold at its middle",
+            dark_peak.unwrap_or(0.0)
+        ),
+    }
+}
+
 /// Keeps the points inside the axis-aligned box `[lo, hi]`.
 pub fn crop(cloud: &PointCloud, lo: &Vector3<f64>, hi: &Vector3<f64>) -> PointCloud {
     let keep: Vec<bool> = cloud
@@ -42,7 +166,7 @@ pub fn crop(cloud: &PointCloud, lo: &Vector3<f64>, hi: &Vector3<f64>) -> PointCl
     cloud.select(&keep)
 }
 
-/// Median distance from a point to its nearest neighbour (over at most 20 000 evenly
+/// Median distance from a point to its nearest neighbour (over about 20 000 evenly
 /// spread points): the sampling scale that the automatic sizes are multiples of.
 pub fn median_spacing(tree: &KdTree) -> f64 {
     let n = tree.len();
@@ -63,13 +187,46 @@ pub fn median_spacing(tree: &KdTree) -> f64 {
     d[d.len() / 2]
 }
 
-/// Keeps the largest cluster of points connected by steps of at most `radius` (the
-/// particle; the mounting, the reference object and stray blobs are smaller or apart).
-/// Returns the cloud and the number of clusters found.
-pub fn largest_cluster(cloud: &PointCloud, tree: &KdTree, radius: f64) -> (PointCloud, usize) {
-    let n = cloud.len();
-    let neighbours: Vec<Vec<u32>> = cloud
-        .positions
+/// The noise of a sampled surface along its normal: the median, over at most 20 000
+/// evenly spread points (every ⌈n / 20 000⌉-th), of the RMS distance of each point's `k` nearest neighbours
+/// from their least-squares plane, scaled by √(k / (k − 3)) for the three degrees of
+/// freedom the plane takes up. On a flat patch with normal noise of standard deviation
+/// σ this is σ; curvature and edges raise a minority of neighbourhoods, which the
+/// median ignores. It holds while σ is below about the point spacing (the k nearest
+/// neighbours must span the noisy layer's thickness: k ≈ 50 does). Zero for fewer
+/// than `k` points.
+pub fn estimate_noise(tree: &KdTree, k: usize) -> f64 {
+    let n = tree.len();
+    let k = k.max(6);
+    if n < k {
+        return 0.0;
+    }
+    let pts = tree.points();
+    let step = n.div_ceil(20_000).max(1);
+    let mut rms: Vec<f64> = (0..n)
+        .step_by(step)
+        .collect::<Vec<_>>()
+        .par_iter()
+        .map(|&i| {
+            let nb = tree.nearest(&pts[i], k);
+            let (c, nrm) = local_plane(pts, &nb);
+            let ss: f64 = nb
+                .iter()
+                .map(|&(j, _)| nrm.dot(&(pts[j as usize] - c)).powi(2))
+                .sum();
+            (ss / (nb.len() as f64 - 3.0).max(1.0)).sqrt()
+        })
+        .collect();
+    rms.sort_by(f64::total_cmp);
+    rms[rms.len() / 2]
+}
+
+/// The cluster of every point (the smallest point index in it) when points closer
+/// than `radius` are linked: union-find over the neighbour lists, the smaller root
+/// winning, so the labelling does not depend on the order of the work.
+pub fn cluster_roots(positions: &[Vector3<f64>], tree: &KdTree, radius: f64) -> Vec<u32> {
+    let n = positions.len();
+    let neighbours: Vec<Vec<u32>> = positions
         .par_iter()
         .map(|p| tree.within(p, radius))
         .collect();
@@ -85,14 +242,21 @@ pub fn largest_cluster(cloud: &PointCloud, tree: &KdTree, radius: f64) -> (Point
         for &j in nb {
             let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j));
             if a != b {
-                // The smaller root wins: the labelling does not depend on the order.
                 let (lo, hi) = (a.min(b), a.max(b));
                 parent[hi as usize] = lo;
             }
         }
     }
+    (0..n as u32).map(|i| find(&mut parent, i)).collect()
+}
+
+/// Keeps the largest cluster of points connected by steps of at most `radius` (the
+/// particle; the mounting, the reference object and stray blobs are smaller or apart).
+/// Returns the cloud and the number of clusters found.
+pub fn largest_cluster(cloud: &PointCloud, tree: &KdTree, radius: f64) -> (PointCloud, usize) {
+    let n = cloud.len();
+    let roots = cluster_roots(&cloud.positions, tree, radius);
     let mut size = vec![0usize; n];
-    let roots: Vec<u32> = (0..n as u32).map(|i| find(&mut parent, i)).collect();
     for &r in &roots {
         size[r as usize] += 1;
     }
@@ -419,6 +583,80 @@ mod tests {
         let (one, clusters) = largest_cluster(&two, &tree, 0.1);
         assert_eq!(one.len(), s.len());
         assert!(clusters >= 2);
+    }
+
+    #[test]
+    fn noise_estimate_recovers_the_normal_noise_of_a_plane_and_a_sphere() {
+        // Gaussian normal noise from the sum of 12 uniforms (σ = 1 × scale).
+        let mut r = lcg(9);
+        let mut g = move || (0..12).map(|_| r()).sum::<f64>() - 6.0;
+        // Valid up to noise of about the point spacing (0.01 here); beyond it the k
+        // nearest neighbours no longer span the noisy layer's thickness.
+        for sigma in [0.002, 0.005, 0.01] {
+            let mut plane = Vec::new();
+            let mut sphere = Vec::new();
+            for i in 0..40_000 {
+                let (u, v) = ((i % 200) as f64 * 0.01, (i / 200) as f64 * 0.01);
+                plane.push(Vector3::new(u + 0.003 * g(), v + 0.003 * g(), sigma * g()));
+                let d = loop {
+                    let d = Vector3::new(g(), g(), g());
+                    if let Some(d) = d.try_normalize(1e-9) {
+                        break d;
+                    }
+                };
+                sphere.push(d * (1.0 + sigma * g()));
+            }
+            for (name, pts) in [("plane", plane), ("sphere", sphere)] {
+                let est = estimate_noise(&KdTree::new(&pts), 50);
+                assert!(
+                    (est / sigma - 1.0).abs() < 0.12,
+                    "{name}: σ {sigma} estimated {est}"
+                );
+            }
+        }
+    }
+
+    /// Grey colours drawn uniformly from `lo ..= hi`, `n` of them.
+    fn greys(r: &mut impl FnMut() -> f64, n: usize, lo: f64, hi: f64) -> Vec<[u8; 3]> {
+        (0..n)
+            .map(|_| {
+                let g = (lo + r() * (hi - lo)).round() as u8;
+                [g, g, g]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_dark_threshold_sits_in_the_gap_between_background_and_particle() {
+        let mut r = lcg(13);
+        // (background range, its share of the particle's points, particle range)
+        for (bg, share, part) in [
+            ((0.0, 28.0), 0.05, (140.0, 217.0)),
+            ((0.0, 28.0), 0.005, (140.0, 217.0)),
+            ((10.0, 45.0), 0.2, (60.0, 90.0)),
+            ((0.0, 60.0), 0.1, (100.0, 200.0)),
+        ] {
+            let n = 100_000;
+            let mut c = greys(&mut r, n, part.0, part.1);
+            c.extend(greys(&mut r, (n as f64 * share) as usize, bg.0, bg.1));
+            // Scattered outliers over the bright range.
+            c.extend(greys(&mut r, n / 50, 60.0, 230.0));
+            let e = estimate_dark_threshold(&c);
+            let t = e
+                .threshold
+                .unwrap_or_else(|| panic!("{bg:?} {share}: {e:?}"));
+            // Every background point goes, no particle point does.
+            assert!(t > bg.1 + 0.5 && t <= part.0, "{bg:?} {share}: {e:?}");
+        }
+        // No background at all: nothing is removed, the particle's texture is not split.
+        let mut c = greys(&mut r, 100_000, 140.0, 217.0);
+        c.extend(greys(&mut r, 2000, 60.0, 230.0));
+        let e = estimate_dark_threshold(&c);
+        assert_eq!(e.threshold, None, "{e:?}");
+        // A two-tone particle whose darker tone is above mid-grey is not cut either.
+        let mut c = greys(&mut r, 50_000, 130.0, 150.0);
+        c.extend(greys(&mut r, 50_000, 200.0, 230.0));
+        assert_eq!(estimate_dark_threshold(&c).threshold, None);
     }
 
     #[test]

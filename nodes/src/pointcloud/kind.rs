@@ -10,8 +10,8 @@ use serde_json::{Map, Value, json};
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
 use super::clean::{
-    Orientation, estimate_normals, largest_cluster, median_spacing, remove_dark,
-    remove_statistical_outliers, voxel_downsample,
+    Orientation, estimate_dark_threshold, estimate_normals, largest_cluster, median_spacing,
+    remove_dark, remove_statistical_outliers, voxel_downsample,
 };
 use super::cloud::{POINT_CLOUD, PointCloud, StepRecord, load_cloud, write_cloud_artifact};
 use super::kdtree::KdTree;
@@ -23,6 +23,7 @@ pub struct PointcloudClean {
 
 #[derive(Deserialize)]
 struct Params {
+    dark_method: String,
     dark_threshold: f64,
     crop_min: Vec<f64>,
     crop_max: Vec<f64>,
@@ -47,10 +48,14 @@ impl PointcloudClean {
         PointcloudClean {
             spec: KindSpec {
                 name: "pointcloud.clean".into(),
-                version: 1,
+                version: 2, // 2: the dark threshold from the cloud's histogram by default
                 summary: "Clean a photogrammetric point cloud: dark points, mounting, outliers, voxels, normals".into(),
-                doc: "Steps in order, each skipped when switched off: (1) remove points whose luma is below \
-                      dark_threshold (0 = off); (2) keep the box crop_min … crop_max (model units; empty = \
+                doc: "Steps in order, each skipped when switched off: (1) remove near-black points (the \
+                      background at the rim, the shadow that joins the mounting): dark_method = auto finds the \
+                      threshold in the luma histogram (the middle of the valley between a dark population and \
+                      the rest, below the median and mid-grey; nothing removed when there is no such valley), \
+                      fixed takes dark_threshold (which auto refuses, so that a given threshold \
+                      is never silently replaced), off keeps every point; (2) keep the box crop_min … crop_max (model units; empty = \
                       off); (3) keep the largest cluster of points linked by steps ≤ cluster_radius (0: 4 × \
                       the median neighbour spacing); (4) statistical outlier removal: mean distance to the \
                       outlier_k nearest neighbours above mean + outlier_sigma · σ (k = 0: off); (5) voxel \
@@ -65,7 +70,14 @@ impl PointcloudClean {
                 any_inputs: None,
                 outputs: vec![PortSpec::new("cloud", POINT_CLOUD, "the cleaned cloud with normals")],
                 params: vec![
-                    f("dark_threshold", 40.0, "luma below which a point is background").range(Some(0.0), Some(256.0)),
+                    ParamSpec::optional(
+                        "dark_method",
+                        ParamType::Choice(["auto", "fixed", "off"].iter().map(|s| s.to_string()).collect()),
+                        json!("auto"),
+                        "how the dark threshold is found",
+                    ),
+                    f("dark_threshold", 0.0, "luma below which a point is background (dark_method = fixed; 0: not given)")
+                        .range(Some(0.0), Some(256.0)),
                     ParamSpec::optional("crop_min", floats.clone(), json!([]), "lower corner of the crop box"),
                     ParamSpec::optional("crop_max", floats, json!([]), "upper corner of the crop box"),
                     ParamSpec::optional("cluster", ParamType::Bool, json!(true), "keep only the largest cluster"),
@@ -143,15 +155,40 @@ fn corner(v: &[f64], name: &str) -> Result<Vector3<f64>, NodeError> {
 
 fn clean(p: &Params, mut cloud: PointCloud) -> Result<(PointCloud, Vec<StepRecord>), NodeError> {
     let mut rec = Recorder { steps: Vec::new() };
-    if p.dark_threshold > 0.0 && cloud.colors.is_some() {
+    if let Some(colors) = cloud.colors.as_ref().filter(|_| p.dark_method != "off") {
         let before = cloud.len();
-        cloud = remove_dark(&cloud, p.dark_threshold);
-        rec.record(
-            "dark",
-            before,
-            &cloud,
-            detail(&[("threshold", json!(p.dark_threshold))]),
-        );
+        let (threshold, mut info) = if p.dark_method == "fixed" {
+            if p.dark_threshold <= 0.0 {
+                return Err(NodeError::new(
+                    "dark_method = \"fixed\" needs dark_threshold (a luma, e.g. 40)",
+                ));
+            }
+            (
+                Some(p.dark_threshold),
+                detail(&[("method", json!("fixed"))]),
+            )
+        } else if p.dark_threshold > 0.0 {
+            return Err(NodeError::new(format!(
+                "dark_threshold = {} is given but dark_method is \"auto\": set dark_method = \"fixed\" to use it",
+                p.dark_threshold
+            )));
+        } else {
+            let e = estimate_dark_threshold(colors);
+            tracing::info!("dark threshold: {}", e.reason);
+            let info = detail(&[
+                ("method", json!("auto")),
+                ("median_luma", json!(e.median)),
+                ("dark_peak_luma", json!(e.dark_peak)),
+                ("valley_contrast", json!(e.contrast)),
+                ("reason", json!(e.reason)),
+            ]);
+            (e.threshold, info)
+        };
+        info.insert("threshold".into(), json!(threshold));
+        if let Some(t) = threshold.filter(|t| *t > 0.0) {
+            cloud = remove_dark(&cloud, t);
+        }
+        rec.record("dark", before, &cloud, info);
     }
     if !p.crop_min.is_empty() || !p.crop_max.is_empty() {
         let (lo, hi) = (
