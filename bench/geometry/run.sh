@@ -72,6 +72,9 @@ inputs = { model = "fused" }
 [nodes.clean]
 kind = "pointcloud.clean"
 inputs = { cloud = "sfm.cloud" }
+# The same fixed threshold as the Open3D script (the default reads it from the histogram).
+dark_method = "fixed"
+dark_threshold = 40
 
 [nodes.surface]
 kind = "mesh.reconstruct"
