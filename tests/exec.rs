@@ -167,3 +167,198 @@ env = { UNUSED = "x" }
     assert_eq!(r.code, 0);
     assert_eq!(p.read("o/n.txt"), "42\nto-stdout\n");
 }
+
+/// Runs `dragflow ARGS` in the project with extra environment variables.
+fn dragflow_with_env(p: &Project, args: &[&str], env: &[(&str, &str)]) -> common::Run {
+    let out = std::process::Command::new(common::bin())
+        .args(args)
+        .current_dir(p.path())
+        .env_remove("DRAGFLOW_CACHE")
+        .envs(env.iter().copied())
+        .output()
+        .expect("run dragflow");
+    common::Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// Whether process `pid` is gone (no entry, or a zombie waiting for its reaper).
+fn process_gone(pid: &str) -> bool {
+    match std::fs::read_to_string(format!("/proc/{}/stat", pid.trim())) {
+        Err(_) => true,
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .is_some_and(|(_, rest)| rest.trim_start().starts_with('Z')),
+    }
+}
+
+#[test]
+fn the_command_sees_only_the_environment_it_is_given_and_inherited_values_enter_the_key() {
+    let p = Project::new();
+    p.write(
+        "e.toml",
+        r#"
+[nodes.e]
+kind = "exec"
+argv = ["sh", "-c", "env | cut -d= -f1 | sort > {out}/names.txt; echo \"$DRAGFLOW_TEST_VAR|$GIVEN|$HOME\" > {out}/values.txt"]
+outputs = ["names.txt", "values.txt"]
+inherit_env = ["PATH", "DRAGFLOW_TEST_VAR"]
+env = { GIVEN = "1" }
+"#,
+    );
+    let env = [
+        ("DRAGFLOW_TEST_VAR", "a"),
+        ("DRAGFLOW_SECRET_TEST", "hidden"),
+    ];
+    let r = dragflow_with_env(&p, &["run", "e.toml", "--json"], &env);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert_eq!(r.node("e")["status"], "ran");
+    // `show` finds the instance by its key, which holds the inherited values.
+    let shown = dragflow_with_env(&p, &["show", "e.toml", "e.out", "--out", "o"], &env);
+    assert_eq!(shown.code, 0, "{}", shown.stderr);
+    let names: Vec<String> = p.read("o/names.txt").lines().map(str::to_string).collect();
+    // What the shell adds itself (PWD, SHLVL, _, OLDPWD) aside, exactly what was given.
+    let given: Vec<&str> = names
+        .iter()
+        .map(String::as_str)
+        .filter(|n| !["PWD", "SHLVL", "_", "OLDPWD"].contains(n))
+        .collect();
+    assert_eq!(
+        given,
+        vec!["DRAGFLOW_TEST_VAR", "GIVEN", "HOME", "PATH", "TMPDIR"]
+    );
+    let values = p.read("o/values.txt");
+    assert!(
+        values.starts_with("a|1|") && values.contains("/.dragflow/tmp/"),
+        "{values}"
+    );
+    // The same value: cached; another value of an inherited variable: rerun, and why.
+    let r = dragflow_with_env(&p, &["run", "e.toml", "--json"], &env);
+    assert_eq!(r.node("e")["status"], "cached", "{}", r.stdout);
+    let secret_changed = [
+        ("DRAGFLOW_TEST_VAR", "a"),
+        ("DRAGFLOW_SECRET_TEST", "other"),
+    ];
+    let r = dragflow_with_env(&p, &["run", "e.toml", "--json"], &secret_changed);
+    assert_eq!(
+        r.node("e")["status"],
+        "cached",
+        "a variable it cannot see does not matter"
+    );
+    let r = dragflow_with_env(
+        &p,
+        &["run", "e.toml", "--json"],
+        &[("DRAGFLOW_TEST_VAR", "b")],
+    );
+    assert_eq!(r.node("e")["status"], "ran", "{}", r.stdout);
+    let reason = r.node("e")["reason"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        reason.contains("environment variable DRAGFLOW_TEST_VAR changed a → b"),
+        "{reason}"
+    );
+}
+
+#[test]
+fn a_command_that_ignores_sigterm_is_killed_with_its_group_and_leftovers_are_killed() {
+    let p = Project::new();
+    let pid = p.path().join("pid");
+    let bg = p.path().join("bg");
+    p.write(
+        "k.toml",
+        &format!(
+            r#"
+[nodes.stubborn]
+kind = "exec"
+argv = ["sh", "-c", "trap '' TERM; echo $$ > {pid}; sleep 30 & echo $! >> {pid}; wait"]
+timeout_s = 0.3
+kill_grace_s = 0.5
+
+[nodes.leaves]
+kind = "exec"
+argv = ["sh", "-c", "sleep 30 & echo $! > {bg}"]
+"#,
+            pid = pid.display(),
+            bg = bg.display()
+        ),
+    );
+    let t0 = std::time::Instant::now();
+    let r = p.dragflow(&["run", "k.toml", "--json", "--keep-going"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(t0.elapsed().as_secs_f64() < 10.0, "took {:?}", t0.elapsed());
+    let reason = r.node("stubborn")["reason"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(reason.contains("timed out after 0.3 s"), "{reason}");
+    // The shell ignored SIGTERM, and its sleep with it: both are gone after SIGKILL.
+    let pids = p.read("pid");
+    assert_eq!(pids.lines().count(), 2, "{pids}");
+    for id in pids.lines() {
+        assert!(process_gone(id), "process {id} still runs");
+    }
+    // A command that exits leaving a background process behind: it does not outlive it.
+    assert_eq!(r.node("leaves")["status"], "ran");
+    let left = p.read("bg");
+    assert!(!left.trim().is_empty());
+    assert!(
+        process_gone(&left),
+        "the background process {left} outlived its node"
+    );
+}
+
+#[test]
+fn output_beyond_max_output_mb_is_refused() {
+    let p = Project::new();
+    p.write(
+        "o.toml",
+        r#"
+[nodes.burst]
+kind = "exec"
+argv = ["sh", "-c", "head -c 3000000 /dev/zero > {out}/big.bin"]
+outputs = ["big.bin"]
+max_output_mb = 1
+
+[nodes.endless]
+kind = "exec"
+argv = ["sh", "-c", "while :; do head -c 1000000 /dev/zero; sleep 0.02; done > {out}/big.bin"]
+outputs = ["big.bin"]
+max_output_mb = 5
+
+[nodes.small]
+kind = "exec"
+argv = ["sh", "-c", "head -c 500000 /dev/zero > {out}/ok.bin"]
+outputs = ["ok.bin"]
+max_output_mb = 1
+"#,
+    );
+    let t0 = std::time::Instant::now();
+    let r = p.dragflow(&["run", "o.toml", "--json", "--keep-going"]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(t0.elapsed().as_secs_f64() < 20.0, "took {:?}", t0.elapsed());
+    let burst = r.node("burst")["reason"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        burst.contains("wrote 3.0 MB, more than max_output_mb = 1"),
+        "{burst}"
+    );
+    let endless = r.node("endless")["reason"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        endless.contains("more than max_output_mb = 5; stopped"),
+        "{endless}"
+    );
+    assert_eq!(r.node("small")["status"], "ran");
+    // Nothing of the refused ones was kept.
+    let r = p.dragflow(&["run", "o.toml", "--json", "--keep-going"]);
+    assert_eq!(r.node("burst")["status"], "failed", "{}", r.stdout);
+    assert_eq!(r.node("small")["status"], "cached");
+}

@@ -1,5 +1,6 @@
-//! Cache keys: blake3 over the kind, its version, the canonical parameters and the
-//! content hashes of the inputs. Upstream keys are deliberately not part of it: an
+//! Cache keys: blake3 over the kind, its version, the canonical parameters, the
+//! content hashes of the inputs and, for kinds that pass environment variables to a
+//! program (`exec`), those variables' values. Upstream keys are deliberately not part of it: an
 //! upstream node that reruns and yields the same bytes leaves its dependents cached.
 
 use std::collections::BTreeMap;
@@ -31,6 +32,11 @@ pub struct KeyFields {
     pub params: Params,
     /// Input port -> artifact hashes. For source kinds: output port -> scanned hash.
     pub inputs: BTreeMap<String, Vec<InputHash>>,
+    /// Environment variables the node's program sees, from this process's environment
+    /// ([`crate::NodeKind::environment`]); empty for most kinds, and then not encoded,
+    /// so their keys are what they were before the field existed.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty", default)]
+    pub env: BTreeMap<String, String>,
 }
 
 impl KeyFields {
@@ -59,7 +65,14 @@ impl KeyFields {
                     )
                 })
                 .collect(),
+            env: BTreeMap::new(),
         }
+    }
+
+    /// The same fields with the environment the node's program will see.
+    pub fn with_environment(mut self, env: BTreeMap<String, String>) -> KeyFields {
+        self.env = env;
+        self
     }
 
     /// The key.
@@ -96,6 +109,23 @@ impl KeyFields {
                 )),
                 (None, Some(b)) => out.push(format!("parameter {name} added ({})", short(b))),
                 (Some(a), None) => out.push(format!("parameter {name} removed (was {})", short(a))),
+                _ => {}
+            }
+        }
+        let vars: std::collections::BTreeSet<&String> =
+            self.env.keys().chain(old.env.keys()).collect();
+        for var in vars {
+            match (old.env.get(var), self.env.get(var)) {
+                (Some(a), Some(b)) if a != b => out.push(format!(
+                    "environment variable {var} changed {} → {}",
+                    short(&a.as_str().into()),
+                    short(&b.as_str().into())
+                )),
+                (None, Some(b)) => out.push(format!(
+                    "environment variable {var} set ({})",
+                    short(&b.as_str().into())
+                )),
+                (Some(_), None) => out.push(format!("environment variable {var} unset")),
                 _ => {}
             }
         }
@@ -161,7 +191,31 @@ mod tests {
                 }],
             )]
             .into(),
+            env: BTreeMap::new(),
         }
+    }
+
+    #[test]
+    fn the_environment_enters_the_key_only_when_a_kind_passes_one() {
+        // No environment: the encoding (and so every existing key) has no `env` field.
+        assert!(
+            !String::from_utf8(serde_json::to_vec(&fields(40)).unwrap())
+                .unwrap()
+                .contains("env")
+        );
+        let with =
+            |v: &str| fields(40).with_environment([("PATH".to_string(), v.to_string())].into());
+        assert_eq!(with("/usr/bin").key(), with("/usr/bin").key());
+        assert_ne!(with("/usr/bin").key(), with("/opt/bin").key());
+        assert_ne!(with("/usr/bin").key(), fields(40).key());
+        assert_eq!(
+            with("/opt/bin").diff(&with("/usr/bin")),
+            vec!["environment variable PATH changed /usr/bin → /opt/bin"]
+        );
+        assert_eq!(
+            with("/a").diff(&fields(40)),
+            vec!["environment variable PATH set (/a)"]
+        );
     }
 
     #[test]

@@ -288,7 +288,8 @@ pub fn run_job(
     }) {
         return finish_source(store, &job, scanned, t0, committer);
     }
-    let fields = KeyFields::new(spec, &job.params, &job.inputs);
+    let fields = KeyFields::new(spec, &job.params, &job.inputs)
+        .with_environment(job.kind.environment(&job.params));
     let key = fields.key();
     let fail = |e: NodeError, fields: &KeyFields| {
         failed(
@@ -787,7 +788,8 @@ pub fn plan(
             records.push(rec);
             continue;
         };
-        let fields = KeyFields::new(spec, &inst.params, &inputs);
+        let fields = KeyFields::new(spec, &inst.params, &inputs)
+            .with_environment(inst.kind.environment(&inst.params));
         let key = fields.key();
         rec.key = Some(key);
         if force.contains(&i) {
@@ -832,5 +834,6 @@ fn source_fields_of(
                 )
             })
             .collect(),
+        env: BTreeMap::new(),
     }
 }

@@ -264,6 +264,14 @@ pub trait NodeKind: Send + Sync {
         None
     }
 
+    /// Environment variables (name → value, read from this process's environment now)
+    /// that `run` will pass to a program it starts. They are part of the key, so that a
+    /// cached result is only reused when the program would have seen the same values.
+    /// Default: none (kinds that start no program, or pass it nothing).
+    fn environment(&self, _params: &Params) -> BTreeMap<String, String> {
+        BTreeMap::new()
+    }
+
     /// Computes the outputs: each output port's files go into `ctx.out_dir(port)`.
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError>;
 }

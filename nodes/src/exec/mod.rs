@@ -5,14 +5,24 @@
 //! fanned-out node), `{out}` to the output directory. The command runs in a private
 //! scratch directory; afterwards every path listed in `outputs` must exist under `{out}`
 //! and must not resolve outside it. The output is exactly the declared files.
+//!
+//! The command sees only the environment it is given: the variables named in
+//! `inherit_env` (their values are part of the cache key, so a changed PATH reruns it),
+//! the `env` table, and HOME and TMPDIR pointing into the scratch directory unless
+//! inherited or given. It runs in a process group of its own: on a timeout, or when it
+//! writes more than `max_output_mb`, the group gets SIGTERM, then SIGKILL after
+//! `kill_grace_s`; when the command exits, whatever it left running in its group is
+//! killed, so nothing keeps writing after the node has finished.
 
 mod placeholders;
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::io::{Read, Seek, SeekFrom};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use dragflow_engine::{
@@ -36,8 +46,14 @@ struct ExecParams {
     argv: Vec<String>,
     outputs: Vec<String>,
     env: BTreeMap<String, String>,
+    inherit_env: Vec<String>,
     timeout_s: f64,
+    kill_grace_s: f64,
+    max_output_mb: f64,
 }
+
+/// How often the size of `{out}` is measured while the command runs (a directory walk).
+const OUT_SIZE_EVERY: Duration = Duration::from_millis(500);
 
 impl Exec {
     /// The kind with its spec.
@@ -45,11 +61,15 @@ impl Exec {
         Exec {
             spec: KindSpec {
                 name: "exec".into(),
-                version: 1,
+                version: 2, // 2: environment cleared but for inherit_env, process group, output limit
                 summary: "Runs an external command; its declared output files become an artifact".into(),
                 doc: "argv is executed literally (no shell; call `sh -c` yourself if you want one). \
                       `{in.PORT}` is a directory with the files of input PORT, `{out}` the output directory. \
-                      stdout and stderr are kept as the `log` output."
+                      stdout and stderr are kept as the `log` output. The command sees only the variables \
+                      named in inherit_env (their values are part of the cache key), the `env` table, and \
+                      HOME and TMPDIR in its scratch directory unless inherited or given. On timeout_s, or \
+                      beyond max_output_mb of output and logs, its process group gets SIGTERM, then SIGKILL \
+                      after kill_grace_s; whatever it leaves running when it exits is killed."
                     .into(),
                 inputs: vec![],
                 any_inputs: Some(dragflow_engine::spec::ANY.into()),
@@ -68,6 +88,12 @@ impl Exec {
                     ),
                     ParamSpec::optional("env", ParamType::Map(Box::new(ParamType::Str)), json!({}), "extra environment variables"),
                     ParamSpec::optional(
+                        "inherit_env",
+                        ParamType::List(Box::new(ParamType::Str)),
+                        json!(["PATH"]),
+                        "variables passed on from dragflow's environment (their values enter the key); the rest is cleared",
+                    ),
+                    ParamSpec::optional(
                         "output_type",
                         ParamType::Str,
                         json!("FileSet"),
@@ -75,6 +101,12 @@ impl Exec {
                     ),
                     ParamSpec::optional("timeout_s", ParamType::Float, json!(0.0), "kill the command after this long (0: never)")
                         .unit("s")
+                        .range(Some(0.0), None),
+                    ParamSpec::optional("kill_grace_s", ParamType::Float, json!(5.0), "between SIGTERM and SIGKILL when the command is stopped")
+                        .unit("s")
+                        .range(Some(0.0), Some(3600.0)),
+                    ParamSpec::optional("max_output_mb", ParamType::Float, json!(16384.0), "most output plus logs the command may write (0: no limit)")
+                        .unit("MB")
                         .range(Some(0.0), None),
                 ],
             },
@@ -114,6 +146,13 @@ impl NodeKind for Exec {
             ("log".to_string(), "FileSet".to_string()),
         ]
         .into()
+    }
+
+    fn environment(&self, params: &Params) -> BTreeMap<String, String> {
+        let Ok(p) = dragflow_engine::context::params_as::<ExecParams>(params) else {
+            return BTreeMap::new();
+        };
+        inherited(&p.inherit_env)
     }
 
     fn check(&self, params: &Params, wired: &[String]) -> Vec<ParamIssue> {
@@ -187,38 +226,53 @@ impl NodeKind for Exec {
             fs::File::create(p)
                 .map_err(|e| NodeError::new(format!("creating {}: {e}", p.display())))
         };
-        let mut child = Command::new(program)
+        let home = cwd.join("home");
+        fs::create_dir_all(&home)
+            .map_err(|e| NodeError::new(format!("creating {}: {e}", home.display())))?;
+        let mut env = inherited(&p.inherit_env);
+        for (var, dir) in [("HOME", &home), ("TMPDIR", &home)] {
+            env.entry(var.to_string())
+                .or_insert_with(|| dir.to_string_lossy().into_owned());
+        }
+        env.extend(p.env.clone());
+        let child = Command::new(program)
             .args(args)
             .current_dir(&cwd)
-            .envs(&p.env)
+            .env_clear()
+            .envs(&env)
+            .process_group(0)
             .stdin(Stdio::null())
             .stdout(open(&stdout_path)?)
             .stderr(open(&stderr_path)?)
             .spawn()
             .map_err(|e| NodeError::new(format!("cannot start `{program}`: {e}")))?;
-        let status = if p.timeout_s > 0.0 {
-            let deadline = Instant::now() + Duration::from_secs_f64(p.timeout_s);
-            loop {
-                if let Some(s) = child
-                    .try_wait()
-                    .map_err(|e| NodeError::new(e.to_string()))?
-                {
-                    break s;
-                }
-                if Instant::now() >= deadline {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Err(NodeError::new(format!(
-                        "`{program}` timed out after {} s",
-                        p.timeout_s
-                    ))
-                    .with_details(tail(&stderr_path)));
-                }
-                std::thread::sleep(Duration::from_millis(5));
-            }
-        } else {
-            child.wait().map_err(|e| NodeError::new(e.to_string()))?
+        let limits = Limits {
+            timeout: (p.timeout_s > 0.0).then(|| Duration::from_secs_f64(p.timeout_s)),
+            grace: Duration::from_secs_f64(p.kill_grace_s),
+            max_bytes: (p.max_output_mb > 0.0).then_some((p.max_output_mb * 1e6) as u64),
         };
+        let status = supervise(child, &limits, &[&out, &log]).map_err(|stop| {
+            let what = match stop {
+                Stop::TimedOut => format!("`{program}` timed out after {} s", p.timeout_s),
+                Stop::TooMuchOutput(n) => format!(
+                    "`{program}` wrote {:.1} MB, more than max_output_mb = {}; stopped",
+                    n as f64 / 1e6,
+                    p.max_output_mb
+                ),
+                Stop::Wait(e) => format!("waiting for `{program}`: {e}"),
+            };
+            NodeError::new(what).with_details(tail(&stderr_path))
+        })?;
+        if let Some(max) = limits.max_bytes {
+            let written = tree_size(&out) + tree_size(&log);
+            if written > max {
+                return Err(NodeError::new(format!(
+                    "`{program}` wrote {:.1} MB, more than max_output_mb = {}",
+                    written as f64 / 1e6,
+                    p.max_output_mb
+                )));
+            }
+        }
         if !status.success() {
             let what = match status.code() {
                 Some(c) => format!("exit status {c}"),
@@ -229,6 +283,121 @@ impl NodeKind for Exec {
         }
         keep_declared_outputs(&p.outputs, &out)
     }
+}
+
+/// The values of the inherited variables that are set in this process's environment.
+fn inherited(names: &[String]) -> BTreeMap<String, String> {
+    names
+        .iter()
+        .filter_map(|n| std::env::var(n).ok().map(|v| (n.clone(), v)))
+        .collect()
+}
+
+/// When a running command is stopped.
+struct Limits {
+    timeout: Option<Duration>,
+    grace: Duration,
+    max_bytes: Option<u64>,
+}
+
+/// Why a command was stopped.
+enum Stop {
+    TimedOut,
+    TooMuchOutput(u64),
+    Wait(std::io::Error),
+}
+
+/// Signals the process group `pgid` (the child's pid: `process_group(0)`).
+fn signal_group(pgid: u32, signal: i32) {
+    let Ok(pgid) = i32::try_from(pgid) else {
+        return;
+    };
+    // SAFETY: kill(2) on a process group we created; a group already gone gives ESRCH.
+    unsafe {
+        libc::kill(-pgid, signal);
+    }
+}
+
+/// The exit of the child, reported by a thread blocked in `wait` (so that an exit is
+/// seen at once, without polling).
+type Exit = mpsc::Receiver<std::io::Result<ExitStatus>>;
+
+/// Stops the group: SIGTERM, up to `grace` for the command to exit, then SIGKILL.
+fn stop_group(pgid: u32, exit: &Exit, grace: Duration) {
+    signal_group(pgid, libc::SIGTERM);
+    if exit.recv_timeout(grace).is_err() {
+        signal_group(pgid, libc::SIGKILL);
+        let _ = exit.recv();
+    }
+    // What the command started and left in its group goes too.
+    signal_group(pgid, libc::SIGKILL);
+}
+
+/// Waits for the command within the limits; whatever it leaves running in its group
+/// afterwards is killed.
+fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<ExitStatus, Stop> {
+    let pgid = child.id();
+    let (tx, exit) = mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait());
+    });
+    let start = Instant::now();
+    loop {
+        // Sleep until the command exits or the next check is due.
+        let mut wait = limits.max_bytes.map(|_| OUT_SIZE_EVERY);
+        if let Some(t) = limits.timeout {
+            let left = t.saturating_sub(start.elapsed());
+            wait = Some(wait.map_or(left, |w| w.min(left)));
+        }
+        let got = match wait {
+            Some(w) => exit.recv_timeout(w),
+            None => exit
+                .recv()
+                .map_err(|_| mpsc::RecvTimeoutError::Disconnected),
+        };
+        match got {
+            Ok(Ok(status)) => {
+                signal_group(pgid, libc::SIGKILL);
+                return Ok(status);
+            }
+            Ok(Err(e)) => {
+                signal_group(pgid, libc::SIGKILL);
+                return Err(Stop::Wait(e));
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                signal_group(pgid, libc::SIGKILL);
+                return Err(Stop::Wait(std::io::Error::other(
+                    "the waiting thread ended",
+                )));
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if limits.timeout.is_some_and(|t| start.elapsed() >= t) {
+            stop_group(pgid, &exit, limits.grace);
+            return Err(Stop::TimedOut);
+        }
+        if let Some(max) = limits.max_bytes {
+            let n: u64 = written.iter().map(|d| tree_size(d)).sum();
+            if n > max {
+                stop_group(pgid, &exit, limits.grace);
+                return Err(Stop::TooMuchOutput(n));
+            }
+        }
+    }
+}
+
+/// Bytes of the files below `dir` (symbolic links not followed).
+fn tree_size(dir: &Path) -> u64 {
+    let Ok(rd) = fs::read_dir(dir) else {
+        return 0;
+    };
+    rd.flatten()
+        .map(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => tree_size(&e.path()),
+            Ok(t) if t.is_file() => e.metadata().map(|m| m.len()).unwrap_or(0),
+            _ => 0,
+        })
+        .sum()
 }
 
 fn expand(arg: &str, in_dirs: &BTreeMap<String, PathBuf>, out: &Path) -> Result<String, NodeError> {
