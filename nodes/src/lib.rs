@@ -25,6 +25,8 @@ pub mod sfm;
 pub mod source;
 pub mod synth;
 pub mod table;
+#[cfg(test)]
+mod test_random;
 pub mod track;
 
 use dragflow_engine::Registry;

@@ -110,24 +110,18 @@ pub fn choose_resolution(
 mod tests {
     use super::*;
 
-    /// A unit-sphere cloud with normal noise `sigma` (Gaussian from 12 uniforms).
+    /// A unit-sphere cloud with normal noise `sigma`.
     fn sphere(n: usize, sigma: f64) -> Vec<Vector3<f64>> {
-        let mut s: u64 = 17;
-        let mut r = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let mut g = move || (0..12).map(|_| r()).sum::<f64>() - 6.0;
+        let mut rng = crate::test_random::Lcg(17);
         (0..n)
             .map(|_| {
                 let d = loop {
-                    if let Some(d) = Vector3::new(g(), g(), g()).try_normalize(1e-9) {
+                    let v = Vector3::new(rng.gauss(), rng.gauss(), rng.gauss());
+                    if let Some(d) = v.try_normalize(1e-9) {
                         break d;
                     }
                 };
-                d * (1.0 + sigma * g())
+                d * (1.0 + sigma * rng.gauss())
             })
             .collect()
     }

@@ -515,28 +515,10 @@ fn rotation(axis: &Vector3<f64>, from: &Vector3<f64>, to: &Vector3<f64>) -> f64 
 }
 
 #[cfg(test)]
-pub(crate) mod tests {
+mod tests {
     use super::*;
+    use crate::test_random::Lcg;
     use std::f64::consts::FRAC_PI_2;
-
-    /// A seeded linear congruential generator with Box–Muller normals (shared with the
-    /// sheet tests).
-    pub(crate) struct Lcg(pub(crate) u64);
-
-    impl Lcg {
-        pub(crate) fn uniform(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        }
-
-        pub(crate) fn gauss(&mut self) -> f64 {
-            let (u, v) = (self.uniform(), self.uniform());
-            (-2.0 * u.ln()).sqrt() * (TAU * v).cos()
-        }
-    }
 
     type Cloud = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
 

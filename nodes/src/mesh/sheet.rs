@@ -507,7 +507,7 @@ mod tests {
     use crate::mesh::pivot::ball_pivot;
     use std::f64::consts::FRAC_PI_2;
 
-    use crate::mesh::pivot::tests::Lcg;
+    use crate::test_random::Lcg;
 
     /// Points of an `nx` × `ny` grid of spacing `s` (z = `sigma`·noise) with normals +z.
     fn grid_points(

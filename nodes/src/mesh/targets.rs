@@ -322,14 +322,10 @@ pub fn find_targets_by_colour(cloud: &PointCloud) -> Result<[Target; 2], String>
 mod tests {
     use super::*;
 
+    /// Uniform draws in (−0.5, 0.5) from the shared test generator.
     fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        }
+        let mut g = crate::test_random::Lcg(seed);
+        move || g.uniform() - 0.5
     }
 
     #[test]

@@ -516,14 +516,10 @@ fn push_edges(
 mod tests {
     use super::*;
 
+    /// Uniform draws in (0, 1) from the shared test generator.
     fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut s = seed;
-        move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        }
+        let mut g = crate::test_random::Lcg(seed);
+        move || g.uniform()
     }
 
     /// Points on a unit sphere, grey, plus `extra` far outliers.
