@@ -184,14 +184,23 @@ fn dragflow_with_env(p: &Project, args: &[&str], env: &[(&str, &str)]) -> common
     }
 }
 
-/// Whether process `pid` is gone (no entry, or a zombie waiting for its reaper).
+/// Whether process `pid` is gone (no entry, or a zombie waiting for its reaper) within
+/// 3 s (SIGKILL is delivered asynchronously).
 fn process_gone(pid: &str) -> bool {
-    match std::fs::read_to_string(format!("/proc/{}/stat", pid.trim())) {
+    let dead = || match std::fs::read_to_string(format!("/proc/{}/stat", pid.trim())) {
         Err(_) => true,
         Ok(stat) => stat
             .rsplit_once(')')
             .is_some_and(|(_, rest)| rest.trim_start().starts_with('Z')),
+    };
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(3);
+    while !dead() {
+        if std::time::Instant::now() > until {
+            return false;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
+    true
 }
 
 #[test]
@@ -258,7 +267,7 @@ env = { GIVEN = "1" }
         .unwrap_or_default()
         .to_string();
     assert!(
-        reason.contains("environment variable DRAGFLOW_TEST_VAR changed a → b"),
+        reason.contains("environment variable DRAGFLOW_TEST_VAR changed"),
         "{reason}"
     );
 }
@@ -275,7 +284,7 @@ fn a_command_that_ignores_sigterm_is_killed_with_its_group_and_leftovers_are_kil
 [nodes.stubborn]
 kind = "exec"
 argv = ["sh", "-c", "trap '' TERM; echo $$ > {pid}; sleep 30 & echo $! >> {pid}; wait"]
-timeout_s = 0.3
+timeout_s = 1.5
 kill_grace_s = 0.5
 
 [nodes.leaves]
@@ -294,7 +303,7 @@ argv = ["sh", "-c", "sleep 30 & echo $! > {bg}"]
         .as_str()
         .unwrap_or_default()
         .to_string();
-    assert!(reason.contains("timed out after 0.3 s"), "{reason}");
+    assert!(reason.contains("timed out after 1.5 s"), "{reason}");
     // The shell ignored SIGTERM, and its sleep with it: both are gone after SIGKILL.
     let pids = p.read("pid");
     assert_eq!(pids.lines().count(), 2, "{pids}");
@@ -361,4 +370,45 @@ max_output_mb = 1
     let r = p.dragflow(&["run", "o.toml", "--json", "--keep-going"]);
     assert_eq!(r.node("burst")["status"], "failed", "{}", r.stdout);
     assert_eq!(r.node("small")["status"], "cached");
+}
+
+#[test]
+fn ctrl_c_to_dragflow_reaches_the_running_command() {
+    // The command runs in a process group of its own, so the terminal's SIGINT would
+    // not reach it: dragflow passes it on before it dies of it.
+    let p = Project::new();
+    let pid = p.path().join("pid");
+    p.write(
+        "c.toml",
+        &format!(
+            "[nodes.long]\nkind = \"exec\"\nargv = [\"sh\", \"-c\", \"echo $$ > {}; sleep 30\"]\n",
+            pid.display()
+        ),
+    );
+    let mut run = std::process::Command::new(common::bin())
+        .args(["run", "c.toml", "-q"])
+        .current_dir(p.path())
+        .env_remove("DRAGFLOW_CACHE")
+        .spawn()
+        .expect("start dragflow");
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while p.read("pid").trim().is_empty() {
+        assert!(
+            std::time::Instant::now() < until,
+            "the command never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let child = p.read("pid");
+    let dragflow_pid = i32::try_from(run.id()).expect("pid");
+    // SAFETY: signalling the dragflow process this test started.
+    unsafe {
+        libc::kill(dragflow_pid, libc::SIGINT);
+    }
+    let status = run.wait().expect("dragflow exits");
+    assert!(!status.success(), "dragflow was interrupted: {status:?}");
+    assert!(
+        process_gone(&child),
+        "the command {child} outlived dragflow's Ctrl-C"
+    );
 }

@@ -32,9 +32,10 @@ pub struct KeyFields {
     pub params: Params,
     /// Input port -> artifact hashes. For source kinds: output port -> scanned hash.
     pub inputs: BTreeMap<String, Vec<InputHash>>,
-    /// Environment variables the node's program sees, from this process's environment
-    /// ([`crate::NodeKind::environment`]); empty for most kinds, and then not encoded,
-    /// so their keys are what they were before the field existed.
+    /// Environment variables the node's program sees ([`crate::NodeKind::environment`]),
+    /// each with the blake3 hash of its value, so that run records and messages never
+    /// hold the value itself (it may be a token); empty for most kinds, and then not
+    /// encoded, so their keys are what they were before the field existed.
     #[serde(skip_serializing_if = "BTreeMap::is_empty", default)]
     pub env: BTreeMap<String, String>,
 }
@@ -69,9 +70,13 @@ impl KeyFields {
         }
     }
 
-    /// The same fields with the environment the node's program will see.
+    /// The same fields with the environment the node's program will see (values are
+    /// stored hashed).
     pub fn with_environment(mut self, env: BTreeMap<String, String>) -> KeyFields {
-        self.env = env;
+        self.env = env
+            .into_iter()
+            .map(|(k, v)| (k, hash_bytes(v.as_bytes()).to_string()))
+            .collect();
         self
     }
 
@@ -116,15 +121,10 @@ impl KeyFields {
             self.env.keys().chain(old.env.keys()).collect();
         for var in vars {
             match (old.env.get(var), self.env.get(var)) {
-                (Some(a), Some(b)) if a != b => out.push(format!(
-                    "environment variable {var} changed {} → {}",
-                    short(&a.as_str().into()),
-                    short(&b.as_str().into())
-                )),
-                (None, Some(b)) => out.push(format!(
-                    "environment variable {var} set ({})",
-                    short(&b.as_str().into())
-                )),
+                (Some(a), Some(b)) if a != b => {
+                    out.push(format!("environment variable {var} changed"))
+                }
+                (None, Some(_)) => out.push(format!("environment variable {var} set")),
                 (Some(_), None) => out.push(format!("environment variable {var} unset")),
                 _ => {}
             }
@@ -210,11 +210,17 @@ mod tests {
         assert_ne!(with("/usr/bin").key(), fields(40).key());
         assert_eq!(
             with("/opt/bin").diff(&with("/usr/bin")),
-            vec!["environment variable PATH changed /usr/bin → /opt/bin"]
+            vec!["environment variable PATH changed"]
         );
         assert_eq!(
             with("/a").diff(&fields(40)),
-            vec!["environment variable PATH set (/a)"]
+            vec!["environment variable PATH set"]
+        );
+        // Only hashes are kept: the value never appears in a record.
+        assert!(
+            !serde_json::to_string(&with("s3cr3t-token"))
+                .unwrap()
+                .contains("s3cr3t")
         );
     }
 

@@ -101,7 +101,7 @@ impl Exec {
                     ),
                     ParamSpec::optional("timeout_s", ParamType::Float, json!(0.0), "kill the command after this long (0: never)")
                         .unit("s")
-                        .range(Some(0.0), None),
+                        .range(Some(0.0), Some(1e8)),
                     ParamSpec::optional("kill_grace_s", ParamType::Float, json!(5.0), "between SIGTERM and SIGKILL when the command is stopped")
                         .unit("s")
                         .range(Some(0.0), Some(3600.0)),
@@ -152,7 +152,12 @@ impl NodeKind for Exec {
         let Ok(p) = dragflow_engine::context::params_as::<ExecParams>(params) else {
             return BTreeMap::new();
         };
+        // A variable the `env` table sets is a parameter already; the inherited value
+        // would not reach the command.
         inherited(&p.inherit_env)
+            .into_iter()
+            .filter(|(k, _)| !p.env.contains_key(k))
+            .collect()
     }
 
     fn check(&self, params: &Params, wired: &[String]) -> Vec<ParamIssue> {
@@ -235,6 +240,11 @@ impl NodeKind for Exec {
                 .or_insert_with(|| dir.to_string_lossy().into_owned());
         }
         env.extend(p.env.clone());
+        let limits = Limits {
+            timeout: seconds(p.timeout_s, "timeout_s")?,
+            grace: seconds(p.kill_grace_s, "kill_grace_s")?.unwrap_or_default(),
+            max_bytes: (p.max_output_mb > 0.0).then_some((p.max_output_mb * 1e6) as u64),
+        };
         let child = Command::new(program)
             .args(args)
             .current_dir(&cwd)
@@ -246,11 +256,6 @@ impl NodeKind for Exec {
             .stderr(open(&stderr_path)?)
             .spawn()
             .map_err(|e| NodeError::new(format!("cannot start `{program}`: {e}")))?;
-        let limits = Limits {
-            timeout: (p.timeout_s > 0.0).then(|| Duration::from_secs_f64(p.timeout_s)),
-            grace: Duration::from_secs_f64(p.kill_grace_s),
-            max_bytes: (p.max_output_mb > 0.0).then_some((p.max_output_mb * 1e6) as u64),
-        };
         let status = supervise(child, &limits, &[&out, &log]).map_err(|stop| {
             let what = match stop {
                 Stop::TimedOut => format!("`{program}` timed out after {} s", p.timeout_s),
@@ -270,7 +275,8 @@ impl NodeKind for Exec {
                     "`{program}` wrote {:.1} MB, more than max_output_mb = {}",
                     written as f64 / 1e6,
                     p.max_output_mb
-                )));
+                ))
+                .with_details(tail(&stderr_path)));
             }
         }
         if !status.success() {
@@ -307,7 +313,19 @@ enum Stop {
     Wait(std::io::Error),
 }
 
-/// Signals the process group `pgid` (the child's pid: `process_group(0)`).
+/// A duration parameter in seconds; 0 is none.
+fn seconds(v: f64, name: &str) -> Result<Option<Duration>, NodeError> {
+    if v == 0.0 {
+        return Ok(None);
+    }
+    Duration::try_from_secs_f64(v)
+        .map(Some)
+        .map_err(|_| NodeError::new(format!("{name} = {v} is not a usable number of seconds")))
+}
+
+/// Signals the process group `pgid` (the child's pid: `process_group(0)`). Only called
+/// while the leader is unreaped (running or a zombie), so the id cannot have been
+/// reused by another group.
 fn signal_group(pgid: u32, signal: i32) {
     let Ok(pgid) = i32::try_from(pgid) else {
         return;
@@ -318,9 +336,106 @@ fn signal_group(pgid: u32, signal: i32) {
     }
 }
 
-/// The exit of the child, reported by a thread blocked in `wait` (so that an exit is
-/// seen at once, without polling).
-type Exit = mpsc::Receiver<std::io::Result<ExitStatus>>;
+/// Blocks until process `pid` has exited, leaving it unreaped (WNOWAIT): its pid, and
+/// so its group id, stays taken until `Child::wait` reaps it.
+fn wait_exited(pid: u32) -> std::io::Result<()> {
+    loop {
+        // SAFETY: a zeroed siginfo_t is a valid out-parameter for waitid(2).
+        let mut info: libc::siginfo_t = unsafe { std::mem::zeroed() };
+        // SAFETY: waitid on our own child with a valid siginfo pointer.
+        let r = unsafe {
+            libc::waitid(
+                libc::P_PID,
+                pid as libc::id_t,
+                &mut info,
+                libc::WEXITED | libc::WNOWAIT,
+            )
+        };
+        if r == 0 {
+            return Ok(());
+        }
+        let e = std::io::Error::last_os_error();
+        if e.kind() != std::io::ErrorKind::Interrupted {
+            return Err(e);
+        }
+    }
+}
+
+/// Process groups of the commands running now, for the interrupt handler (0: free).
+static LIVE_GROUPS: [std::sync::atomic::AtomicI32; 64] =
+    [const { std::sync::atomic::AtomicI32::new(0) }; 64];
+
+/// On SIGINT or SIGTERM to dragflow: pass it on to every running command's group (they
+/// are in groups of their own, so the terminal's Ctrl-C does not reach them), then die
+/// of it as before. Only async-signal-safe calls.
+extern "C" fn forward_and_die(signal: libc::c_int) {
+    for slot in &LIVE_GROUPS {
+        let g = slot.load(std::sync::atomic::Ordering::SeqCst);
+        if g > 0 {
+            // SAFETY: kill(2) and signal(2) are async-signal-safe.
+            unsafe {
+                libc::kill(-g, signal);
+            }
+        }
+    }
+    // SAFETY: restoring the default action and raising the signal again.
+    unsafe {
+        libc::signal(signal, libc::SIG_DFL);
+        libc::raise(signal);
+    }
+}
+
+/// Installs [`forward_and_die`] for SIGINT and SIGTERM once, where no other handler is
+/// installed.
+fn install_forwarding() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        for signal in [libc::SIGINT, libc::SIGTERM] {
+            // SAFETY: querying and setting a signal disposition with sigaction(2).
+            unsafe {
+                let mut old: libc::sigaction = std::mem::zeroed();
+                if libc::sigaction(signal, std::ptr::null(), &mut old) == 0
+                    && old.sa_sigaction == libc::SIG_DFL
+                {
+                    let mut new: libc::sigaction = std::mem::zeroed();
+                    new.sa_sigaction = forward_and_die as *const () as usize;
+                    libc::sigemptyset(&mut new.sa_mask);
+                    libc::sigaction(signal, &new, std::ptr::null_mut());
+                }
+            }
+        }
+    });
+}
+
+/// A running command's group, registered for the interrupt handler while it lives.
+struct LiveGroup(Option<usize>);
+
+impl LiveGroup {
+    fn register(pgid: u32) -> LiveGroup {
+        install_forwarding();
+        let g = i32::try_from(pgid).unwrap_or(0);
+        LiveGroup(LIVE_GROUPS.iter().position(|slot| {
+            slot.compare_exchange(
+                0,
+                g,
+                std::sync::atomic::Ordering::SeqCst,
+                std::sync::atomic::Ordering::SeqCst,
+            )
+            .is_ok()
+        }))
+    }
+}
+
+impl Drop for LiveGroup {
+    fn drop(&mut self) {
+        if let Some(i) = self.0 {
+            LIVE_GROUPS[i].store(0, std::sync::atomic::Ordering::SeqCst);
+        }
+    }
+}
+
+/// The exit of the child (not yet reaped), reported by a thread blocked in waitid.
+type Exit = mpsc::Receiver<std::io::Result<()>>;
 
 /// Stops the group: SIGTERM, up to `grace` for the command to exit, then SIGKILL.
 fn stop_group(pgid: u32, exit: &Exit, grace: Duration) {
@@ -334,15 +449,16 @@ fn stop_group(pgid: u32, exit: &Exit, grace: Duration) {
 }
 
 /// Waits for the command within the limits; whatever it leaves running in its group
-/// afterwards is killed.
+/// afterwards is killed, and only then is the command reaped.
 fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<ExitStatus, Stop> {
     let pgid = child.id();
+    let _live = LiveGroup::register(pgid);
     let (tx, exit) = mpsc::channel();
     std::thread::spawn(move || {
-        let _ = tx.send(child.wait());
+        let _ = tx.send(wait_exited(pgid));
     });
     let start = Instant::now();
-    loop {
+    let outcome = loop {
         // Sleep until the command exits or the next check is due.
         let mut wait = limits.max_bytes.map(|_| OUT_SIZE_EVERY);
         if let Some(t) = limits.timeout {
@@ -356,17 +472,17 @@ fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<Exi
                 .map_err(|_| mpsc::RecvTimeoutError::Disconnected),
         };
         match got {
-            Ok(Ok(status)) => {
+            Ok(Ok(())) => {
                 signal_group(pgid, libc::SIGKILL);
-                return Ok(status);
+                break Ok(());
             }
             Ok(Err(e)) => {
                 signal_group(pgid, libc::SIGKILL);
-                return Err(Stop::Wait(e));
+                break Err(Stop::Wait(e));
             }
             Err(mpsc::RecvTimeoutError::Disconnected) => {
                 signal_group(pgid, libc::SIGKILL);
-                return Err(Stop::Wait(std::io::Error::other(
+                break Err(Stop::Wait(std::io::Error::other(
                     "the waiting thread ended",
                 )));
             }
@@ -374,16 +490,20 @@ fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<Exi
         }
         if limits.timeout.is_some_and(|t| start.elapsed() >= t) {
             stop_group(pgid, &exit, limits.grace);
-            return Err(Stop::TimedOut);
+            break Err(Stop::TimedOut);
         }
         if let Some(max) = limits.max_bytes {
             let n: u64 = written.iter().map(|d| tree_size(d)).sum();
             if n > max {
                 stop_group(pgid, &exit, limits.grace);
-                return Err(Stop::TooMuchOutput(n));
+                break Err(Stop::TooMuchOutput(n));
             }
         }
-    }
+    };
+    // Reaped last: until here the group id could not be reused.
+    let status = child.wait();
+    outcome?;
+    status.map_err(Stop::Wait)
 }
 
 /// Bytes of the files below `dir` (symbolic links not followed).
