@@ -270,6 +270,15 @@ env = { GIVEN = "1" }
         reason.contains("environment variable DRAGFLOW_TEST_VAR changed"),
         "{reason}"
     );
+    // `why`, back in the first environment, names the variable (by hash, not value).
+    let why = dragflow_with_env(&p, &["why", "e.toml", "e"], &env);
+    assert!(
+        why.stdout.contains("CHANGED env   DRAGFLOW_TEST_VAR"),
+        "{}{}",
+        why.stdout,
+        why.stderr
+    );
+    assert!(!why.stdout.contains("hidden") && !why.stdout.contains("|a|"));
 }
 
 #[test]

@@ -356,6 +356,21 @@ pub fn why(ctx: &Ctx, path: &Path, sets: &[String], id: &str) -> CmdResult {
             };
             println!("  {} param {n:<7} {text}", mark(a == b));
         }
+        // Environment variables a command inherits (exec): only their hashes are kept.
+        let vars: BTreeSet<&String> = nf.env.keys().chain(of.env.keys()).collect();
+        for v in vars {
+            let (a, b) = (of.env.get(v), nf.env.get(v));
+            let short = |h: Option<&String>| {
+                h.map(|h| h.chars().take(12).collect::<String>())
+                    .unwrap_or_else(|| "(unset)".into())
+            };
+            let text = if a == b {
+                short(b)
+            } else {
+                format!("{} → {}", short(a), short(b))
+            };
+            println!("  {} env   {v:<7} {text}", mark(a == b));
+        }
         let ports: BTreeSet<&String> = nf.inputs.keys().chain(of.inputs.keys()).collect();
         let inst = &l.graph.instances[i];
         for p in ports {
