@@ -394,12 +394,21 @@ fn ctrl_c_to_dragflow_reaches_the_running_command() {
             pid.display()
         ),
     );
-    let mut run = std::process::Command::new(common::bin())
-        .args(["run", "c.toml", "-q"])
+    let mut cmd = std::process::Command::new(common::bin());
+    cmd.args(["run", "c.toml", "-q"])
         .current_dir(p.path())
-        .env_remove("DRAGFLOW_CACHE")
-        .spawn()
-        .expect("start dragflow");
+        .env_remove("DRAGFLOW_CACHE");
+    // As from an interactive shell: a test runner started in the background (CI) has
+    // SIGINT ignored, which dragflow, like any program, then keeps ignoring.
+    // SAFETY: only signal(2), async-signal-safe, between fork and exec.
+    unsafe {
+        use std::os::unix::process::CommandExt;
+        cmd.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let mut run = cmd.spawn().expect("start dragflow");
     let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
     while p.read("pid").trim().is_empty() {
         assert!(
