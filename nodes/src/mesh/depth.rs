@@ -15,7 +15,7 @@
 use nalgebra::Vector3;
 use serde_json::{Map, Value, json};
 
-use super::poisson::cell_size;
+use super::poisson::{cell_of, largest_extent};
 use crate::pointcloud::clean::{estimate_noise, median_spacing};
 use crate::pointcloud::kdtree::KdTree;
 
@@ -72,8 +72,9 @@ pub fn choose_resolution(
         ));
     }
     let wanted = factor * (noise * spacing).sqrt();
-    let cell_at = |d: u32| cell_size(points, d, margin).ok_or("all points coincide".to_string());
-    let (finest, coarsest) = (cell_at(max_depth)?, cell_at(min_depth.min(max_depth))?);
+    let largest = largest_extent(points).ok_or("all points coincide")?;
+    let cell_at = |d: u32| cell_of(largest, d, margin);
+    let (finest, coarsest) = (cell_at(max_depth), cell_at(min_depth.min(max_depth)));
     let (cell, why) = if wanted <= finest {
         (
             finest,
@@ -91,7 +92,7 @@ pub fn choose_resolution(
     };
     // The fewest levels whose 2^depth cells of this size span the cloud.
     let depth = (min_depth.min(max_depth)..=max_depth)
-        .find(|&d| cell_at(d).is_ok_and(|c| c <= cell * (1.0 + 1e-12)))
+        .find(|&d| cell_at(d) <= cell * (1.0 + 1e-12))
         .unwrap_or(max_depth);
     let reason = format!(
         "cell {cell:.4e} = {why}; {factor} × √(noise {noise:.3e} × spacing {spacing:.3e}) = {wanted:.4e}"
@@ -109,6 +110,7 @@ pub fn choose_resolution(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::poisson::cell_size;
 
     /// A unit-sphere cloud with normal noise `sigma`.
     fn sphere(n: usize, sigma: f64) -> Vec<Vector3<f64>> {

@@ -173,15 +173,30 @@ fn sample_areas(points: &[Vector3<f64>], k: usize) -> Vec<f64> {
 /// the largest extent per side): the largest extent of the points, widened by the
 /// margins, over 2^depth. None for an empty or degenerate cloud.
 pub fn cell_size(points: &[Vector3<f64>], depth: u32, margin: f64) -> Option<f64> {
-    let mut lo = Vector3::repeat(f64::INFINITY);
-    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-    for p in points {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
+    largest_extent(points).map(|largest| cell_of(largest, depth, margin))
+}
+
+/// The largest side of the points' bounding box; None for an empty or degenerate cloud.
+pub fn largest_extent(points: &[Vector3<f64>]) -> Option<f64> {
+    let (lo, hi) = bounds(points);
     let largest = (hi - lo).max();
-    (largest.is_finite() && largest > 0.0)
-        .then(|| largest * (1.0 + 2.0 * margin) / (1u64 << depth.min(60)) as f64)
+    (largest.is_finite() && largest > 0.0).then_some(largest)
+}
+
+/// The finest cell at `depth` for a cloud whose largest extent is `largest`.
+pub fn cell_of(largest: f64, depth: u32, margin: f64) -> f64 {
+    largest * (1.0 + 2.0 * margin) / (1u64 << depth.min(60)) as f64
+}
+
+/// The corners of the points' bounding box.
+fn bounds(points: &[Vector3<f64>]) -> (Vector3<f64>, Vector3<f64>) {
+    points.iter().fold(
+        (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(p), hi.sup(p)),
+    )
 }
 
 /// The nested grids of the cascade, sharing one origin.
@@ -196,19 +211,14 @@ struct Levels {
 
 impl Levels {
     fn new(points: &[Vector3<f64>], s: &PoissonSettings) -> Result<Levels, String> {
-        let mut lo = Vector3::repeat(f64::INFINITY);
-        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-        for p in points {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
+        let (lo, hi) = bounds(points);
         let ext = hi - lo;
         let largest = ext.max();
         if largest <= 0.0 {
             return Err("all points coincide".into());
         }
         let coarsest = s.depth.saturating_sub(5).max(2).min(s.depth);
-        let h = largest * (1.0 + 2.0 * s.margin) / (1u64 << s.depth) as f64;
+        let h = cell_of(largest, s.depth, s.margin);
         let h = match s.cell {
             Some(c) if c.is_finite() && c > h => c,
             _ => h,

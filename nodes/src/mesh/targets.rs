@@ -297,24 +297,21 @@ pub fn find_targets_by_colour(cloud: &PointCloud) -> Result<[Target; 2], String>
         ));
     }
     let others = candidates.len() - 2;
-    let mut two: Vec<Target> = candidates
+    let mut two: Vec<(f64, Target)> = candidates
         .into_iter()
         .take(2)
         .map(|(mut t, _)| {
+            let h = hue(&t.mean_rgb.map(|c| c.round().clamp(0.0, 255.0) as u8));
             t.picked_by = format!(
-                "by colour clustering: hue {:.0}°, {others} other sphere-shaped cluster(s) of saturated colour",
-                hue(&t.mean_rgb.map(|c| c.round().clamp(0.0, 255.0) as u8))
+                "by colour clustering: hue {h:.0}°, {others} other sphere-shaped cluster(s) of saturated colour"
             );
-            t
+            (h, t)
         })
         .collect();
     // Reported in order of hue, so that the record does not depend on sizes.
-    two.sort_by(|a, b| {
-        let h = |t: &Target| hue(&t.mean_rgb.map(|c| c.round().clamp(0.0, 255.0) as u8));
-        h(a).total_cmp(&h(b))
-    });
-    let b = two.pop().ok_or("no second target")?;
-    let a = two.pop().ok_or("no first target")?;
+    two.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (_, b) = two.pop().ok_or("no second target")?;
+    let (_, a) = two.pop().ok_or("no first target")?;
     Ok([a, b])
 }
 

@@ -104,12 +104,12 @@ pub fn estimate_dark_threshold(colors: &[[u8; 3]]) -> DarkEstimate {
     for t in 1..=end {
         left_max[t] = left_max[t - 1].max(v[t - 1]);
     }
-    let mut right_max = vec![0f64; end + 2];
-    for t in (1..=end).rev() {
+    // The highest level above t, anywhere up to white.
+    let mut right_max = vec![0f64; 257];
+    for t in (0..256).rev() {
         right_max[t] = right_max[t + 1].max(v[t]);
     }
-    let right_peak = v[end..].iter().fold(0f64, |a, &b| a.max(b));
-    let depth_at = |t: usize| left_max[t].min(right_max[t + 1].max(right_peak)) - v[t];
+    let depth_at = |t: usize| left_max[t].min(right_max[t + 1]) - v[t];
     let Some(deepest) =
         (1..end).max_by(|&a, &b| depth_at(a).total_cmp(&depth_at(b)).then(b.cmp(&a)))
     else {
