@@ -35,6 +35,18 @@ struct PipelineArgs {
     set: Vec<String>,
 }
 
+/// Sweep dimensions from the command line; either replaces the file's `[sweep]`.
+#[derive(clap::Args, Clone, Default)]
+struct SweepDims {
+    /// A crossed dimension: NODE.PARAM=v1,v2,... (every combination). Repeatable.
+    #[arg(long, value_name = "NODE.PARAM=V1,V2")]
+    grid: Vec<String>,
+    /// A paired dimension: NODE.PARAM=v1,v2,... (all --zip lists side by side, crossed
+    /// with the --grid ones). Repeatable.
+    #[arg(long, value_name = "NODE.PARAM=V1,V2")]
+    zip: Vec<String>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a pipeline: compute what is not cached.
@@ -64,6 +76,38 @@ enum Command {
     Plan {
         #[command(flatten)]
         p: PipelineArgs,
+        /// Print one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+        /// Plan the sweep (the file's `[sweep]`, or --grid/--zip), point by point.
+        #[arg(long)]
+        sweep: bool,
+        #[command(flatten)]
+        dims: SweepDims,
+    },
+    /// Run every point of a sweep (the file's `[sweep]`, or --grid/--zip) as one graph:
+    /// shared work runs once, points run in parallel, and one table of metrics results.
+    Sweep {
+        #[command(flatten)]
+        p: PipelineArgs,
+        #[command(flatten)]
+        dims: SweepDims,
+        /// A metric to tabulate: NODE.COLUMN or NODE.TABLE.COLUMN, optionally
+        /// :mean|sum|min|max|count (replaces the file's `metrics`). Repeatable.
+        #[arg(long = "metric", value_name = "NODE.COLUMN")]
+        metrics: Vec<String>,
+        /// Parallel jobs (default: all cores).
+        #[arg(short = 'j', long = "jobs")]
+        jobs: Option<usize>,
+        /// Results folder (default: `<pipeline>.sweep/` beside the pipeline file).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Stop the whole sweep at the first failure (default: the other points go on).
+        #[arg(long)]
+        fail_fast: bool,
+        /// Only show what would run, per point.
+        #[arg(long)]
+        plan: bool,
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -171,7 +215,49 @@ fn main() -> ExitCode {
                 locked,
             },
         ),
-        Command::Plan { p, json } => cli::run::plan(&ctx, &p.pipeline, &p.set, json),
+        Command::Plan {
+            p,
+            json,
+            sweep,
+            dims,
+        } => {
+            if sweep || !dims.grid.is_empty() || !dims.zip.is_empty() {
+                let args = cli::sweep::SweepArgs {
+                    grid: dims.grid,
+                    zip: dims.zip,
+                    json,
+                    plan: true,
+                    ..Default::default()
+                };
+                cli::sweep::sweep(&ctx, &p.pipeline, &p.set, args)
+            } else {
+                cli::run::plan(&ctx, &p.pipeline, &p.set, json)
+            }
+        }
+        Command::Sweep {
+            p,
+            dims,
+            metrics,
+            jobs,
+            out,
+            fail_fast,
+            plan,
+            json,
+        } => cli::sweep::sweep(
+            &ctx,
+            &p.pipeline,
+            &p.set,
+            cli::sweep::SweepArgs {
+                grid: dims.grid,
+                zip: dims.zip,
+                metrics,
+                jobs,
+                out,
+                fail_fast,
+                json,
+                plan,
+            },
+        ),
         Command::Why { p, id } => cli::run::why(&ctx, &p.pipeline, &p.set, &id),
         Command::Dag { p, format } => {
             cli::dag::dag(&p.pipeline, &p.set, matches!(format, DagFormat::Mermaid))

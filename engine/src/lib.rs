@@ -21,6 +21,7 @@ pub mod pipeline;
 pub mod record;
 pub mod run;
 pub mod spec;
+pub mod sweep;
 
 pub use artifact::{Artifact, InputItem};
 pub use context::{NodeContext, ScanContext};

@@ -59,9 +59,33 @@ pub struct NodeRecord {
     pub outputs: BTreeMap<String, Hash>,
 }
 
+/// Which command made a run record.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunCommand {
+    /// `dragflow run`.
+    #[default]
+    Run,
+    /// `dragflow sweep`: the merged graph of all points.
+    Sweep,
+}
+
+impl RunCommand {
+    /// The word used in output.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            RunCommand::Run => "run",
+            RunCommand::Sweep => "sweep",
+        }
+    }
+}
+
 /// One run.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct RunRecord {
+    /// The command (records written before sweeps existed are runs).
+    #[serde(default)]
+    pub command: RunCommand,
     /// Pipeline file (absolute).
     pub pipeline: PathBuf,
     /// blake3 of the pipeline file and the overrides.
@@ -87,7 +111,18 @@ fn latest_path(store: &Store, pipeline: &Path) -> PathBuf {
         .join(format!("{}.json", h.short()))
 }
 
-/// Reads the latest-per-instance index of `pipeline` (empty if none).
+/// What the latest index of a command's runs of `pipeline` is filed under: the path, and
+/// for sweeps the path with `#sweep` (a sweep's instance ids name its points, so its
+/// index is kept apart from the runs').
+pub fn latest_key(pipeline: &Path, command: RunCommand) -> PathBuf {
+    match command {
+        RunCommand::Run => pipeline.to_path_buf(),
+        RunCommand::Sweep => PathBuf::from(format!("{}#sweep", pipeline.display())),
+    }
+}
+
+/// Reads the latest-per-instance index filed under `pipeline` (see [`latest_key`];
+/// empty if none).
 pub fn read_latest(store: &Store, pipeline: &Path) -> LatestIndex {
     std::fs::read(latest_path(store, pipeline))
         .ok()
@@ -106,13 +141,14 @@ pub fn write_record(store: &Store, record: &RunRecord) -> dragflow_cache::Result
         .join(format!("{ns:024}-{}.json", std::process::id()));
     let bytes = serde_json::to_vec_pretty(record).unwrap_or_default();
     write_atomic(&store.tmp_root(), &path, &bytes)?;
-    let mut latest = read_latest(store, &record.pipeline);
+    let key = latest_key(&record.pipeline, record.command);
+    let mut latest = read_latest(store, &key);
     for n in &record.nodes {
         if matches!(n.status, Status::Ran | Status::Cached) {
             latest.insert(n.id.clone(), n.clone());
         }
     }
-    let lp = latest_path(store, &record.pipeline);
+    let lp = latest_path(store, &key);
     write_atomic(
         &store.tmp_root(),
         &lp,

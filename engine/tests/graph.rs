@@ -169,6 +169,51 @@ fn sweep_points_are_the_cartesian_product_in_order() {
 }
 
 #[test]
+fn merged_sweep_points_share_identical_instances_and_name_the_variants() {
+    use dragflow_engine::sweep::{PointGraph, merge};
+    let d = tempfile::tempdir().unwrap();
+    let p = write(
+        d.path(),
+        "p.toml",
+        "[params]\nn = 1000\n\n[nodes.c]\nkind = \"calib.make\"\n\n[nodes.track]\nkind = \"track.stereo\"\ninputs = { calibration = \"c\" }\n\n[sweep]\n\"track.threshold\" = [40, 45]\n\"params.n\" = [1000, 10000]\n",
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let points: Vec<PointGraph> = pipeline
+        .sweep_points()
+        .into_iter()
+        .map(|point| PointGraph {
+            values: point
+                .iter()
+                .map(|o| (format!("{}.{}", o.target, o.param), o.value.to_json()))
+                .collect(),
+            graph: build(&load(&p, &point, &reg).unwrap(), &reg).unwrap(),
+        })
+        .collect();
+    let merged = merge(points);
+    let ids: Vec<&str> = merged
+        .graph
+        .instances
+        .iter()
+        .map(|i| i.id.as_str())
+        .collect();
+    // `c` does not depend on anything swept: one instance for the four points. `track`
+    // depends on the threshold only (params.n is not used by it): two variants.
+    assert_eq!(
+        ids,
+        ["c", "track@track.threshold=40", "track@track.threshold=45"]
+    );
+    assert_eq!(merged.users[0], [0, 1, 2, 3]);
+    assert_eq!(merged.users[1], [0, 1]);
+    assert_eq!(merged.points[3].instances["track"], 2);
+    assert_eq!(merged.points[3].label, "track.threshold=45,params.n=10000");
+    assert_eq!(merged.graph.dependents[0], [1, 2]);
+    assert_eq!(merged.graph.by_node["track"], [1, 2]);
+    // Producers stay wired to the shared instance.
+    assert_eq!(merged.graph.instances[2].inputs[0].sources[0].instance, 0);
+}
+
+#[test]
 fn ten_thousand_instances_expand_and_gather_in_manifest_order() {
     let d = tempfile::tempdir().unwrap();
     let mut csv = String::from("id,fraction,edge_mm\n");

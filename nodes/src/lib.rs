@@ -23,6 +23,7 @@ pub mod render;
 pub mod report;
 pub mod sfm;
 pub mod source;
+pub mod sweep;
 pub mod synth;
 pub mod table;
 #[cfg(test)]

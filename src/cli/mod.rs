@@ -6,6 +6,7 @@ pub mod nodes;
 pub mod observer;
 pub mod run;
 pub mod show;
+pub mod sweep;
 
 use std::path::{Path, PathBuf};
 
@@ -57,7 +58,8 @@ impl CliError {
 /// Result of a command: the exit code on success.
 pub type CmdResult = Result<u8, CliError>;
 
-fn render(diags: &[Diagnostic]) -> String {
+/// Diagnostics as printed, with the closing count.
+pub fn render(diags: &[Diagnostic]) -> String {
     let mut s = String::new();
     for d in diags {
         s.push_str(&d.to_string());

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use dragflow_cache::{Hash, Store};
-use dragflow_engine::record::{self, NodeRecord, RunRecord, Status};
+use dragflow_engine::record::{self, NodeRecord, RunCommand, RunRecord, Status};
 use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
 use serde::{Deserialize, Serialize};
 
@@ -38,8 +38,9 @@ struct JsonReport<'a> {
     nodes: Vec<JsonNode<'a>>,
 }
 
+/// One instance in a `--json` report.
 #[derive(Serialize)]
-struct JsonNode<'a> {
+pub struct JsonNode<'a> {
     id: &'a str,
     kind: &'a str,
     status: &'static str,
@@ -48,25 +49,38 @@ struct JsonNode<'a> {
     reason: &'a str,
 }
 
+impl JsonNode<'_> {
+    /// The JSON of one record.
+    pub fn of(r: &NodeRecord) -> JsonNode<'_> {
+        JsonNode {
+            id: &r.id,
+            kind: &r.kind,
+            status: r.status.as_str(),
+            key: r.key.map(|k| k.to_hex()),
+            seconds: (r.seconds * 1e6).round() / 1e6,
+            reason: &r.reason,
+        }
+    }
+}
+
 fn json_report(l: &Loaded, records: &[NodeRecord]) -> String {
     let report = JsonReport {
         pipeline: l.pipeline.path.display().to_string(),
-        nodes: records
-            .iter()
-            .map(|r| JsonNode {
-                id: &r.id,
-                kind: &r.kind,
-                status: r.status.as_str(),
-                key: r.key.map(|k| k.to_hex()),
-                seconds: (r.seconds * 1e6).round() / 1e6,
-                reason: &r.reason,
-            })
-            .collect(),
+        nodes: records.iter().map(JsonNode::of).collect(),
     };
     serde_json::to_string(&report).unwrap_or_default()
 }
 
-fn summary(records: &[NodeRecord], seconds: f64) -> String {
+/// Seconds since the epoch (run records only; never inside artifacts).
+pub fn now_unix() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}
+
+/// `N ran, N cached, N failed, N skipped in S s`.
+pub fn summary(records: &[NodeRecord], seconds: f64) -> String {
     let count = |s: Status| records.iter().filter(|r| r.status == s).count();
     format!(
         "{} ran, {} cached, {} failed, {} skipped in {:.2} s",
@@ -198,10 +212,7 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     let executor =
         LocalExecutor::new(jobs, store.clone(), observer.clone()).map_err(CliError::failed)?;
     let t0 = Instant::now();
-    let started_unix = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
+    let started_unix = now_unix();
     let outcome = execute(
         &l.graph,
         &l.pipeline.base_dir,
@@ -217,6 +228,7 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     observer.finish();
     let seconds = t0.elapsed().as_secs_f64();
     let rec = RunRecord {
+        command: RunCommand::Run,
         pipeline: l.pipeline.abs_path.clone(),
         pipeline_hash: pipeline_hash(&l),
         program_version: env!("CARGO_PKG_VERSION").to_string(),

@@ -16,7 +16,7 @@ use crate::diag::{Diagnostic, Source, Span, did_you_mean};
 use crate::spec::Registry;
 use items::Axis;
 use raw::{Entries, Raw, RawValue, table_from_de};
-pub use sweep::{SweepDim, SweepPoint};
+pub use sweep::{SweepDim, SweepPoint, SweepSettings, sweep_points_of};
 
 /// The reserved keys of a node table; every other key is a parameter of its kind.
 pub const RESERVED_NODE_KEYS: [&str; 3] = ["kind", "inputs", "foreach"];
@@ -86,6 +86,8 @@ pub struct Pipeline {
     pub nodes: BTreeMap<String, NodeDecl>,
     /// Sweep matrix dimensions (run by the sweep command).
     pub sweep: Vec<SweepDim>,
+    /// The `[sweep]` table's mode and metrics.
+    pub sweep_settings: SweepSettings,
     /// The overrides applied.
     pub overrides: Vec<Override>,
 }
@@ -132,7 +134,7 @@ pub fn parse_override(arg: &str) -> Result<Override, Diagnostic> {
     })
 }
 
-fn shift_spans(r: &mut Raw, span: Span) {
+pub(crate) fn shift_spans(r: &mut Raw, span: Span) {
     r.span = span;
     match &mut r.value {
         RawValue::List(l) => l.iter_mut().for_each(|x| shift_spans(x, span)),
@@ -239,6 +241,7 @@ pub fn load(
         axes: BTreeMap::new(),
         nodes: BTreeMap::new(),
         sweep: Vec::new(),
+        sweep_settings: SweepSettings::default(),
         overrides: overrides.to_vec(),
     };
     let mut sweep_raw: Option<Vec<_>> = None;
@@ -330,6 +333,15 @@ pub fn load(
     }
     if let Some(t) = sweep_raw {
         p.sweep = sweep::parse_sweep(&p, registry, &t, &mut errors);
+        p.sweep_settings = sweep::parse_settings(&source, &t, &mut errors);
+        if p.sweep_settings.zip
+            && let Err(m) = sweep_points_of(&[], &p.sweep)
+        {
+            errors.push(Diagnostic::at_file(
+                path,
+                format!("[sweep] mode = \"zip\": {m}"),
+            ));
+        }
     }
     if errors.is_empty() {
         Ok(p)

@@ -362,6 +362,66 @@ pub fn series(title: &str, xlabel: &str, ylabel: &str, s: &Series) -> String {
     c.finish()
 }
 
+/// Lines of y against x, one per named group (a sweep's metric against a swept value),
+/// each point marked, with a legend under the plot.
+pub fn lines(
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    groups: &[(String, Vec<(f64, f64)>)],
+) -> String {
+    let rows = groups.len().div_ceil(3);
+    let mut c = Canvas::new(720.0, 420.0 + 18.0 * rows as f64);
+    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let (mut xlo, mut xhi, mut ylo, mut yhi) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for p in groups.iter().flat_map(|(_, pts)| pts.iter()).filter(finite) {
+        xlo = xlo.min(p.0);
+        xhi = xhi.max(p.0);
+        ylo = ylo.min(p.1);
+        yhi = yhi.max(p.1);
+    }
+    let a = Axes {
+        left: 80.0,
+        top: 50.0,
+        width: 600.0,
+        height: 290.0,
+        x: padded(xlo, xhi, 0.04),
+        y: padded(ylo, yhi, 0.1),
+    };
+    a.draw_y(&mut c, ylabel);
+    a.title(&mut c, title);
+    for (k, (name, pts)) in groups.iter().enumerate() {
+        let colour = PALETTE[k % PALETTE.len()];
+        let line: Vec<(f64, f64)> = pts
+            .iter()
+            .filter(finite)
+            .map(|p| (a.px(p.0), a.py(p.1)))
+            .collect();
+        c.polyline(&line, Stroke::solid(colour, 1.6));
+        for (x, y) in &line {
+            c.dot(*x, *y, 3.0, colour);
+        }
+        let ly = a.top + a.height + 56.0 + 18.0 * (k / 3) as f64;
+        let lx = a.left + 200.0 * (k % 3) as f64;
+        c.line(
+            lx,
+            ly - 4.0,
+            lx + 22.0,
+            ly - 4.0,
+            Stroke::solid(colour, 1.6),
+        );
+        c.text(name, lx + 28.0, ly, 11.0, Anchor::Start, "#333333");
+    }
+    a.draw_x(&mut c, xlabel);
+    a.draw_frame(&mut c);
+    c.finish()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

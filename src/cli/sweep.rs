@@ -1,0 +1,531 @@
+//! `dragflow sweep` (and `plan --sweep`): every point of a sweep as one merged graph, run
+//! under one scheduler, then one table of the chosen metrics across points.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use dragflow_cache::Store;
+use dragflow_engine::Artifact;
+use dragflow_engine::pipeline::{self, SweepDim, sweep_points_of};
+use dragflow_engine::record::{self, NodeRecord, RunCommand, RunRecord, Status};
+use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
+use dragflow_engine::sweep::{PointGraph, SweepGraph, merge};
+use dragflow_nodes::sweep::{Metric, NamedTable, PointRow, plot::metric_plot, sweep_table};
+use dragflow_nodes::table::{read_table, write_csv, write_table};
+use serde::Serialize;
+
+use super::observer::CliObserver;
+use super::{CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load, open_store, render};
+
+/// Options of `sweep`.
+#[derive(Default)]
+pub struct SweepArgs {
+    /// `--grid NODE.PARAM=v1,v2`: crossed dimensions (replace the file's).
+    pub grid: Vec<String>,
+    /// `--zip NODE.PARAM=v1,v2`: dimensions read side by side (replace the file's).
+    pub zip: Vec<String>,
+    /// `--metric NODE.COLUMN` (replace the file's `metrics`).
+    pub metrics: Vec<String>,
+    /// `-j`.
+    pub jobs: Option<usize>,
+    /// `--out`.
+    pub out: Option<PathBuf>,
+    /// `--fail-fast`: stop the whole sweep at the first failure.
+    pub fail_fast: bool,
+    /// `--json`.
+    pub json: bool,
+    /// `--plan`: what would run, per point.
+    pub plan: bool,
+}
+
+/// A sweep ready to run: its dimensions, metrics and merged graph.
+struct Prepared {
+    base: Loaded,
+    dims: Vec<SweepDim>,
+    metrics: Vec<Metric>,
+    sweep: SweepGraph,
+}
+
+fn dims_of(base: &Loaded, args: &SweepArgs) -> Result<(Vec<SweepDim>, Vec<SweepDim>), CliError> {
+    let p = &base.pipeline;
+    if args.grid.is_empty() && args.zip.is_empty() {
+        return Ok(if p.sweep_settings.zip {
+            (Vec::new(), p.sweep.clone())
+        } else {
+            (p.sweep.clone(), Vec::new())
+        });
+    }
+    let registry = dragflow_nodes::registry();
+    let mut diags = Vec::new();
+    let mut parse = |args: &[String]| -> Vec<SweepDim> {
+        args.iter()
+            .filter_map(|a| match p.parse_dimension(&registry, a) {
+                Ok(d) => Some(d),
+                Err(d) => {
+                    diags.extend(d);
+                    None
+                }
+            })
+            .collect()
+    };
+    let grid = parse(&args.grid);
+    let zip = parse(&args.zip);
+    if !diags.is_empty() {
+        return Err(CliError::bad_input(render(&diags)));
+    }
+    Ok((grid, zip))
+}
+
+fn metrics_of(base: &Loaded, args: &SweepArgs) -> Result<Vec<Metric>, CliError> {
+    let names = if args.metrics.is_empty() {
+        &base.pipeline.sweep_settings.metrics
+    } else {
+        &args.metrics
+    };
+    let mut out = Vec::new();
+    for n in names {
+        let m = Metric::parse(n).map_err(|e| CliError::bad_input(format!("error: {e}")))?;
+        if !base.pipeline.nodes.contains_key(&m.node) {
+            let hint = dragflow_engine::diag::did_you_mean(
+                &m.node,
+                base.pipeline.nodes.keys().map(String::as_str),
+            )
+            .map(|h| format!("\n  = hint: {h}"))
+            .unwrap_or_default();
+            return Err(CliError::bad_input(format!(
+                "error: metric `{n}`: no node `{}` in {}{hint}",
+                m.node,
+                base.pipeline.path.display()
+            )));
+        }
+        out.push(m);
+    }
+    Ok(out)
+}
+
+fn prepare(path: &Path, sets: &[String], args: &SweepArgs) -> Result<Prepared, CliError> {
+    let base = load(path, sets)?;
+    let (grid, zip) = dims_of(&base, args)?;
+    let metrics = metrics_of(&base, args)?;
+    let points =
+        sweep_points_of(&grid, &zip).map_err(|m| CliError::bad_input(format!("error: {m}")))?;
+    if points.is_empty() {
+        return Err(CliError::bad_input(format!(
+            "error: {} has no [sweep] table and no --grid or --zip was given\n  = hint: e.g. dragflow sweep {} --grid track.threshold=30,40,50",
+            path.display(),
+            path.display()
+        )));
+    }
+    let registry = dragflow_nodes::registry();
+    let mut sets_parsed = Vec::new();
+    for s in sets {
+        sets_parsed
+            .push(pipeline::parse_override(s).map_err(|d| CliError::bad_input(render(&[d])))?);
+    }
+    let mut graphs = Vec::with_capacity(points.len());
+    for point in points {
+        let mut overrides = sets_parsed.clone();
+        overrides.extend(point.iter().cloned());
+        let label = pipeline::Pipeline::sweep_label(&point);
+        let at = |d: Vec<dragflow_engine::Diagnostic>| {
+            CliError::bad_input(format!("sweep point {label}:\n{}", render(&d)))
+        };
+        let p = pipeline::load(path, &overrides, &registry).map_err(at)?;
+        let graph = dragflow_engine::graph::build(&p, &registry).map_err(at)?;
+        graphs.push(PointGraph {
+            values: point
+                .iter()
+                .map(|o| (format!("{}.{}", o.target, o.param), o.value.to_json()))
+                .collect(),
+            graph,
+        });
+    }
+    let mut dims = grid;
+    dims.extend(zip);
+    Ok(Prepared {
+        base,
+        dims,
+        metrics,
+        sweep: merge(graphs),
+    })
+}
+
+/// Each point's status: `ok`, or the first of its instances that failed or was skipped.
+fn point_status(sweep: &SweepGraph, records: &[NodeRecord], point: usize) -> String {
+    let mine: BTreeSet<usize> = sweep.points[point].instances.values().copied().collect();
+    for want in [Status::Failed, Status::Skipped] {
+        if let Some(&i) = mine.iter().find(|&&i| records[i].status == want) {
+            return format!("{}: {}", want.as_str(), records[i].id);
+        }
+    }
+    "ok".into()
+}
+
+/// The tables (Parquet files) of instance `i`'s outputs.
+fn tables_of(
+    store: &Store,
+    outputs: &BTreeMap<String, Artifact>,
+) -> Result<Vec<NamedTable>, String> {
+    let mut out = Vec::new();
+    for (port, a) in outputs {
+        for rel in a.tree.files.keys() {
+            let Some(stem) = rel.strip_suffix(".parquet") else {
+                continue;
+            };
+            let bytes =
+                dragflow_engine::context::read_file(store, a, rel).map_err(|e| e.message)?;
+            let df = read_table(bytes, rel).map_err(|e| e.message)?;
+            out.push(NamedTable {
+                name: stem.to_string(),
+                port: port.clone(),
+                df,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Reads every metric at every point; metric errors are collected, once each.
+fn point_rows(
+    store: &Store,
+    prep: &Prepared,
+    records: &[NodeRecord],
+    outputs: &[Option<BTreeMap<String, Artifact>>],
+    errors: &mut BTreeSet<String>,
+) -> Vec<PointRow> {
+    let sweep = &prep.sweep;
+    let mut cache: HashMap<usize, Vec<NamedTable>> = HashMap::new();
+    let mut rows = Vec::new();
+    for (pi, point) in sweep.points.iter().enumerate() {
+        let status = point_status(sweep, records, pi);
+        let mut metrics = Vec::new();
+        for m in &prep.metrics {
+            let instances: Vec<usize> = point
+                .instances
+                .values()
+                .copied()
+                .filter(|&i| sweep.graph.instances[i].node == m.node)
+                .collect();
+            let mut tables = Vec::new();
+            let mut complete = true;
+            for i in instances {
+                let Some(outs) = outputs[i].as_ref() else {
+                    complete = false;
+                    continue;
+                };
+                if let std::collections::hash_map::Entry::Vacant(e) = cache.entry(i) {
+                    match tables_of(store, outs) {
+                        Ok(t) => {
+                            e.insert(t);
+                        }
+                        Err(msg) => {
+                            errors.insert(format!("metric `{}`: {}: {msg}", m.name, records[i].id));
+                            complete = false;
+                            continue;
+                        }
+                    }
+                }
+                tables.extend(cache[&i].iter().map(|t| NamedTable {
+                    name: t.name.clone(),
+                    port: t.port.clone(),
+                    df: t.df.clone(),
+                }));
+            }
+            if !complete {
+                metrics.push(None);
+                continue;
+            }
+            match m.values(&tables) {
+                Ok(v) => metrics.push(Some(v)),
+                Err(e) => {
+                    errors.insert(e);
+                    metrics.push(None);
+                }
+            }
+        }
+        rows.push(PointRow {
+            values: point.values.iter().map(|(_, v)| v.clone()).collect(),
+            status,
+            metrics,
+        });
+    }
+    rows
+}
+
+fn file_name_of(metric: &str) -> String {
+    metric
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// The sweep's results folder: `--out`, else `<pipeline file>.sweep/` beside it.
+fn out_dir(path: &Path, args: &SweepArgs) -> PathBuf {
+    args.out.clone().unwrap_or_else(|| {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        path.with_file_name(format!("{name}.sweep"))
+    })
+}
+
+/// One point in `points.json`.
+#[derive(Serialize)]
+struct PointJson<'a> {
+    point: usize,
+    label: &'a str,
+    status: &'a str,
+    /// The point's instance id -> its id in the merged graph (its run record).
+    instances: BTreeMap<&'a str, &'a str>,
+}
+
+fn write_results(
+    prep: &Prepared,
+    dir: &Path,
+    rows: &[PointRow],
+) -> Result<polars::prelude::DataFrame, CliError> {
+    let dims: Vec<String> = prep.dims.iter().map(SweepDim::name).collect();
+    let metric_names: Vec<String> = prep.metrics.iter().map(|m| m.name.clone()).collect();
+    let mut df = sweep_table(&dims, &metric_names, rows).map_err(CliError::failed)?;
+    let io = |e: String| {
+        CliError::failed(format!(
+            "error: writing the sweep's results to {}: {e}",
+            dir.display()
+        ))
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io(e.to_string()))?;
+    write_table(&mut df, &dir.join("sweep.parquet")).map_err(|e| io(e.message))?;
+    write_csv(&mut df, &dir.join("sweep.csv")).map_err(|e| io(e.message))?;
+    for (k, m) in prep.metrics.iter().enumerate() {
+        if let Some(svg) = metric_plot(&dims, &m.name, k, rows) {
+            std::fs::write(dir.join(format!("{}.svg", file_name_of(&m.name))), svg)
+                .map_err(|e| io(e.to_string()))?;
+        }
+    }
+    let sweep = &prep.sweep;
+    let points: Vec<PointJson> = sweep
+        .points
+        .iter()
+        .zip(rows)
+        .enumerate()
+        .map(|(i, (p, r))| PointJson {
+            point: i,
+            label: &p.label,
+            status: &r.status,
+            instances: p
+                .instances
+                .iter()
+                .map(|(id, &m)| (id.as_str(), sweep.graph.instances[m].id.as_str()))
+                .collect(),
+        })
+        .collect();
+    let mut bytes = serde_json::to_vec_pretty(&points).unwrap_or_default();
+    bytes.push(b'\n');
+    std::fs::write(dir.join("points.json"), bytes).map_err(|e| io(e.to_string()))?;
+    Ok(df)
+}
+
+/// The `--json` of a sweep: the instances (as for `run`) and the points.
+#[derive(Serialize)]
+struct JsonSweep<'a> {
+    pipeline: String,
+    nodes: Vec<super::run::JsonNode<'a>>,
+    points: Vec<JsonPoint<'a>>,
+}
+
+#[derive(Serialize)]
+struct JsonPoint<'a> {
+    label: &'a str,
+    status: String,
+    /// Instances of the point that other points share.
+    shared: usize,
+    instances: usize,
+}
+
+fn json_points<'a>(sweep: &'a SweepGraph, records: &[NodeRecord]) -> Vec<JsonPoint<'a>> {
+    (0..sweep.points.len())
+        .map(|pi| {
+            let p = &sweep.points[pi];
+            let mine: BTreeSet<usize> = p.instances.values().copied().collect();
+            JsonPoint {
+                label: &p.label,
+                status: point_status(sweep, records, pi),
+                shared: mine.iter().filter(|&&i| sweep.users[i].len() > 1).count(),
+                instances: mine.len(),
+            }
+        })
+        .collect()
+}
+
+/// `dragflow sweep`.
+pub fn sweep(ctx: &Ctx, path: &Path, sets: &[String], args: SweepArgs) -> CmdResult {
+    let prep = prepare(path, sets, &args)?;
+    if args.plan {
+        return plan(ctx, path, &prep, args.json);
+    }
+    let graph = &prep.sweep.graph;
+    let store = open_store(ctx, Some(path))?;
+    let _guard = store
+        .run_guard()
+        .map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let abs = &prep.base.pipeline.abs_path;
+    let latest = record::read_latest(&store, &record::latest_key(abs, RunCommand::Sweep));
+    let quiet = ctx.quiet || args.json;
+    let observer = Arc::new(CliObserver::new(graph.instances.len(), quiet));
+    let executor = LocalExecutor::new(args.jobs.unwrap_or(0), store.clone(), observer.clone())
+        .map_err(CliError::failed)?;
+    let t0 = Instant::now();
+    let started_unix = super::run::now_unix();
+    let outcome = execute(
+        graph,
+        &prep.base.pipeline.base_dir,
+        &latest,
+        &RunOptions {
+            force: BTreeSet::new(),
+            keep_going: !args.fail_fast,
+        },
+        &executor,
+        observer.as_ref(),
+    );
+    let commit_errors = executor.finish();
+    observer.finish();
+    let seconds = t0.elapsed().as_secs_f64();
+    let rec = RunRecord {
+        command: RunCommand::Sweep,
+        pipeline: abs.clone(),
+        pipeline_hash: prep.base.pipeline.hash(),
+        program_version: env!("CARGO_PKG_VERSION").to_string(),
+        started_unix,
+        seconds,
+        nodes: outcome.records.clone(),
+    };
+    if let Err(e) = record::write_record(&store, &rec) {
+        tracing::warn!("could not write the run record: {e}");
+    }
+    for e in &commit_errors {
+        eprintln!("error: {e}");
+    }
+    let mut metric_errors = BTreeSet::new();
+    let rows = point_rows(
+        &store,
+        &prep,
+        &outcome.records,
+        &outcome.outputs,
+        &mut metric_errors,
+    );
+    let dir = out_dir(path, &args);
+    let df = write_results(&prep, &dir, &rows)?;
+    for e in &metric_errors {
+        eprintln!("error: {e}");
+    }
+    let failed_points = rows.iter().filter(|r| r.status != "ok").count();
+    if args.json {
+        let report = JsonSweep {
+            pipeline: prep.base.pipeline.path.display().to_string(),
+            nodes: outcome
+                .records
+                .iter()
+                .map(super::run::JsonNode::of)
+                .collect(),
+            points: json_points(&prep.sweep, &outcome.records),
+        };
+        println!("{}", serde_json::to_string(&report).unwrap_or_default());
+    } else if !ctx.quiet {
+        println!("{df}");
+        let shared = prep.sweep.users.iter().filter(|u| u.len() > 1).count();
+        eprintln!(
+            "{} points ({} failed): {}; {shared} instance(s) shared between points",
+            rows.len(),
+            failed_points,
+            super::run::summary(&outcome.records, seconds)
+        );
+        eprintln!("wrote {}", dir.display());
+    }
+    let failed =
+        !outcome.errors.is_empty() || !commit_errors.is_empty() || !metric_errors.is_empty();
+    Ok(if failed { EXIT_FAILED } else { 0 })
+}
+
+/// `sweep --plan` / `plan --sweep`: per point, what would run and what is shared.
+fn plan(ctx: &Ctx, path: &Path, prep: &Prepared, json: bool) -> CmdResult {
+    let store = open_store(ctx, Some(path))?;
+    let abs = &prep.base.pipeline.abs_path;
+    let latest = record::read_latest(&store, &record::latest_key(abs, RunCommand::Sweep));
+    let sweep = &prep.sweep;
+    let records = dragflow_engine::run::plan(
+        &sweep.graph,
+        &store,
+        &prep.base.pipeline.base_dir,
+        &latest,
+        &BTreeSet::new(),
+    );
+    if json {
+        let report = JsonSweep {
+            pipeline: prep.base.pipeline.path.display().to_string(),
+            nodes: records.iter().map(super::run::JsonNode::of).collect(),
+            points: json_points(sweep, &records),
+        };
+        println!("{}", serde_json::to_string(&report).unwrap_or_default());
+        return Ok(0);
+    }
+    for (pi, p) in sweep.points.iter().enumerate() {
+        let mine: BTreeSet<usize> = p.instances.values().copied().collect();
+        let run: Vec<usize> = mine
+            .iter()
+            .copied()
+            .filter(|&i| records[i].status != Status::Cached)
+            .collect();
+        println!(
+            "point {pi}  {}: {} of {} instances would run, {} cached",
+            p.label,
+            run.len(),
+            mine.len(),
+            mine.len() - run.len()
+        );
+        for i in run {
+            let shared = if sweep.users[i].len() > 1 {
+                format!(" (shared by {} points, runs once)", sweep.users[i].len())
+            } else {
+                String::new()
+            };
+            println!(
+                "  {:<10} {:<40} {}{shared}",
+                records[i].status.as_str(),
+                records[i].id,
+                records[i].reason
+            );
+        }
+    }
+    let would = records
+        .iter()
+        .filter(|r| r.status != Status::Cached)
+        .count();
+    let separate: usize = sweep
+        .points
+        .iter()
+        .map(|p| {
+            p.instances
+                .values()
+                .collect::<BTreeSet<_>>()
+                .iter()
+                .filter(|&&&i| records[i].status != Status::Cached)
+                .count()
+        })
+        .sum();
+    println!(
+        "{} points: {would} of {} distinct instances would run ({separate} if each point ran on its own), {} cached",
+        sweep.points.len(),
+        records.len(),
+        records.len() - would
+    );
+    Ok(0)
+}

@@ -1,0 +1,310 @@
+//! `dragflow sweep`: shared upstream work runs once, the table across points agrees with
+//! closed forms and with plain runs of the same points, zip/grid from the command line,
+//! failures stay within their point, and `plan --sweep` says what would run.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use common::Project;
+
+const SWEEP: &str = include_str!("pipelines/sweep.toml");
+const CHAIN: &str = include_str!("pipelines/chain.toml");
+
+fn f(row: &BTreeMap<String, String>, col: &str) -> f64 {
+    row[col]
+        .parse()
+        .unwrap_or_else(|e| panic!("{col} = {:?}: {e}", row[col]))
+}
+
+#[test]
+fn a_three_by_three_sweep_shares_calibration_and_tracking_and_matches_plain_runs() {
+    let p = Project::new();
+    p.write("sweep.toml", SWEEP);
+    let r = p.dragflow(&["sweep", "sweep.toml", "--json", "-j", "2"]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let statuses = r.statuses();
+    // Upstream of both dimensions: one instance each, run once for the nine points.
+    for id in ["boards", "calib", "sphere", "geometry", "fall", "track"] {
+        assert_eq!(
+            statuses.get(id).map(String::as_str),
+            Some("ran"),
+            "{id}: {statuses:?}"
+        );
+    }
+    let count = |node: &str| {
+        statuses
+            .keys()
+            .filter(|k| k.split('@').next() == Some(node))
+            .count()
+    };
+    // Downstream of the views only: three variants; of both: nine.
+    assert_eq!((count("views"), count("orient"), count("flow")), (3, 3, 3));
+    assert_eq!((count("coeffs"), count("distributions")), (9, 9));
+    assert_eq!(statuses.len(), 6 + 3 * 3 + 2 * 9);
+    let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).unwrap();
+    let points = v["points"].as_array().unwrap();
+    assert_eq!(points.len(), 9);
+    assert_eq!(
+        points[0]["label"],
+        "views.views=50,coeffs.air_density_kg_m3=1.0"
+    );
+    // Each point has 11 instances; 6 are shared by all, views/orient/flow by three.
+    assert!(
+        points
+            .iter()
+            .all(|pt| pt["instances"] == 11 && pt["shared"] == 9)
+    );
+
+    let rows = p.csv_rows("sweep.toml.sweep/sweep.csv");
+    assert_eq!(rows.len(), 9, "one fraction, nine points");
+    assert!(
+        rows.iter()
+            .all(|r| r["status"] == "ok" && r["fraction"] == "reference")
+    );
+    // The paper's model: F_D = m·g·sin α does not depend on ρ, so c_D·ρ is the same at
+    // every density of one bank size.
+    for views in ["50", "100", "200"] {
+        let at: Vec<&BTreeMap<String, String>> =
+            rows.iter().filter(|r| r["views.views"] == views).collect();
+        assert_eq!(at.len(), 3);
+        let k0 = f(at[0], "distributions.fractions.cd_mean") * f(at[0], "coeffs.air_density_kg_m3");
+        for r in &at {
+            let k = f(r, "distributions.fractions.cd_mean") * f(r, "coeffs.air_density_kg_m3");
+            assert!((k / k0 - 1.0).abs() < 1e-12, "{views}: {k} vs {k0}");
+            // The track is shared: the same valid frames everywhere.
+            assert_eq!(r["track.valid:sum"], rows[0]["track.valid:sum"]);
+        }
+        // Flow area does not depend on ρ.
+        assert!(
+            at.iter()
+                .all(|r| r["flow.flow_area_m2:mean"] == at[0]["flow.flow_area_m2:mean"])
+        );
+    }
+    // A sphere of 30 mm: flow area π d²/4 within 1 % at every bank size.
+    let area = std::f64::consts::PI * 0.03f64.powi(2) / 4.0;
+    for r in &rows {
+        let a = f(r, "flow.flow_area_m2:mean");
+        assert!((a / area - 1.0).abs() < 0.01, "{a} vs {area}");
+    }
+
+    // A point run on its own gives the same numbers, bit for bit.
+    let run = p.run_ok(
+        "sweep.toml",
+        &[
+            "--set",
+            "views.views=100",
+            "--set",
+            "coeffs.air_density_kg_m3=1.4",
+        ],
+    );
+    assert!(
+        run.with_status("ran").is_empty(),
+        "every instance is already in the cache: {:?}",
+        run.with_status("ran")
+    );
+    let out = p.dragflow(&[
+        "show",
+        "sweep.toml",
+        "distributions",
+        "--out",
+        "alone",
+        "--set",
+        "views.views=100",
+        "--set",
+        "coeffs.air_density_kg_m3=1.4",
+    ]);
+    assert_eq!(out.code, 0, "{}", out.stderr);
+    let alone = p.csv_rows("alone/fractions.csv");
+    let swept = rows
+        .iter()
+        .find(|r| r["views.views"] == "100" && r["coeffs.air_density_kg_m3"] == "1.4")
+        .unwrap();
+    assert_eq!(
+        alone[0]["cd_mean"].parse::<f64>().unwrap(),
+        f(swept, "distributions.fractions.cd_mean")
+    );
+
+    // Again: nothing runs, and the plan says so per point.
+    let again = p.dragflow(&["sweep", "sweep.toml", "--json"]);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert!(again.with_status("ran").is_empty());
+    let plan = p.dragflow(&["plan", "sweep.toml", "--sweep"]);
+    assert_eq!(plan.code, 0, "{}", plan.stderr);
+    assert!(plan.stdout.contains("point 8  views.views=200,coeffs.air_density_kg_m3=1.4: 0 of 11 instances would run, 11 cached"), "{}", plan.stdout);
+    // A new value: only what depends on it would run; shared work is marked.
+    let plan = p.dragflow(&[
+        "plan",
+        "sweep.toml",
+        "--grid",
+        "views.views=100,400",
+        "--grid",
+        "coeffs.air_density_kg_m3=1.0,1.2",
+    ]);
+    assert_eq!(plan.code, 0, "{}", plan.stderr);
+    assert!(
+        plan.stdout
+            .contains("point 0  views.views=100,coeffs.air_density_kg_m3=1.0: 0 of 11"),
+        "{}",
+        plan.stdout
+    );
+    assert!(
+        plan.stdout
+            .contains("point 2  views.views=400,coeffs.air_density_kg_m3=1.0: 5 of 11"),
+        "{}",
+        plan.stdout
+    );
+    assert!(
+        plan.stdout.contains("(shared by 2 points, runs once)"),
+        "{}",
+        plan.stdout
+    );
+    // The plot of each metric against the bank size.
+    let svg = p.read("sweep.toml.sweep/distributions_fractions_cd_mean.svg");
+    assert!(
+        svg.starts_with("<svg") && svg.matches("<polyline").count() >= 3,
+        "{svg}"
+    );
+}
+
+#[test]
+fn zipped_dimensions_from_the_command_line_follow_the_closed_form() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    let p = Project::new();
+    std::fs::copy(dir.join("example.toml"), p.path().join("example.toml")).unwrap();
+    std::fs::create_dir_all(p.path().join("data")).unwrap();
+    let manifest = std::fs::read_to_string(dir.join("data/particles.csv")).unwrap();
+    p.write("data/particles.csv", &manifest);
+    let r = p.dragflow(&[
+        "sweep",
+        "example.toml",
+        "-q",
+        "--out",
+        "out",
+        "--zip",
+        "params.rho_air_kgpm3=1.0,1.2,1.4",
+        "--zip",
+        "params.g_mps2=9.0,9.81,10.0",
+        "--metric",
+        "summary.v_terminal_mps",
+        "--metric",
+        "summary.v_terminal_mps:count",
+    ]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let rows = p.csv_rows("out/sweep.csv");
+    // v_t = sqrt(2 m g / (ρ A c_D)) per particle; the metric is the fraction's mean.
+    let mut particles: BTreeMap<String, Vec<(f64, f64, f64)>> = BTreeMap::new();
+    for line in manifest.lines().skip(1) {
+        let c: Vec<&str> = line.split(',').collect();
+        particles.entry(c[1].to_string()).or_default().push((
+            c[3].parse().unwrap(),
+            c[4].parse().unwrap(),
+            c[5].parse().unwrap(),
+        ));
+    }
+    assert_eq!(rows.len(), 3 * particles.len());
+    for row in &rows {
+        let (rho, g) = (f(row, "params.rho_air_kgpm3"), f(row, "params.g_mps2"));
+        let list = &particles[&row["fraction"]];
+        let mean = list
+            .iter()
+            .map(|(m_g, d_mm, cd)| {
+                let a = std::f64::consts::PI * (d_mm / 1000.0).powi(2) / 4.0;
+                (2.0 * m_g / 1000.0 * g / (rho * a * cd)).sqrt()
+            })
+            .sum::<f64>()
+            / list.len() as f64;
+        // awk prints 4 decimals.
+        assert!(
+            (f(row, "summary.v_terminal_mps") - mean).abs() < 1e-4,
+            "{row:?}: {mean}"
+        );
+        assert_eq!(f(row, "summary.v_terminal_mps:count"), list.len() as f64);
+    }
+    // Zipped, not crossed: ρ and g go together.
+    let pairs: std::collections::BTreeSet<(String, String)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["params.rho_air_kgpm3"].clone(),
+                r["params.g_mps2"].clone(),
+            )
+        })
+        .collect();
+    assert_eq!(pairs.len(), 3);
+    assert!(pairs.contains(&("1.2".to_string(), "9.81".to_string())));
+}
+
+#[test]
+fn bad_dimensions_and_metrics_are_refused_before_anything_runs() {
+    let p = Project::new();
+    p.write("chain.toml", CHAIN);
+    p.write("words.txt", "one two three\n");
+    let cases: [(&[&str], &str); 5] = [
+        (&["--grid", "dubble.x=1,2"], "sweep: no node `dubble`"),
+        (
+            &["--grid", "params.factr=1,2"],
+            "unknown pipeline parameter `factr`",
+        ),
+        (
+            &["--zip", "params.factor=1,2", "--zip", "params.factor=1,2,3"],
+            "zipped sweep lists differ in length",
+        ),
+        (
+            &["--grid", "params.factor=1,2", "--metric", "nope.x"],
+            "metric `nope.x`: no node `nope`",
+        ),
+        (&[], "has no [sweep] table and no --grid or --zip"),
+    ];
+    for (extra, expected) in cases {
+        let mut args = vec!["sweep", "chain.toml"];
+        args.extend_from_slice(extra);
+        let r = p.dragflow(&args);
+        assert_eq!(r.code, 2, "{extra:?}: {}", r.stderr);
+        assert!(r.stderr.contains(expected), "{extra:?}: {}", r.stderr);
+    }
+    assert!(
+        !p.path().join(".dragflow").join("runs").exists()
+            || std::fs::read_dir(p.path().join(".dragflow/runs"))
+                .unwrap()
+                .count()
+                == 0
+    );
+}
+
+#[test]
+fn a_failing_point_does_not_stop_the_others() {
+    let p = Project::new();
+    p.write("chain.toml", CHAIN);
+    p.write("words.txt", "one two three\n");
+    // `double` fails when the factor is 3; the other points finish.
+    let failing = CHAIN.replace(
+        "argv = [\"sh\", \"-c\", \"echo $(( $(cat {in.c}/count.txt) * ${params.factor} )) > {out}/n.txt\"]",
+        "argv = [\"sh\", \"-c\", \"test ${params.factor} -ne 3 && echo $(( $(cat {in.c}/count.txt) * ${params.factor} )) > {out}/n.txt\"]",
+    );
+    assert_ne!(failing, CHAIN);
+    p.write("chain.toml", &failing);
+    let r = p.dragflow(&[
+        "sweep",
+        "chain.toml",
+        "-q",
+        "--grid",
+        "params.factor=2,3,4",
+        "--json",
+    ]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).unwrap();
+    let status: Vec<&str> = v["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["status"].as_str().unwrap())
+        .collect();
+    assert_eq!(status, ["ok", "failed: double@params.factor=3", "ok"]);
+    let st = r.statuses();
+    assert_eq!(st["report@params.factor=3"], "skipped");
+    assert_eq!(st["report@params.factor=4"], "ran");
+    // `count` and `label` do not depend on the factor: one each.
+    assert_eq!(st["count"], "ran");
+    assert_eq!(st["label"], "ran");
+}
