@@ -7,7 +7,8 @@ need_apt=()
 # python3-opencv: the interoperability test reads our FileStorage YAML with cv2.
 # colmap: the geometry tests convert and analyse our COLMAP models with the real one.
 # ffmpeg: the `video` kind decodes videos with ffprobe/ffmpeg child processes.
-for pkg in libopencv-dev clang libclang-dev python3-opencv colmap ffmpeg; do
+# libblas3, liblapack3: the reference BLAS and LAPACK, which the binary prefers (build.rs).
+for pkg in libopencv-dev clang libclang-dev python3-opencv colmap ffmpeg libblas3 liblapack3; do
   dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
 done
 if [ "${#need_apt[@]}" -gt 0 ]; then

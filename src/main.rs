@@ -118,6 +118,10 @@ enum Command {
         p: PipelineArgs,
         /// Node or instance id.
         id: String,
+        /// Compare with this run of `dragflow log` (N, latest, or -K for K runs back)
+        /// instead of each instance's last successful run.
+        #[arg(long, value_name = "N")]
+        run: Option<String>,
     },
     /// Print the pipeline graph.
     Dag {
@@ -145,10 +149,109 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Recompute a locked pipeline from nothing in a temporary cache and compare every
+    /// output with its lockfile (a pipeline file, its `.lock.json`, or an exported bundle).
+    Verify {
+        /// Pipeline file, lockfile or bundle folder.
+        target: PathBuf,
+        /// Parallel jobs (default: all cores).
+        #[arg(short = 'j', long = "jobs")]
+        jobs: Option<usize>,
+        /// Also accept outputs within this relative tolerance (besides the kinds' own).
+        #[arg(long, default_value_t = 0.0)]
+        rtol: f64,
+        /// Also accept outputs within this absolute tolerance.
+        #[arg(long, default_value_t = 0.0)]
+        atol: f64,
+        /// Recompute into this folder and keep it (default: a temporary one, removed).
+        #[arg(long, value_name = "DIR")]
+        keep_cache: Option<PathBuf>,
+    },
+    /// Write a publication bundle: final results, the pipeline and its inputs, the
+    /// lockfile, a manifest with hashes and a provenance README, as a folder and .tar.gz.
+    Export {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// The bundle folder to create (and DIR.tar.gz beside it).
+        #[arg(long, value_name = "DIR")]
+        to: PathBuf,
+        /// Also export this node's or instance's outputs. Repeatable.
+        #[arg(long = "node", value_name = "ID")]
+        nodes: Vec<String>,
+        /// Outputs larger than this are listed in the README but not copied.
+        #[arg(long, default_value_t = 64.0)]
+        max_artifact_mb: f64,
+    },
+    /// Compare two lockfiles, run records, bundles or PIPELINE@N runs: per node
+    /// changed or not and why, and per output column the largest differences.
+    Diff {
+        /// First (A): a lockfile, run record, bundle folder or PIPELINE@N.
+        a: String,
+        /// Second (B).
+        b: String,
+        #[command(flatten)]
+        tol: TolArgs,
+    },
+    /// Golden outputs for regression tests in CI.
+    Baseline {
+        #[command(subcommand)]
+        command: BaselineCommand,
+    },
+    /// List the recorded runs of a pipeline.
+    Log {
+        /// The pipeline file.
+        pipeline: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Inspect and maintain the cache.
     Cache {
         #[command(subcommand)]
         command: CacheCommand,
+    },
+}
+
+/// Tolerances of numeric comparisons.
+#[derive(clap::Args, Clone)]
+struct TolArgs {
+    /// Relative tolerance for every column (|a − b| ≤ atol + rtol·|b|).
+    #[arg(long, default_value_t = 0.0)]
+    rtol: f64,
+    /// Absolute tolerance for every column.
+    #[arg(long, default_value_t = 0.0)]
+    atol: f64,
+    /// A TOML file of tolerances: `rtol`, `atol` and a `[columns]` table.
+    #[arg(long, value_name = "FILE")]
+    tolerances: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum BaselineCommand {
+    /// Store the pipeline's small outputs (tables as CSV, JSON) as golden files.
+    Save {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// The baseline folder.
+        dir: PathBuf,
+        /// Only these nodes or instances. Repeatable.
+        #[arg(long = "node", value_name = "ID")]
+        nodes: Vec<String>,
+        /// Leave out files larger than this.
+        #[arg(long, default_value_t = 1024)]
+        max_file_kb: u64,
+    },
+    /// Compare the pipeline's outputs with the golden files: exit 1 on drift.
+    Check {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// The baseline folder.
+        dir: PathBuf,
+        /// Only these nodes or instances. Repeatable.
+        #[arg(long = "node", value_name = "ID")]
+        nodes: Vec<String>,
+        #[command(flatten)]
+        tol: TolArgs,
     },
 }
 
@@ -258,13 +361,86 @@ fn main() -> ExitCode {
                 plan,
             },
         ),
-        Command::Why { p, id } => cli::run::why(&ctx, &p.pipeline, &p.set, &id),
+        Command::Why { p, id, run } => {
+            cli::run::why(&ctx, &p.pipeline, &p.set, &id, run.as_deref())
+        }
+        Command::Diff { a, b, tol } => cli::tolerances::Tolerances::from_args(
+            tol.tolerances.as_deref(),
+            None,
+            tol.rtol,
+            tol.atol,
+        )
+        .and_then(|t| cli::diff::diff(&ctx, &a, &b, &t)),
+        Command::Log { pipeline, json } => cli::log::log(&ctx, &pipeline, json),
+        Command::Baseline { command } => match command {
+            BaselineCommand::Save {
+                p,
+                dir,
+                nodes,
+                max_file_kb,
+            } => cli::baseline::save(
+                &ctx,
+                &p.pipeline,
+                &p.set,
+                &dir,
+                &cli::baseline::BaselineArgs {
+                    nodes,
+                    max_file_kb,
+                    tolerances: None,
+                    rtol: 0.0,
+                    atol: 0.0,
+                },
+            ),
+            BaselineCommand::Check { p, dir, nodes, tol } => cli::baseline::check(
+                &ctx,
+                &p.pipeline,
+                &p.set,
+                &dir,
+                &cli::baseline::BaselineArgs {
+                    nodes,
+                    max_file_kb: 0,
+                    tolerances: tol.tolerances,
+                    rtol: tol.rtol,
+                    atol: tol.atol,
+                },
+            ),
+        },
         Command::Dag { p, format } => {
             cli::dag::dag(&p.pipeline, &p.set, matches!(format, DagFormat::Mermaid))
         }
         Command::Show { p, target, out } => {
             cli::show::show(&ctx, &p.pipeline, &p.set, &target, out.as_deref())
         }
+        Command::Verify {
+            target,
+            jobs,
+            rtol,
+            atol,
+            keep_cache,
+        } => cli::verify::verify(
+            &ctx,
+            &target,
+            cli::verify::VerifyArgs {
+                jobs,
+                tolerance: dragflow_engine::Tolerance { rtol, atol },
+                keep_cache,
+            },
+        ),
+        Command::Export {
+            p,
+            to,
+            nodes,
+            max_artifact_mb,
+        } => cli::export::export(
+            &ctx,
+            &p.pipeline,
+            &p.set,
+            cli::export::ExportArgs {
+                to,
+                nodes,
+                max_artifact_mb,
+            },
+        ),
         Command::Nodes { kind, json } => cli::nodes::nodes(kind.as_deref(), json),
         Command::Cache { command } => match command {
             CacheCommand::Verify { pipeline } => cli::cache::verify(&ctx, pipeline.as_deref()),

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::sync::Arc;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::artifact::Artifact;
@@ -272,8 +272,47 @@ pub trait NodeKind: Send + Sync {
         BTreeMap::new()
     }
 
+    /// How far this kind's outputs may differ between machines (OpenCV and BLAS builds,
+    /// CPUs) while meaning the same result: `verify` compares a differing output's
+    /// numbers within it and says so. On one machine every kind is bit-stable (run to
+    /// run and across `-j`); `None` (the default) means bit-identical everywhere.
+    fn tolerance(&self) -> Option<Tolerance> {
+        None
+    }
+
     /// Computes the outputs: each output port's files go into `ctx.out_dir(port)`.
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError>;
+}
+
+/// A numeric tolerance: `a` and `b` agree when `|a − b| ≤ atol + rtol·|b|` (NumPy's
+/// `isclose`, `b` the reference).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Tolerance {
+    /// Relative part.
+    #[serde(default)]
+    pub rtol: f64,
+    /// Absolute part.
+    #[serde(default)]
+    pub atol: f64,
+}
+
+impl Tolerance {
+    /// Whether `a` agrees with the reference `b` (NaN agrees with NaN, infinities with
+    /// themselves).
+    pub fn agrees(&self, a: f64, b: f64) -> bool {
+        if a == b || (a.is_nan() && b.is_nan()) {
+            return true;
+        }
+        (a - b).abs() <= self.atol + self.rtol * b.abs()
+    }
+
+    /// The looser of two tolerances, part by part.
+    pub fn max(self, other: Tolerance) -> Tolerance {
+        Tolerance {
+            rtol: self.rtol.max(other.rtol),
+            atol: self.atol.max(other.atol),
+        }
+    }
 }
 
 /// All known kinds, by name.

@@ -10,6 +10,7 @@ pub mod artifacts;
 pub mod calib;
 pub mod camera;
 pub mod coeffs;
+pub mod compare;
 pub mod exec;
 pub mod flow;
 pub mod frames;

@@ -1,12 +1,19 @@
 //! Command implementations and what they share: loading, error reporting, the cache.
 
+pub mod baseline;
 pub mod cache;
 pub mod dag;
+pub mod diff;
+pub mod export;
+pub mod lock;
+pub mod log;
 pub mod nodes;
 pub mod observer;
 pub mod run;
 pub mod show;
 pub mod sweep;
+pub mod tolerances;
+pub mod verify;
 
 use std::path::{Path, PathBuf};
 

@@ -1,14 +1,16 @@
 //! `run`, `plan` and `why`.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use dragflow_cache::{Hash, Store};
+use dragflow_cache::Store;
 use dragflow_engine::record::{self, NodeRecord, RunCommand, RunRecord, Status};
 use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
+
+use super::lock::{Lockfile, lockfile_path};
 
 use super::observer::CliObserver;
 use super::{
@@ -100,75 +102,17 @@ fn forced(l: &Loaded, ids: &[String]) -> Result<BTreeSet<usize>, CliError> {
     Ok(set)
 }
 
-/// The lockfile of a pipeline: `<file>.lock.json` beside it.
-pub fn lockfile_path(pipeline: &Path) -> PathBuf {
-    let name = pipeline
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    pipeline.with_file_name(format!("{name}.lock.json"))
-}
-
-/// A lockfile: every instance's key and output hashes, to reproduce results bit for bit.
-#[derive(Serialize, Deserialize)]
-struct Lockfile {
-    pipeline: String,
-    nodes: BTreeMap<String, LockedNode>,
-}
-
-#[derive(Serialize, Deserialize, PartialEq)]
-struct LockedNode {
-    kind: String,
-    key: Option<Hash>,
-    outputs: BTreeMap<String, Hash>,
-}
-
 fn write_lockfile(store: &Store, l: &Loaded, records: &[NodeRecord]) -> Result<PathBuf, CliError> {
-    let lock = Lockfile {
-        pipeline: l.pipeline.name.clone(),
-        nodes: records
-            .iter()
-            .map(|r| {
-                (
-                    r.id.clone(),
-                    LockedNode {
-                        kind: r.kind.clone(),
-                        key: r.key,
-                        outputs: r.outputs.clone(),
-                    },
-                )
-            })
-            .collect(),
-    };
+    let lock = Lockfile::of(l, store, records)?;
     let path = lockfile_path(&l.pipeline.abs_path);
-    let mut bytes = serde_json::to_vec_pretty(&lock).unwrap_or_default();
-    bytes.push(b'\n');
-    std::fs::write(&path, bytes)
-        .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))?;
-    // Register it so `cache gc` keeps what it references.
-    let reg = store.roots_dir().join(format!(
-        "{}.path",
-        dragflow_cache::hash_bytes(path.to_string_lossy().as_bytes()).short()
-    ));
-    let _ =
-        dragflow_cache::write_atomic(&store.tmp_root(), &reg, path.to_string_lossy().as_bytes());
+    lock.write(&path)?;
+    // Registered so that `cache gc` keeps what it references.
+    super::lock::register(store, &path);
     Ok(path)
 }
 
-fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliError> {
-    let path = lockfile_path(&l.pipeline.abs_path);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        CliError::bad_input(format!(
-            "error: --locked: cannot read {}: {e}",
-            path.display()
-        ))
-    })?;
-    let lock: Lockfile = serde_json::from_str(&text).map_err(|e| {
-        CliError::bad_input(format!(
-            "error: --locked: {} is not a lockfile: {e}",
-            path.display()
-        ))
-    })?;
+/// Differences between a run's outputs and the lockfile's, one line each.
+pub fn lock_differences(lock: &Lockfile, records: &[NodeRecord]) -> Vec<String> {
     let mut diffs = Vec::new();
     for r in records {
         match lock.nodes.get(&r.id) {
@@ -194,7 +138,14 @@ fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliEr
             diffs.push(format!("{id}: in the lockfile but not in the pipeline"));
         }
     }
-    Ok(diffs)
+    diffs
+}
+
+fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliError> {
+    let path = lockfile_path(&l.pipeline.abs_path);
+    let lock = Lockfile::read(&path)
+        .map_err(|e| CliError::bad_input(format!("--locked: {}", e.message)))?;
+    Ok(lock_differences(&lock, records))
 }
 
 /// `dragflow run`.
@@ -321,12 +272,31 @@ fn show_value(v: &serde_json::Value) -> String {
     }
 }
 
-/// `dragflow why`.
-pub fn why(ctx: &Ctx, path: &Path, sets: &[String], id: &str) -> CmdResult {
+/// `dragflow why`: against the last successful run of each instance, or against run
+/// `against` of `dragflow log` (`N`, `latest`, `-K`).
+pub fn why(ctx: &Ctx, path: &Path, sets: &[String], id: &str, against: Option<&str>) -> CmdResult {
     let l = load(path, sets)?;
     let sel = select(&l, id)?;
     let (store, records) = plan_records(ctx, &l, path)?;
-    let latest = record::read_latest(&store, &l.pipeline.abs_path);
+    let latest = match against {
+        None => record::read_latest(&store, &l.pipeline.abs_path),
+        Some(which) => {
+            let runs = super::diff::runs_of(store.root(), &l.pipeline.abs_path);
+            let k = super::diff::pick_run(&runs, which, path)?;
+            println!(
+                "compared with run {} of {} ({})",
+                k + 1,
+                path.display(),
+                super::log::utc(runs[k].1.started_unix)
+            );
+            runs[k]
+                .1
+                .nodes
+                .iter()
+                .map(|n| (n.id.clone(), n.clone()))
+                .collect()
+        }
+    };
     for i in sel {
         let now = &records[i];
         println!("{}  ({})", now.id, now.kind);

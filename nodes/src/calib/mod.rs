@@ -17,7 +17,7 @@ use serde_json::json;
 
 use dragflow_engine::{
     Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params,
-    PortSpec,
+    PortSpec, Tolerance,
 };
 
 pub use detect::{Detector, find_corners};
@@ -307,9 +307,24 @@ impl Default for CalibrateStereo {
     }
 }
 
+/// How far a calibration may differ between machines: OpenCV's Levenberg–Marquardt
+/// steps go through the machine's LAPACK and BLAS, whose kernels (and their order of
+/// summation) differ between builds and CPUs. Between OpenCV's reference and ATLAS
+/// kernels the results differ by ~1e-11 relative; 1e-6 relative leaves room for other
+/// builds and is still far below what a calibration can resolve (its rms is ~0.03 px).
+/// `atol` covers the fundamental matrix's ~1e-11 entries.
+const SOLVER_TOLERANCE: Tolerance = Tolerance {
+    rtol: 1e-6,
+    atol: 1e-12,
+};
+
 impl NodeKind for CalibrateStereo {
     fn spec(&self) -> &KindSpec {
         &self.spec
+    }
+
+    fn tolerance(&self) -> Option<Tolerance> {
+        Some(SOLVER_TOLERANCE)
     }
 
     fn check(&self, params: &Params, _wired: &[String]) -> Vec<ParamIssue> {
@@ -558,6 +573,10 @@ impl Default for CalibrateMono {
 impl NodeKind for CalibrateMono {
     fn spec(&self) -> &KindSpec {
         &self.spec
+    }
+
+    fn tolerance(&self) -> Option<Tolerance> {
+        Some(SOLVER_TOLERANCE)
     }
 
     fn check(&self, params: &Params, _wired: &[String]) -> Vec<ParamIssue> {

@@ -1,0 +1,354 @@
+//! `dragflow baseline save|check PIPELINE DIR`: golden outputs for regression tests.
+//!
+//! `save` copies the small outputs of the computed pipeline (tables as CSV, JSON and
+//! CSV files up to `--max-file-kb`) into `DIR/INSTANCE/PORT/FILE`, with `baseline.json`
+//! listing them and a `tolerances.toml` to edit. `check` compares the computed outputs
+//! with them value by value and exits 1 with one line per drift beyond tolerance.
+//! Both read the cache: run the pipeline first (`dragflow run P && dragflow baseline
+//! check P DIR` in CI).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use dragflow_cache::Store;
+use dragflow_engine::Artifact;
+use dragflow_engine::record::{NodeRecord, Status};
+use dragflow_nodes::compare::{FileComparison, compare_tables};
+use dragflow_nodes::table::{read_csv, read_table, write_csv};
+use serde::{Deserialize, Serialize};
+
+use super::lock::{FileHash, Program};
+use super::tolerances::Tolerances;
+use super::{CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load};
+
+/// `DIR/baseline.json`.
+#[derive(Serialize, Deserialize)]
+struct Baseline {
+    format: u32,
+    pipeline: String,
+    program: Program,
+    /// `INSTANCE/PORT/FILE` (as stored: tables as `.csv`) -> its hash.
+    files: BTreeMap<String, BaselineFile>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct BaselineFile {
+    instance: String,
+    port: String,
+    /// The file in the artifact (`fractions.parquet`).
+    file: String,
+    /// The stored copy's hash and size.
+    stored: FileHash,
+}
+
+const BASELINE_FILE: &str = "baseline.json";
+const TOLERANCES_FILE: &str = "tolerances.toml";
+const DEFAULT_TOLERANCES: &str = "# Tolerances of `dragflow baseline check` (|now − baseline| ≤ atol + rtol·|baseline|).\n\
+# A column may get its own: cd_mean, NODE.cd_mean or NODE.TABLE.cd_mean.\n\
+rtol = 1e-9\n\
+atol = 0.0\n\
+\n\
+[columns]\n";
+
+/// Options of both commands.
+pub struct BaselineArgs {
+    /// `--node`: only these nodes or instances (default: all but sources).
+    pub nodes: Vec<String>,
+    /// `--max-file-kb` (save).
+    pub max_file_kb: u64,
+    /// `--tolerances`, `--rtol`, `--atol` (check).
+    pub tolerances: Option<PathBuf>,
+    /// `--rtol` (check).
+    pub rtol: f64,
+    /// `--atol` (check).
+    pub atol: f64,
+}
+
+/// The computed pipeline: its store and records, or exit 1 naming what is missing.
+fn computed(ctx: &Ctx, l: &Loaded, path: &Path) -> Result<(Store, Vec<NodeRecord>), CliError> {
+    let (store, records) = super::run::plan_records(ctx, l, path)?;
+    let missing: Vec<&str> = records
+        .iter()
+        .filter(|r| r.status != Status::Cached)
+        .map(|r| r.id.as_str())
+        .collect();
+    if !missing.is_empty() {
+        return Err(CliError::failed(format!(
+            "error: {} instance(s) are not computed (e.g. {}); run `dragflow run {}` first",
+            missing.len(),
+            missing
+                .iter()
+                .take(3)
+                .copied()
+                .collect::<Vec<_>>()
+                .join(", "),
+            path.display()
+        )));
+    }
+    Ok((store, records))
+}
+
+fn selected(l: &Loaded, nodes: &[String]) -> Result<Vec<usize>, CliError> {
+    if nodes.is_empty() {
+        return Ok((0..l.graph.instances.len()).collect());
+    }
+    let mut v = Vec::new();
+    for n in nodes {
+        v.extend(super::select(l, n)?);
+    }
+    v.sort_unstable();
+    v.dedup();
+    Ok(v)
+}
+
+fn is_source(l: &Loaded, store: &Store, i: usize) -> bool {
+    let inst = &l.graph.instances[i];
+    inst.kind
+        .scan(&dragflow_engine::ScanContext {
+            params: &inst.params,
+            base_dir: &l.pipeline.base_dir,
+            store,
+        })
+        .is_some()
+}
+
+fn golden_ext(file: &str) -> bool {
+    [".parquet", ".json", ".csv", ".txt"]
+        .iter()
+        .any(|e| file.ends_with(e))
+}
+
+fn stored_name(file: &str) -> String {
+    match file.strip_suffix(".parquet") {
+        Some(stem) => format!("{stem}.csv"),
+        None => file.to_string(),
+    }
+}
+
+fn err(e: impl std::fmt::Display) -> CliError {
+    CliError::failed(format!("error: {e}"))
+}
+
+/// `dragflow baseline save`.
+pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &BaselineArgs) -> CmdResult {
+    let l = load(path, sets)?;
+    let (store, records) = computed(ctx, &l, path)?;
+    let mut files = BTreeMap::new();
+    let limit = args.max_file_kb * 1024;
+    let mut skipped_large = 0;
+    let tmp = dir.join(".saving");
+    let _ = std::fs::remove_dir_all(&tmp);
+    for i in selected(&l, &args.nodes)? {
+        if is_source(&l, &store, i) {
+            continue;
+        }
+        let id = &records[i].id;
+        for (port, hash) in &records[i].outputs {
+            let a = Artifact::stored(store.read_tree(hash).map_err(err)?);
+            for file in a.tree.files.keys() {
+                if !golden_ext(file) {
+                    continue;
+                }
+                let dest = tmp.join(id).join(port).join(stored_name(file));
+                if let Some(p) = dest.parent() {
+                    std::fs::create_dir_all(p).map_err(err)?;
+                }
+                let bytes = dragflow_engine::context::read_file(&store, &a, file)
+                    .map_err(|e| err(e.message))?;
+                if file.ends_with(".parquet") {
+                    let mut df = read_table(bytes, file).map_err(|e| err(e.message))?;
+                    write_csv(&mut df, &dest).map_err(|e| err(e.message))?;
+                } else {
+                    std::fs::write(&dest, &bytes).map_err(err)?;
+                }
+                let written = std::fs::read(&dest).map_err(err)?;
+                if written.len() as u64 > limit {
+                    skipped_large += 1;
+                    let _ = std::fs::remove_file(&dest);
+                    continue;
+                }
+                files.insert(
+                    format!("{id}/{port}/{}", stored_name(file)),
+                    BaselineFile {
+                        instance: id.clone(),
+                        port: port.clone(),
+                        file: file.clone(),
+                        stored: FileHash {
+                            hash: dragflow_cache::hash_bytes(&written),
+                            size: written.len() as u64,
+                        },
+                    },
+                );
+            }
+        }
+    }
+    if files.is_empty() {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(CliError::failed(format!(
+            "error: no tables or JSON outputs to save (of {} selected instances)",
+            records.len()
+        )));
+    }
+    let b = Baseline {
+        format: 1,
+        pipeline: l.pipeline.name.clone(),
+        program: Program::current(),
+        files,
+    };
+    let mut bytes = serde_json::to_vec_pretty(&b).unwrap_or_default();
+    bytes.push(b'\n');
+    std::fs::write(tmp.join(BASELINE_FILE), bytes).map_err(err)?;
+    // Replace the previous baseline's files, keep an edited tolerances file.
+    std::fs::create_dir_all(dir).map_err(err)?;
+    if let Ok(old) = std::fs::read_to_string(dir.join(BASELINE_FILE))
+        && let Ok(old) = serde_json::from_str::<Baseline>(&old)
+    {
+        for rel in old.files.keys() {
+            let _ = std::fs::remove_file(dir.join(rel));
+        }
+    }
+    for rel in b.files.keys().map(String::as_str).chain([BASELINE_FILE]) {
+        let dest = dir.join(rel);
+        if let Some(p) = dest.parent() {
+            std::fs::create_dir_all(p).map_err(err)?;
+        }
+        std::fs::rename(tmp.join(rel), &dest).map_err(err)?;
+    }
+    let _ = std::fs::remove_dir_all(&tmp);
+    if !dir.join(TOLERANCES_FILE).exists() {
+        std::fs::write(dir.join(TOLERANCES_FILE), DEFAULT_TOLERANCES).map_err(err)?;
+    }
+    if !ctx.quiet {
+        eprintln!(
+            "saved {} file(s) of `{}` to {}{}",
+            b.files.len(),
+            b.pipeline,
+            dir.display(),
+            if skipped_large > 0 {
+                format!(" ({skipped_large} over --max-file-kb left out)")
+            } else {
+                String::new()
+            }
+        );
+    }
+    Ok(0)
+}
+
+/// `dragflow baseline check`.
+pub fn check(
+    ctx: &Ctx,
+    path: &Path,
+    sets: &[String],
+    dir: &Path,
+    args: &BaselineArgs,
+) -> CmdResult {
+    let text = std::fs::read_to_string(dir.join(BASELINE_FILE)).map_err(|e| {
+        CliError::bad_input(format!(
+            "error: {}: {e} (save one with `dragflow baseline save {} {}`)",
+            dir.join(BASELINE_FILE).display(),
+            path.display(),
+            dir.display()
+        ))
+    })?;
+    let b: Baseline = serde_json::from_str(&text).map_err(|e| {
+        CliError::bad_input(format!("error: {}: {e}", dir.join(BASELINE_FILE).display()))
+    })?;
+    let tol = Tolerances::from_args(
+        args.tolerances.as_deref(),
+        Some(&dir.join(TOLERANCES_FILE)),
+        args.rtol,
+        args.atol,
+    )?;
+    let l = load(path, sets)?;
+    let (store, records) = computed(ctx, &l, path)?;
+    let by_id: BTreeMap<&str, &NodeRecord> = records.iter().map(|r| (r.id.as_str(), r)).collect();
+    let mut drifts: Vec<String> = Vec::new();
+    let mut checked = 0usize;
+    for (rel, f) in &b.files {
+        if !args.nodes.is_empty()
+            && !args
+                .nodes
+                .iter()
+                .any(|n| f.instance == *n || f.instance.split(['[', '@']).next() == Some(n))
+        {
+            continue;
+        }
+        checked += 1;
+        let Some(r) = by_id.get(f.instance.as_str()) else {
+            drifts.push(format!(
+                "{rel}: instance `{}` is not in the pipeline now",
+                f.instance
+            ));
+            continue;
+        };
+        let Some(hash) = r.outputs.get(&f.port) else {
+            drifts.push(format!(
+                "{rel}: `{}` has no output `{}` now",
+                f.instance, f.port
+            ));
+            continue;
+        };
+        let a = Artifact::stored(store.read_tree(hash).map_err(err)?);
+        let Ok(now) = dragflow_engine::context::read_file(&store, &a, &f.file) else {
+            drifts.push(format!(
+                "{rel}: `{}`.{} has no file {} now",
+                f.instance, f.port, f.file
+            ));
+            continue;
+        };
+        let golden = std::fs::read(dir.join(rel))
+            .map_err(|e| CliError::failed(format!("error: {}: {e}", dir.join(rel).display())))?;
+        let node = f.instance.split(['[', '@']).next().unwrap_or(&f.instance);
+        let table = f.file.rsplit('/').next().unwrap_or(&f.file);
+        let table = table.rsplit_once('.').map_or(table, |(s, _)| s);
+        let cmp = if f.file.ends_with(".parquet") {
+            let now = read_table(now, &f.file).map_err(|e| err(e.message))?;
+            let golden = read_csv(&golden, b',', rel).map_err(|e| err(e.message))?;
+            let mut c = FileComparison {
+                file: rel.clone(),
+                columns: Vec::new(),
+                problem: None,
+            };
+            match compare_tables(&now, &golden, &|col| tol.of(node, table, col)) {
+                Ok(cols) => c.columns = cols,
+                Err(p) => c.problem = Some(p),
+            }
+            c
+        } else {
+            dragflow_nodes::compare::compare_file(rel, &now, &golden, &|col| {
+                tol.of(node, table, col)
+            })
+        };
+        if !cmp.within() {
+            drifts.extend(cmp.describe());
+        }
+    }
+    let new: Vec<&str> = records
+        .iter()
+        .filter(|r| !b.files.values().any(|f| f.instance == r.id))
+        .map(|r| r.id.as_str())
+        .collect();
+    if drifts.is_empty() {
+        if !ctx.quiet {
+            println!(
+                "baseline {}: {checked} file(s) within tolerance (default rtol {:e}, atol {:e})",
+                dir.display(),
+                tol.default.rtol,
+                tol.default.atol
+            );
+            if !new.is_empty() && args.nodes.is_empty() {
+                println!("  {} instance(s) have no baseline file", new.len());
+            }
+        }
+        return Ok(0);
+    }
+    println!(
+        "baseline {}: {} drift(s) beyond tolerance in {checked} file(s):",
+        dir.display(),
+        drifts.len()
+    );
+    for d in &drifts {
+        println!("  {d}");
+    }
+    Ok(EXIT_FAILED)
+}

@@ -1,0 +1,318 @@
+//! `dragflow export`: a publication bundle, one folder and its `.tar.gz`:
+//!
+//! ```text
+//! DIR/README.md          provenance and how to verify
+//! DIR/bundle.json        where the pipeline and lockfile are (read by `verify DIR`)
+//! DIR/manifest.json      every file of the bundle with its blake3 hash and size
+//! DIR/pipeline/          the pipeline file(s), manifests, input files, the lockfile
+//! DIR/results/ID/PORT/   the final outputs (tables also as CSV, plots, report)
+//! ```
+//!
+//! Everything in it is a function of the cached results: no times, no host names, files
+//! in sorted order, so the same results export to the same bytes.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use dragflow_engine::Artifact;
+use dragflow_engine::record::Status;
+use serde::{Deserialize, Serialize};
+
+use super::lock::{FileHash, Lockfile, relative_to};
+use super::{CliError, CmdResult, Ctx, load};
+
+/// The bundle's description file.
+pub const BUNDLE_FILE: &str = "bundle.json";
+/// The folder of exported results.
+pub const RESULTS_DIR: &str = "results";
+/// The folder of the pipeline and its inputs.
+pub const PIPELINE_DIR: &str = "pipeline";
+
+/// `bundle.json`.
+#[derive(Serialize, Deserialize)]
+pub struct BundleInfo {
+    /// Format version.
+    pub format: u32,
+    /// The pipeline file, relative to the bundle.
+    pub pipeline: String,
+    /// Its lockfile, relative to the bundle.
+    pub lockfile: String,
+}
+
+/// Options of `export`.
+pub struct ExportArgs {
+    /// `--to`.
+    pub to: PathBuf,
+    /// `--node`: instances or nodes to export besides the final ones.
+    pub nodes: Vec<String>,
+    /// `--max-artifact-mb`: larger outputs are listed but not copied.
+    pub max_artifact_mb: f64,
+}
+
+/// The folder of an instance's results (ids are file-name safe but for `/`).
+pub fn instance_dir(id: &str) -> String {
+    id.replace('/', "_")
+}
+
+fn io_err(what: &Path, e: impl std::fmt::Display) -> CliError {
+    CliError::failed(format!("error: {}: {e}", what.display()))
+}
+
+fn copy_into(src: &Path, dest: &Path) -> Result<(), CliError> {
+    if let Some(p) = dest.parent() {
+        std::fs::create_dir_all(p).map_err(|e| io_err(p, e))?;
+    }
+    std::fs::copy(src, dest).map_err(|e| io_err(src, e))?;
+    Ok(())
+}
+
+/// Every file under `root`, relative, sorted.
+pub fn files_under(root: &Path) -> Result<Vec<String>, CliError> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).map_err(|e| io_err(&dir, e))? {
+            let e = e.map_err(|e| io_err(&dir, e))?;
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(relative_to(&p, root));
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Writes `dir` as a deterministic `.tar.gz`: sorted entries, mode 644, owner 0,
+/// time 0, and a gzip header without a time or name.
+fn write_tar_gz(dir: &Path, dest: &Path) -> Result<(), CliError> {
+    let top = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "bundle".into());
+    let file = std::fs::File::create(dest).map_err(|e| io_err(dest, e))?;
+    let gz = flate2::GzBuilder::new()
+        .mtime(0)
+        .write(file, flate2::Compression::default());
+    let mut tar = tar::Builder::new(gz);
+    for rel in files_under(dir)? {
+        let bytes = std::fs::read(dir.join(&rel)).map_err(|e| io_err(&dir.join(&rel), e))?;
+        let mut h = tar::Header::new_gnu();
+        h.set_size(bytes.len() as u64);
+        h.set_mode(0o644);
+        h.set_mtime(0);
+        h.set_uid(0);
+        h.set_gid(0);
+        h.set_entry_type(tar::EntryType::Regular);
+        tar.append_data(&mut h, format!("{top}/{rel}"), bytes.as_slice())
+            .map_err(|e| io_err(dest, e))?;
+    }
+    let gz = tar.into_inner().map_err(|e| io_err(dest, e))?;
+    let mut file = gz.finish().map_err(|e| io_err(dest, e))?;
+    file.flush().map_err(|e| io_err(dest, e))?;
+    Ok(())
+}
+
+/// `dragflow export`.
+pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdResult {
+    let l = load(path, sets)?;
+    let (store, records) = super::run::plan_records(ctx, &l, path)?;
+    let missing: Vec<String> = records
+        .iter()
+        .filter(|r| r.status != Status::Cached)
+        .map(|r| format!("{} ({})", r.id, r.reason))
+        .collect();
+    if !missing.is_empty() {
+        let shown: Vec<&String> = missing.iter().take(5).collect();
+        return Err(CliError::failed(format!(
+            "error: {} instance(s) are not computed for the pipeline as it is now, e.g. {}; run `dragflow run {}` first",
+            missing.len(),
+            shown
+                .iter()
+                .map(|s| s.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            path.display()
+        )));
+    }
+    let dir = &args.to;
+    if dir.exists()
+        && std::fs::read_dir(dir)
+            .map(|mut d| d.next().is_some())
+            .unwrap_or(true)
+    {
+        return Err(CliError::bad_input(format!(
+            "error: {} exists and is not empty; export into a new folder",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    let lock = Lockfile::of(&l, &store, &records)?;
+    let base = &l.pipeline.base_dir;
+    let pdir = dir.join(PIPELINE_DIR);
+    let mut not_copied: Vec<String> = Vec::new();
+    // The pipeline's files and manifests, as the lockfile lists them.
+    for rel in lock.sources.keys() {
+        if Path::new(rel).is_absolute() {
+            not_copied.push(format!("{rel} (outside the pipeline's folder)"));
+            continue;
+        }
+        copy_into(&base.join(rel), &pdir.join(rel))?;
+    }
+    // Input files at the same paths, so the bundle's pipeline finds them.
+    for files in lock.inputs.values() {
+        for f in files.values() {
+            if Path::new(&f.path).is_absolute() {
+                not_copied.push(format!("{} (outside the pipeline's folder)", f.path));
+                continue;
+            }
+            copy_into(&base.join(&f.path), &pdir.join(&f.path))?;
+        }
+    }
+    let lock_name = format!("{}.lock.json", lock.file);
+    lock.write(&pdir.join(&lock_name))?;
+    // Results: instances nothing else consumes and those not fanned out (the study's
+    // distributions, plots, report, calibration), plus what --node names.
+    let mut chosen: Vec<usize> = (0..l.graph.instances.len())
+        .filter(|&i| l.graph.dependents[i].is_empty() || l.graph.instances[i].item.is_none())
+        .collect();
+    for id in &args.nodes {
+        chosen.extend(super::select(&l, id)?);
+    }
+    chosen.sort_unstable();
+    chosen.dedup();
+    let limit = (args.max_artifact_mb * 1e6) as u64;
+    let mut exported = Vec::new();
+    for i in chosen {
+        let inst = &l.graph.instances[i];
+        if inst
+            .kind
+            .scan(&dragflow_engine::ScanContext {
+                params: &inst.params,
+                base_dir: base,
+                store: &store,
+            })
+            .is_some()
+        {
+            continue; // inputs are in pipeline/ already
+        }
+        for (port, hash) in &records[i].outputs {
+            let tree = store
+                .read_tree(hash)
+                .map_err(|e| CliError::failed(format!("error: {e}")))?;
+            let size = tree.total_size();
+            if size > limit {
+                not_copied.push(format!(
+                    "results of {}.{port} ({}, over --max-artifact-mb)",
+                    inst.id,
+                    dragflow_nodes::artifacts::human(size)
+                ));
+                continue;
+            }
+            let dest = dir
+                .join(RESULTS_DIR)
+                .join(instance_dir(&inst.id))
+                .join(port);
+            dragflow_nodes::artifacts::export(&store, &Artifact::stored(tree), &dest)
+                .map_err(|e| CliError::failed(format!("error: {}.{port}: {e}", inst.id)))?;
+            exported.push(format!("{}.{port}", inst.id));
+        }
+    }
+    let info = BundleInfo {
+        format: 1,
+        pipeline: format!("{PIPELINE_DIR}/{}", lock.file),
+        lockfile: format!("{PIPELINE_DIR}/{lock_name}"),
+    };
+    let mut bytes = serde_json::to_vec_pretty(&info).unwrap_or_default();
+    bytes.push(b'\n');
+    std::fs::write(dir.join(BUNDLE_FILE), bytes).map_err(|e| io_err(dir, e))?;
+    std::fs::write(
+        dir.join("README.md"),
+        readme(&lock, &info, &exported, &not_copied),
+    )
+    .map_err(|e| io_err(dir, e))?;
+    // The manifest covers every other file.
+    let mut manifest = BTreeMap::new();
+    for rel in files_under(dir)? {
+        let bytes = std::fs::read(dir.join(&rel)).map_err(|e| io_err(&dir.join(&rel), e))?;
+        manifest.insert(
+            rel,
+            FileHash {
+                hash: dragflow_cache::hash_bytes(&bytes),
+                size: bytes.len() as u64,
+            },
+        );
+    }
+    let mut bytes = serde_json::to_vec_pretty(&manifest).unwrap_or_default();
+    bytes.push(b'\n');
+    std::fs::write(dir.join("manifest.json"), bytes).map_err(|e| io_err(dir, e))?;
+    let tar_path = PathBuf::from(format!("{}.tar.gz", dir.display()));
+    write_tar_gz(dir, &tar_path)?;
+    if !ctx.quiet {
+        eprintln!(
+            "exported {} result(s) of `{}` to {} and {}",
+            exported.len(),
+            lock.pipeline,
+            dir.display(),
+            tar_path.display()
+        );
+        for n in &not_copied {
+            eprintln!("  not included: {n}");
+        }
+    }
+    Ok(0)
+}
+
+fn readme(
+    lock: &Lockfile,
+    info: &BundleInfo,
+    exported: &[String],
+    not_copied: &[String],
+) -> String {
+    let mut s = format!(
+        "# Results of the dragflow pipeline `{}`\n\n\
+         Computed by {}.\n\
+         Pipeline hash: `{}`.\n",
+        lock.pipeline,
+        lock.program.describe(),
+        lock.pipeline_hash.map(|h| h.to_hex()).unwrap_or_default()
+    );
+    if !lock.overrides.is_empty() {
+        s.push_str("Run with:");
+        for o in &lock.overrides {
+            s.push_str(&format!(" `--set {o}`"));
+        }
+        s.push('\n');
+    }
+    s.push_str(&format!(
+        "\n## Contents\n\n\
+         - `{}`: the pipeline, its manifests and input files; `{}`: every instance's key and \
+         output hashes, the input files' hashes and the program that computed them.\n\
+         - `results/ID/PORT/`: the final outputs ({} of them; tables also as CSV).\n\
+         - `manifest.json`: every file of this folder with its blake3 hash and size.\n",
+        PIPELINE_DIR,
+        info.lockfile,
+        exported.len()
+    ));
+    if !not_copied.is_empty() {
+        s.push_str("\nNot included:\n\n");
+        for n in not_copied {
+            s.push_str(&format!("- {n}\n"));
+        }
+    }
+    s.push_str(
+        "\n## Reproducing\n\n\
+         With dragflow installed, in this folder:\n\n\
+         ```\n\
+         dragflow verify .\n\
+         ```\n\n\
+         checks the input files against their hashes, recomputes every node from nothing in a \
+         temporary cache and reports, node by node, whether each output is bit-identical to the \
+         lockfile (or within the tolerance its kind declares for other machines, compared with \
+         the results here).\n",
+    );
+    s
+}

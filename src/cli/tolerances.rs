@@ -1,0 +1,136 @@
+//! Tolerances for `diff` and `baseline check`: a default and per-column overrides, from
+//! `--rtol`/`--atol` and a TOML file:
+//!
+//! ```toml
+//! rtol = 1e-9          # the default for every column
+//! atol = 0.0
+//! [columns]
+//! cd_mean = { rtol = 1e-6 }                      # a column of any table
+//! "distributions.fractions.cd_mean" = { rtol = 1e-4, atol = 1e-6 }   # one node's table
+//! ```
+//!
+//! A column's tolerance is the most specific entry that names it (`NODE.TABLE.COLUMN`,
+//! then `NODE.COLUMN`, then `COLUMN`), else the default.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use dragflow_engine::Tolerance;
+use serde::Deserialize;
+
+use super::CliError;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    #[serde(default)]
+    rtol: Option<f64>,
+    #[serde(default)]
+    atol: Option<f64>,
+    #[serde(default)]
+    columns: BTreeMap<String, Tolerance>,
+}
+
+/// The tolerances of one comparison.
+#[derive(Clone, Debug, Default)]
+pub struct Tolerances {
+    /// For columns no entry names.
+    pub default: Tolerance,
+    /// `COLUMN`, `NODE.COLUMN` or `NODE.TABLE.COLUMN` -> tolerance.
+    pub columns: BTreeMap<String, Tolerance>,
+}
+
+impl Tolerances {
+    /// Reads a tolerances file (exit 2 on a bad one, naming it).
+    pub fn read(path: &Path) -> Result<Tolerances, CliError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CliError::bad_input(format!("error: {}: {e}", path.display())))?;
+        let f: File = toml::from_str(&text)
+            .map_err(|e| CliError::bad_input(format!("error: {}: {e}", path.display())))?;
+        let default = Tolerance {
+            rtol: f.rtol.unwrap_or(0.0),
+            atol: f.atol.unwrap_or(0.0),
+        };
+        for (name, t) in f
+            .columns
+            .iter()
+            .chain([(&"(default)".to_string(), &default)])
+        {
+            if !(t.rtol >= 0.0 && t.atol >= 0.0 && t.rtol.is_finite() && t.atol.is_finite()) {
+                return Err(CliError::bad_input(format!(
+                    "error: {}: tolerance of {name}: rtol and atol must be finite and ≥ 0",
+                    path.display()
+                )));
+            }
+        }
+        Ok(Tolerances {
+            default,
+            columns: f.columns,
+        })
+    }
+
+    /// The command line's `--tolerances FILE` (else `fallback`, a file that may be
+    /// absent), then `--rtol`/`--atol` raising the default.
+    pub fn from_args(
+        file: Option<&Path>,
+        fallback: Option<&Path>,
+        rtol: f64,
+        atol: f64,
+    ) -> Result<Tolerances, CliError> {
+        let mut t = match (file, fallback) {
+            (Some(f), _) => Tolerances::read(f)?,
+            (None, Some(f)) if f.is_file() => Tolerances::read(f)?,
+            _ => Tolerances::default(),
+        };
+        t.default = t.default.max(Tolerance { rtol, atol });
+        Ok(t)
+    }
+
+    /// The tolerance of `column` in table `table` of node `node`.
+    pub fn of(&self, node: &str, table: &str, column: &str) -> Tolerance {
+        [
+            format!("{node}.{table}.{column}"),
+            format!("{node}.{column}"),
+            column.to_string(),
+        ]
+        .iter()
+        .find_map(|k| self.columns.get(k).copied())
+        .unwrap_or(self.default)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_most_specific_entry_wins() {
+        let d = tempfile_dir();
+        let p = d.join("t.toml");
+        std::fs::write(
+            &p,
+            "rtol = 1e-9\n[columns]\ncd_mean = { rtol = 1e-6 }\n\"distributions.fractions.cd_mean\" = { rtol = 1e-3, atol = 1e-6 }\n",
+        )
+        .unwrap();
+        let t = Tolerances::read(&p).unwrap();
+        assert_eq!(t.of("distributions", "fractions", "cd_mean").rtol, 1e-3);
+        assert_eq!(t.of("distributions", "particles", "cd_mean").rtol, 1e-6);
+        assert_eq!(t.of("x", "table", "v").rtol, 1e-9);
+        std::fs::write(&p, "rtl = 1\n").unwrap();
+        assert!(
+            Tolerances::read(&p)
+                .unwrap_err()
+                .message
+                .contains("unknown field")
+        );
+        std::fs::write(&p, "rtol = -1\n").unwrap();
+        assert!(Tolerances::read(&p).is_err());
+        let _ = std::fs::remove_dir_all(d);
+    }
+
+    fn tempfile_dir() -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("dragflow-tol-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+}
