@@ -10,7 +10,12 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 /// Declarative, cached pipelines for drag and lift coefficients of falling particles.
 #[derive(Parser)]
-#[command(name = "dragflow", version, about, propagate_version = true)]
+#[command(
+    name = "dragflow",
+    version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("DRAGFLOW_REVISION"), ")"),
+    about,
+    propagate_version = true
+)]
 struct Cli {
     /// Cache directory (default: `.dragflow/` beside the pipeline file; env DRAGFLOW_CACHE).
     #[arg(long, global = true, env = "DRAGFLOW_CACHE")]
@@ -290,6 +295,13 @@ enum DagFormat {
 }
 
 fn main() -> ExitCode {
+    // Output into a closed pipe (`dragflow log P | head`) ends the process quietly, as for
+    // other command-line tools, instead of a panic in `println!`. Everything dragflow
+    // stores is written atomically, so stopping at any point loses nothing finished.
+    // SAFETY: setting a signal's disposition to its default, before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     cli::init_logging(cli.verbose, cli.quiet);
     let ctx = cli::Ctx {
