@@ -78,6 +78,42 @@ fn verify_recomputes_from_nothing_and_names_an_altered_input() {
 }
 
 #[test]
+fn verify_names_a_node_whose_output_is_not_reproducible() {
+    let p = Project::new();
+    // `stamp` writes something new every time; `steady` does not.
+    p.write(
+        "p.toml",
+        r#"
+[nodes.steady]
+kind = "exec"
+argv = ["sh", "-c", "echo 42 > {out}/x.txt"]
+outputs = ["x.txt"]
+
+[nodes.stamp]
+kind = "exec"
+argv = ["sh", "-c", "od -An -N8 -tu8 /dev/urandom > {out}/x.txt"]
+outputs = ["x.txt"]
+"#,
+    );
+    p.run_ok("p.toml", &["-q", "--lock"]);
+    let v = p.dragflow(&["verify", "p.toml"]);
+    assert_eq!(v.code, 1, "{}\n{}", v.stdout, v.stderr);
+    assert!(
+        v.stderr.contains("stamp.out: ")
+            && v.stderr
+                .contains("(bit-identical expected: no tolerance applies): x.txt"),
+        "{}",
+        v.stderr
+    );
+    assert!(!v.stderr.contains("steady"), "{}", v.stderr);
+    assert!(
+        v.stderr.contains("1 of 2 instances bit-identical"),
+        "{}",
+        v.stderr
+    );
+}
+
+#[test]
 fn an_exported_bundle_verifies_in_another_folder_and_exports_the_same_bytes() {
     let p = example();
     p.run_ok("example.toml", &["-q"]);

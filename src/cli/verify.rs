@@ -199,8 +199,28 @@ fn judge(
         return Verdict::Identical;
     }
     let Some(tol) = tolerance else {
+        // Name the files that differ where the original tree is at hand.
+        let files = originals
+            .tree(want)
+            .map(|t| {
+                let mut differ: Vec<&str> = now
+                    .tree
+                    .files
+                    .iter()
+                    .filter(|(rel, e)| t.files.get(*rel).is_none_or(|o| o.hash != e.hash))
+                    .map(|(rel, _)| rel.as_str())
+                    .collect();
+                differ.extend(
+                    t.files
+                        .keys()
+                        .filter(|r| !now.tree.files.contains_key(*r))
+                        .map(String::as_str),
+                );
+                format!(": {}", differ.join(", "))
+            })
+            .unwrap_or_default();
         return Verdict::Differs(vec![format!(
-            "{} in the lockfile, {} now (bit-identical expected: no tolerance applies)",
+            "{} in the lockfile, {} now (bit-identical expected: no tolerance applies){files}",
             want.short(),
             now.hash.short()
         )]);
