@@ -69,11 +69,27 @@ impl Committer {
     }
 }
 
+/// How long the committer waits for more entries before a `syncfs`. A chain of quick
+/// nodes otherwise pays one `syncfs` per node; each forces a journal commit, which stalls
+/// the next node's file-system work (mkdir, rename) behind it. Results are used
+/// downstream at once either way; only their cache entries appear up to this much later.
+const LINGER: std::time::Duration = std::time::Duration::from_millis(5);
+
+/// The most entries one `syncfs` covers before it is issued without waiting longer.
+const MAX_BATCH: usize = 256;
+
 fn commit_loop(store: &Store, rx: Receiver<PendingCommit>) -> Vec<String> {
     let mut errors = Vec::new();
     while let Ok(first) = rx.recv() {
         let mut batch = vec![first];
-        batch.extend(rx.try_iter());
+        let until = std::time::Instant::now() + LINGER;
+        while batch.len() < MAX_BATCH {
+            let left = until.saturating_duration_since(std::time::Instant::now());
+            match rx.recv_timeout(left) {
+                Ok(c) => batch.push(c),
+                Err(_) => break,
+            }
+        }
         match store.sync() {
             Ok(()) => {
                 for c in batch {

@@ -245,17 +245,20 @@ impl NodeKind for Exec {
             grace: seconds(p.kill_grace_s, "kill_grace_s")?.unwrap_or_default(),
             max_bytes: (p.max_output_mb > 0.0).then_some((p.max_output_mb * 1e6) as u64),
         };
-        let child = Command::new(program)
-            .args(args)
-            .current_dir(&cwd)
-            .env_clear()
-            .envs(&env)
-            .process_group(0)
-            .stdin(Stdio::null())
-            .stdout(open(&stdout_path)?)
-            .stderr(open(&stderr_path)?)
-            .spawn()
-            .map_err(|e| NodeError::new(format!("cannot start `{program}`: {e}")))?;
+        let child = Command::new(resolve_program(
+            program,
+            env.get("PATH").map(String::as_str),
+        ))
+        .args(args)
+        .current_dir(&cwd)
+        .env_clear()
+        .envs(&env)
+        .process_group(0)
+        .stdin(Stdio::null())
+        .stdout(open(&stdout_path)?)
+        .stderr(open(&stderr_path)?)
+        .spawn()
+        .map_err(|e| NodeError::new(format!("cannot start `{program}`: {e}")))?;
         let status = supervise(child, &limits, &[&out, &log]).map_err(|stop| {
             let what = match stop {
                 Stop::TimedOut => format!("`{program}` timed out after {} s", p.timeout_s),
@@ -289,6 +292,41 @@ impl NodeKind for Exec {
         }
         keep_declared_outputs(&p.outputs, &out)
     }
+}
+
+/// `program` as the child's `PATH` finds it, looked up once per process: otherwise every
+/// step's `execvp` tries each `PATH` entry in turn (eight failing `execve`s per step for
+/// `sh` on a usual `PATH`). Names with a `/`, and `PATH`s with a relative entry (which
+/// would be relative to the command's working directory), are left to `execvp`; so is a
+/// program that is not found, for its error message.
+fn resolve_program(program: &str, path: Option<&str>) -> PathBuf {
+    use std::collections::HashMap;
+    use std::os::unix::fs::PermissionsExt;
+    use std::sync::{Mutex, OnceLock};
+    static FOUND: OnceLock<Mutex<HashMap<(String, String), PathBuf>>> = OnceLock::new();
+    let Some(path) = path.filter(|_| !program.contains('/') && !program.is_empty()) else {
+        return PathBuf::from(program);
+    };
+    let key = (program.to_string(), path.to_string());
+    let found = FOUND.get_or_init(Default::default);
+    if let Some(p) = found.lock().ok().and_then(|m| m.get(&key).cloned()) {
+        return p;
+    }
+    for dir in path.split(':') {
+        if !dir.starts_with('/') {
+            return PathBuf::from(program);
+        }
+        let candidate = Path::new(dir).join(program);
+        let executable = fs::metadata(&candidate)
+            .is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0);
+        if executable {
+            if let Ok(mut m) = found.lock() {
+                m.insert(key, candidate.clone());
+            }
+            return candidate;
+        }
+    }
+    PathBuf::from(program)
 }
 
 /// The values of the inherited variables that are set in this process's environment.
@@ -650,5 +688,41 @@ mod tests {
         for bad in ["", "/etc/passwd", "../x", "a/../../x", "./a", "a//b"] {
             assert!(!output_path_ok(bad), "{bad}");
         }
+    }
+
+    #[test]
+    fn programs_are_found_on_the_childs_path_as_execvp_would() {
+        let d = std::env::temp_dir().join(format!("dragflow-path-{}", std::process::id()));
+        let (a, b) = (d.join("a"), d.join("b"));
+        fs::create_dir_all(&a).unwrap();
+        fs::create_dir_all(&b).unwrap();
+        let tool = |dir: &Path, mode: u32| {
+            use std::os::unix::fs::PermissionsExt;
+            let p = dir.join("tool");
+            fs::write(&p, "#!/bin/sh\n").unwrap();
+            fs::set_permissions(&p, fs::Permissions::from_mode(mode)).unwrap();
+        };
+        tool(&a, 0o644); // not executable: skipped, as execvp skips it
+        tool(&b, 0o755);
+        let path = format!("{}:{}", a.display(), b.display());
+        assert_eq!(resolve_program("tool", Some(&path)), b.join("tool"));
+        // Found once, then from memory.
+        assert_eq!(resolve_program("tool", Some(&path)), b.join("tool"));
+        // Left to execvp: names with a slash, relative PATH entries, unknown programs.
+        assert_eq!(
+            resolve_program("./tool", Some(&path)),
+            PathBuf::from("./tool")
+        );
+        let relative = format!("bin:{}", b.display());
+        assert_eq!(
+            resolve_program("tool", Some(&relative)),
+            PathBuf::from("tool")
+        );
+        assert_eq!(
+            resolve_program("no-such-tool", Some(&path)),
+            PathBuf::from("no-such-tool")
+        );
+        assert_eq!(resolve_program("tool", None), PathBuf::from("tool"));
+        let _ = fs::remove_dir_all(&d);
     }
 }
