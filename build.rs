@@ -43,7 +43,10 @@ fn main() {
             );
         }
     }
-    println!("cargo:rerun-if-changed=build.rs");
+    // A tracked file edited without `git add` makes the tree dirty too.
+    for dir in ["build.rs", "Cargo.toml", "src", "engine", "nodes", "cache"] {
+        println!("cargo:rerun-if-changed={dir}");
+    }
 
     let os = std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default();
     let arch = std::env::var("CARGO_CFG_TARGET_ARCH").unwrap_or_default();

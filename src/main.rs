@@ -429,15 +429,17 @@ fn main() -> ExitCode {
             rtol,
             atol,
             keep_cache,
-        } => cli::verify::verify(
-            &ctx,
-            &target,
-            cli::verify::VerifyArgs {
-                jobs,
-                tolerance: dragflow_engine::Tolerance { rtol, atol },
-                keep_cache,
-            },
-        ),
+        } => cli::tolerances::checked(rtol, atol).and_then(|tolerance| {
+            cli::verify::verify(
+                &ctx,
+                &target,
+                cli::verify::VerifyArgs {
+                    jobs,
+                    tolerance,
+                    keep_cache,
+                },
+            )
+        }),
         Command::Export {
             p,
             to,

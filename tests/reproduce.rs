@@ -180,6 +180,13 @@ fn an_exported_bundle_verifies_in_another_folder_and_exports_the_same_bytes() {
             == std::fs::read(p.path().join("again/bundle.tar.gz")).unwrap(),
         "the same results exported twice differ"
     );
+    // Given as `DIR/`, the archive still goes beside the folder.
+    ok(
+        &p.dragflow(&["export", "example.toml", "--to", "slash/", "-q"]),
+        "export to DIR/",
+    );
+    assert!(p.path().join("slash.tar.gz").is_file());
+    assert!(!p.path().join("slash/.tar.gz").exists());
     // An existing, non-empty folder is refused.
     let r = p.dragflow(&["export", "example.toml", "--to", "bundle"]);
     assert_eq!(r.code, 2);
@@ -217,11 +224,7 @@ fn a_calibration_from_another_machine_verifies_within_the_declared_tolerance() {
     let v = p.dragflow(&["verify", "b"]);
     ok(&v, "verify within tolerance");
     assert!(v.stdout.contains("within tolerance  calib.calibration: max rel 1.00e-11 (calibrate.stereo declares rtol 1e-6)"), "{}", v.stdout);
-    assert!(
-        v.stdout.contains("1 within their declared tolerance"),
-        "{}",
-        v.stdout
-    );
+    assert!(v.stdout.contains("1 within tolerance"), "{}", v.stdout);
     // Beyond it: named, with the field.
     perturb(1.0 + 1e-4);
     let v = p.dragflow(&["verify", "b"]);

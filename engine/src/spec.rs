@@ -303,6 +303,10 @@ impl Tolerance {
         if a == b || (a.is_nan() && b.is_nan()) {
             return true;
         }
+        // `inf ≤ atol + rtol·inf` would hold for any finite `a`.
+        if a.is_infinite() || b.is_infinite() {
+            return false;
+        }
         (a - b).abs() <= self.atol + self.rtol * b.abs()
     }
 

@@ -59,8 +59,9 @@ fn label_of(values: &[(String, Value)]) -> String {
         .join(",")
 }
 
-/// What makes two instances the same: kind, version, parameters, item and producers
-/// (already mapped into the merged graph).
+/// What makes two instances the same: node, kind, version, parameters, item and
+/// producers (already mapped into the merged graph). The node is part of it so that two
+/// nodes that happen to be configured alike stay two instances.
 fn identity(inst: &Instance, merged_sources: &[Vec<(usize, String)>]) -> String {
     let spec = inst.kind.spec();
     let params = serde_json::to_string(&inst.params).unwrap_or_default();
@@ -69,7 +70,10 @@ fn identity(inst: &Instance, merged_sources: &[Vec<(usize, String)>]) -> String 
         .as_ref()
         .map(|(axis, it)| format!("{axis}={}", it.key))
         .unwrap_or_default();
-    let mut s = format!("{}\u{0}{}\u{0}{params}\u{0}{item}", spec.name, spec.version);
+    let mut s = format!(
+        "{}\u{0}{}\u{0}{}\u{0}{params}\u{0}{item}",
+        inst.node, spec.name, spec.version
+    );
     for (input, sources) in inst.inputs.iter().zip(merged_sources) {
         s.push('\u{0}');
         s.push_str(&input.port);

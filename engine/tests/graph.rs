@@ -178,6 +178,29 @@ fn merged_sweep_points_share_identical_instances_and_name_the_variants() {
         "[params]\nn = 1000\n\n[nodes.c]\nkind = \"calib.make\"\n\n[nodes.track]\nkind = \"track.stereo\"\ninputs = { calibration = \"c\" }\n\n[sweep]\n\"track.threshold\" = [40, 45]\n\"params.n\" = [1000, 10000]\n",
     );
     let reg = registry();
+    // Two nodes configured alike stay two instances.
+    let twin = write(
+        d.path(),
+        "twin.toml",
+        "[nodes.c]\nkind = \"calib.make\"\n\n[nodes.c2]\nkind = \"calib.make\"\n",
+    );
+    let one = || PointGraph {
+        values: Vec::new(),
+        graph: build(&load(&twin, &[], &reg).unwrap(), &reg).unwrap(),
+    };
+    let twins = merge(vec![one(), one()]);
+    let mut ids: Vec<&str> = twins
+        .graph
+        .instances
+        .iter()
+        .map(|i| i.id.as_str())
+        .collect();
+    ids.sort_unstable();
+    assert_eq!(ids, ["c", "c2"]);
+    assert_ne!(
+        twins.points[0].instances["c"],
+        twins.points[0].instances["c2"]
+    );
     let pipeline = load(&p, &[], &reg).unwrap();
     let points: Vec<PointGraph> = pipeline
         .sweep_points()

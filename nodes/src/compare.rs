@@ -57,7 +57,7 @@ impl FileComparison {
         self.problem.is_none() && self.columns.iter().all(ColumnDiff::within)
     }
 
-    /// One line per differing column: `cd_mean: max abs 3.1e-12, max rel 2.0e-12 (row 4), 0 of 9 beyond rtol 1e-6`.
+    /// One line per differing column: `cd_mean: max abs 3.1e-12, max rel 2.0e-12 (value 4), 0 of 9 beyond rtol 1e-6`.
     pub fn describe(&self) -> Vec<String> {
         if let Some(p) = &self.problem {
             return vec![format!("{}: {p}", self.file)];
@@ -331,7 +331,7 @@ fn numbers_of(text: &str) -> (Vec<&str>, Vec<f64>) {
 fn compare_text(now: &str, reference: &str, tol: Tolerance) -> Result<Vec<ColumnDiff>, String> {
     let (wa, na) = numbers_of(now);
     let (wb, nb) = numbers_of(reference);
-    if wa != wb || na.len() != nb.len() {
+    if wa != wb {
         let line = now
             .lines()
             .zip(reference.lines())
@@ -479,6 +479,19 @@ mod tests {
         );
         let c = compare_file("x.png", &[0, 159, 146, 150], &[0, 159, 146, 151], &tol(1.0));
         assert!(c.problem.unwrap().contains("binary"));
+    }
+
+    #[test]
+    fn infinity_agrees_only_with_itself() {
+        let t = Tolerance {
+            rtol: 1.0,
+            atol: 1.0,
+        };
+        assert!(!t.agrees(1.0, f64::INFINITY));
+        assert!(!t.agrees(f64::INFINITY, 1.0));
+        assert!(!t.agrees(f64::NEG_INFINITY, f64::INFINITY));
+        assert!(t.agrees(f64::INFINITY, f64::INFINITY));
+        assert!(t.agrees(f64::NAN, f64::NAN) && t.agrees(1.5, 1.0));
     }
 
     #[test]

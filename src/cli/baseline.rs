@@ -1,7 +1,7 @@
 //! `dragflow baseline save|check PIPELINE DIR`: golden outputs for regression tests.
 //!
-//! `save` copies the small outputs of the computed pipeline (tables as CSV, JSON and
-//! CSV files up to `--max-file-kb`) into `DIR/INSTANCE/PORT/FILE`, with `baseline.json`
+//! `save` copies the small outputs of the computed pipeline (tables as CSV, JSON, CSV
+//! and text files up to `--max-file-kb`) into `DIR/INSTANCE/PORT/FILE`, with `baseline.json`
 //! listing them and a `tolerances.toml` to edit. `check` compares the computed outputs
 //! with them value by value and exits 1 with one line per drift beyond tolerance.
 //! Both read the cache: run the pipeline first (`dragflow run P && dragflow baseline
@@ -10,9 +10,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use dragflow_cache::Store;
 use dragflow_engine::Artifact;
-use dragflow_engine::record::{NodeRecord, Status};
+use dragflow_engine::record::NodeRecord;
 use dragflow_nodes::compare::{FileComparison, compare_tables};
 use dragflow_nodes::table::{read_csv, read_table, write_csv};
 use serde::{Deserialize, Serialize};
@@ -64,30 +63,6 @@ pub struct BaselineArgs {
     pub atol: f64,
 }
 
-/// The computed pipeline: its store and records, or exit 1 naming what is missing.
-fn computed(ctx: &Ctx, l: &Loaded, path: &Path) -> Result<(Store, Vec<NodeRecord>), CliError> {
-    let (store, records) = super::run::plan_records(ctx, l, path)?;
-    let missing: Vec<&str> = records
-        .iter()
-        .filter(|r| r.status != Status::Cached)
-        .map(|r| r.id.as_str())
-        .collect();
-    if !missing.is_empty() {
-        return Err(CliError::failed(format!(
-            "error: {} instance(s) are not computed (e.g. {}); run `dragflow run {}` first",
-            missing.len(),
-            missing
-                .iter()
-                .take(3)
-                .copied()
-                .collect::<Vec<_>>()
-                .join(", "),
-            path.display()
-        )));
-    }
-    Ok((store, records))
-}
-
 fn selected(l: &Loaded, nodes: &[String]) -> Result<Vec<usize>, CliError> {
     if nodes.is_empty() {
         return Ok((0..l.graph.instances.len()).collect());
@@ -99,17 +74,6 @@ fn selected(l: &Loaded, nodes: &[String]) -> Result<Vec<usize>, CliError> {
     v.sort_unstable();
     v.dedup();
     Ok(v)
-}
-
-fn is_source(l: &Loaded, store: &Store, i: usize) -> bool {
-    let inst = &l.graph.instances[i];
-    inst.kind
-        .scan(&dragflow_engine::ScanContext {
-            params: &inst.params,
-            base_dir: &l.pipeline.base_dir,
-            store,
-        })
-        .is_some()
 }
 
 fn golden_ext(file: &str) -> bool {
@@ -132,14 +96,14 @@ fn err(e: impl std::fmt::Display) -> CliError {
 /// `dragflow baseline save`.
 pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &BaselineArgs) -> CmdResult {
     let l = load(path, sets)?;
-    let (store, records) = computed(ctx, &l, path)?;
+    let (store, records) = super::run::computed(ctx, &l, path)?;
     let mut files = BTreeMap::new();
-    let limit = args.max_file_kb * 1024;
+    let limit = args.max_file_kb.saturating_mul(1024);
     let mut skipped_large = 0;
     let tmp = dir.join(".saving");
     let _ = std::fs::remove_dir_all(&tmp);
     for i in selected(&l, &args.nodes)? {
-        if is_source(&l, &store, i) {
+        if super::run::is_source(&l, &store, i) {
             continue;
         }
         let id = &records[i].id;
@@ -149,7 +113,12 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
                 if !golden_ext(file) {
                     continue;
                 }
-                let dest = tmp.join(id).join(port).join(stored_name(file));
+                let rel = format!(
+                    "{}/{port}/{}",
+                    super::export::instance_dir(id),
+                    stored_name(file)
+                );
+                let dest = tmp.join(&rel);
                 if let Some(p) = dest.parent() {
                     std::fs::create_dir_all(p).map_err(err)?;
                 }
@@ -168,7 +137,7 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
                     continue;
                 }
                 files.insert(
-                    format!("{id}/{port}/{}", stored_name(file)),
+                    rel,
                     BaselineFile {
                         instance: id.clone(),
                         port: port.clone(),
@@ -260,7 +229,7 @@ pub fn check(
         args.atol,
     )?;
     let l = load(path, sets)?;
-    let (store, records) = computed(ctx, &l, path)?;
+    let (store, records) = super::run::computed(ctx, &l, path)?;
     let by_id: BTreeMap<&str, &NodeRecord> = records.iter().map(|r| (r.id.as_str(), r)).collect();
     let mut drifts: Vec<String> = Vec::new();
     let mut checked = 0usize;

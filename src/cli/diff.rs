@@ -129,6 +129,8 @@ pub fn snapshot(ctx: &Ctx, arg: &str) -> Result<Snapshot, CliError> {
     })?;
     // A run record lives in CACHE/runs/.
     let cache = path
+        .canonicalize()
+        .unwrap_or_else(|_| path.to_path_buf())
         .parent()
         .and_then(Path::parent)
         .map(Path::to_path_buf)
@@ -254,10 +256,11 @@ pub fn diff(ctx: &Ctx, a: &str, b: &str, tol: &Tolerances) -> CmdResult {
             reasons.join("; ")
         };
         println!("changed    {id} ({what}): {why}");
-        for (port, ha) in &na.outputs {
-            match nb.outputs.get(port) {
-                Some(hb) if hb == ha => println!("             {port}: identical"),
-                Some(hb) => {
+        let ports: BTreeSet<&String> = na.outputs.keys().chain(nb.outputs.keys()).collect();
+        for port in ports {
+            match (na.outputs.get(port), nb.outputs.get(port)) {
+                (Some(ha), Some(hb)) if hb == ha => println!("             {port}: identical"),
+                (Some(ha), Some(hb)) => {
                     let (lines, beyond) = compare_output(&a, &b, id, port, ha, hb, tol);
                     beyond_any |= beyond;
                     if lines.is_empty() {
@@ -267,7 +270,16 @@ pub fn diff(ctx: &Ctx, a: &str, b: &str, tol: &Tolerances) -> CmdResult {
                         println!("             {l}");
                     }
                 }
-                None => println!("             {port}: only in A"),
+                (Some(_), None) | (None, Some(_)) => {
+                    beyond_any = true;
+                    let side = if na.outputs.contains_key(port) {
+                        "A"
+                    } else {
+                        "B"
+                    };
+                    println!("             {port}: only in {side}");
+                }
+                (None, None) => {}
             }
         }
     }

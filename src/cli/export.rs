@@ -8,7 +8,9 @@
 //! DIR/results/ID/PORT/   the final outputs (tables also as CSV, plots, report)
 //! ```
 //!
-//! Everything in it is a function of the cached results: no times, no host names, files
+//! Everything in it is a function of the cached results and the pipeline's files: no
+//! times, paths relative to the pipeline's folder (inputs outside it keep their absolute
+//! path in the lockfile), files
 //! in sorted order, so the same results export to the same bytes.
 
 use std::collections::BTreeMap;
@@ -16,7 +18,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use dragflow_engine::Artifact;
-use dragflow_engine::record::Status;
 use serde::{Deserialize, Serialize};
 
 use super::lock::{FileHash, Lockfile, relative_to};
@@ -38,6 +39,15 @@ pub struct BundleInfo {
     pub pipeline: String,
     /// Its lockfile, relative to the bundle.
     pub lockfile: String,
+    /// `results/` folder of each exported output (`ID/PORT`) -> the files of the output
+    /// itself (the folder also holds CSV copies of tables and other conveniences).
+    #[serde(default)]
+    pub outputs: BTreeMap<String, Vec<String>>,
+}
+
+/// The key of an output in [`BundleInfo::outputs`].
+pub fn output_key(instance: &str, port: &str) -> String {
+    format!("{}/{port}", instance_dir(instance))
 }
 
 /// Options of `export`.
@@ -119,25 +129,7 @@ fn write_tar_gz(dir: &Path, dest: &Path) -> Result<(), CliError> {
 /// `dragflow export`.
 pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdResult {
     let l = load(path, sets)?;
-    let (store, records) = super::run::plan_records(ctx, &l, path)?;
-    let missing: Vec<String> = records
-        .iter()
-        .filter(|r| r.status != Status::Cached)
-        .map(|r| format!("{} ({})", r.id, r.reason))
-        .collect();
-    if !missing.is_empty() {
-        let shown: Vec<&String> = missing.iter().take(5).collect();
-        return Err(CliError::failed(format!(
-            "error: {} instance(s) are not computed for the pipeline as it is now, e.g. {}; run `dragflow run {}` first",
-            missing.len(),
-            shown
-                .iter()
-                .map(|s| s.as_str())
-                .collect::<Vec<_>>()
-                .join(", "),
-            path.display()
-        )));
-    }
+    let (store, records) = super::run::computed(ctx, &l, path)?;
     let dir = &args.to;
     if dir.exists()
         && std::fs::read_dir(dir)
@@ -186,17 +178,10 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
     chosen.dedup();
     let limit = (args.max_artifact_mb * 1e6) as u64;
     let mut exported = Vec::new();
+    let mut outputs = BTreeMap::new();
     for i in chosen {
         let inst = &l.graph.instances[i];
-        if inst
-            .kind
-            .scan(&dragflow_engine::ScanContext {
-                params: &inst.params,
-                base_dir: base,
-                store: &store,
-            })
-            .is_some()
-        {
+        if super::run::is_source(&l, &store, i) {
             continue; // inputs are in pipeline/ already
         }
         for (port, hash) in &records[i].outputs {
@@ -216,6 +201,10 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
                 .join(RESULTS_DIR)
                 .join(instance_dir(&inst.id))
                 .join(port);
+            outputs.insert(
+                output_key(&inst.id, port),
+                tree.files.keys().cloned().collect::<Vec<_>>(),
+            );
             dragflow_nodes::artifacts::export(&store, &Artifact::stored(tree), &dest)
                 .map_err(|e| CliError::failed(format!("error: {}.{port}: {e}", inst.id)))?;
             exported.push(format!("{}.{port}", inst.id));
@@ -225,6 +214,7 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
         format: 1,
         pipeline: format!("{PIPELINE_DIR}/{}", lock.file),
         lockfile: format!("{PIPELINE_DIR}/{lock_name}"),
+        outputs,
     };
     let mut bytes = serde_json::to_vec_pretty(&info).unwrap_or_default();
     bytes.push(b'\n');
@@ -249,7 +239,12 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
     let mut bytes = serde_json::to_vec_pretty(&manifest).unwrap_or_default();
     bytes.push(b'\n');
     std::fs::write(dir.join("manifest.json"), bytes).map_err(|e| io_err(dir, e))?;
-    let tar_path = PathBuf::from(format!("{}.tar.gz", dir.display()));
+    // Beside the folder, also when it is given as `out/`.
+    let tar_name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "bundle".into());
+    let tar_path = dir.with_file_name(format!("{tar_name}.tar.gz"));
     write_tar_gz(dir, &tar_path)?;
     if !ctx.quiet {
         eprintln!(
@@ -274,7 +269,7 @@ fn readme(
 ) -> String {
     let mut s = format!(
         "# Results of the dragflow pipeline `{}`\n\n\
-         Computed by {}.\n\
+         Exported by {} (the lockfile names the same program).\n\
          Pipeline hash: `{}`.\n",
         lock.pipeline,
         lock.program.describe(),

@@ -152,7 +152,7 @@ pub fn lockfile_path(pipeline: &Path) -> PathBuf {
     pipeline.with_file_name(format!("{name}.lock.json"))
 }
 
-/// `path` relative to `base` when inside it, else as given (absolute).
+/// `path` relative to `base` when inside it, else `path` as it is.
 pub fn relative_to(path: &Path, base: &Path) -> String {
     path.strip_prefix(base)
         .map(|p| p.to_string_lossy().to_string())

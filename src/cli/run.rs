@@ -144,7 +144,7 @@ pub fn lock_differences(lock: &Lockfile, records: &[NodeRecord]) -> Vec<String> 
 fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliError> {
     let path = lockfile_path(&l.pipeline.abs_path);
     let lock = Lockfile::read(&path)
-        .map_err(|e| CliError::bad_input(format!("--locked: {}", e.message)))?;
+        .map_err(|e| CliError::bad_input(e.message.replacen("error: ", "error: --locked: ", 1)))?;
     Ok(lock_differences(&lock, records))
 }
 
@@ -239,6 +239,43 @@ pub fn plan_records(
         &BTreeSet::new(),
     );
     Ok((store, records))
+}
+
+/// The records of a pipeline that must be computed already (`export`, `baseline`), or
+/// exit 1 naming some of what is not, and how to compute it.
+pub fn computed(ctx: &Ctx, l: &Loaded, path: &Path) -> Result<(Store, Vec<NodeRecord>), CliError> {
+    let (store, records) = plan_records(ctx, l, path)?;
+    let missing: Vec<String> = records
+        .iter()
+        .filter(|r| r.status != Status::Cached)
+        .map(|r| format!("{} ({})", r.id, r.reason))
+        .collect();
+    if !missing.is_empty() {
+        return Err(CliError::failed(format!(
+            "error: {} instance(s) are not computed for the pipeline as it is now, e.g. {}; run `dragflow run {}` first",
+            missing.len(),
+            missing
+                .iter()
+                .take(3)
+                .cloned()
+                .collect::<Vec<_>>()
+                .join(", "),
+            path.display()
+        )));
+    }
+    Ok((store, records))
+}
+
+/// Whether instance `i` is a source (a kind that scans files instead of computing).
+pub fn is_source(l: &Loaded, store: &Store, i: usize) -> bool {
+    let inst = &l.graph.instances[i];
+    inst.kind
+        .scan(&dragflow_engine::ScanContext {
+            params: &inst.params,
+            base_dir: &l.pipeline.base_dir,
+            store,
+        })
+        .is_some()
 }
 
 /// `dragflow plan`.

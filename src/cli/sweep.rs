@@ -144,6 +144,19 @@ fn prepare(path: &Path, sets: &[String], args: &SweepArgs) -> Result<Prepared, C
     }
     let mut dims = grid;
     dims.extend(zip);
+    // Each names a column of the table: a name twice would only fail after the sweep.
+    let mut seen = BTreeSet::new();
+    for name in dims
+        .iter()
+        .map(SweepDim::name)
+        .chain(metrics.iter().map(|m| m.name.clone()))
+    {
+        if !seen.insert(name.clone()) {
+            return Err(CliError::bad_input(format!(
+                "error: `{name}` is given twice (as a sweep dimension or metric)"
+            )));
+        }
+    }
     Ok(Prepared {
         base,
         dims,
@@ -163,7 +176,7 @@ fn point_status(sweep: &SweepGraph, records: &[NodeRecord], point: usize) -> Str
     "ok".into()
 }
 
-/// The tables (Parquet files) of instance `i`'s outputs.
+/// The tables (Parquet files) among an instance's outputs.
 fn tables_of(
     store: &Store,
     outputs: &BTreeMap<String, Artifact>,
@@ -227,11 +240,7 @@ fn point_rows(
                         }
                     }
                 }
-                tables.extend(cache[&i].iter().map(|t| NamedTable {
-                    name: t.name.clone(),
-                    port: t.port.clone(),
-                    df: t.df.clone(),
-                }));
+                tables.extend(cache[&i].iter().cloned());
             }
             if !complete {
                 metrics.push(None);

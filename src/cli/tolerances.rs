@@ -31,6 +31,18 @@ struct File {
     columns: BTreeMap<String, Tolerance>,
 }
 
+/// `--rtol`/`--atol` as a tolerance, or exit 2 unless both are finite and ≥ 0.
+pub fn checked(rtol: f64, atol: f64) -> Result<Tolerance, CliError> {
+    for (name, v) in [("--rtol", rtol), ("--atol", atol)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(CliError::bad_input(format!(
+                "error: {name} {v}: a tolerance is a finite number ≥ 0"
+            )));
+        }
+    }
+    Ok(Tolerance { rtol, atol })
+}
+
 /// The tolerances of one comparison.
 #[derive(Clone, Debug, Default)]
 pub struct Tolerances {
@@ -77,12 +89,13 @@ impl Tolerances {
         rtol: f64,
         atol: f64,
     ) -> Result<Tolerances, CliError> {
+        let given = checked(rtol, atol)?;
         let mut t = match (file, fallback) {
             (Some(f), _) => Tolerances::read(f)?,
             (None, Some(f)) if f.is_file() => Tolerances::read(f)?,
             _ => Tolerances::default(),
         };
-        t.default = t.default.max(Tolerance { rtol, atol });
+        t.default = t.default.max(given);
         Ok(t)
     }
 

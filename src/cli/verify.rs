@@ -120,6 +120,8 @@ pub fn check_inputs(lock: &Lockfile, base: &Path) -> Vec<String> {
 /// results, then the pipeline's cache.
 pub struct Originals {
     bundle: Option<PathBuf>,
+    /// The bundle's record of each exported output's files.
+    bundle_files: BTreeMap<String, Vec<String>>,
     store: Option<Store>,
 }
 
@@ -132,8 +134,15 @@ impl Originals {
 
     /// A bundle's results (if any), then the cache in `cache` (if there is one).
     pub fn at(bundle: Option<PathBuf>, cache: Option<&Path>) -> Originals {
+        let bundle_files = bundle
+            .as_ref()
+            .and_then(|b| std::fs::read_to_string(b.join(super::export::BUNDLE_FILE)).ok())
+            .and_then(|t| serde_json::from_str::<super::export::BundleInfo>(&t).ok())
+            .map(|info| info.outputs)
+            .unwrap_or_default();
         Originals {
             bundle,
+            bundle_files,
             store: cache
                 .filter(|c| c.is_dir())
                 .and_then(|c| Store::open(c).ok()),
@@ -145,18 +154,14 @@ impl Originals {
         self.store.as_ref()?.read_tree(tree).ok()
     }
 
-    /// The files of an output: its tree's, or those exported to the bundle.
+    /// The files of an output: its tree's, or those the bundle exported of it.
     pub fn files(&self, instance: &str, port: &str, tree: &Hash) -> Option<Vec<String>> {
         if let Some(t) = self.tree(tree) {
             return Some(t.files.keys().cloned().collect());
         }
-        let dir = self
-            .bundle
-            .as_ref()?
-            .join(super::export::RESULTS_DIR)
-            .join(super::export::instance_dir(instance))
-            .join(port);
-        super::export::files_under(&dir).ok()
+        self.bundle_files
+            .get(&super::export::output_key(instance, port))
+            .cloned()
     }
 
     /// The original bytes of `rel` in output `port` of `instance`, tree `tree`.
@@ -258,10 +263,13 @@ fn judge(
             problems.extend(c.describe());
         }
     }
-    if let Some(t) = &tree_then {
-        for rel in t.files.keys().filter(|r| !now.tree.files.contains_key(*r)) {
-            problems.push(format!("{rel}: in the original, not recomputed"));
-        }
+    for rel in originals
+        .files(instance, port, want)
+        .unwrap_or_default()
+        .iter()
+        .filter(|r| !now.tree.files.contains_key(*r))
+    {
+        problems.push(format!("{rel}: in the original, not recomputed"));
     }
     if problems.is_empty() {
         Verdict::Within(comparisons)
@@ -274,6 +282,17 @@ fn max_rel(c: &[FileComparison]) -> f64 {
     c.iter()
         .flat_map(|f| f.columns.iter().map(|c| c.max_rel))
         .fold(0.0, f64::max)
+}
+
+/// Removes a folder when dropped.
+struct RemoveOnDrop(Option<PathBuf>);
+
+impl Drop for RemoveOnDrop {
+    fn drop(&mut self) {
+        if let Some(d) = &self.0 {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
 }
 
 /// `dragflow verify`.
@@ -312,6 +331,13 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
     ));
     let l = super::load(&t.pipeline, &lock.overrides)?;
     let scratch = match &args.keep_cache {
+        // A cache with results in it would turn the recomputation into lookups.
+        Some(d) if std::fs::read_dir(d).is_ok_and(|mut e| e.next().is_some()) => {
+            return Err(CliError::bad_input(format!(
+                "error: --keep-cache {}: the folder is not empty; verify recomputes into an empty one",
+                d.display()
+            )));
+        }
         Some(d) => d.clone(),
         None => std::env::temp_dir().join(format!(
             "dragflow-verify-{}-{}",
@@ -319,14 +345,11 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
             super::run::now_unix()
         )),
     };
+    // Removed on every way out unless it is to be kept.
+    let _cleanup = RemoveOnDrop((args.keep_cache.is_none()).then(|| scratch.clone()));
     let store = Store::open(&scratch).map_err(|e| {
         CliError::failed(format!("error: cannot create {}: {e}", scratch.display()))
     })?;
-    let cleanup = |dir: &Path| {
-        if args.keep_cache.is_none() {
-            let _ = std::fs::remove_dir_all(dir);
-        }
-    };
     say(format!(
         "recomputing {} instances from nothing in {}",
         l.graph.instances.len(),
@@ -375,14 +398,11 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
                 Verdict::Identical => {}
                 Verdict::Within(c) => {
                     node_within = true;
-                    let by = if declared.is_some() {
-                        format!(
-                            "{} declares rtol {:e}",
-                            r.kind,
-                            tolerance.unwrap_or_default().rtol
-                        )
-                    } else {
-                        format!("--rtol {:e}", args.tolerance.rtol)
+                    let by = match declared {
+                        Some(d) if d.rtol >= args.tolerance.rtol => {
+                            format!("{} declares rtol {:e}", r.kind, d.rtol)
+                        }
+                        _ => format!("--rtol {:e}", args.tolerance.rtol),
                     };
                     say(format!(
                         "  within tolerance  {}.{port}: max rel {:.2e} ({by})",
@@ -412,11 +432,10 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
     for e in &commit_errors {
         differ.push(format!("storing a result: {e}"));
     }
-    cleanup(&scratch);
     let total = outcome.records.len();
     if differ.is_empty() {
         say(format!(
-            "verified: {identical} of {total} instances bit-identical, {within} within their declared tolerance"
+            "verified: {identical} of {total} instances bit-identical, {within} within tolerance"
         ));
         Ok(0)
     } else {

@@ -108,89 +108,87 @@ fn check_dim(
     errors: &mut Vec<Diagnostic>,
 ) -> Option<SweepDim> {
     let kspan = &kspan;
-    {
-        let Some((target, param)) = key.split_once('.') else {
-            errors.push(
-                src.error(*kspan, format!("sweep key `{key}` is not NODE.PARAM"))
-                    .with_hint("quote the key: `\"track.threshold\" = [40, 45, 50]`"),
-            );
-            return None;
-        };
-        let RawValue::List(values) = &raw.value else {
-            errors.push(
-                src.error(raw.span, "a sweep dimension must be a list of values")
-                    .with_hint(format!("e.g. `\"{key}\" = [1, 2, 3]`")),
-            );
-            return None;
-        };
-        if values.is_empty() {
-            errors.push(src.error(raw.span, "a sweep dimension needs at least one value"));
-            return None;
-        }
-        if target == "params" {
-            if !p.params.contains_key(param) {
-                errors.push(
-                    src.error(
-                        *kspan,
-                        format!("sweep: unknown pipeline parameter `{param}`"),
-                    )
-                    .with_hint_opt(did_you_mean(param, p.params.keys().map(String::as_str))),
-                );
-                return None;
-            }
-        } else {
-            let Some(node) = p.nodes.get(target) else {
-                errors.push(
-                    src.error(*kspan, format!("sweep: no node `{target}`"))
-                        .with_hint_opt(did_you_mean(target, p.nodes.keys().map(String::as_str))),
-                );
-                return None;
-            };
-            let Some(spec) = registry
-                .get(&node.kind)
-                .and_then(|k| k.spec().param(param).cloned())
-            else {
-                errors.push(
-                    src.error(
-                        *kspan,
-                        format!("sweep: kind `{}` has no parameter `{param}`", node.kind),
-                    )
-                    .with_hint_opt(registry.get(&node.kind).and_then(|k| {
-                        did_you_mean(param, k.spec().params.iter().map(|s| s.name.as_str()))
-                    })),
-                );
-                return None;
-            };
-            let env = Env {
-                params: &p.params,
-                item: None,
-                axes: None,
-                pipeline: None,
-            };
-            let mut ok = true;
-            for v in values {
-                // Values that refer to items can only be checked per instance.
-                if v.as_str().is_some_and(|s| s.contains("${")) {
-                    continue;
-                }
-                if let Err(e) = resolve_param(v, &spec, &env) {
-                    errors.push(
-                        src.error(e.span, format!("sweep value: {}", e.message))
-                            .with_hint_opt(e.hint),
-                    );
-                    ok = false;
-                }
-            }
-            if !ok {
-                return None;
-            }
-        }
-        Some(SweepDim {
-            target: target.to_string(),
-            param: param.to_string(),
-            values: values.clone(),
-        })
+    let Some((target, param)) = key.split_once('.') else {
+        errors.push(
+            src.error(*kspan, format!("sweep key `{key}` is not NODE.PARAM"))
+                .with_hint("quote the key: `\"track.threshold\" = [40, 45, 50]`"),
+        );
+        return None;
+    };
+    let RawValue::List(values) = &raw.value else {
+        errors.push(
+            src.error(raw.span, "a sweep dimension must be a list of values")
+                .with_hint(format!("e.g. `\"{key}\" = [1, 2, 3]`")),
+        );
+        return None;
+    };
+    if values.is_empty() {
+        errors.push(src.error(raw.span, "a sweep dimension needs at least one value"));
+        return None;
     }
+    if target == "params" {
+        if !p.params.contains_key(param) {
+            errors.push(
+                src.error(
+                    *kspan,
+                    format!("sweep: unknown pipeline parameter `{param}`"),
+                )
+                .with_hint_opt(did_you_mean(param, p.params.keys().map(String::as_str))),
+            );
+            return None;
+        }
+    } else {
+        let Some(node) = p.nodes.get(target) else {
+            errors.push(
+                src.error(*kspan, format!("sweep: no node `{target}`"))
+                    .with_hint_opt(did_you_mean(target, p.nodes.keys().map(String::as_str))),
+            );
+            return None;
+        };
+        let Some(spec) = registry
+            .get(&node.kind)
+            .and_then(|k| k.spec().param(param).cloned())
+        else {
+            errors.push(
+                src.error(
+                    *kspan,
+                    format!("sweep: kind `{}` has no parameter `{param}`", node.kind),
+                )
+                .with_hint_opt(registry.get(&node.kind).and_then(|k| {
+                    did_you_mean(param, k.spec().params.iter().map(|s| s.name.as_str()))
+                })),
+            );
+            return None;
+        };
+        let env = Env {
+            params: &p.params,
+            item: None,
+            axes: None,
+            pipeline: None,
+        };
+        let mut ok = true;
+        for v in values {
+            // Values that refer to items can only be checked per instance.
+            if v.as_str().is_some_and(|s| s.contains("${")) {
+                continue;
+            }
+            if let Err(e) = resolve_param(v, &spec, &env) {
+                errors.push(
+                    src.error(e.span, format!("sweep value: {}", e.message))
+                        .with_hint_opt(e.hint),
+                );
+                ok = false;
+            }
+        }
+        if !ok {
+            return None;
+        }
+    }
+    Some(SweepDim {
+        target: target.to_string(),
+        param: param.to_string(),
+        values: values.clone(),
+    })
 }
 
 fn override_of(dim: &SweepDim, v: &Raw) -> Override {

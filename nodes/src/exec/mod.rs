@@ -249,6 +249,8 @@ impl NodeKind for Exec {
             program,
             env.get("PATH").map(String::as_str),
         ))
+        // The program sees the name it was given as argv[0], not the resolved path.
+        .arg0(program)
         .args(args)
         .current_dir(&cwd)
         .env_clear()

@@ -108,6 +108,7 @@ impl Metric {
 }
 
 /// A table from a node's outputs: its name (file stem) and port, and its content.
+#[derive(Clone)]
 pub struct NamedTable {
     /// The Parquet file's path in the artifact without `.parquet` (`fractions`, `table`).
     pub name: String,
@@ -162,16 +163,22 @@ impl Metric {
             .filter(named)
             .filter(|t| has_column(&t.df, &self.column))
             .collect();
-        let mut names: Vec<&str> = candidates.iter().map(|t| t.name.as_str()).collect();
-        names.dedup();
+        // Stacked instances repeat each table name: keep the first of each.
+        let mut seen = std::collections::BTreeSet::new();
+        let names: Vec<&str> = candidates
+            .iter()
+            .map(|t| t.name.as_str())
+            .filter(|n| seen.insert(*n))
+            .collect();
         let chosen = match names.as_slice() {
             [] => {
-                let mut all: Vec<String> = tables
+                let mut seen = std::collections::BTreeSet::new();
+                let all: Vec<String> = tables
                     .iter()
                     .filter(named)
+                    .filter(|t| seen.insert(t.name.as_str()))
                     .map(|t| format!("{} [{}]", t.name, column_list(&t.df)))
                     .collect();
-                all.dedup();
                 return Err(format!(
                     "metric `{}`: no table of `{}` has a column `{}`; tables: {}",
                     self.name,
@@ -326,9 +333,11 @@ mod tests {
                 Column::new("cd_mean".into(), [1.0, 2.0, 2.5]),
             ],
         );
+        // Two instances' tables stacked: the per-fraction table still wins.
+        let (f2, p2) = (fractions.clone(), particles.clone());
         let v = Metric::parse("d.cd_mean")
             .unwrap()
-            .values(&[fractions, particles])
+            .values(&[fractions, particles, f2, p2])
             .unwrap();
         assert_eq!(v[&Some("a".into())], 1.5);
         let x = table("x", vec![Column::new("c".into(), [1.0])]);
