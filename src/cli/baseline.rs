@@ -164,9 +164,7 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
         program: Program::current(),
         files,
     };
-    let mut bytes = serde_json::to_vec_pretty(&b).unwrap_or_default();
-    bytes.push(b'\n');
-    std::fs::write(tmp.join(BASELINE_FILE), bytes).map_err(err)?;
+    super::write_json(&tmp.join(BASELINE_FILE), &b)?;
     // Replace the previous baseline's files, keep an edited tolerances file.
     std::fs::create_dir_all(dir).map_err(err)?;
     if let Ok(old) = std::fs::read_to_string(dir.join(BASELINE_FILE))

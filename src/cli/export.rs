@@ -216,9 +216,7 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
         lockfile: format!("{PIPELINE_DIR}/{lock_name}"),
         outputs,
     };
-    let mut bytes = serde_json::to_vec_pretty(&info).unwrap_or_default();
-    bytes.push(b'\n');
-    std::fs::write(dir.join(BUNDLE_FILE), bytes).map_err(|e| io_err(dir, e))?;
+    super::write_json(&dir.join(BUNDLE_FILE), &info)?;
     std::fs::write(
         dir.join("README.md"),
         readme(&lock, &info, &exported, &not_copied),
@@ -236,9 +234,7 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
             },
         );
     }
-    let mut bytes = serde_json::to_vec_pretty(&manifest).unwrap_or_default();
-    bytes.push(b'\n');
-    std::fs::write(dir.join("manifest.json"), bytes).map_err(|e| io_err(dir, e))?;
+    super::write_json(&dir.join("manifest.json"), &manifest)?;
     // Beside the folder, also when it is given as `out/`.
     let tar_name = dir
         .file_name()

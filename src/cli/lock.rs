@@ -299,10 +299,7 @@ impl Lockfile {
 
     /// Writes it (pretty, sorted, with a final newline).
     pub fn write(&self, path: &Path) -> Result<(), CliError> {
-        let mut bytes = serde_json::to_vec_pretty(self).unwrap_or_default();
-        bytes.push(b'\n');
-        std::fs::write(path, bytes)
-            .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))
+        super::write_json(path, self)
     }
 }
 

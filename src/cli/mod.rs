@@ -128,6 +128,16 @@ pub fn open_store(ctx: &Ctx, pipeline: Option<&Path>) -> Result<Store, CliError>
         .map_err(|e| CliError::failed(format!("error: cannot open cache {}: {e}", dir.display())))
 }
 
+/// Writes `value` as pretty JSON with a final newline (lockfiles, bundle and baseline
+/// descriptions, sweep points: files people read and diff). Exit 1 naming the file if
+/// it cannot be written.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), CliError> {
+    let mut bytes = serde_json::to_vec_pretty(value).unwrap_or_default();
+    bytes.push(b'\n');
+    std::fs::write(path, bytes)
+        .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))
+}
+
 /// Sets up `tracing` (env `DRAGFLOW_LOG` overrides the level).
 pub fn init_logging(verbose: u8, quiet: bool) {
     let level = match (quiet, verbose) {

@@ -337,9 +337,7 @@ fn write_results(
                 .collect(),
         })
         .collect();
-    let mut bytes = serde_json::to_vec_pretty(&points).unwrap_or_default();
-    bytes.push(b'\n');
-    std::fs::write(dir.join("points.json"), bytes).map_err(|e| io(e.to_string()))?;
+    super::write_json(&dir.join("points.json"), &points)?;
     Ok(df)
 }
 
