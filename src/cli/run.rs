@@ -81,6 +81,34 @@ pub fn now_unix() -> u64 {
         .unwrap_or(0)
 }
 
+/// Writes the record of a run or sweep (a failure to write it is only a warning: the
+/// results are in the cache either way) and prints the errors of storing results.
+pub fn record_run(
+    store: &Store,
+    command: RunCommand,
+    l: &Loaded,
+    started_unix: u64,
+    seconds: f64,
+    records: &[NodeRecord],
+    commit_errors: &[String],
+) {
+    let rec = RunRecord {
+        command,
+        pipeline: l.pipeline.abs_path.clone(),
+        pipeline_hash: pipeline_hash(l),
+        program_version: env!("CARGO_PKG_VERSION").to_string(),
+        started_unix,
+        seconds,
+        nodes: records.to_vec(),
+    };
+    if let Err(e) = record::write_record(store, &rec) {
+        tracing::warn!("could not write the run record: {e}");
+    }
+    for e in commit_errors {
+        eprintln!("error: {e}");
+    }
+}
+
 /// `N ran, N cached, N failed, N skipped in S s`.
 pub fn summary(records: &[NodeRecord], seconds: f64) -> String {
     let count = |s: Status| records.iter().filter(|r| r.status == s).count();
@@ -178,21 +206,15 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     let commit_errors = executor.finish();
     observer.finish();
     let seconds = t0.elapsed().as_secs_f64();
-    let rec = RunRecord {
-        command: RunCommand::Run,
-        pipeline: l.pipeline.abs_path.clone(),
-        pipeline_hash: pipeline_hash(&l),
-        program_version: env!("CARGO_PKG_VERSION").to_string(),
+    record_run(
+        &store,
+        RunCommand::Run,
+        &l,
         started_unix,
         seconds,
-        nodes: outcome.records.clone(),
-    };
-    if let Err(e) = record::write_record(&store, &rec) {
-        tracing::warn!("could not write the run record: {e}");
-    }
-    for e in &commit_errors {
-        eprintln!("error: {e}");
-    }
+        &outcome.records,
+        &commit_errors,
+    );
     let any_failed = !outcome.errors.is_empty() || !commit_errors.is_empty();
     if args.json {
         println!("{}", json_report(&l, &outcome.records));

@@ -9,7 +9,7 @@ use std::time::Instant;
 use dragflow_cache::Store;
 use dragflow_engine::Artifact;
 use dragflow_engine::pipeline::{self, SweepDim, sweep_points_of};
-use dragflow_engine::record::{self, NodeRecord, RunCommand, RunRecord, Status};
+use dragflow_engine::record::{self, NodeRecord, RunCommand, Status};
 use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
 use dragflow_engine::sweep::{PointGraph, SweepGraph, merge};
 use dragflow_nodes::sweep::{Metric, NamedTable, PointRow, plot::metric_plot, sweep_table};
@@ -406,21 +406,15 @@ pub fn sweep(ctx: &Ctx, path: &Path, sets: &[String], args: SweepArgs) -> CmdRes
     let commit_errors = executor.finish();
     observer.finish();
     let seconds = t0.elapsed().as_secs_f64();
-    let rec = RunRecord {
-        command: RunCommand::Sweep,
-        pipeline: abs.clone(),
-        pipeline_hash: prep.base.pipeline.hash(),
-        program_version: env!("CARGO_PKG_VERSION").to_string(),
+    super::run::record_run(
+        &store,
+        RunCommand::Sweep,
+        &prep.base,
         started_unix,
         seconds,
-        nodes: outcome.records.clone(),
-    };
-    if let Err(e) = record::write_record(&store, &rec) {
-        tracing::warn!("could not write the run record: {e}");
-    }
-    for e in &commit_errors {
-        eprintln!("error: {e}");
-    }
+        &outcome.records,
+        &commit_errors,
+    );
     let mut metric_errors = BTreeSet::new();
     let rows = point_rows(
         &store,

@@ -5,8 +5,6 @@
 //! loads, so a sweep never fails half-way on a typo; dimensions given on the command line
 //! (`--grid`, `--zip`) get the same checks.
 
-use serde_json::Value;
-
 use crate::diag::{Diagnostic, Source, Span, did_you_mean};
 use crate::pipeline::raw::{Raw, RawValue};
 use crate::pipeline::resolve::{Env, resolve_param};
@@ -192,15 +190,16 @@ fn check_dim(
 }
 
 fn override_of(dim: &SweepDim, v: &Raw) -> Override {
-    let text = match &v.value {
-        RawValue::Str(s) => s.clone(),
-        _ => v.to_json().to_string(),
-    };
     Override {
         target: dim.target.clone(),
         param: dim.param.clone(),
         value: v.clone(),
-        arg: format!("{}.{}={}", dim.target, dim.param, text),
+        arg: format!(
+            "{}.{}={}",
+            dim.target,
+            dim.param,
+            crate::sweep::value_text(&v.to_json())
+        ),
     }
 }
 
@@ -324,12 +323,12 @@ impl Pipeline {
         point
             .iter()
             .map(|o| {
-                let v: Value = o.value.to_json();
-                let t = match v {
-                    Value::String(s) => s,
-                    other => other.to_string(),
-                };
-                format!("{}.{}={t}", o.target, o.param)
+                format!(
+                    "{}.{}={}",
+                    o.target,
+                    o.param,
+                    crate::sweep::value_text(&o.value.to_json())
+                )
             })
             .collect::<Vec<_>>()
             .join(",")

@@ -8,13 +8,7 @@ use serde_json::Value;
 use super::table::PointRow;
 use crate::plot::charts;
 
-/// How a swept value reads in labels and text columns: strings bare, the rest as JSON.
-pub fn value_text(v: &Value) -> String {
-    match v {
-        Value::String(s) => s.clone(),
-        other => other.to_string(),
-    }
-}
+pub use dragflow_engine::sweep::value_text;
 
 /// The line groups of metric `m` (its index in each point's metrics) against dimension
 /// `x`: group name -> (x, value) in x order.
