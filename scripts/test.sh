@@ -11,4 +11,13 @@ if ! command -v chromium >/dev/null 2>&1; then
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium >/dev/null
 fi
+# tests/slurm.rs runs pipelines through a real Slurm: start one on this machine where we
+# can (root), and stop it afterwards. Elsewhere those tests say they skip.
+if [ "$(id -u)" -eq 0 ] && [ -z "${SLURM_CONF:-}" ]; then
+  if source scripts/slurm-local.sh; then
+    trap 'bash scripts/slurm-local.sh stop' EXIT
+  else
+    echo "test: no local Slurm; tests/slurm.rs will skip" >&2
+  fi
+fi
 cargo test --workspace --locked "$@"

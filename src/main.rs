@@ -76,6 +76,8 @@ enum Command {
         /// Fail unless every output equals the lockfile's (bit-for-bit reproduction).
         #[arg(long, conflicts_with = "lock")]
         locked: bool,
+        #[command(flatten)]
+        executor: cli::executor::ExecutorArgs,
     },
     /// Dry run: what would run, and why.
     Plan {
@@ -116,6 +118,15 @@ enum Command {
         /// Print one JSON object on stdout.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        executor: cli::executor::ExecutorArgs,
+    },
+    /// Run one instance from a ticket file against the cache (what a Slurm task of
+    /// `--executor slurm` runs on a compute node).
+    #[command(hide = true)]
+    ExecNode {
+        /// The ticket (written by the controller).
+        ticket: PathBuf,
     },
     /// Compare the key of a node now with its last run, field by field.
     Why {
@@ -317,6 +328,7 @@ fn main() -> ExitCode {
             json,
             lock,
             locked,
+            executor,
         } => cli::run::run(
             &ctx,
             &p.pipeline,
@@ -328,6 +340,7 @@ fn main() -> ExitCode {
                 json,
                 lock,
                 locked,
+                executor,
             },
         ),
         Command::Plan {
@@ -358,6 +371,7 @@ fn main() -> ExitCode {
             fail_fast,
             plan,
             json,
+            executor,
         } => cli::sweep::sweep(
             &ctx,
             &p.pipeline,
@@ -371,8 +385,10 @@ fn main() -> ExitCode {
                 fail_fast,
                 json,
                 plan,
+                executor,
             },
         ),
+        Command::ExecNode { ticket } => cli::executor::exec_node(&ctx, &ticket),
         Command::Why { p, id, run } => {
             cli::run::why(&ctx, &p.pipeline, &p.set, &id, run.as_deref())
         }

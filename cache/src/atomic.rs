@@ -9,10 +9,37 @@ use crate::{CacheError, Result};
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// A name for a temporary file that no other thread or process uses.
+/// A name for a temporary file that no other thread or process uses, on this machine or
+/// on another one sharing the cache over a network file system (process ids repeat
+/// across machines, so a random token of this process is part of the name).
 pub(crate) fn unique_name(prefix: &str) -> String {
     let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    format!("{prefix}-{}-{n}", std::process::id())
+    format!(
+        "{prefix}-{}-{:016x}-{n}",
+        std::process::id(),
+        process_token()
+    )
+}
+
+/// 64 random bits, drawn once per process.
+fn process_token() -> u64 {
+    static TOKEN: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+    *TOKEN.get_or_init(|| {
+        let mut b = [0u8; 8];
+        let random = File::open("/dev/urandom")
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut b))
+            .is_ok();
+        if random {
+            u64::from_le_bytes(b)
+        } else {
+            // No /dev/urandom: the clock's nanoseconds, mixed with the pid.
+            let t = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(0);
+            t ^ (u64::from(std::process::id()) << 40)
+        }
+    })
 }
 
 /// Fsyncs a directory so that a rename inside it is durable.

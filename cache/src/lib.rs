@@ -25,6 +25,7 @@
 mod atomic;
 mod error;
 mod hash;
+pub mod lease;
 mod lock;
 mod maintenance;
 mod stat;
@@ -34,7 +35,7 @@ mod tree;
 pub use atomic::{fsync_dir, write_atomic};
 pub use error::{CacheError, Result};
 pub use hash::{Hash, hash_bytes, hash_file};
-pub use lock::{KeyLock, StoreGuard};
+pub use lock::{KeyLock, Locking, StoreGuard};
 pub use maintenance::{DuReport, GcReport, VerifyReport};
 pub use stat::FileSignature;
 pub use store::{ActionEntry, ObjectStamp, Scratch, Store};

@@ -1,36 +1,111 @@
 //! Locks: one per node key (no two processes compute the same key), and one for the
 //! whole store (runs share it, garbage collection takes it alone).
+//!
+//! On a local file system they are `flock`s, which the kernel drops when a process dies.
+//! On a network file system (NFS, SMB, Lustre, GPFS, BeeGFS, Ceph, FUSE), where `flock`
+//! may not be honoured between machines, they are leases instead (see [`crate::lease`]).
+//! `DRAGFLOW_LOCKS=flock|lease|auto` overrides the choice.
 
 use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};
 
+use crate::lease::{Lease, lease_time, own_store, share_store};
 use crate::{CacheError, Result};
 
-/// An exclusive lock on one node key, released when dropped (or when the process dies,
-/// since it is an `flock`: a `kill -9` never leaves a stale lock behind).
+/// How a store locks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Locking {
+    /// `flock` (local file systems).
+    Flock,
+    /// Lease files created with `O_EXCL` (network file systems).
+    Lease,
+}
+
+impl Locking {
+    /// The locking for a store at `root`: `DRAGFLOW_LOCKS`, else by file system type.
+    pub fn for_store(root: &Path) -> Locking {
+        match std::env::var("DRAGFLOW_LOCKS").as_deref() {
+            Ok("lease") => Locking::Lease,
+            Ok("flock") => Locking::Flock,
+            _ if is_network_fs(root) => Locking::Lease,
+            _ => Locking::Flock,
+        }
+    }
+}
+
+/// Whether `path` is on a network or user-space file system.
+fn is_network_fs(path: &Path) -> bool {
+    const NETWORK: [i64; 9] = [
+        0x6969,                 // NFS
+        0x517B,                 // SMB
+        0xFF53_4D42_u32 as i64, // CIFS
+        0xFE53_4D42_u32 as i64, // SMB2
+        0x0BD0_0BD0,            // Lustre
+        0x4750_4653,            // GPFS
+        0x1983_0326,            // BeeGFS
+        0x00C3_6400,            // Ceph
+        0x6573_5546,            // FUSE (sshfs, ...)
+    ];
+    let Ok(c) = std::ffi::CString::new(path.as_os_str().as_encoded_bytes()) else {
+        return false;
+    };
+    // SAFETY: a valid C string and a zeroed out-parameter.
+    let mut st: libc::statfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statfs(c.as_ptr(), &mut st) } != 0 {
+        return false;
+    }
+    let ty = st.f_type as i64;
+    NETWORK
+        .iter()
+        .any(|&n| n == ty || (n & 0xFFFF_FFFF) == (ty & 0xFFFF_FFFF))
+}
+
+#[derive(Debug)]
+enum Hold {
+    Flock(#[allow(dead_code)] File),
+    Lease(#[allow(dead_code)] Lease),
+}
+
+/// An exclusive lock on one node key, released when dropped (or when the process dies:
+/// a `flock` goes with it, a lease runs out).
 #[derive(Debug)]
 pub struct KeyLock {
-    _file: File,
+    _hold: Hold,
     path: PathBuf,
 }
 
 impl KeyLock {
     /// Blocks until the lock at `path` is ours.
-    pub(crate) fn acquire(path: &Path) -> Result<KeyLock> {
+    pub(crate) fn acquire(path: &Path, locking: Locking) -> Result<KeyLock> {
+        if locking == Locking::Lease {
+            let lease = Lease::create(&lease_path(path), lease_time())?;
+            return Ok(KeyLock {
+                _hold: Hold::Lease(lease),
+                path: path.to_path_buf(),
+            });
+        }
         let file = open_lock_file(path)?;
         file.lock().map_err(CacheError::io("locking", path))?;
         Ok(KeyLock {
-            _file: file,
+            _hold: Hold::Flock(file),
             path: path.to_path_buf(),
         })
     }
 
     /// Takes the lock if nobody holds it.
-    pub(crate) fn try_acquire(path: &Path) -> Result<Option<KeyLock>> {
+    pub(crate) fn try_acquire(path: &Path, locking: Locking) -> Result<Option<KeyLock>> {
+        if locking == Locking::Lease {
+            return Ok(
+                Lease::try_create(&lease_path(path), lease_time())?.map(|l| KeyLock {
+                    _hold: Hold::Lease(l),
+                    path: path.to_path_buf(),
+                }),
+            );
+        }
         let file = open_lock_file(path)?;
         match file.try_lock() {
             Ok(()) => Ok(Some(KeyLock {
-                _file: file,
+                _hold: Hold::Flock(file),
                 path: path.to_path_buf(),
             })),
             Err(std::fs::TryLockError::WouldBlock) => Ok(None),
@@ -44,25 +119,50 @@ impl KeyLock {
     }
 }
 
+fn lease_path(lock: &Path) -> PathBuf {
+    lock.with_extension("lease")
+}
+
 /// A shared (runs) or exclusive (gc) hold on the whole store.
 #[derive(Debug)]
 pub struct StoreGuard {
-    _file: File,
+    _hold: Hold,
 }
 
 impl StoreGuard {
-    pub(crate) fn shared(path: &Path) -> Result<StoreGuard> {
+    /// `path` is the lock file; leases go into a `leases/` directory beside it.
+    pub(crate) fn shared(path: &Path, locking: Locking) -> Result<StoreGuard> {
+        if locking == Locking::Lease {
+            let lease = share_store(&leases_dir(path), lease_time())?;
+            return Ok(StoreGuard {
+                _hold: Hold::Lease(lease),
+            });
+        }
         let file = open_lock_file(path)?;
         file.lock_shared()
             .map_err(CacheError::io("locking", path))?;
-        Ok(StoreGuard { _file: file })
+        Ok(StoreGuard {
+            _hold: Hold::Flock(file),
+        })
     }
 
-    pub(crate) fn exclusive(path: &Path) -> Result<StoreGuard> {
+    pub(crate) fn exclusive(path: &Path, locking: Locking) -> Result<StoreGuard> {
+        if locking == Locking::Lease {
+            let lease = own_store(&leases_dir(path), lease_time())?;
+            return Ok(StoreGuard {
+                _hold: Hold::Lease(lease),
+            });
+        }
         let file = open_lock_file(path)?;
         file.lock().map_err(CacheError::io("locking", path))?;
-        Ok(StoreGuard { _file: file })
+        Ok(StoreGuard {
+            _hold: Hold::Flock(file),
+        })
     }
+}
+
+fn leases_dir(lock: &Path) -> PathBuf {
+    lock.parent().unwrap_or(Path::new(".")).join("leases")
 }
 
 fn open_lock_file(path: &Path) -> Result<File> {

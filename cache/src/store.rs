@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::atomic::{fsync_dir, unique_name, write_atomic};
-use crate::lock::{KeyLock, StoreGuard};
+use crate::lock::{KeyLock, Locking, StoreGuard};
 use crate::stat::{FileSignature, StatEntry, now_ns};
 use crate::{CacheError, Hash, Result, Tree, hash_bytes, hash_file};
 
@@ -77,6 +77,7 @@ pub struct ActionEntry {
 #[derive(Clone, Debug)]
 pub struct Store {
     root: PathBuf,
+    locking: Locking,
 }
 
 const SUBDIRS: [&str; 7] = [
@@ -94,7 +95,13 @@ impl Store {
         let root = root
             .canonicalize()
             .map_err(CacheError::io("resolving", &root))?;
-        Ok(Store { root })
+        let locking = Locking::for_store(&root);
+        Ok(Store { root, locking })
+    }
+
+    /// How this store locks (flock, or leases on a network file system).
+    pub fn locking(&self) -> Locking {
+        self.locking
     }
 
     /// The store directory.
@@ -131,12 +138,12 @@ impl Store {
 
     /// Hold shared for the length of a run; garbage collection waits for it.
     pub fn run_guard(&self) -> Result<StoreGuard> {
-        StoreGuard::shared(&self.root.join("store.lock"))
+        StoreGuard::shared(&self.root.join("store.lock"), self.locking)
     }
 
     /// Exclusive hold for garbage collection.
     pub fn gc_guard(&self) -> Result<StoreGuard> {
-        StoreGuard::exclusive(&self.root.join("store.lock"))
+        StoreGuard::exclusive(&self.root.join("store.lock"), self.locking)
     }
 
     fn sharded(&self, dir: &str, h: &Hash) -> PathBuf {
@@ -399,7 +406,7 @@ impl Store {
 
     /// Blocks until this process holds the lock for `key`.
     pub fn lock_key(&self, key: &Hash) -> Result<KeyLock> {
-        KeyLock::acquire(&self.lock_path(key))
+        KeyLock::acquire(&self.lock_path(key), self.locking)
     }
 
     /// Keys share a fixed set of lock files (striping), so locking costs no new inode
@@ -411,7 +418,7 @@ impl Store {
 
     /// Takes the lock for `key` if it is free.
     pub fn try_lock_key(&self, key: &Hash) -> Result<Option<KeyLock>> {
-        KeyLock::try_acquire(&self.lock_path(key))
+        KeyLock::try_acquire(&self.lock_path(key), self.locking)
     }
 
     // ----- stat cache ----------------------------------------------------------------

@@ -20,8 +20,10 @@ pub mod key;
 pub mod pipeline;
 pub mod record;
 pub mod run;
+pub mod slurm;
 pub mod spec;
 pub mod sweep;
+pub mod ticket;
 
 pub use artifact::{Artifact, InputItem};
 pub use context::{NodeContext, ScanContext};

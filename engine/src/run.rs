@@ -70,6 +70,10 @@ pub struct JobResult {
 pub trait Executor {
     /// Starts `job`; its result must be sent on `done` exactly once.
     fn submit(&self, job: Job, done: mpsc::Sender<JobResult>);
+
+    /// Called after each wave of submissions, before the coordinator waits for results:
+    /// an executor that batches (one Slurm job array per wave) sends the batch now.
+    fn flush(&self) {}
 }
 
 /// A job and where its result goes.
@@ -184,7 +188,7 @@ pub struct RunOptions {
     pub keep_going: bool,
 }
 
-fn failed(
+pub(crate) fn failed(
     index: usize,
     id: &str,
     kind: &str,
@@ -308,23 +312,7 @@ pub fn run_job(
     let mut note = None;
     if !job.force {
         match cache_hit(store, &key) {
-            Ok(Some(outputs)) => {
-                return JobResult {
-                    index: job.index,
-                    record: NodeRecord {
-                        id: job.id.clone(),
-                        kind: spec.name.clone(),
-                        status: Status::Cached,
-                        key: Some(key),
-                        seconds: t0.elapsed().as_secs_f64(),
-                        reason: "cached".into(),
-                        outputs: outputs.iter().map(|(p, a)| (p.clone(), a.hash)).collect(),
-                        fields: Some(fields),
-                    },
-                    outputs,
-                    error: None,
-                };
-            }
+            Ok(Some(outputs)) => return cached(&job, key, fields, outputs, t0),
             Ok(None) => {}
             Err(msg) => note = Some(msg),
         }
@@ -403,6 +391,56 @@ pub fn run_job(
         },
         outputs,
         error: None,
+    }
+}
+
+/// The result of a cache hit.
+fn cached(
+    job: &Job,
+    key: Hash,
+    fields: KeyFields,
+    outputs: BTreeMap<String, Artifact>,
+    t0: Instant,
+) -> JobResult {
+    JobResult {
+        index: job.index,
+        record: NodeRecord {
+            id: job.id.clone(),
+            kind: job.kind.spec().name.clone(),
+            status: Status::Cached,
+            key: Some(key),
+            seconds: t0.elapsed().as_secs_f64(),
+            reason: "cached".into(),
+            outputs: outputs.iter().map(|(p, a)| (p.clone(), a.hash)).collect(),
+            fields: Some(fields),
+        },
+        outputs,
+        error: None,
+    }
+}
+
+/// Settles a job without computing it, where that is possible: a source is scanned, a
+/// cached result is looked up (without taking the key's lock: an entry only appears once
+/// its objects are durable). Hands the job back when it must be computed; an executor
+/// that runs jobs elsewhere calls this first, so that cached work is never sent out.
+pub fn settle(store: &Store, job: Job, committer: &Committer) -> Result<JobResult, Job> {
+    let t0 = Instant::now();
+    if let Some(scanned) = job.kind.scan(&ScanContext {
+        params: &job.params,
+        base_dir: &job.base_dir,
+        store,
+    }) {
+        return Ok(finish_source(store, &job, scanned, t0, committer));
+    }
+    if job.force {
+        return Err(job);
+    }
+    let fields = KeyFields::new(job.kind.spec(), &job.params, &job.inputs)
+        .with_environment(job.kind.environment(&job.params));
+    let key = fields.key();
+    match cache_hit(store, &key) {
+        Ok(Some(outputs)) => Ok(cached(&job, key, fields, outputs, t0)),
+        _ => Err(job),
     }
 }
 
@@ -637,28 +675,35 @@ pub fn execute(
             );
             running += 1;
         }
+        executor.flush();
         if running == 0 {
             break;
         }
-        let Ok(result) = rx.recv() else { break };
-        running -= 1;
-        let i = result.index;
-        observer.finished(&result.record, result.error.as_ref());
-        if let Some(e) = result.error {
-            errors.insert(i, e);
-            records[i] = Some(result.record);
-            skip_dependents(graph, i, &mut records, observer);
-            if !opts.keep_going {
-                stop = true;
+        let Ok(first) = rx.recv() else { break };
+        // Take every result that is already there before submitting again, so that what
+        // they make ready goes out as one wave (one Slurm job array, not one per result).
+        let mut arrived = vec![first];
+        arrived.extend(rx.try_iter());
+        for result in arrived {
+            running -= 1;
+            let i = result.index;
+            observer.finished(&result.record, result.error.as_ref());
+            if let Some(e) = result.error {
+                errors.insert(i, e);
+                records[i] = Some(result.record);
+                skip_dependents(graph, i, &mut records, observer);
+                if !opts.keep_going {
+                    stop = true;
+                }
+                continue;
             }
-            continue;
-        }
-        records[i] = Some(result.record);
-        outputs[i] = Some(result.outputs);
-        for &d in &graph.dependents[i] {
-            pending[d] -= 1;
-            if pending[d] == 0 && records[d].is_none() {
-                ready.insert(d);
+            records[i] = Some(result.record);
+            outputs[i] = Some(result.outputs);
+            for &d in &graph.dependents[i] {
+                pending[d] -= 1;
+                if pending[d] == 0 && records[d].is_none() {
+                    ready.insert(d);
+                }
             }
         }
     }

@@ -4,6 +4,7 @@ pub mod baseline;
 pub mod cache;
 pub mod dag;
 pub mod diff;
+pub mod executor;
 pub mod export;
 pub mod lock;
 pub mod log;

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use dragflow_cache::Store;
 use dragflow_engine::record::{self, NodeRecord, RunCommand, RunRecord, Status};
-use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
+use dragflow_engine::run::{RunOptions, execute};
 use serde::Serialize;
 
 use super::lock::{Lockfile, lockfile_path};
@@ -31,6 +31,8 @@ pub struct RunArgs {
     pub lock: bool,
     /// `--locked`.
     pub locked: bool,
+    /// `--executor`, `--executor-config`, `--retries`.
+    pub executor: super::executor::ExecutorArgs,
 }
 
 /// The `--json` report of `run` and `plan` (field order as documented).
@@ -189,7 +191,7 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     let observer = Arc::new(CliObserver::new(l.graph.instances.len(), quiet));
     let jobs = args.jobs.unwrap_or(0);
     let executor =
-        LocalExecutor::new(jobs, store.clone(), observer.clone()).map_err(CliError::failed)?;
+        super::executor::choose(ctx, &l, &store, jobs, observer.clone(), &args.executor)?;
     let t0 = Instant::now();
     let started_unix = now_unix();
     let outcome = execute(
@@ -200,10 +202,10 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
             force,
             keep_going: args.keep_going,
         },
-        &executor,
+        executor.executor(),
         observer.as_ref(),
     );
-    let commit_errors = executor.finish();
+    let commit_errors = executor.finish(ctx.quiet);
     observer.finish();
     let seconds = t0.elapsed().as_secs_f64();
     record_run(

@@ -10,7 +10,7 @@ use dragflow_cache::Store;
 use dragflow_engine::Artifact;
 use dragflow_engine::pipeline::{self, SweepDim, sweep_points_of};
 use dragflow_engine::record::{self, NodeRecord, RunCommand, Status};
-use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
+use dragflow_engine::run::{RunOptions, execute};
 use dragflow_engine::sweep::{PointGraph, SweepGraph, merge};
 use dragflow_nodes::sweep::{Metric, NamedTable, PointRow, plot::metric_plot, sweep_table};
 use dragflow_nodes::table::{read_table, write_csv, write_table};
@@ -38,6 +38,8 @@ pub struct SweepArgs {
     pub json: bool,
     /// `--plan`: what would run, per point.
     pub plan: bool,
+    /// `--executor`, `--executor-config`, `--retries`.
+    pub executor: super::executor::ExecutorArgs,
 }
 
 /// A sweep ready to run: its dimensions, metrics and merged graph.
@@ -388,8 +390,14 @@ pub fn sweep(ctx: &Ctx, path: &Path, sets: &[String], args: SweepArgs) -> CmdRes
     let latest = record::read_latest(&store, &record::latest_key(abs, RunCommand::Sweep));
     let quiet = ctx.quiet || args.json;
     let observer = Arc::new(CliObserver::new(graph.instances.len(), quiet));
-    let executor = LocalExecutor::new(args.jobs.unwrap_or(0), store.clone(), observer.clone())
-        .map_err(CliError::failed)?;
+    let executor = super::executor::choose(
+        ctx,
+        &prep.base,
+        &store,
+        args.jobs.unwrap_or(0),
+        observer.clone(),
+        &args.executor,
+    )?;
     let t0 = Instant::now();
     let started_unix = super::run::now_unix();
     let outcome = execute(
@@ -400,10 +408,10 @@ pub fn sweep(ctx: &Ctx, path: &Path, sets: &[String], args: SweepArgs) -> CmdRes
             force: BTreeSet::new(),
             keep_going: !args.fail_fast,
         },
-        &executor,
+        executor.executor(),
         observer.as_ref(),
     );
-    let commit_errors = executor.finish();
+    let commit_errors = executor.finish(ctx.quiet);
     observer.finish();
     let seconds = t0.elapsed().as_secs_f64();
     super::run::record_run(

@@ -20,7 +20,7 @@ pub use sweep::{SweepDim, SweepPoint, SweepSettings, sweep_points_of};
 
 /// The reserved keys of a node table; every other key is a parameter of its kind.
 pub const RESERVED_NODE_KEYS: [&str; 3] = ["kind", "inputs", "foreach"];
-const TOP_LEVEL_KEYS: [&str; 5] = ["pipeline", "params", "items", "nodes", "sweep"];
+const TOP_LEVEL_KEYS: [&str; 6] = ["pipeline", "params", "items", "nodes", "sweep", "executor"];
 
 /// A reference from an input port to another node's output.
 #[derive(Clone, Debug)]
@@ -90,6 +90,8 @@ pub struct Pipeline {
     pub sweep_settings: SweepSettings,
     /// The overrides applied.
     pub overrides: Vec<Override>,
+    /// The `[executor]` table (where instances run), checked at load time.
+    pub executor: Option<crate::slurm::ExecutorConfig>,
 }
 
 /// Where `--set` diagnostics point.
@@ -243,6 +245,7 @@ pub fn load(
         sweep: Vec::new(),
         sweep_settings: SweepSettings::default(),
         overrides: overrides.to_vec(),
+        executor: None,
     };
     let mut sweep_raw: Option<Vec<_>> = None;
     let mut items_raw: Option<Vec<(String, Span, Raw)>> = None;
@@ -311,11 +314,20 @@ pub fn load(
                     sweep_raw.get_or_insert_with(Vec::new).extend(t);
                 }
             }
+            "executor" => {
+                if as_table("executor", &mut errors).is_some() {
+                    let known = |k: &str| registry.get(k).is_some();
+                    match crate::slurm::ExecutorConfig::from_json(&value.to_json(), &known) {
+                        Ok(c) => p.executor = Some(c),
+                        Err(m) => errors.push(source.error(*kspan, m)),
+                    }
+                }
+            }
             _ => errors.push(
                 source
                     .error(*kspan, format!("unknown top-level key `{key}`"))
                     .with_hint(did_you_mean(key, TOP_LEVEL_KEYS).unwrap_or_else(|| {
-                        "top-level tables are [pipeline], [params], [items.*], [nodes.*] and [sweep]".into()
+                        "top-level tables are [pipeline], [params], [items.*], [nodes.*], [sweep] and [executor]".into()
                     })),
             ),
         }

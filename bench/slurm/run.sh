@@ -1,0 +1,158 @@
+#!/usr/bin/env bash
+# Slurm benchmark (bench/README.md, "Slurm benchmark"), in one run, on a single-host Slurm
+# that scripts/slurm-local.sh starts (root): a 500-instance fan-out of trivial nodes
+# (one `echo` each) plus the step that gathers them, run
+#
+#  1. by dragflow with the local executor (-j 2), cold;
+#  2. by dragflow with --executor slurm, cold: sbatch calls, tasks, wall time; then again
+#     with everything cached (sbatch calls must be 0);
+#  3. by Snakemake 9 with its Slurm executor plugin on the same fan-out, where it installs
+#     and runs (it asks sacct for job states, which needs Slurm's accounting database;
+#     the script says when it cannot).
+#
+#   sudo bash bench/slurm/run.sh            (from the repository root; a few minutes)
+#
+# N=500 sets the fan-out width. DRAGFLOW=/path/to/bin skips the build. Results:
+# bench/results/slurm.json and slurm.md.
+set -euo pipefail
+
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
+cd "$ROOT"
+N=${N:-500}
+WORK=$ROOT/bench/work/slurm
+RESULTS=$ROOT/bench/results
+VENV=$ROOT/bench/.venv-slurm
+mkdir -p "$RESULTS"
+log() { printf '\033[1m==> %s\033[0m\n' "$*" >&2; }
+now() { echo "$EPOCHREALTIME"; }
+elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.2f", b - a }'; }
+
+source scripts/setup.sh
+if [[ -z "${DRAGFLOW:-}" ]]; then
+  log "building dragflow (dev profile)"
+  cargo build --locked --bin dragflow
+  DRAGFLOW="$CARGO_TARGET_DIR/debug/dragflow"
+fi
+if ! sinfo -h >/dev/null 2>&1; then
+  log "starting a single-host Slurm"
+  source scripts/slurm-local.sh
+fi
+# Slurm state of this run only: the array job ids that appear.
+jobs_now() { squeue -h --states=all -o %F | sort -u; }
+
+rm -rf "$WORK"
+mkdir -p "$WORK/dragflow" "$WORK/snakemake"
+{
+  echo "key"
+  for i in $(seq 0 $((N - 1))); do echo "i$i"; done
+} >"$WORK/dragflow/items.csv"
+cat >"$WORK/dragflow/fan.toml" <<TOML
+[items.item]
+csv = "items.csv"
+
+[nodes.per]
+kind = "exec"
+foreach = "item"
+argv = ["sh", "-c", "echo \${item.key} > {out}/x.txt"]
+outputs = ["x.txt"]
+
+[nodes.all]
+kind = "exec"
+inputs = { xs = "per" }
+argv = ["sh", "-c", "cat {in.xs}/*/x.txt | wc -l > {out}/n.txt"]
+outputs = ["n.txt"]
+
+[executor]
+poll_seconds = 0.5
+
+[executor.resources]
+cpus = 1
+mem = "100M"
+TOML
+TIMES=$WORK/times.tsv
+: >"$TIMES"
+record() { printf '%s\t%s\t%s\n' "$1" "$2" "$3" >>"$TIMES"; } # name, seconds, note
+
+cd "$WORK/dragflow"
+log "dragflow, local executor, cold ($N + 1 instances)"
+t0=$(now)
+"$DRAGFLOW" --cache cache-local run fan.toml -j 2 -q
+t1=$(now)
+record local "$(elapsed "$t0" "$t1")" "-j 2"
+
+log "dragflow --executor slurm, cold"
+before=$(jobs_now)
+t0=$(now)
+"$DRAGFLOW" --cache cache-slurm run fan.toml --executor slurm 2>slurm-cold.err
+t1=$(now)
+cold_line=$(grep '^slurm:' slurm-cold.err)
+arrays=$(comm -13 <(echo "$before") <(jobs_now) | grep -c . || true)
+record slurm-cold "$(elapsed "$t0" "$t1")" "$cold_line; Slurm saw $arrays job arrays"
+"$DRAGFLOW" --cache cache-slurm show fan.toml all --out out-slurm -q
+[[ "$(tr -d ' ' <out-slurm/n.txt)" == "$N" ]] || { echo "gather saw $(cat out-slurm/n.txt) of $N" >&2; exit 1; }
+
+log "dragflow --executor slurm, everything cached"
+before=$(jobs_now)
+t0=$(now)
+"$DRAGFLOW" --cache cache-slurm run fan.toml --executor slurm 2>slurm-warm.err
+t1=$(now)
+warm_line=$(grep '^slurm:' slurm-warm.err)
+arrays=$(comm -13 <(echo "$before") <(jobs_now) | grep -c . || true)
+record slurm-cached "$(elapsed "$t0" "$t1")" "$warm_line; Slurm saw $arrays job arrays"
+
+# Snakemake with its Slurm executor plugin.
+cd "$WORK/snakemake"
+sm_note="not run"
+if [[ ! -x "$VENV/bin/snakemake" ]]; then
+  log "creating $VENV with snakemake 9 and snakemake-executor-plugin-slurm"
+  python3 -m venv "$VENV"
+  "$VENV/bin/pip" install -q 'snakemake>=9,<10' snakemake-executor-plugin-slurm \
+    || sm_note="the plugin did not install"
+fi
+if [[ -x "$VENV/bin/snakemake" ]]; then
+  cat >Snakefile <<SMK
+N = $N
+rule all:
+    input: "n.txt"
+rule per:
+    output: "x/{i}.txt"
+    shell: "echo i{wildcards.i} > {output}"
+rule gather:
+    input: expand("x/{i}.txt", i=range(N))
+    output: "n.txt"
+    localrule: True
+    shell: "cat {input} | wc -l > {output}"
+SMK
+  log "snakemake --executor slurm, cold"
+  before=$(jobs_now)
+  t0=$(now)
+  if "$VENV/bin/snakemake" --executor slurm -j 100 --default-resources mem_mb=100 runtime=10 \
+      --latency-wait 5 --quiet all >sm.log 2>&1; then
+    t1=$(now)
+    subs=$(comm -13 <(echo "$before") <(jobs_now) | grep -c . || true)
+    record snakemake-slurm "$(elapsed "$t0" "$t1")" "$subs Slurm jobs"
+    sm_note="ran"
+  else
+    t1=$(now)
+    sm_note="failed after $(elapsed "$t0" "$t1") s: $(grep -m1 -iE 'error|sacct' sm.log | cut -c1-200)"
+    record snakemake-slurm "nan" "$sm_note"
+  fi
+fi
+
+python3 - "$TIMES" "$RESULTS" "$N" <<'PY'
+import json, sys
+times, results, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+rows = [l.rstrip("\n").split("\t") for l in open(times) if l.strip()]
+t = {r[0]: (float(r[1]), r[2]) for r in rows}
+json.dump({"n": n, "runs": {k: {"seconds": v[0], "note": v[1]} for k, v in t.items()}},
+          open(f"{results}/slurm.json", "w"), indent=2, sort_keys=True)
+with open(f"{results}/slurm.md", "w") as f:
+    f.write(f"| {n}-instance fan-out + gather | seconds | note |\n|---|---|---|\n")
+    for k, (s, note) in t.items():
+        f.write(f"| {k} | {s:.2f} | {note} |\n")
+    if "local" in t and "slurm-cold" in t:
+        f.write(f"\nslurm cold / local cold = {t['slurm-cold'][0] / t['local'][0]:.1f}x\n")
+    if "snakemake-slurm" in t and t["snakemake-slurm"][0] == t["snakemake-slurm"][0] and "slurm-cold" in t:
+        f.write(f"snakemake slurm / dragflow slurm = {t['snakemake-slurm'][0] / t['slurm-cold'][0]:.1f}x\n")
+print(open(f"{results}/slurm.md").read())
+PY

@@ -1,0 +1,317 @@
+//! The executor's bookkeeping against a stand-in Slurm that runs each task's ticket in a
+//! thread (the real Slurm is exercised by the integration test `tests/slurm.rs`).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+
+use dragflow_cache::Store;
+use serde_json::json;
+
+use super::*;
+use crate::NodeContext;
+use crate::graph::build;
+use crate::pipeline::load;
+use crate::record::{LatestIndex, Status};
+use crate::run::{RunOptions, Silent, execute};
+use crate::spec::{KindSpec, NodeKind, ParamSpec, ParamType, PortSpec, Registry};
+
+struct Emit(KindSpec);
+impl NodeKind for Emit {
+    fn spec(&self) -> &KindSpec {
+        &self.0
+    }
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let v = ctx.params["value"].as_i64().unwrap_or(0);
+        std::fs::write(ctx.out_dir("value")?.join("v.txt"), v.to_string())
+            .map_err(|e| NodeError::new(e.to_string()))
+    }
+}
+
+struct Total(KindSpec);
+impl NodeKind for Total {
+    fn spec(&self) -> &KindSpec {
+        &self.0
+    }
+    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
+        let mut sum = 0i64;
+        for it in ctx.inputs_at("values") {
+            let b = ctx.read_file(&it.artifact, "v.txt")?;
+            sum += String::from_utf8_lossy(&b).parse::<i64>().unwrap_or(0);
+        }
+        std::fs::write(ctx.out_dir("total")?.join("v.txt"), sum.to_string())
+            .map_err(|e| NodeError::new(e.to_string()))
+    }
+}
+
+fn spec(
+    name: &str,
+    inputs: Vec<PortSpec>,
+    outputs: Vec<PortSpec>,
+    params: Vec<ParamSpec>,
+) -> KindSpec {
+    KindSpec {
+        name: name.into(),
+        version: 1,
+        summary: String::new(),
+        doc: String::new(),
+        inputs,
+        any_inputs: None,
+        outputs,
+        params,
+    }
+}
+
+fn registry() -> Registry {
+    let mut r = Registry::new();
+    r.register(Emit(spec(
+        "emit",
+        vec![],
+        vec![PortSpec::new("value", "FileSet", "")],
+        vec![ParamSpec::optional("value", ParamType::Int, json!(0), "")],
+    )));
+    r.register(Total(spec(
+        "total",
+        vec![PortSpec::new("values", "FileSet", "").many()],
+        vec![PortSpec::new("total", "FileSet", "")],
+        vec![],
+    )));
+    r
+}
+
+/// How the stand-in treats a task on its first try.
+#[derive(Clone, Copy, PartialEq)]
+enum Fate {
+    Works,
+    /// Ends TIMEOUT without running, on every try.
+    AlwaysTimesOut,
+    /// Ends NODE_FAIL without running on the first try, works on the second.
+    NodeFailsOnce,
+}
+
+/// A stand-in Slurm: `sbatch` runs every task's ticket at once in this process.
+struct FakeSlurm {
+    store: Store,
+    registry: Registry,
+    fate: BTreeMap<u64, Fate>,
+    /// (job id, task) -> state; and the `sbatch` arguments seen.
+    log: Arc<Mutex<(BTreeMap<TaskId, TaskState>, Vec<Vec<String>>, u64)>>,
+    /// Instance ids whose tickets were sent, in order.
+    sent: Arc<Mutex<Vec<String>>>,
+}
+
+impl Scheduler for FakeSlurm {
+    fn sbatch(&self, script: &Path, args: &[String]) -> Result<u64, String> {
+        let mut log = self.log.lock().unwrap();
+        log.2 += 1;
+        let job = log.2 + 100;
+        log.1.push(args.to_vec());
+        let n: u32 = args
+            .iter()
+            .find_map(|a| a.strip_prefix("--array=0-"))
+            .and_then(|n| n.parse().ok())
+            .unwrap();
+        let wave = script.parent().unwrap();
+        for t in 0..=n {
+            let ticket = wave.join(format!("{t}.json"));
+            let id: String = crate::ticket::read_json::<crate::ticket::Ticket>(&ticket)
+                .unwrap()
+                .id;
+            let value = id.trim_start_matches("emit[k=k").trim_end_matches(']');
+            let fate = value
+                .parse::<u64>()
+                .ok()
+                .and_then(|v| self.fate.get(&v).copied())
+                .unwrap_or(Fate::Works);
+            let tried = self
+                .sent
+                .lock()
+                .unwrap()
+                .iter()
+                .filter(|s| **s == id)
+                .count();
+            self.sent.lock().unwrap().push(id);
+            let state = match (fate, tried) {
+                (Fate::AlwaysTimesOut, _) => ("TIMEOUT", "TimeLimit"),
+                (Fate::NodeFailsOnce, 0) => ("NODE_FAIL", "NodeDown"),
+                _ => {
+                    crate::ticket::work(&self.store, &self.registry, &ticket).unwrap();
+                    ("COMPLETED", "None")
+                }
+            };
+            log.0.insert(
+                (job, t),
+                TaskState {
+                    state: state.0.into(),
+                    reason: state.1.into(),
+                },
+            );
+        }
+        Ok(job)
+    }
+    fn states(&self, jobs: &[u64]) -> Result<BTreeMap<TaskId, TaskState>, String> {
+        let log = self.log.lock().unwrap();
+        Ok(log
+            .0
+            .iter()
+            .filter(|((j, _), _)| jobs.contains(j))
+            .map(|(k, v)| (*k, v.clone()))
+            .collect())
+    }
+    fn accounting(&self, _jobs: &[u64]) -> BTreeMap<TaskId, TaskState> {
+        BTreeMap::new()
+    }
+    fn cancel(&self, _jobs: &[u64]) {}
+}
+
+const PIPELINE: &str = r#"
+[items.k]
+csv = "k.csv"
+
+[nodes.emit]
+kind = "emit"
+foreach = "k"
+value = "${k.value}"
+
+[nodes.total]
+kind = "total"
+inputs = { values = "emit" }
+
+[nodes.cheap]
+kind = "emit"
+value = 99
+"#;
+
+struct Run {
+    records: Vec<crate::record::NodeRecord>,
+    errors: BTreeMap<usize, NodeError>,
+    stats: SlurmStats,
+    sbatch_args: Vec<Vec<String>>,
+}
+
+fn run(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32) -> Run {
+    let reg = registry();
+    let p = load(&dir.join("p.toml"), &[], &reg).unwrap();
+    let g = build(&p, &reg).unwrap();
+    let store = Store::open(dir.join("cache")).unwrap();
+    let log = Arc::new(Mutex::new((BTreeMap::new(), Vec::new(), 0)));
+    let fake = FakeSlurm {
+        store: store.clone(),
+        registry: reg,
+        fate,
+        log: log.clone(),
+        sent: Arc::new(Mutex::new(Vec::new())),
+    };
+    let mut config = ExecutorConfig {
+        kind: ExecutorKind::Slurm,
+        poll_seconds: 0.01,
+        retries,
+        ..ExecutorConfig::default()
+    };
+    config.resources.default.mem = Some("1G".into());
+    config.resources.per_kind.insert(
+        "total".into(),
+        Resources {
+            cpus: Some(2),
+            ..Resources::default()
+        },
+    );
+    let ex = SlurmExecutor::new(
+        store,
+        config,
+        vec!["dragflow".into(), "exec-node".into()],
+        Box::new(fake),
+        Arc::new(AtomicBool::new(false)),
+    )
+    .unwrap();
+    let out = execute(
+        &g,
+        &p.base_dir,
+        &LatestIndex::new(),
+        &RunOptions {
+            keep_going: true,
+            ..RunOptions::default()
+        },
+        &ex,
+        &Silent,
+    );
+    assert!(ex.finish().is_empty());
+    let stats = ex.stats();
+    let sbatch_args = log.lock().unwrap().1.clone();
+    Run {
+        records: out.records,
+        errors: out.errors,
+        stats,
+        sbatch_args,
+    }
+}
+
+fn setup() -> tempfile::TempDir {
+    let d = tempfile::tempdir().unwrap();
+    let csv: String = std::iter::once("id,value\n".to_string())
+        .chain((1..=5).map(|v| format!("k{v},{v}\n")))
+        .collect();
+    std::fs::write(d.path().join("k.csv"), csv).unwrap();
+    std::fs::write(d.path().join("p.toml"), PIPELINE).unwrap();
+    d
+}
+
+fn total(dir: &Path, records: &[crate::record::NodeRecord]) -> i64 {
+    let store = Store::open(dir.join("cache")).unwrap();
+    let r = records.iter().find(|r| r.id == "total").unwrap();
+    let tree = store.read_tree(&r.outputs["total"]).unwrap();
+    let h = tree.files["v.txt"].hash;
+    String::from_utf8(store.read_object(&h).unwrap())
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn one_array_per_wave_and_resources_then_nothing_submitted_when_cached() {
+    let d = setup();
+    let r = run(d.path(), BTreeMap::new(), 1);
+    assert!(r.errors.is_empty(), "{:?}", r.errors);
+    assert_eq!(total(d.path(), &r.records), 15, "1 + 2 + 3 + 4 + 5");
+    // Wave 1: five emits and `cheap` (same resources): one array of six. Wave 2: total,
+    // with its own resources.
+    assert_eq!(r.stats.sbatch_calls, 2, "{:?}", r.sbatch_args);
+    assert_eq!(r.stats.tasks, 7);
+    assert!(r.sbatch_args[0].contains(&"--array=0-5".to_string()));
+    assert!(r.sbatch_args[0].contains(&"--mem=1G".to_string()));
+    assert!(r.sbatch_args[1].contains(&"--array=0-0".to_string()));
+    assert!(r.sbatch_args[1].contains(&"--cpus-per-task=2".to_string()));
+    assert!(r.records.iter().all(|r| r.status == Status::Ran));
+    assert_eq!(r.stats.settled_here, 0);
+
+    let again = run(d.path(), BTreeMap::new(), 1);
+    assert_eq!(again.stats.sbatch_calls, 0, "a cached run submits nothing");
+    assert_eq!(
+        again.stats.settled_here, 7,
+        "every hit is settled by the controller"
+    );
+    assert!(again.records.iter().all(|r| r.status == Status::Cached));
+    assert_eq!(total(d.path(), &again.records), 15);
+}
+
+#[test]
+fn abnormal_ends_are_retried_and_then_reported_with_slurms_reason() {
+    let d = setup();
+    let fate = BTreeMap::from([(2, Fate::NodeFailsOnce), (4, Fate::AlwaysTimesOut)]);
+    let r = run(d.path(), fate, 2);
+    // k2 failed once and then worked; k4 timed out three times (1 + 2 retries).
+    assert_eq!(r.stats.retried, 3, "{:?}", r.sbatch_args);
+    assert_eq!(r.errors.len(), 1);
+    let e = r.errors.values().next().unwrap();
+    assert!(
+        e.message.contains("ended TIMEOUT (TimeLimit)") && e.message.contains("after 3 tries"),
+        "{}",
+        e.message
+    );
+    let rec = |id: &str| r.records.iter().find(|r| r.id == id).unwrap().status;
+    assert_eq!(rec("emit[k=k2]"), Status::Ran);
+    assert_eq!(rec("emit[k=k4]"), Status::Failed);
+    assert_eq!(rec("total"), Status::Skipped);
+    assert_eq!(rec("cheap"), Status::Ran);
+}

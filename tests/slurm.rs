@@ -1,0 +1,388 @@
+//! `--executor slurm` against a real Slurm (CI starts one on localhost with
+//! `scripts/slurm-local.sh`): a fan-out runs as job arrays, one per wave, its outputs
+//! equal a local run's, a second run submits nothing; a task whose worker dies is retried,
+//! one that keeps dying fails with Slurm's state and its log, and Ctrl-C cancels the jobs.
+//! All of it with lease locks (`DRAGFLOW_LOCKS=lease`), as on a network file system.
+//!
+//! Without Slurm the tests say so and pass, unless `DRAGFLOW_REQUIRE_SLURM=1` (CI).
+
+mod common;
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::{Project, Run, bin};
+
+/// The tests take turns: each counts the job arrays that appear in Slurm meanwhile.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Whether a Slurm controller answers and has a usable node.
+fn slurm_up() -> bool {
+    let up = Command::new("sinfo")
+        .args(["-h", "-o", "%T"])
+        .output()
+        .is_ok_and(|o| {
+            o.status.success()
+                && String::from_utf8_lossy(&o.stdout)
+                    .lines()
+                    .any(|l| ["idle", "mixed", "allocated"].contains(&l.trim()))
+        });
+    if !up {
+        assert!(
+            std::env::var_os("DRAGFLOW_REQUIRE_SLURM").is_none(),
+            "DRAGFLOW_REQUIRE_SLURM is set but no Slurm answers (sinfo); see scripts/slurm-local.sh"
+        );
+        eprintln!(
+            "skipping: no Slurm here (start one with `source scripts/slurm-local.sh`, as root)"
+        );
+    }
+    up
+}
+
+/// Array job id -> number of its tasks, for every job Slurm knows of (all states).
+fn slurm_arrays() -> BTreeMap<String, usize> {
+    let o = Command::new("squeue")
+        .args(["-h", "-r", "--states=all", "-o", "%F"])
+        .output()
+        .expect("squeue");
+    let mut arrays = BTreeMap::new();
+    for l in String::from_utf8_lossy(&o.stdout).lines() {
+        if !l.trim().is_empty() {
+            *arrays.entry(l.trim().to_string()).or_default() += 1;
+        }
+    }
+    arrays
+}
+
+/// Distinct array job ids Slurm knows of (all states).
+fn slurm_jobs() -> BTreeSet<String> {
+    slurm_arrays().into_keys().collect()
+}
+
+const FAN: &str = r#"
+[items.particle]
+csv = "particles.csv"
+
+[items.fraction]
+from = "particle"
+field = "fraction"
+
+[nodes.per]
+kind = "exec"
+foreach = "particle"
+argv = ["sh", "-c", "echo ${particle.key},$(( ${particle.mass_g} * 3 )) > {out}/row.csv"]
+outputs = ["row.csv"]
+
+[nodes.group]
+kind = "exec"
+foreach = "fraction"
+inputs = { rows = "per" }
+argv = ["sh", "-c", "cat {in.rows}/*/row.csv | sort > {out}/rows.csv"]
+outputs = ["rows.csv"]
+
+[nodes.all]
+kind = "exec"
+inputs = { rows = "per" }
+argv = ["sh", "-c", "cat {in.rows}/*/row.csv | awk -F, '{ s += $2 } END { print s }' > {out}/sum.txt"]
+outputs = ["sum.txt"]
+
+[executor]
+poll_seconds = 0.2
+
+[executor.resources]
+cpus = 1
+mem = "100M"
+"#;
+
+fn project() -> Project {
+    let p = Project::new();
+    let mut csv = String::from("key,fraction,mass_g\n");
+    for i in 0..8 {
+        csv.push_str(&format!("p{i},{},{}\n", ["a", "b"][i % 2], i + 1));
+    }
+    p.write("particles.csv", &csv);
+    p.write("fan.toml", FAN);
+    p
+}
+
+/// `dragflow ARGS` with lease locks, as on a network file system.
+fn dragflow(p: &Project, args: &[&str]) -> Run {
+    Run::from(
+        Command::new(bin())
+            .args(args)
+            .current_dir(p.path())
+            .env_remove("DRAGFLOW_CACHE")
+            .env("DRAGFLOW_LOCKS", "lease")
+            .output()
+            .expect("run dragflow"),
+    )
+}
+
+/// Node id -> output hashes, from a lockfile.
+fn outputs(p: &Project, lock: &str) -> BTreeMap<String, serde_json::Value> {
+    let v: serde_json::Value = serde_json::from_str(&p.read(lock)).expect("lockfile");
+    v["nodes"]
+        .as_object()
+        .expect("nodes")
+        .iter()
+        .map(|(id, n)| (id.clone(), n["outputs"].clone()))
+        .collect()
+}
+
+#[test]
+fn a_fan_out_runs_as_one_job_array_per_wave_equals_a_local_run_and_reruns_submit_nothing() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    if !slurm_up() {
+        return;
+    }
+    let p = project();
+    let local = p.dragflow(&["run", "fan.toml", "--cache", "local", "--lock", "-q"]);
+    assert_eq!(local.code, 0, "{}", local.stderr);
+    std::fs::rename(
+        p.path().join("fan.toml.lock.json"),
+        p.path().join("local.lock.json"),
+    )
+    .unwrap();
+
+    let before = slurm_jobs();
+    let r = dragflow(
+        &p,
+        &[
+            "run",
+            "fan.toml",
+            "--cache",
+            "shared",
+            "--executor",
+            "slurm",
+            "--lock",
+            "--json",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let ran = r.with_status("ran");
+    assert_eq!(ran.len(), 8 + 2 + 1, "{:?}", r.statuses());
+    // Wave 1 is the eight `per` tasks, one array. The groups and `all` become ready as
+    // the `per` results come in: one array for all three when those arrive in one poll,
+    // else one per poll that made some ready.
+    let line = r
+        .stderr
+        .lines()
+        .find(|l| l.starts_with("slurm: "))
+        .unwrap_or_else(|| panic!("no slurm line: {}", r.stderr));
+    let arrays: BTreeMap<String, usize> = slurm_arrays()
+        .into_iter()
+        .filter(|(j, _)| !before.contains(j))
+        .collect();
+    let mut sizes: Vec<usize> = arrays.values().copied().collect();
+    sizes.sort();
+    assert_eq!(
+        sizes.last(),
+        Some(&8),
+        "one array holds every `per`: {arrays:?}"
+    );
+    assert_eq!(sizes.iter().sum::<usize>(), 11, "{arrays:?}");
+    assert!((2..=4).contains(&sizes.len()), "{arrays:?}");
+    assert!(
+        line.starts_with(&format!(
+            "slurm: 11 task(s) in {} job array(s) (sbatch calls), 0 retried",
+            sizes.len()
+        )),
+        "the executor's count agrees with Slurm's ({arrays:?}): {line}"
+    );
+    assert_eq!(
+        outputs(&p, "fan.toml.lock.json"),
+        outputs(&p, "local.lock.json"),
+        "every output equals the local run's"
+    );
+    assert_eq!(
+        p.read("fan.toml.lock.json").len(),
+        p.read("local.lock.json").len()
+    );
+    // 3 × (1 + … + 8) = 108, read back from the cache.
+    let show = p.dragflow(&[
+        "show", "fan.toml", "all.out", "--cache", "shared", "--out", "o",
+    ]);
+    assert_eq!(show.code, 0, "{}", show.stderr);
+    assert_eq!(p.read("o/sum.txt").trim(), "108");
+
+    let again = dragflow(
+        &p,
+        &[
+            "run",
+            "fan.toml",
+            "--cache",
+            "shared",
+            "--executor",
+            "slurm",
+            "--json",
+        ],
+    );
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert_eq!(
+        again.with_status("cached").len(),
+        11,
+        "{:?}",
+        again.statuses()
+    );
+    assert!(
+        again.stderr.contains("slurm: 0 task(s) in 0 job array(s)"),
+        "{}",
+        again.stderr
+    );
+    assert_eq!(
+        slurm_jobs().difference(&before).count(),
+        sizes.len(),
+        "the second run submitted no job"
+    );
+}
+
+/// A node whose worker dies (SIGKILL from inside) on its first `dies` tries.
+fn dying(p: &Project, dies: u32) -> String {
+    let marker = p.path().join("tries");
+    format!(
+        r#"
+[nodes.flaky]
+kind = "exec"
+argv = ["sh", "-c", "echo x >> {marker}; if [ $(wc -l < {marker}) -le {dies} ]; then kill -9 $PPID; sleep 5; fi; echo survived > {{out}}/ok.txt"]
+outputs = ["ok.txt"]
+
+[nodes.after]
+kind = "exec"
+inputs = {{ x = "flaky" }}
+argv = ["sh", "-c", "cat {{in.x}}/ok.txt > {{out}}/ok.txt"]
+outputs = ["ok.txt"]
+
+[executor]
+poll_seconds = 0.2
+"#,
+        marker = marker.display()
+    )
+}
+
+#[test]
+fn a_task_whose_worker_dies_is_retried_and_one_that_keeps_dying_fails_with_slurms_reason() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    if !slurm_up() {
+        return;
+    }
+    let p = project();
+    p.write("once.toml", &dying(&p, 1));
+    let r = dragflow(
+        &p,
+        &[
+            "run",
+            "once.toml",
+            "--executor",
+            "slurm",
+            "--retries",
+            "1",
+            "--json",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("ended FAILED"), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("submitting it again (try 2 of 2)"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("1 retried"), "{}", r.stderr);
+    assert_eq!(r.with_status("ran").len(), 2);
+    assert_eq!(p.read("tries").lines().count(), 2);
+
+    std::fs::remove_file(p.path().join("tries")).unwrap();
+    p.write("always.toml", &dying(&p, 100));
+    let r = dragflow(
+        &p,
+        &[
+            "run",
+            "always.toml",
+            "--executor",
+            "slurm",
+            "--retries",
+            "0",
+            "--json",
+        ],
+    );
+    assert_eq!(r.code, 1, "{}\n{}", r.stdout, r.stderr);
+    let st = r.statuses();
+    assert_eq!(st["flaky"], "failed");
+    assert_eq!(st["after"], "skipped");
+    let flaky = r.node("flaky");
+    let reason = flaky["reason"].as_str().unwrap_or("");
+    assert!(
+        reason.contains("Slurm job") && reason.contains("ended FAILED"),
+        "{reason}"
+    );
+    // The worker was killed: nothing of it is in the cache, and a local run computes it.
+    std::fs::remove_file(p.path().join("tries")).unwrap();
+    p.write("always.toml", &dying(&p, 0));
+    let r = dragflow(&p, &["run", "always.toml", "--json"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+}
+
+#[test]
+fn ctrl_c_cancels_the_slurm_jobs_of_the_run() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    if !slurm_up() {
+        return;
+    }
+    let p = project();
+    p.write(
+        "slow.toml",
+        "[nodes.slow]\nkind = \"exec\"\nargv = [\"sleep\", \"120\"]\n\n[executor]\npoll_seconds = 0.2\n",
+    );
+    let before = slurm_jobs();
+    let child = Command::new(bin())
+        .args(["run", "slow.toml", "--executor", "slurm", "--json"])
+        .current_dir(p.path())
+        .env_remove("DRAGFLOW_CACHE")
+        .env("DRAGFLOW_LOCKS", "lease")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until the task runs.
+    let t0 = Instant::now();
+    let job = loop {
+        let new: Vec<String> = slurm_jobs().difference(&before).cloned().collect();
+        if let Some(j) = new.first() {
+            let o = Command::new("squeue")
+                .args(["-h", "-r", "-j", j, "-o", "%T"])
+                .output()
+                .unwrap();
+            if String::from_utf8_lossy(&o.stdout).contains("RUNNING") {
+                break j.clone();
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "the job never ran");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let t1 = Instant::now();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        t1.elapsed() < Duration::from_secs(20),
+        "the controller took {:?} to stop",
+        t1.elapsed()
+    );
+    assert_eq!(out.status.code(), Some(1));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("interrupted"), "{stdout}");
+    // Slurm takes a moment (KillWait) from COMPLETING to CANCELLED.
+    let t2 = Instant::now();
+    let state = loop {
+        let o = Command::new("squeue")
+            .args(["-h", "-r", "--states=all", "-j", &job, "-o", "%T"])
+            .output()
+            .unwrap();
+        let state = String::from_utf8_lossy(&o.stdout).trim().to_string();
+        if state != "COMPLETING" && state != "RUNNING" || t2.elapsed() > Duration::from_secs(30) {
+            break state;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(state, "CANCELLED", "job {job}");
+}
