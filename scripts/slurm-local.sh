@@ -6,9 +6,11 @@
 #   source scripts/slurm-local.sh        # exports SLURM_CONF; prints "slurm: up"
 #   scripts/slurm-local.sh stop          # stops the daemons
 #
+# DRAGFLOW_SLURM_CPUS=N declares N CPUs on the node (default: nproc).
+#
 # Everything lives under $DRAGFLOW_SLURM_DIR (default /tmp/dragflow-slurm): the
-# configuration, the state, the logs. Nothing is written to /etc except munge's key when
-# there is none.
+# configuration, the state, the logs. In /etc it writes munge's key when there is none,
+# and links /etc/slurm/slurm.conf to its configuration when there is no real one.
 set -u
 dir="${DRAGFLOW_SLURM_DIR:-/tmp/dragflow-slurm}"
 
@@ -53,7 +55,9 @@ slurm_start() {
         || { echo "slurm: munged did not start: $(cat "$dir/munged.err")" >&2; return 1; }
     local host cpus mem
     host="$(hostname -s)"
-    cpus="$(nproc)"
+    # DRAGFLOW_SLURM_CPUS declares more CPUs than the machine has (the Slurm benchmark:
+    # slurmctld starts jobs once a second, so trivial tasks need many slots to keep up).
+    cpus="${DRAGFLOW_SLURM_CPUS:-$(nproc)}"
     mem=$(( $(awk '/MemTotal/ {print $2}' /proc/meminfo) / 1024 - 1024 ))
     cat > "$dir/slurm.conf" <<CONF
 ClusterName=dragflow-ci
@@ -68,6 +72,7 @@ SlurmctldPidFile=$dir/slurmctld.pid
 SlurmdPidFile=$dir/slurmd.pid
 SlurmctldLogFile=$dir/slurmctld.log
 SlurmdLogFile=$dir/slurmd.log
+SlurmdParameters=config_overrides
 SlurmctldPort=6817
 SlurmdPort=6818
 ProctrackType=proctrack/linuxproc
@@ -84,7 +89,7 @@ DefMemPerCPU=1024
 MinJobAge=600
 MaxArraySize=10001
 MaxJobCount=100000
-SchedulerParameters=defer_batch,batch_sched_delay=0,sched_min_interval=0
+SchedulerParameters=batch_sched_delay=0,sched_min_interval=0,default_queue_depth=1000
 MessageTimeout=30
 SlurmdTimeout=300
 InactiveLimit=0
@@ -95,6 +100,14 @@ CONF
     # slurmd refuses to start without a cgroup.conf on some builds even with linuxproc.
     printf 'CgroupPlugin=autodetect\nIgnoreSystemd=yes\n' > "$dir/cgroup.conf"
     export SLURM_CONF="$dir/slurm.conf"
+    # Programs that do not pass SLURM_CONF on (srun inside a job submitted with a
+    # cleaned environment, as Snakemake's plugin does) look in /etc/slurm: point it here,
+    # unless a real configuration is there.
+    if [ ! -e /etc/slurm/slurm.conf ] || [ -L /etc/slurm/slurm.conf ]; then
+        mkdir -p /etc/slurm
+        ln -sfn "$SLURM_CONF" /etc/slurm/slurm.conf
+        ln -sfn "$dir/cgroup.conf" /etc/slurm/cgroup.conf 2>/dev/null || true
+    fi
     slurmctld -c -f "$SLURM_CONF" 2>"$dir/slurmctld.err" \
         || { echo "slurm: slurmctld did not start: $(tail -3 "$dir/slurmctld.err" "$dir/slurmctld.log" 2>/dev/null)" >&2; return 1; }
     slurmd -f "$SLURM_CONF" 2>"$dir/slurmd.err" \

@@ -20,4 +20,10 @@ if [ "$(id -u)" -eq 0 ] && [ -z "${SLURM_CONF:-}" ]; then
     echo "test: no local Slurm; tests/slurm.rs will skip" >&2
   fi
 fi
+# bindfs: tests/slurm.rs puts a cache on a FUSE mount (a network-like file system).
+if [ "$(id -u)" -eq 0 ] && ! command -v bindfs >/dev/null 2>&1; then
+  apt-get install -y -qq --no-install-recommends bindfs >/dev/null 2>&1 \
+    || { apt-get update -qq && apt-get install -y -qq --no-install-recommends bindfs >/dev/null 2>&1; } \
+    || echo "test: could not install bindfs" >&2
+fi
 cargo test --workspace --locked "$@"

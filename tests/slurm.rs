@@ -386,3 +386,163 @@ fn ctrl_c_cancels_the_slurm_jobs_of_the_run() {
     };
     assert_eq!(state, "CANCELLED", "job {job}");
 }
+
+#[test]
+fn a_restarted_controller_submits_only_what_is_not_finished() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    if !slurm_up() {
+        return;
+    }
+    let p = project();
+    // `all` is slow: the controller is killed while it runs, after every `per` finished.
+    p.write(
+        "restart.toml",
+        &FAN.replace(
+            "cat {in.rows}/*/row.csv | awk",
+            "sleep 4; cat {in.rows}/*/row.csv | awk",
+        ),
+    );
+    let before = slurm_jobs();
+    let mut child = Command::new(bin())
+        .args(["run", "restart.toml", "--executor", "slurm", "--json"])
+        .current_dir(p.path())
+        .env_remove("DRAGFLOW_CACHE")
+        .env("DRAGFLOW_LOCKS", "lease")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the array that holds `all` (the one after the eight `per`) to run.
+    let t0 = Instant::now();
+    loop {
+        let o = Command::new("squeue")
+            .args(["-h", "-r", "-n", "dragflow-exec", "-o", "%F|%T"])
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        let later_running = text.lines().any(|l| {
+            let (job, state) = l.split_once('|').unwrap_or(("", ""));
+            state == "RUNNING" && !before.contains(job) && slurm_arrays()[job] < 8
+        });
+        if later_running && slurm_jobs().difference(&before).count() >= 2 {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "never got to `all`: {text}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    child.kill().unwrap(); // SIGKILL: no cancelling, no cleanup
+    child.wait().unwrap();
+
+    let r = dragflow(
+        &p,
+        &["run", "restart.toml", "--executor", "slurm", "--json"],
+    );
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let st = r.statuses();
+    let per_cached = st
+        .iter()
+        .filter(|(id, s)| id.starts_with("per[") && *s == "cached")
+        .count();
+    assert_eq!(per_cached, 8, "finished work is not redone: {st:?}");
+    // At most the instances that were still out are submitted again; the orphaned task
+    // of `all` keeps its key's lease, and the new one finds its result when it ends.
+    let line = r
+        .stderr
+        .lines()
+        .find(|l| l.starts_with("slurm: "))
+        .unwrap_or("");
+    let tasks: usize = line
+        .trim_start_matches("slurm: ")
+        .split(' ')
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(usize::MAX);
+    assert!(tasks <= 3, "{line}");
+    let show = p.dragflow(&["show", "restart.toml", "all.out", "--out", "o"]);
+    assert_eq!(show.code, 0, "{}", show.stderr);
+    assert_eq!(p.read("o/sum.txt").trim(), "108");
+}
+
+/// A FUSE mount of a fresh directory (bindfs), unmounted on drop.
+struct FuseMount {
+    dir: std::path::PathBuf,
+    _src: tempfile::TempDir,
+    _mnt: tempfile::TempDir,
+}
+
+impl FuseMount {
+    fn new() -> Option<FuseMount> {
+        let src = tempfile::tempdir().ok()?;
+        let mnt = tempfile::tempdir().ok()?;
+        let ok = Command::new("bindfs")
+            .arg(src.path())
+            .arg(mnt.path())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| FuseMount {
+            dir: mnt.path().to_path_buf(),
+            _src: src,
+            _mnt: mnt,
+        })
+    }
+}
+
+impl Drop for FuseMount {
+    fn drop(&mut self) {
+        let _ = Command::new("fusermount").arg("-u").arg(&self.dir).status();
+    }
+}
+
+#[test]
+fn a_cache_on_a_fuse_mount_locks_with_leases_and_serves_the_cluster() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    if !slurm_up() {
+        return;
+    }
+    let Some(mount) = FuseMount::new() else {
+        assert!(
+            std::env::var_os("DRAGFLOW_REQUIRE_SLURM").is_none(),
+            "DRAGFLOW_REQUIRE_SLURM is set but bindfs could not mount (FUSE)"
+        );
+        eprintln!("skipping: no FUSE mount here (bindfs, /dev/fuse)");
+        return;
+    };
+    let p = project();
+    let cache = mount.dir.join("cache");
+    let cache = cache.to_str().unwrap();
+    // No DRAGFLOW_LOCKS: the file system type decides.
+    let r = p.dragflow(&[
+        "run",
+        "fan.toml",
+        "--cache",
+        cache,
+        "--executor",
+        "slurm",
+        "--json",
+    ]);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    assert!(r.stderr.contains("cache locks: leases"), "{}", r.stderr);
+    assert_eq!(r.with_status("ran").len(), 11);
+    // flock leaves its stripe files behind; every lease was removed by its holder.
+    let left: Vec<_> = std::fs::read_dir(mount.dir.join("cache/locks"))
+        .map(|rd| rd.flatten().map(|e| e.file_name()).collect())
+        .unwrap_or_default();
+    assert!(left.is_empty(), "{left:?}");
+    let leases: Vec<_> = std::fs::read_dir(mount.dir.join("cache/leases"))
+        .map(|rd| rd.flatten().map(|e| e.file_name()).collect())
+        .unwrap_or_default();
+    assert!(leases.is_empty(), "{leases:?}");
+    let verify = p.dragflow(&["cache", "verify", "--cache", cache]);
+    assert_eq!(verify.code, 0, "{}\n{}", verify.stdout, verify.stderr);
+    let show = p.dragflow(&[
+        "show", "fan.toml", "all.out", "--cache", cache, "--out", "o",
+    ]);
+    assert_eq!(show.code, 0, "{}", show.stderr);
+    assert_eq!(p.read("o/sum.txt").trim(), "108");
+    // A local run on the same cache finds everything.
+    let again = p.dragflow(&["run", "fan.toml", "--cache", cache, "--json"]);
+    assert_eq!(again.with_status("cached").len(), 11, "{}", again.stderr);
+}

@@ -6,13 +6,13 @@
 #  1. by dragflow with the local executor (-j 2), cold;
 #  2. by dragflow with --executor slurm, cold: sbatch calls, tasks, wall time; then again
 #     with everything cached (sbatch calls must be 0);
-#  3. by Snakemake 9 with its Slurm executor plugin on the same fan-out, where it installs
-#     and runs (it asks sacct for job states, which needs Slurm's accounting database;
-#     the script says when it cannot).
+#  3. by Snakemake 9 with its Slurm executor plugin (2.x) on the same fan-out, with job
+#     arrays and squeue for job states (its default, sacct, needs Slurm's accounting
+#     database, which this single-host Slurm does not run).
 #
 #   sudo bash bench/slurm/run.sh            (from the repository root; a few minutes)
 #
-# N=500 sets the fan-out width. DRAGFLOW=/path/to/bin skips the build. Results:
+# N=500 sets the fan-out width; DRAGFLOW_SLURM_CPUS=16 the node's job slots. DRAGFLOW=/path/to/bin skips the build. Results:
 # bench/results/slurm.json and slurm.md.
 set -euo pipefail
 
@@ -33,10 +33,11 @@ if [[ -z "${DRAGFLOW:-}" ]]; then
   cargo build --locked --bin dragflow
   DRAGFLOW="$CARGO_TARGET_DIR/debug/dragflow"
 fi
-if ! sinfo -h >/dev/null 2>&1; then
-  log "starting a single-host Slurm"
-  source scripts/slurm-local.sh
-fi
+# A node with 16 job slots on this 2-core machine: slurmctld starts jobs at most once a
+# second, so with 2 slots 500 trivial tasks would take 250 s whatever submits them.
+log "starting a single-host Slurm with ${DRAGFLOW_SLURM_CPUS:=16} slots"
+export DRAGFLOW_SLURM_CPUS
+source scripts/slurm-local.sh
 # Slurm state of this run only: the array job ids that appear.
 jobs_now() { squeue -h --states=all -o %F | sort -u; }
 
@@ -88,7 +89,7 @@ t1=$(now)
 cold_line=$(grep '^slurm:' slurm-cold.err)
 arrays=$(comm -13 <(echo "$before") <(jobs_now) | grep -c . || true)
 record slurm-cold "$(elapsed "$t0" "$t1")" "$cold_line; Slurm saw $arrays job arrays"
-"$DRAGFLOW" --cache cache-slurm show fan.toml all --out out-slurm -q
+"$DRAGFLOW" --cache cache-slurm show fan.toml all.out --out out-slurm -q
 [[ "$(tr -d ' ' <out-slurm/n.txt)" == "$N" ]] || { echo "gather saw $(cat out-slurm/n.txt) of $N" >&2; exit 1; }
 
 log "dragflow --executor slurm, everything cached"
@@ -100,18 +101,33 @@ warm_line=$(grep '^slurm:' slurm-warm.err)
 arrays=$(comm -13 <(echo "$before") <(jobs_now) | grep -c . || true)
 record slurm-cached "$(elapsed "$t0" "$t1")" "$warm_line; Slurm saw $arrays job arrays"
 
-# Snakemake with its Slurm executor plugin.
-cd "$WORK/snakemake"
+# Snakemake with its Slurm executor plugin, against dragflow on the same smaller fan-out:
+# every Snakemake task starts a Python interpreter with Snakemake in it (~17 s each with
+# 16 at once on these 2 cores), so SM_N (default 100) items, not N.
+SM_N=${SM_N:-100}
 sm_note="not run"
 if [[ ! -x "$VENV/bin/snakemake" ]]; then
   log "creating $VENV with snakemake 9 and snakemake-executor-plugin-slurm"
   python3 -m venv "$VENV"
-  "$VENV/bin/pip" install -q 'snakemake>=9,<10' snakemake-executor-plugin-slurm \
+  "$VENV/bin/pip" install -q 'snakemake>=9,<10' 'snakemake-executor-plugin-slurm>=2,<3' \
     || sm_note="the plugin did not install"
 fi
 if [[ -x "$VENV/bin/snakemake" ]]; then
+  mkdir -p "$WORK/small"
+  cd "$WORK/small"
+  head -n $((SM_N + 1)) "$WORK/dragflow/items.csv" >items.csv
+  cp "$WORK/dragflow/fan.toml" fan.toml
+  log "dragflow --executor slurm, cold, $SM_N items"
+  before=$(jobs_now)
+  t0=$(now)
+  "$DRAGFLOW" --cache cache run fan.toml --executor slurm 2>slurm.err
+  t1=$(now)
+  arrays=$(comm -13 <(echo "$before") <(jobs_now) | grep -c . || true)
+  record "slurm-cold-$SM_N" "$(elapsed "$t0" "$t1")" "$(grep '^slurm:' slurm.err); Slurm saw $arrays job arrays"
+
+  cd "$WORK/snakemake"
   cat >Snakefile <<SMK
-N = $N
+N = $SM_N
 rule all:
     input: "n.txt"
 rule per:
@@ -123,36 +139,42 @@ rule gather:
     localrule: True
     shell: "cat {input} | wc -l > {output}"
 SMK
-  log "snakemake --executor slurm, cold"
+  # One job per task (the plugin's job arrays, --slurm-array-jobs, wrote a batch script
+  # that the shell could not run in plugin 2.8), squeue for job states (its default, sacct,
+  # needs Slurm's accounting database, which this single-host Slurm does not run).
+  log "snakemake --executor slurm, cold, $SM_N items"
   before=$(jobs_now)
   t0=$(now)
-  if "$VENV/bin/snakemake" --executor slurm -j 100 --default-resources mem_mb=100 runtime=10 \
-      --latency-wait 5 --quiet all >sm.log 2>&1; then
+  if timeout 1200 "$VENV/bin/snakemake" --executor slurm -j "$SM_N" \
+      --slurm-status-command squeue \
+      --default-resources mem_mb=100 runtime=10 --latency-wait 5 --quiet all >sm.log 2>&1; then
     t1=$(now)
     subs=$(comm -13 <(echo "$before") <(jobs_now) | grep -c . || true)
-    record snakemake-slurm "$(elapsed "$t0" "$t1")" "$subs Slurm jobs"
-    sm_note="ran"
+    [[ "$(tr -d ' ' <n.txt)" == "$SM_N" ]] || { echo "snakemake's gather saw $(cat n.txt) of $SM_N" >&2; exit 1; }
+    record "snakemake-slurm-$SM_N" "$(elapsed "$t0" "$t1")" "$subs Slurm jobs (sbatch calls), squeue status"
   else
     t1=$(now)
-    sm_note="failed after $(elapsed "$t0" "$t1") s: $(grep -m1 -iE 'error|sacct' sm.log | cut -c1-200)"
-    record snakemake-slurm "nan" "$sm_note"
+    record "snakemake-slurm-$SM_N" "nan" "failed after $(elapsed "$t0" "$t1") s: $(grep -m1 -iE 'error' sm.log | cut -c1-200)"
   fi
+else
+  record "snakemake-slurm-$SM_N" "nan" "$sm_note"
 fi
 
-python3 - "$TIMES" "$RESULTS" "$N" <<'PY'
+python3 - "$TIMES" "$RESULTS" "$N" "$SM_N" <<'PY'
 import json, sys
-times, results, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+times, results, n, sm_n = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 rows = [l.rstrip("\n").split("\t") for l in open(times) if l.strip()]
 t = {r[0]: (float(r[1]), r[2]) for r in rows}
-json.dump({"n": n, "runs": {k: {"seconds": v[0], "note": v[1]} for k, v in t.items()}},
+json.dump({"n": n, "sm_n": sm_n, "runs": {k: {"seconds": v[0], "note": v[1]} for k, v in t.items()}},
           open(f"{results}/slurm.json", "w"), indent=2, sort_keys=True)
 with open(f"{results}/slurm.md", "w") as f:
-    f.write(f"| {n}-instance fan-out + gather | seconds | note |\n|---|---|---|\n")
+    f.write("| run | seconds | note |\n|---|---|---|\n")
     for k, (s, note) in t.items():
         f.write(f"| {k} | {s:.2f} | {note} |\n")
     if "local" in t and "slurm-cold" in t:
-        f.write(f"\nslurm cold / local cold = {t['slurm-cold'][0] / t['local'][0]:.1f}x\n")
-    if "snakemake-slurm" in t and t["snakemake-slurm"][0] == t["snakemake-slurm"][0] and "slurm-cold" in t:
-        f.write(f"snakemake slurm / dragflow slurm = {t['snakemake-slurm'][0] / t['slurm-cold'][0]:.1f}x\n")
+        f.write(f"\nslurm cold / local cold ({n} items) = {t['slurm-cold'][0] / t['local'][0]:.1f}x\n")
+    a, b = t.get(f"snakemake-slurm-{sm_n}"), t.get(f"slurm-cold-{sm_n}")
+    if a and b and a[0] == a[0]:
+        f.write(f"snakemake slurm / dragflow slurm ({sm_n} items) = {a[0] / b[0]:.1f}x\n")
 print(open(f"{results}/slurm.md").read())
 PY

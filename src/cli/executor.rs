@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use dragflow_cache::Store;
+use dragflow_cache::{Locking, Store};
 use dragflow_engine::run::{Executor, LocalExecutor, Observer};
 use dragflow_engine::slurm::{ExecutorConfig, ExecutorKind, SlurmCommands, SlurmExecutor};
 
@@ -64,8 +64,16 @@ impl Chosen {
                 let s = e.stats();
                 if !quiet {
                     eprintln!(
-                        "slurm: {} task(s) in {} job array(s) (sbatch calls), {} retried, {} polls; {} settled here",
-                        s.tasks, s.sbatch_calls, s.retried, s.polls, s.settled_here
+                        "slurm: {} task(s) in {} job array(s) (sbatch calls), {} retried, {} polls; {} settled here; cache locks: {}",
+                        s.tasks,
+                        s.sbatch_calls,
+                        s.retried,
+                        s.polls,
+                        s.settled_here,
+                        match e.locking() {
+                            Locking::Flock => "flock",
+                            Locking::Lease => "leases",
+                        }
                     );
                 }
                 errors

@@ -144,6 +144,11 @@ impl SlurmExecutor {
         })
     }
 
+    /// How the cache locks (leases on a network file system).
+    pub fn locking(&self) -> dragflow_cache::Locking {
+        self.shared.store.locking()
+    }
+
     /// What was asked of Slurm so far.
     pub fn stats(&self) -> SlurmStats {
         self.shared.lock().stats
@@ -346,7 +351,7 @@ fn log_tail(path: &Path) -> String {
 
 /// What one poll found for a task.
 enum Found {
-    Outcome(Result<JobResult, String>),
+    Outcome(Box<Result<JobResult, String>>),
     Retry(String),
     Fail(String),
     Wait,
@@ -401,8 +406,10 @@ fn poll_loop(shared: &Shared) {
             };
             let result = match f {
                 Found::Wait => continue,
-                Found::Outcome(Ok(r)) => r,
-                Found::Outcome(Err(e)) => failure(&task.waiting, e, None),
+                Found::Outcome(r) => match *r {
+                    Ok(r) => r,
+                    Err(e) => failure(&task.waiting, e, None),
+                },
                 Found::Retry(why) if task.waiting.attempts < shared.config.retries => {
                     tracing::warn!(
                         "{}: {why}; submitting it again (try {} of {})",
@@ -498,7 +505,7 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
         let out = outcome_path(ticket);
         if present.contains(&out) {
             let r = read_json::<Outcome>(&out).and_then(Outcome::into_result);
-            found.push((*id, Found::Outcome(r)));
+            found.push((*id, Found::Outcome(Box::new(r))));
         } else {
             rest.push(*id);
         }
@@ -536,8 +543,11 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
     // listing above may have one now.
     let recheck = |id: &TaskId| {
         let out = outcome_path(&paths[id]);
-        out.exists()
-            .then(|| Found::Outcome(read_json::<Outcome>(&out).and_then(Outcome::into_result)))
+        out.exists().then(|| {
+            Found::Outcome(Box::new(
+                read_json::<Outcome>(&out).and_then(Outcome::into_result),
+            ))
+        })
     };
     let mut st = shared.lock();
     for id in rest {

@@ -90,13 +90,16 @@ enum Fate {
     NodeFailsOnce,
 }
 
+/// What the stand-in saw: task states, the arguments of each `sbatch`, the last job id.
+type FakeLog = (BTreeMap<TaskId, TaskState>, Vec<Vec<String>>, u64);
+
 /// A stand-in Slurm: `sbatch` runs every task's ticket at once in this process.
 struct FakeSlurm {
     store: Store,
     registry: Registry,
     fate: BTreeMap<u64, Fate>,
     /// (job id, task) -> state; and the `sbatch` arguments seen.
-    log: Arc<Mutex<(BTreeMap<TaskId, TaskState>, Vec<Vec<String>>, u64)>>,
+    log: Arc<Mutex<FakeLog>>,
     /// Instance ids whose tickets were sent, in order.
     sent: Arc<Mutex<Vec<String>>>,
 }
