@@ -106,17 +106,20 @@ fn project() -> Project {
     p
 }
 
-/// `dragflow ARGS` with lease locks, as on a network file system.
+/// The command `dragflow ARGS` in the project, with lease locks as on a network file
+/// system.
+fn command(p: &Project, args: &[&str]) -> Command {
+    let mut c = Command::new(bin());
+    c.args(args)
+        .current_dir(p.path())
+        .env_remove("DRAGFLOW_CACHE")
+        .env("DRAGFLOW_LOCKS", "lease");
+    c
+}
+
+/// Runs `dragflow ARGS` (see [`command`]).
 fn dragflow(p: &Project, args: &[&str]) -> Run {
-    Run::from(
-        Command::new(bin())
-            .args(args)
-            .current_dir(p.path())
-            .env_remove("DRAGFLOW_CACHE")
-            .env("DRAGFLOW_LOCKS", "lease")
-            .output()
-            .expect("run dragflow"),
-    )
+    Run::from(command(p, args).output().expect("run dragflow"))
 }
 
 /// Node id -> output hashes, from a lockfile.
@@ -334,11 +337,7 @@ fn ctrl_c_cancels_the_slurm_jobs_of_the_run() {
         "[nodes.slow]\nkind = \"exec\"\nargv = [\"sleep\", \"120\"]\n\n[executor]\npoll_seconds = 0.2\n",
     );
     let before = slurm_jobs();
-    let child = Command::new(bin())
-        .args(["run", "slow.toml", "--executor", "slurm", "--json"])
-        .current_dir(p.path())
-        .env_remove("DRAGFLOW_CACHE")
-        .env("DRAGFLOW_LOCKS", "lease")
+    let child = command(&p, &["run", "slow.toml", "--executor", "slurm", "--json"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -403,15 +402,14 @@ fn a_restarted_controller_submits_only_what_is_not_finished() {
         ),
     );
     let before = slurm_jobs();
-    let mut child = Command::new(bin())
-        .args(["run", "restart.toml", "--executor", "slurm", "--json"])
-        .current_dir(p.path())
-        .env_remove("DRAGFLOW_CACHE")
-        .env("DRAGFLOW_LOCKS", "lease")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = command(
+        &p,
+        &["run", "restart.toml", "--executor", "slurm", "--json"],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
     // Wait for the array that holds `all` (the one after the eight `per`) to run.
     let t0 = Instant::now();
     loop {

@@ -26,19 +26,29 @@ use std::time::{Duration, SystemTime};
 use crate::atomic::unique_name;
 use crate::{CacheError, Result};
 
-/// How long a lease lives without a refresh (env `DRAGFLOW_LEASE_SECONDS`, default 30).
+/// How long a lease lives without a refresh (env `DRAGFLOW_LEASE_SECONDS`, default 30,
+/// kept within 1 s to 1 h).
 pub fn lease_time() -> Duration {
     std::env::var("DRAGFLOW_LEASE_SECONDS")
         .ok()
         .and_then(|s| s.parse::<f64>().ok())
-        .filter(|s| s.is_finite() && *s > 0.0)
-        .map_or(Duration::from_secs(30), Duration::from_secs_f64)
+        .filter(|s| s.is_finite())
+        .map_or(Duration::from_secs(30), |s| {
+            Duration::from_secs_f64(s.clamp(1.0, 3600.0))
+        })
 }
 
-/// A held lease: refreshed by a thread of its own, removed when dropped.
+/// How much longer than the lease time a collection waits for a run's lease before it
+/// takes the run for dead: a run that is only stopped (Ctrl-Z, a suspended job, a long
+/// file-server stall) must not have its new results collected under it.
+const RUN_LEASE_PATIENCE: u32 = 20;
+
+/// A held lease: refreshed by a thread of its own, removed when dropped (if it is still
+/// ours: a lease broken while its holder was stopped may have been taken by another).
 #[derive(Debug)]
 pub struct Lease {
     path: PathBuf,
+    ino: u64,
     stop: Arc<(Mutex<bool>, Condvar)>,
     beat: Option<JoinHandle<()>>,
 }
@@ -48,7 +58,7 @@ impl Lease {
     pub fn try_create(path: &Path, ttl: Duration) -> Result<Option<Lease>> {
         for _ in 0..2 {
             match create_exclusive(path) {
-                Ok(file) => return Ok(Some(Lease::hold(path, file, ttl))),
+                Ok(file) => return Lease::hold(path, file, ttl).map(Some),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     if !is_stale(path, ttl)? {
                         return Ok(None);
@@ -73,7 +83,12 @@ impl Lease {
         }
     }
 
-    fn hold(path: &Path, file: File, ttl: Duration) -> Lease {
+    fn hold(path: &Path, file: File, ttl: Duration) -> Result<Lease> {
+        use std::os::unix::fs::MetadataExt;
+        let ino = file
+            .metadata()
+            .map_err(CacheError::io("reading the lease", path))?
+            .ino();
         let stop = Arc::new((Mutex::new(false), Condvar::new()));
         let stop2 = stop.clone();
         let every = ttl / 3;
@@ -92,12 +107,13 @@ impl Lease {
                     }
                 }
             })
-            .ok();
-        Lease {
+            .map_err(CacheError::io("starting the heartbeat of", path))?;
+        Ok(Lease {
             path: path.to_path_buf(),
+            ino,
             stop,
-            beat,
-        }
+            beat: Some(beat),
+        })
     }
 
     /// The lease file.
@@ -114,7 +130,10 @@ impl Drop for Lease {
         if let Some(h) = self.beat.take() {
             let _ = h.join();
         }
-        let _ = fs::remove_file(&self.path);
+        use std::os::unix::fs::MetadataExt;
+        if fs::metadata(&self.path).is_ok_and(|m| m.ino() == self.ino) {
+            let _ = fs::remove_file(&self.path);
+        }
     }
 }
 
@@ -209,9 +228,33 @@ pub fn is_stale(path: &Path, ttl: Duration) -> Result<bool> {
     Ok(now.duration_since(t).is_ok_and(|age| age > ttl))
 }
 
-/// Breaks a stale lease: moves it aside, and puts it back if what was moved turns out
-/// fresh (someone broke and retook it between our check and our rename).
+/// Breaks a stale lease. Breakers take turns (a `.break` lease of their own, itself
+/// broken after the lease time) and check again with the turn held, so that one does not
+/// move aside the lease another has just broken and retaken; should that still happen (a
+/// creator does not wait for the turn), what was moved is put back when it is fresh.
 fn break_stale(path: &Path, ttl: Duration) {
+    let turn = path.with_extension("break");
+    let held = match create_exclusive(&turn) {
+        Ok(f) => f,
+        Err(_) => {
+            if modified(&turn).is_some_and(|t| {
+                SystemTime::now()
+                    .duration_since(t)
+                    .is_ok_and(|age| age > ttl)
+            }) {
+                let _ = fs::remove_file(&turn);
+            }
+            return; // another breaker is at it; the caller tries again
+        }
+    };
+    if is_stale(path, ttl).unwrap_or(false) {
+        break_now(path, ttl);
+    }
+    drop(held);
+    let _ = fs::remove_file(&turn);
+}
+
+fn break_now(path: &Path, ttl: Duration) {
     let aside = path.with_file_name(unique_name(".broken"));
     if fs::rename(path, &aside).is_err() {
         return; // gone already
@@ -260,7 +303,7 @@ pub fn share_store(dir: &Path, ttl: Duration) -> Result<Lease> {
         }
         let mine = dir.join(unique_name("run"));
         let file = create_exclusive(&mine).map_err(CacheError::io("creating lease", &mine))?;
-        let lease = Lease::hold(&mine, file, ttl);
+        let lease = Lease::hold(&mine, file, ttl)?;
         if is_stale(&gc, ttl)? {
             return Ok(lease);
         }
@@ -273,7 +316,7 @@ pub fn share_store(dir: &Path, ttl: Duration) -> Result<Lease> {
 pub fn own_store(dir: &Path, ttl: Duration) -> Result<Lease> {
     let lease = Lease::create(&dir.join("gc"), ttl)?;
     let mut wait = Duration::from_millis(5);
-    while !live_leases(dir, "run-", ttl)?.is_empty() {
+    while !live_leases(dir, "run-", ttl * RUN_LEASE_PATIENCE)?.is_empty() {
         std::thread::sleep(wait);
         wait = (wait * 2).min(Duration::from_millis(250));
     }
@@ -376,7 +419,7 @@ mod tests {
         );
         // A run lease whose holder died does not hold a collection up past its time.
         std::fs::write(dir.join("run-dead"), "pid 1\n").unwrap();
-        age(&dir.join("run-dead"), 6);
+        age(&dir.join("run-dead"), 6 * i64::from(RUN_LEASE_PATIENCE));
         drop(own_store(&dir, ttl).unwrap());
         assert!(!dir.join("run-dead").exists());
     }

@@ -4,7 +4,8 @@
 //! On a local file system they are `flock`s, which the kernel drops when a process dies.
 //! On a network file system (NFS, SMB, Lustre, GPFS, BeeGFS, Ceph, FUSE), where `flock`
 //! may not be honoured between machines, they are leases instead (see [`crate::lease`]).
-//! `DRAGFLOW_LOCKS=flock|lease|auto` overrides the choice.
+//! `DRAGFLOW_LOCKS=flock|lease|auto` overrides the choice; once a store has been used
+//! with leases it keeps them (a process that took flocks would not see the others).
 
 use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};
@@ -22,14 +23,27 @@ pub enum Locking {
 }
 
 impl Locking {
-    /// The locking for a store at `root`: `DRAGFLOW_LOCKS`, else by file system type.
+    /// The locking for a store at `root`: leases once any process has used leases on it
+    /// (recorded in `root/locking`, so that a `cache gc` on the file server itself, where
+    /// the file system is local, still sees the runs of the cluster), else
+    /// `DRAGFLOW_LOCKS`, else by file system type.
     pub fn for_store(root: &Path) -> Locking {
-        match std::env::var("DRAGFLOW_LOCKS").as_deref() {
+        let record = root.join("locking");
+        if std::fs::read_to_string(&record).is_ok_and(|t| t.trim() == "lease") {
+            return Locking::Lease;
+        }
+        let chosen = match std::env::var("DRAGFLOW_LOCKS").as_deref() {
             Ok("lease") => Locking::Lease,
             Ok("flock") => Locking::Flock,
             _ if is_network_fs(root) => Locking::Lease,
             _ => Locking::Flock,
+        };
+        if chosen == Locking::Lease {
+            // Best effort: without the record, each process still decides the same way
+            // on the same mount.
+            let _ = crate::write_atomic(&root.join("tmp"), &record, b"lease\n");
         }
+        chosen
     }
 }
 

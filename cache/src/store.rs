@@ -409,9 +409,14 @@ impl Store {
         KeyLock::acquire(&self.lock_path(key), self.locking)
     }
 
-    /// Keys share a fixed set of lock files (striping), so locking costs no new inode
-    /// per key; two keys on one stripe merely wait for each other.
+    /// Keys share a fixed set of flock files (striping), so locking costs no new inode
+    /// per key; two keys on one stripe merely wait for each other. Leases are files that
+    /// come and go with their holder, so each key has its own: on a cluster two keys on
+    /// one stripe would keep a whole allocation idle.
     fn lock_path(&self, key: &Hash) -> PathBuf {
+        if self.locking == Locking::Lease {
+            return self.root.join("locks").join(key.to_hex());
+        }
         let stripe = u16::from_le_bytes([key.0[0], key.0[1]]) % LOCK_STRIPES;
         self.root.join("locks").join(format!("{stripe:04}"))
     }

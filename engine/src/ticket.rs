@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::artifact::{Artifact, InputItem};
 use crate::commit::Committer;
+use crate::key::KeyFields;
 use crate::record::{NodeRecord, Status};
 use crate::run::{Job, JobResult, Silent, run_job};
 use crate::spec::{NodeError, Params, Registry};
@@ -60,6 +61,11 @@ pub struct Ticket {
     pub base_dir: PathBuf,
     /// The instance's last successful record (explains why it runs).
     pub previous: Option<NodeRecord>,
+    /// What the controller keyed the instance with. The worker keys it again and refuses
+    /// when it comes to another key (another environment on the compute node, another
+    /// build of a kind), since the result would be stored where the controller never
+    /// looks.
+    pub key_fields: KeyFields,
 }
 
 impl Ticket {
@@ -92,6 +98,7 @@ impl Ticket {
             force: job.force,
             base_dir: job.base_dir.clone(),
             previous: job.previous.clone(),
+            key_fields: key_fields(job),
         }
     }
 
@@ -145,6 +152,12 @@ impl Ticket {
             previous: self.previous,
         })
     }
+}
+
+/// The key fields of a job, as `run_job` computes them.
+fn key_fields(job: &Job) -> KeyFields {
+    KeyFields::new(job.kind.spec(), &job.params, &job.inputs)
+        .with_environment(job.kind.environment(&job.params))
 }
 
 /// What a worker writes back: the record, the output trees, the failure.
@@ -224,14 +237,42 @@ pub fn outcome_path(ticket: &Path) -> PathBuf {
     ticket.with_extension("outcome.json")
 }
 
+/// Where a worker that could not run the ticket at all (unreadable, another version of
+/// a kind) says why, so that the controller fails the instance instead of retrying it.
+pub fn worker_error_path(ticket: &Path) -> PathBuf {
+    ticket.with_extension("error")
+}
+
 /// Runs the ticket at `path` against `store` and writes its outcome beside it. The
 /// result's cache entry is durable before the outcome appears, so a controller that sees
 /// the outcome can rely on the cache. Errors here are the worker's own (unreadable
 /// ticket, unwritable outcome); a failing node is an outcome like any other.
 pub fn work(store: &Store, registry: &Registry, path: &Path) -> Result<Outcome, String> {
     let ticket: Ticket = read_json(path)?;
+    let expected = ticket.key_fields.clone();
     let job = ticket.into_job(registry)?;
     let (index, id, kind) = (job.index, job.id.clone(), job.kind.spec().name.clone());
+    let here = key_fields(&job);
+    if here.key() != expected.key() {
+        let mut why = here.diff(&expected);
+        if why.is_empty() {
+            why.push("the encoding of a parameter".into());
+        }
+        let e = NodeError::new(format!(
+            "the compute node keys this instance differently from the controller ({}); run it where both see the same",
+            why.join("; ")
+        ));
+        let outcome = Outcome::of(&crate::run::failed(
+            index,
+            &id,
+            &kind,
+            None,
+            Some(expected),
+            e,
+        ));
+        write_json(&outcome_path(path), &outcome)?;
+        return Ok(outcome);
+    }
     let committer = Committer::start(store.clone());
     let mut result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         run_job(store, job, &Silent, &committer)

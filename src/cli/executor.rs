@@ -195,8 +195,20 @@ pub fn exec_node(ctx: &Ctx, ticket: &Path) -> CmdResult {
         .run_guard()
         .map_err(|e| CliError::failed(format!("error: {e}")))?;
     let registry = dragflow_nodes::registry();
-    let outcome = dragflow_engine::ticket::work(&store, &registry, ticket)
-        .map_err(|e| CliError::failed(format!("error: exec-node {}: {e}", ticket.display())))?;
+    let outcome = match dragflow_engine::ticket::work(&store, &registry, ticket) {
+        Ok(o) => o,
+        Err(e) => {
+            let message = format!("exec-node {}: {e}", ticket.display());
+            // For the controller, which fails the instance with this instead of retrying.
+            let path = dragflow_engine::ticket::worker_error_path(ticket);
+            let _ = dragflow_cache::write_atomic(
+                path.parent().unwrap_or(Path::new(".")),
+                &path,
+                message.as_bytes(),
+            );
+            return Err(CliError::failed(format!("error: {message}")));
+        }
+    };
     if !ctx.quiet {
         let r = &outcome.record;
         eprintln!(

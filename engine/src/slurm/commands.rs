@@ -64,6 +64,10 @@ pub trait Scheduler: Send + Sync {
 pub struct SlurmCommands;
 
 fn run(cmd: &mut Command) -> Result<String, String> {
+    use std::os::unix::process::CommandExt;
+    // A process group of its own: the Ctrl-C meant for the controller must not kill an
+    // `sbatch` halfway (its array would exist, unknown to us and never cancelled).
+    cmd.process_group(0);
     let name = format!("{:?}", cmd.get_program());
     let out = cmd
         .output()

@@ -208,9 +208,12 @@ impl ExecutorConfig {
             .map_err(|e| format!("[executor.resources]: {e}"))?;
         default.check("[executor.resources]")?;
         config.resources = ResourceTable { default, per_kind };
-        if !(config.poll_seconds.is_finite() && config.poll_seconds > 0.0) {
+        if !(config.poll_seconds.is_finite()
+            && config.poll_seconds > 0.0
+            && config.poll_seconds <= 3600.0)
+        {
             return Err(format!(
-                "[executor]: poll_seconds = {} must be a positive number",
+                "[executor]: poll_seconds = {} must be more than 0 and at most 3600",
                 config.poll_seconds
             ));
         }

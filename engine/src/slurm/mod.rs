@@ -28,7 +28,7 @@ pub use config::{ExecutorConfig, ExecutorKind, ResourceTable, Resources};
 use crate::commit::Committer;
 use crate::run::{Executor, Job, JobResult, failed, settle};
 use crate::spec::NodeError;
-use crate::ticket::{Outcome, Ticket, outcome_path, read_json};
+use crate::ticket::{Outcome, Ticket, outcome_path, read_json, worker_error_path};
 
 /// Counts of what the executor asked of Slurm.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -61,10 +61,11 @@ struct Task {
     waiting: Waiting,
     ticket_path: PathBuf,
     log: PathBuf,
-    /// Polls in a row in which Slurm did not know the task.
+    /// Polls in a row in which Slurm did not know the task, and since when.
     unknown: u32,
-    /// Polls since Slurm said it completed, without an outcome file yet.
-    completed_polls: u32,
+    unknown_since: Option<Instant>,
+    /// When Slurm first said it completed while there was no outcome file yet.
+    completed_at: Option<Instant>,
 }
 
 #[derive(Default)]
@@ -96,13 +97,15 @@ pub struct SlurmExecutor {
     _dir: Scratch,
 }
 
-/// Polls in a row a task may be unknown to `squeue` before `sacct` is asked, and before
-/// it counts as lost.
+/// Polls in a row a task may be unknown to `squeue` before `sacct` is asked.
 const UNKNOWN_BEFORE_ACCOUNTING: u32 = 2;
+/// How long a task may be unknown to Slurm (and how many polls, at least) before it
+/// counts as lost.
 const UNKNOWN_BEFORE_LOST: u32 = 5;
-/// Polls a completed task may take to show its outcome file (network file systems
-/// cache directory listings briefly).
-const COMPLETED_GRACE: u32 = 5;
+const LOST_AFTER: Duration = Duration::from_secs(60);
+/// How long a completed task may take to show its outcome file: NFS clients cache
+/// attributes and directory listings (30 s by default, `acdirmax` up to 60 s).
+const COMPLETED_GRACE: Duration = Duration::from_secs(90);
 
 impl SlurmExecutor {
     /// An executor that submits through `scheduler`. `worker` is the command line that
@@ -196,10 +199,6 @@ impl Executor for SlurmExecutor {
         };
         let kind = job.kind.spec().name.clone();
         let fail = |e: String| failed(job.index, &job.id, &kind, None, None, NodeError::new(e));
-        if self.shared.lock().cancelled {
-            let _ = done.send(fail("not submitted: the run was interrupted".into()));
-            return;
-        }
         let ticket = match serde_json::to_vec(&Ticket::of(&job)) {
             Ok(t) => t,
             Err(e) => {
@@ -219,13 +218,31 @@ impl Executor for SlurmExecutor {
             attempts: 0,
             done,
         };
-        self.shared.lock().buffer.push(waiting);
+        // Checked and queued under one hold: an interrupt cannot slip in between.
+        let mut st = self.shared.lock();
+        if st.cancelled || self.shared.interrupt.load(Ordering::SeqCst) {
+            drop(st);
+            let _ = waiting.done.send(failure(
+                &waiting,
+                "interrupted before it was submitted".into(),
+                None,
+            ));
+            return;
+        }
+        st.buffer.push(waiting);
     }
 
     fn flush(&self) {
         let mut st = self.shared.lock();
         let batch = std::mem::take(&mut st.buffer);
-        self.shared.submit_waves(&mut st, batch);
+        if st.cancelled || self.shared.interrupt.load(Ordering::SeqCst) {
+            for w in batch {
+                let r = failure(&w, "interrupted before it was submitted".into(), None);
+                let _ = w.done.send(r);
+            }
+        } else {
+            self.shared.submit_waves(&mut st, batch);
+        }
         self.shared.wake.notify_all();
     }
 }
@@ -300,7 +317,8 @@ impl Shared {
                             ticket_path,
                             log,
                             unknown: 0,
-                            completed_polls: 0,
+                            unknown_since: None,
+                            completed_at: None,
                         },
                     );
                 }
@@ -352,6 +370,9 @@ fn log_tail(path: &Path) -> String {
 /// What one poll found for a task.
 enum Found {
     Outcome(Box<Result<JobResult, String>>),
+    /// The worker could not run the ticket at all (it says why in the error file); not
+    /// worth another try.
+    WorkerError(String),
     Retry(String),
     Fail(String),
     Wait,
@@ -407,9 +428,18 @@ fn poll_loop(shared: &Shared) {
             let result = match f {
                 Found::Wait => continue,
                 Found::Outcome(r) => match *r {
-                    Ok(r) => r,
+                    Ok(r) if r.index == task.waiting.index && r.record.id == task.waiting.id => r,
+                    Ok(r) => failure(
+                        &task.waiting,
+                        format!(
+                            "its outcome file is the outcome of another instance ({})",
+                            r.record.id
+                        ),
+                        None,
+                    ),
                     Err(e) => failure(&task.waiting, e, None),
                 },
+                Found::WorkerError(e) => failure(&task.waiting, e, Some(log_tail(&task.log))),
                 Found::Retry(why) if task.waiting.attempts < shared.config.retries => {
                     tracing::warn!(
                         "{}: {why}; submitting it again (try {} of {})",
@@ -485,7 +515,7 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
             present.extend(rd.flatten().map(|e| e.path()));
         }
     }
-    let (paths, mut unknown, mut completed): (BTreeMap<TaskId, PathBuf>, _, _) = {
+    let (paths, unknown): (BTreeMap<TaskId, PathBuf>, BTreeMap<TaskId, u32>) = {
         let st = shared.lock();
         (
             ids.iter()
@@ -493,19 +523,20 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
                 .collect(),
             ids.iter()
                 .filter_map(|id| st.tasks.get(id).map(|t| (*id, t.unknown)))
-                .collect::<BTreeMap<_, _>>(),
-            ids.iter()
-                .filter_map(|id| st.tasks.get(id).map(|t| (*id, t.completed_polls)))
-                .collect::<BTreeMap<_, _>>(),
+                .collect(),
         )
     };
     let mut found = Vec::new();
     let mut rest = Vec::new();
     for (id, ticket) in &paths {
         let out = outcome_path(ticket);
+        let err = worker_error_path(ticket);
         if present.contains(&out) {
             let r = read_json::<Outcome>(&out).and_then(Outcome::into_result);
             found.push((*id, Found::Outcome(Box::new(r))));
+        } else if present.contains(&err) {
+            let text = std::fs::read_to_string(&err).unwrap_or_default();
+            found.push((*id, Found::WorkerError(text.trim().to_string())));
         } else {
             rest.push(*id);
         }
@@ -552,14 +583,14 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
     let mut st = shared.lock();
     for id in rest {
         let label = format!("Slurm job {}_{}", id.0, id.1);
+        let Some(task) = st.tasks.get_mut(&id) else {
+            continue;
+        };
         let f = match states.get(&id) {
             None => {
-                let n = unknown.entry(id).or_default();
-                *n += 1;
-                if let Some(t) = st.tasks.get_mut(&id) {
-                    t.unknown = *n;
-                }
-                if *n >= UNKNOWN_BEFORE_LOST {
+                task.unknown += 1;
+                let since = *task.unknown_since.get_or_insert_with(Instant::now);
+                if task.unknown >= UNKNOWN_BEFORE_LOST && since.elapsed() >= LOST_AFTER {
                     recheck(&id).unwrap_or_else(|| {
                         Found::Retry(format!("{label} is no longer known to Slurm"))
                     })
@@ -568,9 +599,8 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
                 }
             }
             Some(s) => {
-                if let Some(t) = st.tasks.get_mut(&id) {
-                    t.unknown = 0;
-                }
+                task.unknown = 0;
+                task.unknown_since = None;
                 let said = if s.reason.is_empty() || s.reason == "None" {
                     s.state.clone()
                 } else {
@@ -579,12 +609,8 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
                 match s.phase() {
                     Phase::Active => Found::Wait,
                     Phase::Completed => recheck(&id).unwrap_or_else(|| {
-                        let n = completed.entry(id).or_default();
-                        *n += 1;
-                        if let Some(t) = st.tasks.get_mut(&id) {
-                            t.completed_polls = *n;
-                        }
-                        if *n >= COMPLETED_GRACE {
+                        let at = *task.completed_at.get_or_insert_with(Instant::now);
+                        if at.elapsed() >= COMPLETED_GRACE {
                             Found::Fail(format!("{label} completed but wrote no outcome"))
                         } else {
                             Found::Wait

@@ -88,6 +88,9 @@ enum Fate {
     AlwaysTimesOut,
     /// Ends NODE_FAIL without running on the first try, works on the second.
     NodeFailsOnce,
+    /// Runs on a "compute node" whose environment differs from the controller's (the
+    /// ticket's key fields name a variable the worker does not see).
+    OtherEnvironment,
 }
 
 /// What the stand-in saw: task states, the arguments of each `sbatch`, the last job id.
@@ -135,6 +138,12 @@ impl Scheduler for FakeSlurm {
                 .filter(|s| **s == id)
                 .count();
             self.sent.lock().unwrap().push(id);
+            if fate == Fate::OtherEnvironment {
+                let mut t: serde_json::Value =
+                    serde_json::from_slice(&std::fs::read(&ticket).unwrap()).unwrap();
+                t["key_fields"]["env"] = json!({ "SCRATCH": "0123" });
+                std::fs::write(&ticket, serde_json::to_vec(&t).unwrap()).unwrap();
+            }
             let state = match (fate, tried) {
                 (Fate::AlwaysTimesOut, _) => ("TIMEOUT", "TimeLimit"),
                 (Fate::NodeFailsOnce, 0) => ("NODE_FAIL", "NodeDown"),
@@ -194,6 +203,10 @@ struct Run {
 }
 
 fn run(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32) -> Run {
+    run_with(dir, fate, retries, false)
+}
+
+fn run_with(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32, interrupted: bool) -> Run {
     let reg = registry();
     let p = load(&dir.join("p.toml"), &[], &reg).unwrap();
     let g = build(&p, &reg).unwrap();
@@ -225,7 +238,7 @@ fn run(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32) -> Run {
         config,
         vec!["dragflow".into(), "exec-node".into()],
         Box::new(fake),
-        Arc::new(AtomicBool::new(false)),
+        Arc::new(AtomicBool::new(interrupted)),
     )
     .unwrap();
     let out = execute(
@@ -317,4 +330,34 @@ fn abnormal_ends_are_retried_and_then_reported_with_slurms_reason() {
     assert_eq!(rec("emit[k=k4]"), Status::Failed);
     assert_eq!(rec("total"), Status::Skipped);
     assert_eq!(rec("cheap"), Status::Ran);
+}
+
+#[test]
+fn a_worker_that_keys_an_instance_differently_refuses_it_with_the_difference() {
+    let d = setup();
+    let r = run(d.path(), BTreeMap::from([(3, Fate::OtherEnvironment)]), 1);
+    let rec = r.records.iter().find(|r| r.id == "emit[k=k3]").unwrap();
+    assert_eq!(rec.status, Status::Failed);
+    assert!(
+        rec.reason.contains("keys this instance differently")
+            && rec.reason.contains("environment variable SCRATCH"),
+        "{}",
+        rec.reason
+    );
+    assert_eq!(r.stats.retried, 0, "a refusal is not retried");
+    // Nothing was stored under the worker's key: a plain run computes it.
+    let again = run(d.path(), BTreeMap::new(), 1);
+    let rec = again.records.iter().find(|r| r.id == "emit[k=k3]").unwrap();
+    assert_eq!(rec.status, Status::Ran);
+    assert_eq!(total(d.path(), &again.records), 15);
+}
+
+#[test]
+fn after_an_interrupt_nothing_is_submitted() {
+    let d = setup();
+    let r = run_with(d.path(), BTreeMap::new(), 1, true);
+    assert_eq!(r.stats.sbatch_calls, 0);
+    assert!(r.records.iter().all(|r| r.status != Status::Ran));
+    let e = r.errors.values().next().unwrap();
+    assert!(e.message.contains("interrupted"), "{}", e.message);
 }
