@@ -1,8 +1,10 @@
 //! `--executor slurm` against a real Slurm (CI starts one on localhost with
 //! `scripts/slurm-local.sh`): a fan-out runs as job arrays, one per wave, its outputs
 //! equal a local run's, a second run submits nothing; a task whose worker dies is retried,
-//! one that keeps dying fails with Slurm's state and its log, and Ctrl-C cancels the jobs.
-//! All of it with lease locks (`DRAGFLOW_LOCKS=lease`), as on a network file system.
+//! one that keeps dying fails with Slurm's state and its log, Ctrl-C cancels the jobs, a
+//! restarted controller submits only what is missing, a sweep goes through Slurm too. With
+//! lease locks (`DRAGFLOW_LOCKS=lease`, as on a network file system), and once on a FUSE
+//! mount where the file system type picks them.
 //!
 //! Without Slurm the tests say so and pass, unless `DRAGFLOW_REQUIRE_SLURM=1` (CI).
 
@@ -543,4 +545,65 @@ fn a_cache_on_a_fuse_mount_locks_with_leases_and_serves_the_cluster() {
     // A local run on the same cache finds everything.
     let again = p.dragflow(&["run", "fan.toml", "--cache", cache, "--json"]);
     assert_eq!(again.with_status("cached").len(), 11, "{}", again.stderr);
+}
+
+#[test]
+fn a_sweep_runs_its_merged_graph_through_slurm_and_plain_runs_find_its_results() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    if !slurm_up() {
+        return;
+    }
+    let p = Project::new();
+    p.write("chain.toml", include_str!("pipelines/chain.toml"));
+    p.write("words.txt", "one two three\n");
+    let r = dragflow(
+        &p,
+        &[
+            "sweep",
+            "chain.toml",
+            "--grid",
+            "params.factor=2,3,4",
+            "--executor",
+            "slurm",
+            "--json",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).unwrap();
+    let status: Vec<&str> = v["points"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["status"].as_str().unwrap())
+        .collect();
+    assert_eq!(status, ["ok", "ok", "ok"]);
+    // `count` and `label` once, `double` and `report` per factor; `words` (a source) is
+    // scanned by the controller.
+    let line = r
+        .stderr
+        .lines()
+        .find(|l| l.starts_with("slurm: "))
+        .unwrap_or("");
+    assert!(line.starts_with("slurm: 8 task(s) in "), "{line}");
+    assert!(line.contains("1 settled here"), "{line}");
+    for factor in [2, 3, 4] {
+        let set = format!("params.factor={factor}");
+        let run = p.dragflow(&["run", "chain.toml", "--set", &set, "--json"]);
+        assert_eq!(run.with_status("cached").len(), 5, "{}", run.stderr);
+        let out = format!("o{factor}");
+        let show = p.dragflow(&[
+            "show",
+            "chain.toml",
+            "--set",
+            &set,
+            "report.out",
+            "--out",
+            &out,
+        ]);
+        assert_eq!(show.code, 0, "{}", show.stderr);
+        assert_eq!(
+            p.read(&format!("{out}/report.txt")).trim(),
+            format!("words={}", 3 * factor)
+        );
+    }
 }

@@ -174,6 +174,7 @@ pub fn choose(
                 worker,
                 Box::new(SlurmCommands),
                 interrupt,
+                observer,
             )
             .map(Chosen::Slurm)
             .map_err(|e| CliError::failed(format!("error: starting the Slurm executor: {e}")))

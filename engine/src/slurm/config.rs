@@ -126,6 +126,10 @@ pub struct ExecutorConfig {
     /// memory, preemption) is submitted again before the instance fails.
     #[serde(default = "default_retries")]
     pub retries: u32,
+    /// How long every status query may fail (Slurm's controller down or unreachable)
+    /// before the outstanding instances fail.
+    #[serde(default = "default_give_up")]
+    pub give_up_seconds: f64,
     /// Extra `sbatch` arguments for every job (e.g. `--account=...`, `--qos=...`).
     #[serde(default)]
     pub sbatch_args: Vec<String>,
@@ -150,6 +154,9 @@ pub struct ResourceTable {
 fn default_poll() -> f64 {
     1.0
 }
+fn default_give_up() -> f64 {
+    600.0
+}
 fn default_retries() -> u32 {
     1
 }
@@ -162,6 +169,7 @@ impl Default for ExecutorConfig {
         ExecutorConfig {
             kind: ExecutorKind::Local,
             poll_seconds: default_poll(),
+            give_up_seconds: default_give_up(),
             retries: default_retries(),
             sbatch_args: Vec::new(),
             max_array: default_max_array(),
@@ -215,6 +223,15 @@ impl ExecutorConfig {
             return Err(format!(
                 "[executor]: poll_seconds = {} must be more than 0 and at most 3600",
                 config.poll_seconds
+            ));
+        }
+        if !(config.give_up_seconds.is_finite()
+            && config.give_up_seconds > 0.0
+            && config.give_up_seconds <= 7.0 * 86400.0)
+        {
+            return Err(format!(
+                "[executor]: give_up_seconds = {} must be more than 0 and at most a week",
+                config.give_up_seconds
             ));
         }
         if config.max_array == 0 {

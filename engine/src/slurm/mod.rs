@@ -26,7 +26,7 @@ pub use commands::{Phase, Scheduler, SlurmCommands, TaskId, TaskState, parse_sta
 pub use config::{ExecutorConfig, ExecutorKind, ResourceTable, Resources};
 
 use crate::commit::Committer;
-use crate::run::{Executor, Job, JobResult, failed, settle};
+use crate::run::{Executor, Job, JobResult, Observer, failed, settle};
 use crate::spec::NodeError;
 use crate::ticket::{Outcome, Ticket, outcome_path, read_json, worker_error_path};
 
@@ -66,6 +66,8 @@ struct Task {
     unknown_since: Option<Instant>,
     /// When Slurm first said it completed while there was no outcome file yet.
     completed_at: Option<Instant>,
+    /// Whether the observer was told it runs.
+    started: bool,
 }
 
 #[derive(Default)]
@@ -76,6 +78,8 @@ struct State {
     stats: SlurmStats,
     closing: bool,
     cancelled: bool,
+    /// Since when every status query failed (reset by one that works).
+    status_failing_since: Option<Instant>,
 }
 
 struct Shared {
@@ -87,6 +91,7 @@ struct Shared {
     state: Mutex<State>,
     wake: Condvar,
     interrupt: Arc<AtomicBool>,
+    observer: Arc<dyn Observer>,
 }
 
 /// Runs instances as Slurm array tasks; see the module documentation.
@@ -110,13 +115,15 @@ const COMPLETED_GRACE: Duration = Duration::from_secs(90);
 impl SlurmExecutor {
     /// An executor that submits through `scheduler`. `worker` is the command line that
     /// runs one ticket, without the ticket (e.g. `dragflow --cache DIR exec-node`);
-    /// `interrupt` is set by a signal handler to cancel every job.
+    /// `interrupt` is set by a signal handler to cancel every job; `observer` hears when
+    /// a task starts running.
     pub fn new(
         store: Store,
         config: ExecutorConfig,
         worker: Vec<String>,
         scheduler: Box<dyn Scheduler>,
         interrupt: Arc<AtomicBool>,
+        observer: Arc<dyn Observer>,
     ) -> Result<SlurmExecutor, String> {
         if worker.is_empty() {
             return Err("no worker command".into());
@@ -133,6 +140,7 @@ impl SlurmExecutor {
             state: Mutex::new(State::default()),
             wake: Condvar::new(),
             interrupt,
+            observer,
         });
         let poller_shared = shared.clone();
         let poller = std::thread::Builder::new()
@@ -319,6 +327,7 @@ impl Shared {
                             unknown: 0,
                             unknown_since: None,
                             completed_at: None,
+                            started: false,
                         },
                     );
                 }
@@ -551,10 +560,25 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
         .into_iter()
         .collect();
     let mut states = match shared.scheduler.states(&jobs) {
-        Ok(s) => s,
+        Ok(s) => {
+            shared.lock().status_failing_since = None;
+            s
+        }
         Err(e) => {
-            // Slurm's controller may be busy or restarting: try again next poll.
+            // Slurm's controller may be busy or restarting: try again next poll, up to a
+            // point.
             tracing::warn!("asking Slurm for job states: {e}");
+            let since = *shared
+                .lock()
+                .status_failing_since
+                .get_or_insert_with(Instant::now);
+            if since.elapsed().as_secs_f64() >= shared.config.give_up_seconds {
+                let why = format!(
+                    "Slurm has not answered for {} s ({e}); its job may still run",
+                    since.elapsed().as_secs()
+                );
+                found.extend(rest.iter().map(|id| (*id, Found::Fail(why.clone()))));
+            }
             return found;
         }
     };
@@ -601,6 +625,10 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
             Some(s) => {
                 task.unknown = 0;
                 task.unknown_since = None;
+                if !task.started && s.state == "RUNNING" {
+                    task.started = true;
+                    shared.observer.started(&task.waiting.id);
+                }
                 let said = if s.reason.is_empty() || s.reason == "None" {
                     s.state.clone()
                 } else {

@@ -105,6 +105,8 @@ struct FakeSlurm {
     log: Arc<Mutex<FakeLog>>,
     /// Instance ids whose tickets were sent, in order.
     sent: Arc<Mutex<Vec<String>>>,
+    /// `squeue` fails every time, and no task leaves an outcome (Slurm unreachable).
+    unreachable: bool,
 }
 
 impl Scheduler for FakeSlurm {
@@ -145,6 +147,7 @@ impl Scheduler for FakeSlurm {
                 std::fs::write(&ticket, serde_json::to_vec(&t).unwrap()).unwrap();
             }
             let state = match (fate, tried) {
+                _ if self.unreachable => ("PENDING", "None"),
                 (Fate::AlwaysTimesOut, _) => ("TIMEOUT", "TimeLimit"),
                 (Fate::NodeFailsOnce, 0) => ("NODE_FAIL", "NodeDown"),
                 _ => {
@@ -163,6 +166,9 @@ impl Scheduler for FakeSlurm {
         Ok(job)
     }
     fn states(&self, jobs: &[u64]) -> Result<BTreeMap<TaskId, TaskState>, String> {
+        if self.unreachable {
+            return Err("squeue: error: Unable to contact slurm controller".into());
+        }
         let log = self.log.lock().unwrap();
         Ok(log
             .0
@@ -203,10 +209,16 @@ struct Run {
 }
 
 fn run(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32) -> Run {
-    run_with(dir, fate, retries, false)
+    run_with(dir, fate, retries, false, false)
 }
 
-fn run_with(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32, interrupted: bool) -> Run {
+fn run_with(
+    dir: &Path,
+    fate: BTreeMap<u64, Fate>,
+    retries: u32,
+    interrupted: bool,
+    unreachable: bool,
+) -> Run {
     let reg = registry();
     let p = load(&dir.join("p.toml"), &[], &reg).unwrap();
     let g = build(&p, &reg).unwrap();
@@ -218,10 +230,12 @@ fn run_with(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32, interrupted: bo
         fate,
         log: log.clone(),
         sent: Arc::new(Mutex::new(Vec::new())),
+        unreachable,
     };
     let mut config = ExecutorConfig {
         kind: ExecutorKind::Slurm,
         poll_seconds: 0.01,
+        give_up_seconds: 0.3,
         retries,
         ..ExecutorConfig::default()
     };
@@ -239,6 +253,7 @@ fn run_with(dir: &Path, fate: BTreeMap<u64, Fate>, retries: u32, interrupted: bo
         vec!["dragflow".into(), "exec-node".into()],
         Box::new(fake),
         Arc::new(AtomicBool::new(interrupted)),
+        Arc::new(Silent),
     )
     .unwrap();
     let out = execute(
@@ -355,9 +370,28 @@ fn a_worker_that_keys_an_instance_differently_refuses_it_with_the_difference() {
 #[test]
 fn after_an_interrupt_nothing_is_submitted() {
     let d = setup();
-    let r = run_with(d.path(), BTreeMap::new(), 1, true);
+    let r = run_with(d.path(), BTreeMap::new(), 1, true, false);
     assert_eq!(r.stats.sbatch_calls, 0);
     assert!(r.records.iter().all(|r| r.status != Status::Ran));
     let e = r.errors.values().next().unwrap();
     assert!(e.message.contains("interrupted"), "{}", e.message);
+}
+
+#[test]
+fn when_slurm_stops_answering_the_outstanding_instances_fail_after_the_give_up_time() {
+    let d = setup();
+    let t0 = std::time::Instant::now();
+    let r = run_with(d.path(), BTreeMap::new(), 1, false, true);
+    assert!(t0.elapsed() >= std::time::Duration::from_millis(300));
+    assert_eq!(
+        r.errors.len(),
+        6,
+        "five emits and `cheap`; `total` is skipped"
+    );
+    let e = r.errors.values().next().unwrap();
+    assert!(
+        e.message.contains("Slurm has not answered") && e.message.contains("Unable to contact"),
+        "{}",
+        e.message
+    );
 }
