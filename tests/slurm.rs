@@ -57,6 +57,20 @@ fn slurm_arrays() -> BTreeMap<String, usize> {
     arrays
 }
 
+/// Takes this test's turn with Slurm; `None` (the test skips) where no Slurm answers.
+fn slurm_turn() -> Option<std::sync::MutexGuard<'static, ()>> {
+    let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    slurm_up().then_some(turn)
+}
+
+/// The executor's `slurm: …` summary line of a run ("" if there is none).
+fn slurm_line(r: &Run) -> &str {
+    r.stderr
+        .lines()
+        .find(|l| l.starts_with("slurm: "))
+        .unwrap_or("")
+}
+
 /// Distinct array job ids Slurm knows of (all states).
 fn slurm_jobs() -> BTreeSet<String> {
     slurm_arrays().into_keys().collect()
@@ -137,10 +151,9 @@ fn outputs(p: &Project, lock: &str) -> BTreeMap<String, serde_json::Value> {
 
 #[test]
 fn a_fan_out_runs_as_one_job_array_per_wave_equals_a_local_run_and_reruns_submit_nothing() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    if !slurm_up() {
+    let Some(_turn) = slurm_turn() else {
         return;
-    }
+    };
     let p = project();
     let local = p.dragflow(&["run", "fan.toml", "--cache", "local", "--lock", "-q"]);
     assert_eq!(local.code, 0, "{}", local.stderr);
@@ -170,11 +183,7 @@ fn a_fan_out_runs_as_one_job_array_per_wave_equals_a_local_run_and_reruns_submit
     // Wave 1 is the eight `per` tasks, one array. The groups and `all` become ready as
     // the `per` results come in: one array for all three when those arrive in one poll,
     // else one per poll that made some ready.
-    let line = r
-        .stderr
-        .lines()
-        .find(|l| l.starts_with("slurm: "))
-        .unwrap_or_else(|| panic!("no slurm line: {}", r.stderr));
+    let line = slurm_line(&r);
     let arrays: BTreeMap<String, usize> = slurm_arrays()
         .into_iter()
         .filter(|(j, _)| !before.contains(j))
@@ -231,7 +240,7 @@ fn a_fan_out_runs_as_one_job_array_per_wave_equals_a_local_run_and_reruns_submit
         again.statuses()
     );
     assert!(
-        again.stderr.contains("slurm: 0 task(s) in 0 job array(s)"),
+        slurm_line(&again).starts_with("slurm: 0 task(s) in 0 job array(s)"),
         "{}",
         again.stderr
     );
@@ -267,10 +276,9 @@ poll_seconds = 0.2
 
 #[test]
 fn a_task_whose_worker_dies_is_retried_and_one_that_keeps_dying_fails_with_slurms_reason() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    if !slurm_up() {
+    let Some(_turn) = slurm_turn() else {
         return;
-    }
+    };
     let p = project();
     p.write("once.toml", &dying(&p, 1));
     let r = dragflow(
@@ -329,10 +337,9 @@ fn a_task_whose_worker_dies_is_retried_and_one_that_keeps_dying_fails_with_slurm
 
 #[test]
 fn ctrl_c_cancels_the_slurm_jobs_of_the_run() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    if !slurm_up() {
+    let Some(_turn) = slurm_turn() else {
         return;
-    }
+    };
     let p = project();
     p.write(
         "slow.toml",
@@ -390,10 +397,9 @@ fn ctrl_c_cancels_the_slurm_jobs_of_the_run() {
 
 #[test]
 fn a_restarted_controller_submits_only_what_is_not_finished() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    if !slurm_up() {
+    let Some(_turn) = slurm_turn() else {
         return;
-    }
+    };
     let p = project();
     // `all` is slow: the controller is killed while it runs, after every `per` finished.
     p.write(
@@ -449,11 +455,7 @@ fn a_restarted_controller_submits_only_what_is_not_finished() {
     assert_eq!(per_cached, 8, "finished work is not redone: {st:?}");
     // At most the instances that were still out are submitted again; the orphaned task
     // of `all` keeps its key's lease, and the new one finds its result when it ends.
-    let line = r
-        .stderr
-        .lines()
-        .find(|l| l.starts_with("slurm: "))
-        .unwrap_or("");
+    let line = slurm_line(&r);
     let tasks: usize = line
         .trim_start_matches("slurm: ")
         .split(' ')
@@ -498,10 +500,9 @@ impl Drop for FuseMount {
 
 #[test]
 fn a_cache_on_a_fuse_mount_locks_with_leases_and_serves_the_cluster() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    if !slurm_up() {
+    let Some(_turn) = slurm_turn() else {
         return;
-    }
+    };
     let Some(mount) = FuseMount::new() else {
         assert!(
             std::env::var_os("DRAGFLOW_REQUIRE_SLURM").is_none(),
@@ -549,10 +550,9 @@ fn a_cache_on_a_fuse_mount_locks_with_leases_and_serves_the_cluster() {
 
 #[test]
 fn a_sweep_runs_its_merged_graph_through_slurm_and_plain_runs_find_its_results() {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    if !slurm_up() {
+    let Some(_turn) = slurm_turn() else {
         return;
-    }
+    };
     let p = Project::new();
     p.write("chain.toml", include_str!("pipelines/chain.toml"));
     p.write("words.txt", "one two three\n");
@@ -579,11 +579,7 @@ fn a_sweep_runs_its_merged_graph_through_slurm_and_plain_runs_find_its_results()
     assert_eq!(status, ["ok", "ok", "ok"]);
     // `count` and `label` once, `double` and `report` per factor; `words` (a source) is
     // scanned by the controller.
-    let line = r
-        .stderr
-        .lines()
-        .find(|l| l.starts_with("slurm: "))
-        .unwrap_or("");
+    let line = slurm_line(&r);
     assert!(line.starts_with("slurm: 8 task(s) in "), "{line}");
     assert!(line.contains("1 settled here"), "{line}");
     for factor in [2, 3, 4] {
