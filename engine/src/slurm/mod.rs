@@ -420,14 +420,13 @@ fn poll_loop(shared: &Shared) {
         }
         last_poll = Instant::now();
         st.stats.polls += 1;
-        let ids: Vec<TaskId> = st.tasks.keys().copied().collect();
-        let waves: BTreeSet<PathBuf> = st
+        let snapshot: Snapshot = st
             .tasks
-            .values()
-            .filter_map(|t| t.ticket_path.parent().map(Path::to_path_buf))
+            .iter()
+            .map(|(id, t)| (*id, (t.ticket_path.clone(), t.unknown)))
             .collect();
         drop(st);
-        let found = poll_once(shared, &ids, &waves);
+        let found = poll_once(shared, &snapshot);
         let mut st = shared.lock();
         let mut retry = Vec::new();
         for (id, f) in found {
@@ -515,39 +514,40 @@ fn cancel_all(shared: &Shared, st: &mut State) {
 
 /// One poll, without the state lock: outcome files first (one listing per wave), then
 /// Slurm for the rest.
-fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<(TaskId, Found)> {
-    // Reading the directory (not stat-ing each file) also revalidates an NFS client's
-    // cached view of it.
+/// What the worker left beside `ticket`, if anything: its outcome, or why it could not
+/// run the ticket. `exists` says whether a file is there.
+fn read_back(ticket: &Path, exists: impl Fn(&Path) -> bool) -> Option<Found> {
+    let out = outcome_path(ticket);
+    if exists(&out) {
+        let r = read_json::<Outcome>(&out).and_then(Outcome::into_result);
+        return Some(Found::Outcome(Box::new(r)));
+    }
+    let err = worker_error_path(ticket);
+    exists(&err).then(|| {
+        let text = std::fs::read_to_string(&err).unwrap_or_default();
+        Found::WorkerError(text.trim().to_string())
+    })
+}
+
+/// The outstanding tasks at the start of a poll: ticket and polls unknown to Slurm.
+type Snapshot = BTreeMap<TaskId, (PathBuf, u32)>;
+
+fn poll_once(shared: &Shared, tasks: &Snapshot) -> Vec<(TaskId, Found)> {
+    // Reading the directory of each wave (not stat-ing each file) also revalidates an
+    // NFS client's cached view of it.
+    let waves: BTreeSet<&Path> = tasks.values().filter_map(|(t, _)| t.parent()).collect();
     let mut present: BTreeSet<PathBuf> = BTreeSet::new();
     for w in waves {
         if let Ok(rd) = std::fs::read_dir(w) {
             present.extend(rd.flatten().map(|e| e.path()));
         }
     }
-    let (paths, unknown): (BTreeMap<TaskId, PathBuf>, BTreeMap<TaskId, u32>) = {
-        let st = shared.lock();
-        (
-            ids.iter()
-                .filter_map(|id| st.tasks.get(id).map(|t| (*id, t.ticket_path.clone())))
-                .collect(),
-            ids.iter()
-                .filter_map(|id| st.tasks.get(id).map(|t| (*id, t.unknown)))
-                .collect(),
-        )
-    };
     let mut found = Vec::new();
     let mut rest = Vec::new();
-    for (id, ticket) in &paths {
-        let out = outcome_path(ticket);
-        let err = worker_error_path(ticket);
-        if present.contains(&out) {
-            let r = read_json::<Outcome>(&out).and_then(Outcome::into_result);
-            found.push((*id, Found::Outcome(Box::new(r))));
-        } else if present.contains(&err) {
-            let text = std::fs::read_to_string(&err).unwrap_or_default();
-            found.push((*id, Found::WorkerError(text.trim().to_string())));
-        } else {
-            rest.push(*id);
+    for (id, (ticket, _)) in tasks {
+        match read_back(ticket, |p| present.contains(p)) {
+            Some(f) => found.push((*id, f)),
+            None => rest.push(*id),
         }
     }
     if rest.is_empty() {
@@ -584,7 +584,7 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
     };
     let long_unknown: Vec<u64> = rest
         .iter()
-        .filter(|id| !states.contains_key(id) && unknown[id] + 1 >= UNKNOWN_BEFORE_ACCOUNTING)
+        .filter(|id| !states.contains_key(id) && tasks[id].1 + 1 >= UNKNOWN_BEFORE_ACCOUNTING)
         .map(|(j, _)| *j)
         .collect::<BTreeSet<_>>()
         .into_iter()
@@ -594,16 +594,9 @@ fn poll_once(shared: &Shared, ids: &[TaskId], waves: &BTreeSet<PathBuf>) -> Vec<
             states.entry(id).or_insert(s);
         }
     }
-    // The outcome is written before the task exits: a task that ended since the
-    // listing above may have one now.
-    let recheck = |id: &TaskId| {
-        let out = outcome_path(&paths[id]);
-        out.exists().then(|| {
-            Found::Outcome(Box::new(
-                read_json::<Outcome>(&out).and_then(Outcome::into_result),
-            ))
-        })
-    };
+    // The outcome (or the worker's error) is written before the task exits: a task that
+    // ended since the listing above may have one now.
+    let recheck = |id: &TaskId| read_back(&tasks[id].0, |p| p.exists());
     let mut st = shared.lock();
     for id in rest {
         let label = format!("Slurm job {}_{}", id.0, id.1);
