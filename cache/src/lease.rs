@@ -293,11 +293,16 @@ pub fn live_leases(dir: &Path, prefix: &str, ttl: Duration) -> Result<Vec<PathBu
 /// A run's share of the store: a lease of its own, taken only while no collection holds
 /// the store. Published first and checked after, so a run and a starting `gc` cannot
 /// both go ahead.
-pub fn share_store(dir: &Path, ttl: Duration) -> Result<Lease> {
+/// `on_wait` is called once, before the first wait, if a collection holds the store.
+pub fn share_store(dir: &Path, ttl: Duration, on_wait: &mut dyn FnMut()) -> Result<Lease> {
     let gc = dir.join("gc");
     let mut wait = Duration::from_millis(5);
+    let mut noticed = false;
     loop {
         while !is_stale(&gc, ttl)? {
+            if !std::mem::replace(&mut noticed, true) {
+                on_wait();
+            }
             std::thread::sleep(wait);
             wait = (wait * 2).min(Duration::from_millis(250));
         }
@@ -313,10 +318,24 @@ pub fn share_store(dir: &Path, ttl: Duration) -> Result<Lease> {
 
 /// The store to a collection alone: the `gc` lease, then a wait until no live run lease
 /// is left.
-pub fn own_store(dir: &Path, ttl: Duration) -> Result<Lease> {
-    let lease = Lease::create(&dir.join("gc"), ttl)?;
+/// `on_wait` is called once, before the first wait, if another collection or a run
+/// holds the store.
+pub fn own_store(dir: &Path, ttl: Duration, on_wait: &mut dyn FnMut()) -> Result<Lease> {
+    let gc = dir.join("gc");
+    let mut noticed = false;
+    let lease = match Lease::try_create(&gc, ttl)? {
+        Some(l) => l,
+        None => {
+            noticed = true;
+            on_wait();
+            Lease::create(&gc, ttl)?
+        }
+    };
     let mut wait = Duration::from_millis(5);
     while !live_leases(dir, "run-", ttl * RUN_LEASE_PATIENCE)?.is_empty() {
+        if !std::mem::replace(&mut noticed, true) {
+            on_wait();
+        }
         std::thread::sleep(wait);
         wait = (wait * 2).min(Duration::from_millis(250));
     }
@@ -394,11 +413,13 @@ mod tests {
         let d = tempfile::tempdir().unwrap();
         let dir = d.path().to_path_buf();
         let ttl = Duration::from_secs(5);
-        let run = share_store(&dir, ttl).unwrap();
+        let run = share_store(&dir, ttl, &mut || {}).unwrap();
         let order = Arc::new(Mutex::new(Vec::new()));
         let (o, dir2) = (order.clone(), dir.clone());
         let gc = std::thread::spawn(move || {
-            let g = own_store(&dir2, ttl).unwrap();
+            let mut waited = false;
+            let g = own_store(&dir2, ttl, &mut || waited = true).unwrap();
+            assert!(waited, "the collection says it waits");
             o.lock().unwrap().push("gc starts");
             std::thread::sleep(Duration::from_millis(300));
             o.lock().unwrap().push("gc ends");
@@ -409,7 +430,9 @@ mod tests {
         drop(run);
         std::thread::sleep(Duration::from_millis(100));
         // A run starting during the collection waits for its end.
-        let late = share_store(&dir, ttl).unwrap();
+        let mut waited = false;
+        let late = share_store(&dir, ttl, &mut || waited = true).unwrap();
+        assert!(waited, "the late run says it waits");
         order.lock().unwrap().push("late run starts");
         gc.join().unwrap();
         drop(late);
@@ -420,7 +443,7 @@ mod tests {
         // A run lease whose holder died does not hold a collection up past its time.
         std::fs::write(dir.join("run-dead"), "pid 1\n").unwrap();
         age(&dir.join("run-dead"), 6 * i64::from(RUN_LEASE_PATIENCE));
-        drop(own_store(&dir, ttl).unwrap());
+        drop(own_store(&dir, ttl, &mut || {}).unwrap());
         assert!(!dir.join("run-dead").exists());
     }
 }

@@ -145,30 +145,54 @@ pub struct StoreGuard {
 
 impl StoreGuard {
     /// `path` is the lock file; leases go into a `leases/` directory beside it.
-    pub(crate) fn shared(path: &Path, locking: Locking) -> Result<StoreGuard> {
+    /// `on_wait` is called once, before waiting, if a collection holds the store.
+    pub(crate) fn shared(
+        path: &Path,
+        locking: Locking,
+        on_wait: &mut dyn FnMut(),
+    ) -> Result<StoreGuard> {
         if locking == Locking::Lease {
-            let lease = share_store(&leases_dir(path), lease_time())?;
+            let lease = share_store(&leases_dir(path), lease_time(), on_wait)?;
             return Ok(StoreGuard {
                 _hold: Hold::Lease(lease),
             });
         }
         let file = open_lock_file(path)?;
-        file.lock_shared()
-            .map_err(CacheError::io("locking", path))?;
+        match file.try_lock_shared() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                on_wait();
+                file.lock_shared()
+                    .map_err(CacheError::io("locking", path))?;
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(CacheError::io("locking", path)(e)),
+        }
         Ok(StoreGuard {
             _hold: Hold::Flock(file),
         })
     }
 
-    pub(crate) fn exclusive(path: &Path, locking: Locking) -> Result<StoreGuard> {
+    /// The store alone; `on_wait` is called once, before waiting, if runs hold it.
+    pub(crate) fn exclusive(
+        path: &Path,
+        locking: Locking,
+        on_wait: &mut dyn FnMut(),
+    ) -> Result<StoreGuard> {
         if locking == Locking::Lease {
-            let lease = own_store(&leases_dir(path), lease_time())?;
+            let lease = own_store(&leases_dir(path), lease_time(), on_wait)?;
             return Ok(StoreGuard {
                 _hold: Hold::Lease(lease),
             });
         }
         let file = open_lock_file(path)?;
-        file.lock().map_err(CacheError::io("locking", path))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                on_wait();
+                file.lock().map_err(CacheError::io("locking", path))?;
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(CacheError::io("locking", path)(e)),
+        }
         Ok(StoreGuard {
             _hold: Hold::Flock(file),
         })
@@ -189,4 +213,51 @@ fn open_lock_file(path: &Path) -> Result<File> {
         .write(true)
         .open(path)
         .map_err(CacheError::io("opening lock", path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+    use std::time::Duration;
+
+    #[test]
+    fn a_collection_waits_for_runs_with_a_notice_and_runs_wait_for_it() {
+        let d = tempfile::tempdir().unwrap();
+        let lock = d.path().join("store.lock");
+        let mut quiet = || panic!("nothing holds the store yet");
+        let run = StoreGuard::shared(&lock, Locking::Flock, &mut quiet).unwrap();
+        // A second run shares the store without waiting.
+        let other = StoreGuard::shared(&lock, Locking::Flock, &mut quiet).unwrap();
+        let order = Arc::new(Mutex::new(Vec::new()));
+        let noticed = Arc::new(AtomicBool::new(false));
+        let (o, n, l) = (order.clone(), noticed.clone(), lock.clone());
+        let gc = std::thread::spawn(move || {
+            let g =
+                StoreGuard::exclusive(&l, Locking::Flock, &mut || n.store(true, Ordering::SeqCst))
+                    .unwrap();
+            o.lock().unwrap().push("gc");
+            std::thread::sleep(Duration::from_millis(200));
+            drop(g);
+        });
+        std::thread::sleep(Duration::from_millis(200));
+        assert!(
+            noticed.load(Ordering::SeqCst),
+            "the collection says it waits"
+        );
+        order.lock().unwrap().push("runs end");
+        drop((run, other));
+        std::thread::sleep(Duration::from_millis(100));
+        let mut late_waited = false;
+        let late = StoreGuard::shared(&lock, Locking::Flock, &mut || late_waited = true).unwrap();
+        assert!(
+            late_waited,
+            "a run started during the collection says it waits"
+        );
+        order.lock().unwrap().push("late run");
+        gc.join().unwrap();
+        drop(late);
+        assert_eq!(*order.lock().unwrap(), ["runs end", "gc", "late run"]);
+    }
 }

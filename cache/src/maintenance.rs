@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::{CacheError, Hash, Result, Store};
+use crate::{CacheError, Hash, Result, Store, StoreGuard};
 
 /// Outcome of [`Store::verify`].
 #[derive(Debug, Default, Serialize)]
@@ -144,10 +144,15 @@ impl Store {
     }
 
     /// Deletes every action entry not in `keep` and every object no kept entry needs,
-    /// plus leftover scratch files and stat entries of vanished files. Takes the store
-    /// lock exclusively, so it waits for running pipelines to finish.
-    pub fn gc(&self, keep: &BTreeSet<Hash>, dry_run: bool) -> Result<GcReport> {
-        let _guard = self.gc_guard()?;
+    /// plus leftover scratch files and stat entries of vanished files. The caller holds
+    /// the store alone (`guard`, from [`Store::gc_guard`]) and computed `keep` after it
+    /// took it: a run that ended while the collection waited has its results kept.
+    pub fn gc(
+        &self,
+        _guard: &StoreGuard,
+        keep: &BTreeSet<Hash>,
+        dry_run: bool,
+    ) -> Result<GcReport> {
         let mut report = GcReport::default();
         let mut live: BTreeSet<Hash> = BTreeSet::new();
         for key in self.action_keys() {
@@ -244,10 +249,13 @@ mod tests {
         s.put_action(&ka, &entry(a, sa, shared, ss)).unwrap();
         s.put_action(&kb, &entry(b, sb, shared, ss)).unwrap();
         let keep: BTreeSet<Hash> = [ka].into();
-        let dry = s.gc(&keep, true).unwrap();
+        let guard = s
+            .gc_guard(&mut || panic!("nobody else holds the store"))
+            .unwrap();
+        let dry = s.gc(&guard, &keep, true).unwrap();
         assert_eq!((dry.actions_removed, dry.objects_removed), (1, 1));
         assert!(s.has_object(&b), "dry run deletes nothing");
-        let r = s.gc(&keep, false).unwrap();
+        let r = s.gc(&guard, &keep, false).unwrap();
         assert_eq!(
             (r.actions_removed, r.objects_removed, r.objects_kept),
             (1, 1, 2)

@@ -136,14 +136,16 @@ impl Store {
         Ok(Scratch { path })
     }
 
-    /// Hold shared for the length of a run; garbage collection waits for it.
-    pub fn run_guard(&self) -> Result<StoreGuard> {
-        StoreGuard::shared(&self.root.join("store.lock"), self.locking)
+    /// Hold shared for the length of a run; garbage collection waits for it. `on_wait`
+    /// is called once, before waiting, if a collection holds the store.
+    pub fn run_guard(&self, on_wait: &mut dyn FnMut()) -> Result<StoreGuard> {
+        StoreGuard::shared(&self.root.join("store.lock"), self.locking, on_wait)
     }
 
-    /// Exclusive hold for garbage collection.
-    pub fn gc_guard(&self) -> Result<StoreGuard> {
-        StoreGuard::exclusive(&self.root.join("store.lock"), self.locking)
+    /// Exclusive hold for garbage collection. `on_wait` is called once, before waiting,
+    /// if runs hold the store.
+    pub fn gc_guard(&self, on_wait: &mut dyn FnMut()) -> Result<StoreGuard> {
+        StoreGuard::exclusive(&self.root.join("store.lock"), self.locking, on_wait)
     }
 
     fn sharded(&self, dir: &str, h: &Hash) -> PathBuf {

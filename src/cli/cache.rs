@@ -72,6 +72,16 @@ fn lockfile_keys(store: &dragflow_cache::Store) -> BTreeSet<Hash> {
 /// `dragflow cache gc`.
 pub fn gc(ctx: &Ctx, pipeline: Option<&Path>, keep_runs: usize, dry_run: bool) -> CmdResult {
     let store = open_store(ctx, pipeline)?;
+    // The store alone first, then what to keep: a run that ends while this waits has
+    // written its record by then, so its results are kept.
+    let guard = store
+        .gc_guard(&mut || {
+            eprintln!(
+                "waiting: runs are using {}; the collection starts when they end (Ctrl-C to give up: nothing is deleted before then)",
+                store.root().display()
+            )
+        })
+        .map_err(|e| CliError::failed(format!("error: {e}")))?;
     let records = record::list_records(&store);
     let split = records.len().saturating_sub(keep_runs);
     let (old, recent) = records.split_at(split);
@@ -82,7 +92,7 @@ pub fn gc(ctx: &Ctx, pipeline: Option<&Path>, keep_runs: usize, dry_run: bool) -
         }
     }
     let report = store
-        .gc(&keep, dry_run)
+        .gc(&guard, &keep, dry_run)
         .map_err(|e| CliError::failed(format!("error: {e}")))?;
     if !dry_run {
         for p in old {

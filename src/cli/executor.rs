@@ -192,9 +192,7 @@ pub fn exec_node(ctx: &Ctx, ticket: &Path) -> CmdResult {
     }
     let store = open_store(ctx, None)?;
     // Shared with the controller's runs: `cache gc` waits for this one too.
-    let _guard = store
-        .run_guard()
-        .map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let _guard = super::hold_for_run(&store)?;
     let registry = dragflow_nodes::registry();
     let outcome = match dragflow_engine::ticket::work(&store, &registry, ticket) {
         Ok(o) => o,

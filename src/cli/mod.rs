@@ -132,11 +132,56 @@ pub fn open_store(ctx: &Ctx, pipeline: Option<&Path>) -> Result<Store, CliError>
 /// Writes `value` as pretty JSON with a final newline (lockfiles, bundle and baseline
 /// descriptions, sweep points: files people read and diff). Exit 1 naming the file if
 /// it cannot be written.
+///
+/// The write is atomic (a temporary file beside it, synced, then renamed over it): a
+/// process killed meanwhile leaves the old file or the new one, never half of one.
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), CliError> {
     let mut bytes = serde_json::to_vec_pretty(value).unwrap_or_default();
     bytes.push(b'\n');
-    std::fs::write(path, bytes)
-        .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))
+    let failed =
+        |e: std::io::Error| CliError::failed(format!("error: writing {}: {e}", path.display()));
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let written = (|| {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(&bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(failed(e));
+    }
+    Ok(())
+}
+
+/// Takes the cache for a run (shared with other runs), saying so on stderr when it has to
+/// wait for a `cache gc` to finish first.
+pub fn hold_for_run(store: &Store) -> Result<dragflow_cache::StoreGuard, CliError> {
+    store
+        .run_guard(&mut || {
+            eprintln!(
+                "waiting: `dragflow cache gc` is collecting {}; this run starts when it ends",
+                store.root().display()
+            )
+        })
+        .map_err(|e| {
+            let read_only = matches!(
+                &e,
+                dragflow_cache::CacheError::Io { source, .. }
+                    if matches!(source.raw_os_error(), Some(libc::EROFS | libc::EACCES | libc::EPERM))
+            );
+            let hint = if read_only {
+                "\nhint: a run writes its results and locks into the cache; point it at a writable one with --cache DIR (or DRAGFLOW_CACHE). `show` and `cache verify` read a read-only cache"
+            } else {
+                ""
+            };
+            CliError::failed(format!("error: {e}{hint}"))
+        })
 }
 
 /// Sets up `tracing` (env `DRAGFLOW_LOG` overrides the level).

@@ -183,9 +183,7 @@ pub fn run(ctx: &Ctx, path: &Path, sets: &[String], args: RunArgs) -> CmdResult 
     let l = load(path, sets)?;
     let store = open_store(ctx, Some(path))?;
     let force = forced(&l, &args.force)?;
-    let _guard = store
-        .run_guard()
-        .map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let _guard = super::hold_for_run(&store)?;
     let latest = record::read_latest(&store, &l.pipeline.abs_path);
     let quiet = ctx.quiet || args.json;
     let observer = Arc::new(CliObserver::new(l.graph.instances.len(), quiet));

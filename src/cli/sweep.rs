@@ -383,9 +383,7 @@ pub fn sweep(ctx: &Ctx, path: &Path, sets: &[String], args: SweepArgs) -> CmdRes
     }
     let graph = &prep.sweep.graph;
     let store = open_store(ctx, Some(path))?;
-    let _guard = store
-        .run_guard()
-        .map_err(|e| CliError::failed(format!("error: {e}")))?;
+    let _guard = super::hold_for_run(&store)?;
     let abs = &prep.base.pipeline.abs_path;
     let latest = record::read_latest(&store, &record::latest_key(abs, RunCommand::Sweep));
     let quiet = ctx.quiet || args.json;
