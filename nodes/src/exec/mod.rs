@@ -271,7 +271,8 @@ impl NodeKind for Exec {
                 ),
                 Stop::Wait(e) => format!("waiting for `{program}`: {e}"),
             };
-            NodeError::new(what).with_details(tail(&stderr_path))
+            NodeError::new(format!("{what}{}", full_disk_note(&cwd)))
+                .with_details(tail(&stderr_path))
         })?;
         if let Some(max) = limits.max_bytes {
             let written = tree_size(&out) + tree_size(&log);
@@ -289,8 +290,11 @@ impl NodeKind for Exec {
                 Some(c) => format!("exit status {c}"),
                 None => "a signal".to_string(),
             };
-            return Err(NodeError::new(format!("`{program}` failed with {what}"))
-                .with_details(tail(&stderr_path)));
+            return Err(NodeError::new(format!(
+                "`{program}` failed with {what}{}",
+                full_disk_note(&cwd)
+            ))
+            .with_details(tail(&stderr_path)));
         }
         keep_declared_outputs(&p.outputs, &out)
     }
@@ -665,6 +669,31 @@ fn prune(dir: &Path, keep: &[PathBuf]) -> Result<(), NodeError> {
 }
 
 /// The last lines of a log file.
+/// Below this many free bytes a failed command's file system counts as full.
+const FULL_DISK_BYTES: u64 = 64 * 1024;
+
+/// "; the file system holding its scratch directory DIR is full …" when the file system holding `dir` (the command's
+/// scratch directory) has next to no room left: a command that fails for that reason
+/// often cannot even write its error message into its log there.
+fn full_disk_note(dir: &Path) -> String {
+    let Ok(c) = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes()) else {
+        return String::new();
+    };
+    // SAFETY: statvfs fills the zeroed struct; the path is NUL-terminated.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return String::new();
+    }
+    let free = st.f_bavail as u64 * st.f_frsize as u64;
+    if free >= FULL_DISK_BYTES {
+        return String::new();
+    }
+    format!(
+        "; the file system holding its scratch directory {} is full ({free} bytes free): No space left on device",
+        dir.display()
+    )
+}
+
 fn tail(path: &Path) -> String {
     let Ok(mut f) = fs::File::open(path) else {
         return String::new();
