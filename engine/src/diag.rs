@@ -82,7 +82,10 @@ impl Source {
 
     /// 1-based line and column (in characters) of a byte offset.
     pub fn position(&self, offset: usize) -> (usize, usize) {
-        let offset = offset.min(self.text.len());
+        let mut offset = offset.min(self.text.len());
+        while !self.text.is_char_boundary(offset) {
+            offset -= 1;
+        }
         let line = self.line_starts.partition_point(|&s| s <= offset).max(1) - 1;
         let start = self.line_starts[line];
         let col = self.text[start..offset].chars().count() + 1;
@@ -102,9 +105,18 @@ impl Source {
             .nth(line - 1)
             .unwrap_or_default()
             .to_string();
-        let end = span.end.max(span.start + 1).min(self.text.len());
-        let width = if end > span.start {
-            self.text[span.start..end]
+        // A parser's span may end (or even start) inside a multi-byte character: widen
+        // it to whole characters before slicing.
+        let mut start = span.start.min(self.text.len());
+        while !self.text.is_char_boundary(start) {
+            start -= 1;
+        }
+        let mut end = span.end.max(start + 1).min(self.text.len());
+        while !self.text.is_char_boundary(end) {
+            end += 1;
+        }
+        let width = if end > start {
+            self.text[start..end]
                 .lines()
                 .next()
                 .unwrap_or_default()
@@ -262,6 +274,18 @@ mod tests {
         assert!(out.contains("2 | kind = \"exce\""), "{out}");
         assert!(out.contains("  |        ^^^^^^"), "{out}");
         assert!(out.contains("  = hint: did you mean `exec`?"), "{out}");
+    }
+
+    #[test]
+    fn spans_inside_a_multibyte_character_are_widened_not_a_panic() {
+        // Found by fuzzing the loader: TOML's parser reported a span ending inside `§`.
+        let s = Source::new("p.toml", "# §2\nx = \"é\"\n".to_string());
+        let inside = s.text.find('§').unwrap() + 1;
+        let out = s.error(Span::new(inside - 1, inside), "bad").to_string();
+        assert!(out.contains("--> p.toml:1:3"), "{out}");
+        let out = s.error(Span::new(inside, inside + 1), "bad").to_string();
+        assert!(out.contains("--> p.toml:1:3"), "{out}");
+        assert_eq!(s.position(inside), (1, 3));
     }
 
     #[test]
