@@ -83,6 +83,20 @@ struct Merged {
     mats: BTreeMap<String, (Mat, String)>,
     numbers: BTreeMap<String, (f64, String)>,
     sequences: BTreeMap<String, (Vec<f64>, String)>,
+    /// The files read, for messages about what none of them has.
+    files: Vec<String>,
+}
+
+/// Values that are not finite (`.nan`, `.inf` in a FileStorage file) are refused: they
+/// would pass the range checks below (every comparison with NaN is false).
+fn finite<const R: usize, const C: usize>(
+    a: [[f64; C]; R],
+    what: &str,
+) -> Result<[[f64; C]; R], String> {
+    match a.iter().flatten().find(|v| !v.is_finite()) {
+        Some(v) => Err(format!("{what} holds {v}, not a finite number")),
+        None => Ok(a),
+    }
 }
 
 fn same_mat(a: &Mat, b: &Mat) -> bool {
@@ -100,6 +114,7 @@ fn same_mat(a: &Mat, b: &Mat) -> bool {
 
 impl Merged {
     fn add(&mut self, doc: Document, file: &str) -> Result<(), String> {
+        self.files.push(file.to_string());
         for (k, m) in doc.mats {
             if let Some((old, from)) = self.mats.get(&k)
                 && !same_mat(old, &m)
@@ -130,14 +145,22 @@ impl Merged {
             .find_map(|n| self.mats.get(*n).map(|(m, f)| (m, f.as_str())))
     }
 
+    /// "no `T` in the calibration file(s) (read: a.yml, b.yml)".
+    fn missing(&self, names: &[&str]) -> String {
+        format!(
+            "no `{}` in the calibration file(s) (read: {})",
+            names.join("` or `"),
+            self.files.join(", ")
+        )
+    }
+
     fn required<const R: usize, const C: usize>(
         &self,
         names: &[&str],
     ) -> Result<[[f64; C]; R], String> {
-        let (m, file) = self
-            .mat(names)
-            .ok_or_else(|| format!("no `{}` in the calibration file(s)", names.join("` or `")))?;
-        mat_array(m, &format!("`{}` in {file}", names[0]))
+        let (m, file) = self.mat(names).ok_or_else(|| self.missing(names))?;
+        let what = format!("`{}` in {file}", names[0]);
+        finite(mat_array(m, &what)?, &what)
     }
 
     fn optional<const R: usize, const C: usize>(
@@ -145,16 +168,18 @@ impl Merged {
         name: &str,
     ) -> Result<Option<[[f64; C]; R]>, String> {
         match self.mats.get(name) {
-            Some((m, file)) => mat_array(m, &format!("`{name}` in {file}")).map(Some),
+            Some((m, file)) => {
+                let what = format!("`{name}` in {file}");
+                finite(mat_array(m, &what)?, &what).map(Some)
+            }
             None => Ok(None),
         }
     }
 
     fn dist(&self, name: &str) -> Result<[f64; 5], String> {
-        let (m, file) = self
-            .mat(&[name])
-            .ok_or_else(|| format!("no `{name}` in the calibration file(s)"))?;
-        distortion(m, &format!("`{name}` in {file}"))
+        let (m, file) = self.mat(&[name]).ok_or_else(|| self.missing(&[name]))?;
+        let what = format!("`{name}` in {file}");
+        finite([distortion(m, &what)?], &what).map(|[d]| d)
     }
 
     fn image_size(&self, p: &Params) -> Result<(u32, u32), String> {
@@ -170,18 +195,53 @@ impl Merged {
                 (f64::from(p.image_width), f64::from(p.image_height))
             }
             _ => {
-                return Err("the calibration file(s) give no image size (image_width/image_height or imageSize); \
-                            set `image_width` and `image_height`"
-                    .into());
+                return Err(format!(
+                    "the calibration file(s) give no image size (image_width/image_height or imageSize); \
+                     set `image_width` and `image_height` (read: {})",
+                    self.files.join(", ")
+                ));
             }
         };
-        if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
-            return Err(format!(
-                "image size {w}×{h} is not a positive whole number of pixels"
-            ));
-        }
-        Ok((w as u32, h as u32))
+        let from = self
+            .numbers
+            .get("image_width")
+            .or_else(|| self.numbers.get("image_height"))
+            .map(|v| format!(" in {}", v.1))
+            .unwrap_or_default();
+        check_image_size(w, h).map_err(|e| format!("{e}{from}"))
     }
+}
+
+/// The largest image side accepted: a real camera has at most tens of thousands of
+/// pixels a side, and the size must fit OpenCV's `int`.
+const MAX_IMAGE_SIDE: f64 = 100_000.0;
+
+fn check_image_size(w: f64, h: f64) -> Result<(u32, u32), String> {
+    if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
+        return Err(format!(
+            "image size {w}×{h} is not a positive whole number of pixels"
+        ));
+    }
+    if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        return Err(format!(
+            "image size {w}×{h} is not a camera image (at most {MAX_IMAGE_SIDE} pixels a side)"
+        ));
+    }
+    Ok((w as u32, h as u32))
+}
+
+/// The checks `from_entries` makes, for a whole `calibration.json`: its values come from
+/// a file too.
+fn check_calibration(c: &StereoCalibration) -> Result<(), String> {
+    check_image_size(f64::from(c.image_width), f64::from(c.image_height))?;
+    for (name, m) in [("K1", &c.k1), ("K2", &c.k2), ("R", &c.r)] {
+        finite(*m, &format!("`{name}`"))?;
+    }
+    finite([c.d1, c.d2], "`D1`/`D2`")?;
+    finite([c.t], "`T`")?;
+    check_camera(&c.k1, "K1")?;
+    check_camera(&c.k2, "K2")?;
+    check_rotation(&c.r)
 }
 
 fn check_camera(k: &Mat3, name: &str) -> Result<(), String> {
@@ -215,14 +275,21 @@ fn check_rotation(r: &Mat3) -> Result<(), String> {
 
 /// A calibration from merged FileStorage entries.
 fn from_entries(m: &Merged, p: &Params) -> Result<StereoCalibration, String> {
-    let k1: Mat3 = m.required(&["K1", "M1", "cameraMatrix1"])?;
-    let k2: Mat3 = m.required(&["K2", "M2", "cameraMatrix2"])?;
-    check_camera(&k1, "K1")?;
-    check_camera(&k2, "K2")?;
+    const K1: [&str; 3] = ["K1", "M1", "cameraMatrix1"];
+    const K2: [&str; 3] = ["K2", "M2", "cameraMatrix2"];
+    // The value checks name the file the value came from.
+    let within = |names: &[&str]| {
+        let file = m.mat(names).map(|(_, f)| f.to_string()).unwrap_or_default();
+        move |e: String| format!("{e} (in {file})")
+    };
+    let k1: Mat3 = m.required(&K1)?;
+    let k2: Mat3 = m.required(&K2)?;
+    check_camera(&k1, "K1").map_err(within(&K1))?;
+    check_camera(&k2, "K2").map_err(within(&K2))?;
     let d1 = m.dist("D1")?;
     let d2 = m.dist("D2")?;
     let r: Mat3 = m.required(&["R"])?;
-    check_rotation(&r)?;
+    check_rotation(&r).map_err(within(&["R"]))?;
     let t: [[f64; 1]; 3] = m.required(&["T"])?;
     let t = [t[0][0], t[1][0], t[2][0]];
     let (width, height) = m.image_size(p)?;
@@ -316,9 +383,15 @@ impl NodeKind for CalibrationImport {
             )));
         };
         if names.is_empty() {
-            return Err(NodeError::new(
-                "the input holds no calibration file (.yml, .yaml, .xml, .json)",
-            ));
+            let held: Vec<String> = input.tree.files.keys().map(|n| origin(input, n)).collect();
+            return Err(NodeError::new(format!(
+                "the input holds no calibration file (.yml, .yaml, .xml, .json); it holds: {}",
+                if held.is_empty() {
+                    "nothing".to_string()
+                } else {
+                    held.join(", ")
+                }
+            )));
         }
         let mut merged = Merged::default();
         for name in &names {
@@ -326,10 +399,14 @@ impl NodeKind for CalibrationImport {
             let bytes = ctx.read_file(input, name)?;
             let text = String::from_utf8(bytes)
                 .map_err(|_| NodeError::new(format!("{path}: not a text file")))?;
+            if text.trim().is_empty() {
+                return Err(NodeError::new(format!("{path}: the file is empty")));
+            }
             // dragflow's own calibration.json is taken whole.
             if name.rsplit('/').next() == Some(JSON_FILE)
                 && let Ok(cal) = serde_json::from_str::<StereoCalibration>(&text)
             {
+                check_calibration(&cal).map_err(|e| NodeError::new(format!("{path}: {e}")))?;
                 let yaml = stereo_yaml(&cal);
                 return write_outputs(ctx, &cal, yaml);
             }

@@ -112,6 +112,16 @@ fn check_board(params: &Params) -> Vec<ParamIssue> {
     }
 }
 
+/// "; it holds: a.txt, b.csv" for a message about what an input lacks (empty if nothing).
+fn held(a: &Artifact) -> String {
+    let names: Vec<String> = a.tree.files.keys().take(5).map(|n| origin(a, n)).collect();
+    if names.is_empty() {
+        return String::new();
+    }
+    let more = if a.tree.files.len() > 5 { ", …" } else { "" };
+    format!("; it holds: {}{more}", names.join(", "))
+}
+
 /// One image after detection: its size and corners, or why it cannot be used.
 type Found = Result<(Size, Vec<[f32; 2]>), String>;
 
@@ -336,9 +346,14 @@ impl NodeKind for CalibrateStereo {
         let (left, right) = (ctx.input("left")?, ctx.input("right")?);
         let (ln, rn) = (image_names(left), image_names(right));
         if ln.is_empty() || rn.is_empty() {
-            let side = if ln.is_empty() { "left" } else { "right" };
+            let (side, a) = if ln.is_empty() {
+                ("left", left)
+            } else {
+                ("right", right)
+            };
             return Err(NodeError::new(format!(
-                "the {side} input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm)"
+                "the {side} input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm){}",
+                held(a)
             )));
         }
         if ln.len() != rn.len() {
@@ -588,9 +603,10 @@ impl NodeKind for CalibrateMono {
         let input = ctx.input("images")?;
         let names = image_names(input);
         if names.is_empty() {
-            return Err(NodeError::new(
-                "the input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm)",
-            ));
+            return Err(NodeError::new(format!(
+                "the input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm){}",
+                held(input)
+            )));
         }
         let images: Vec<(&Artifact, String)> = names.iter().map(|n| (input, n.clone())).collect();
         let mut found = detect_all(ctx, &images, &p)?;

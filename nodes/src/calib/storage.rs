@@ -131,6 +131,7 @@ pub fn read_document(text: &str, origin: &str) -> Result<Document, String> {
             }
             doc.sequences.insert(key, v);
         } else if node.is_map().unwrap_or(false) {
+            check_matrix_size(&node).map_err(|e| format!("{origin}: `{key}` {e}"))?;
             let m = node
                 .mat()
                 .map_err(|e| format!("{origin}: `{key}` is not a matrix: {}", e.message))?;
@@ -140,4 +141,93 @@ pub fn read_document(text: &str, origin: &str) -> Result<Document, String> {
         }
     }
     Ok(doc)
+}
+
+/// Values per element of a FileStorage `dt` (`d` 1, `3d` 3, `2f` 2, …); `None` when it
+/// is not a plain format string.
+fn channels(dt: &str) -> Option<u64> {
+    let mut total = 0u64;
+    let mut count = String::new();
+    for c in dt.chars() {
+        if c.is_ascii_digit() {
+            count.push(c);
+        } else if "ucwsifdhr".contains(c) {
+            total += if count.is_empty() {
+                1
+            } else {
+                count.parse::<u64>().ok()?
+            };
+            count.clear();
+        } else {
+            return None;
+        }
+    }
+    (count.is_empty() && total > 0).then_some(total)
+}
+
+/// A matrix node's declared size against the values its `data` holds, before OpenCV
+/// allocates the matrix from the header (a corrupt `rows: 100000` would reserve
+/// gigabytes, then fail). Nodes that are no plain matrix are left to OpenCV.
+fn check_matrix_size(node: &core::FileNode) -> Result<(), String> {
+    let int = |name: &str| -> Option<f64> {
+        let n = node.get(name).ok()?;
+        n.is_int().unwrap_or(false).then(|| n.real().ok()).flatten()
+    };
+    let (Some(rows), Some(cols)) = (int("rows"), int("cols")) else {
+        return Ok(());
+    };
+    let Some(data) = node
+        .get("data")
+        .ok()
+        .filter(|d| d.is_seq().unwrap_or(false))
+    else {
+        return Ok(());
+    };
+    let held = data.size().unwrap_or(0) as u64;
+    let cn = node
+        .get("dt")
+        .ok()
+        .and_then(|d| d.string().ok())
+        .and_then(|d| channels(&d))
+        .unwrap_or(1);
+    if rows < 0.0 || cols < 0.0 {
+        return Err(format!("declares {rows}×{cols} values, a negative size"));
+    }
+    let declared = (rows as u64)
+        .checked_mul(cols as u64)
+        .and_then(|n| n.checked_mul(cn));
+    if declared != Some(held) {
+        let per = if cn > 1 {
+            format!(" of {cn} channels")
+        } else {
+            String::new()
+        };
+        return Err(format!(
+            "declares {rows}×{cols} values{per}, but its data holds {held}"
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_declared_matrix_size_is_checked_against_its_data() {
+        assert_eq!(channels("d"), Some(1));
+        assert_eq!(channels("3f"), Some(3));
+        assert_eq!(channels("2d"), Some(2));
+        assert_eq!(channels("x"), None);
+        let yaml = "%YAML:1.0\n---\nK1: !!opencv-matrix\n   rows: 100000\n   cols: 100000\n   \
+                    dt: d\n   data: [ 1., 2., 3. ]\n";
+        let e = read_document(yaml, "k.yml").err().unwrap_or_default();
+        assert!(
+            e.contains("k.yml: `K1` declares 100000×100000 values, but its data holds 3"),
+            "{e}"
+        );
+        let ok = "%YAML:1.0\n---\nT: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n   \
+                  data: [ 1., 2., 3. ]\n";
+        assert!(read_document(ok, "t.yml").is_ok());
+    }
 }

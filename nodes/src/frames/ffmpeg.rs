@@ -15,6 +15,8 @@ use crate::image::Gray;
 
 /// How much of ffmpeg's stderr a message keeps.
 const STDERR_KEEP: usize = 4096;
+/// The largest frame accepted, as 8-bit grey (images have the same bound).
+const MAX_FRAME_BYTES: u64 = 512 << 20;
 
 /// What `ffprobe` says of a video's first video stream.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,9 +51,13 @@ struct FrameJson {
     height: Option<u32>,
 }
 
-/// `file:` keeps ffmpeg from reading a colon in a path as a protocol.
-fn file_url(path: &Path) -> String {
-    format!("file:{}", path.display())
+/// `file:` keeps ffmpeg from reading a colon in a path as a protocol. The argument keeps
+/// the path's bytes (a directory whose name is not UTF-8 is still found); the text is
+/// how ffmpeg's messages spell it.
+fn file_url(path: &Path) -> (std::ffi::OsString, String) {
+    let mut arg = std::ffi::OsString::from("file:");
+    arg.push(path.as_os_str());
+    (arg, format!("file:{}", path.display()))
 }
 
 /// A message for a tool that could not be started.
@@ -88,7 +94,7 @@ fn run_probe(path: &Path, frames: bool) -> Result<ProbeJson, String> {
     } else {
         "stream=width,height,r_frame_rate,avg_frame_rate"
     };
-    let url = file_url(path);
+    let (arg, url) = file_url(path);
     let out = Command::new("ffprobe")
         .args([
             "-v",
@@ -99,7 +105,7 @@ fn run_probe(path: &Path, frames: bool) -> Result<ProbeJson, String> {
             entries,
         ])
         .args(["-of", "json"])
-        .arg(&url)
+        .arg(&arg)
         .stdin(Stdio::null())
         .output()
         .map_err(|e| spawn_error("ffprobe", &e))?;
@@ -127,6 +133,14 @@ fn stream_info(p: &ProbeJson) -> Result<VideoInfo, String> {
     };
     if width == 0 || height == 0 {
         return Err(format!("the video stream's frames are {width}×{height}"));
+    }
+    // Each frame is read into a buffer of this size: a corrupt or hostile header must be
+    // refused, not allocated (the same bound as images).
+    if u64::from(width) * u64::from(height) > MAX_FRAME_BYTES {
+        return Err(format!(
+            "the video stream's frames are {width}×{height}, more than {} MiB each",
+            MAX_FRAME_BYTES >> 20
+        ));
     }
     // r_frame_rate is the stream's base rate; on a variable-rate file it can be a time
     // base (90000/1) far above the frames' average, which is then the better guess.
@@ -199,10 +213,10 @@ impl VideoDecoder {
         // every decoded frame once, none duplicated or dropped to make a constant rate.
         // `-pix_fmt gray`: swscale's conversion to full-range grey (limited-range YUV
         // stretched to 0..255, RGB weighted), as OpenCV's grey decoding gave.
-        let url = file_url(path);
+        let (arg, url) = file_url(path);
         let mut child = Command::new("ffmpeg")
             .args(["-nostdin", "-v", "error", "-noautorotate", "-i"])
-            .arg(&url)
+            .arg(&arg)
             .args(["-map", "0:v:0", "-fps_mode", "passthrough"])
             .args(["-f", "rawvideo", "-pix_fmt", "gray", "pipe:1"])
             .stdin(Stdio::null())
@@ -345,5 +359,8 @@ mod tests {
         let p: ProbeJson =
             serde_json::from_str(r#"{"streams":[{"width":0,"height":48}]}"#).unwrap();
         assert!(stream_info(&p).unwrap_err().contains("0×48"));
+        let p: ProbeJson =
+            serde_json::from_str(r#"{"streams":[{"width":100000,"height":100000}]}"#).unwrap();
+        assert!(stream_info(&p).unwrap_err().contains("more than 512 MiB"));
     }
 }

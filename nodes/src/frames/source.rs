@@ -57,9 +57,15 @@ impl<'a> PairSource<'a> {
         frames: &'a Artifact,
         scratch: &Path,
     ) -> Result<PairSource<'a>, NodeError> {
+        if !frames.tree.files.contains_key(FRAMES_FILE) {
+            return Err(NodeError::new(format!(
+                "the stereo frames have no {FRAMES_FILE} (it says how many frames there are, their size and rate)"
+            )));
+        }
         let json = ctx.read_file(frames, FRAMES_FILE)?;
         let m: FramesManifest = serde_json::from_slice(&json)
             .map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
+        check_manifest(&m).map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
         let source = match &m.storage {
             FrameStorage::Images { left, right } => {
                 if left.len() != m.count || right.len() != m.count {
@@ -69,6 +75,17 @@ impl<'a> PairSource<'a> {
                         left.len(),
                         right.len()
                     )));
+                }
+                for (side, names) in [("left", left), ("right", right)] {
+                    if let Some((k, n)) = names
+                        .iter()
+                        .enumerate()
+                        .find(|(_, n)| !frames.tree.files.contains_key(&format!("{side}/{n}")))
+                    {
+                        return Err(NodeError::new(format!(
+                            "{FRAMES_FILE}: frame {k} is {side}/{n}, which the frame set does not hold"
+                        )));
+                    }
                 }
                 let list = |side: &str, names: &[String]| {
                     names
@@ -82,13 +99,38 @@ impl<'a> PairSource<'a> {
                 }
             }
             FrameStorage::Video { left, right } => {
+                for name in [left, right] {
+                    let Some(entry) = frames.tree.files.get(name) else {
+                        return Err(NodeError::new(format!(
+                            "{FRAMES_FILE}: the video {name} is not in the frame set"
+                        )));
+                    };
+                    // Every frame takes at least a byte of its file: a count beyond the
+                    // file's size is corrupt (and would be looped over frame by frame).
+                    if m.count as u64 > entry.size {
+                        return Err(NodeError::new(format!(
+                            "{FRAMES_FILE}: count is {} but the video {name} has only {} bytes",
+                            m.count, entry.size
+                        )));
+                    }
+                }
                 ctx.materialize(frames, scratch)?;
                 let names = [format!("left video {left}"), format!("right video {right}")];
+                let decoders = Box::new([
+                    open_video(&scratch.join(left), &names[0])?,
+                    open_video(&scratch.join(right), &names[1])?,
+                ]);
+                for (d, name) in decoders.iter().zip(&names) {
+                    let i = d.info();
+                    if (i.width, i.height) != (m.width, m.height) {
+                        return Err(NodeError::new(format!(
+                            "{name}: the frames are {}×{} but {FRAMES_FILE} says {}×{}",
+                            i.width, i.height, m.width, m.height
+                        )));
+                    }
+                }
                 FrameSource::Video {
-                    decoders: Box::new([
-                        open_video(&scratch.join(left), &names[0])?,
-                        open_video(&scratch.join(right), &names[1])?,
-                    ]),
+                    decoders,
                     names,
                     next: 0,
                 }
@@ -182,6 +224,40 @@ impl<'a> PairSource<'a> {
             }
         }
     }
+}
+
+/// The largest frame accepted, decoded (as for images: a corrupt or hostile size must
+/// get an error, not an allocation per frame).
+const MAX_FRAME_BYTES: u64 = 512 << 20;
+
+/// What `frames.json` says, checked before anything is read or allocated from it.
+fn check_manifest(m: &FramesManifest) -> Result<(), String> {
+    if !(m.fps.is_finite() && m.fps > 0.0) {
+        return Err(format!(
+            "fps is {}; it must be a positive frame rate",
+            m.fps
+        ));
+    }
+    if let Some(e) = m.exposure_ms
+        && !(e.is_finite() && e >= 0.0)
+    {
+        return Err(format!("exposure_ms is {e}; it must be zero or more"));
+    }
+    if m.width == 0 || m.height == 0 {
+        return Err(format!("the frames are {}×{} px", m.width, m.height));
+    }
+    if u64::from(m.width) * u64::from(m.height) > MAX_FRAME_BYTES {
+        return Err(format!(
+            "the frames are {}×{} px, more than {} MiB each",
+            m.width,
+            m.height,
+            MAX_FRAME_BYTES >> 20
+        ));
+    }
+    if m.count == 0 {
+        return Err("count is 0: the recording has no frames".into());
+    }
+    Ok(())
 }
 
 /// Starts decoding the video file at `path` (an `ffmpeg` child); errors name it as

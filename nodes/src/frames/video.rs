@@ -72,9 +72,15 @@ fn copy_single(
 ) -> Result<std::path::PathBuf, NodeError> {
     let names: Vec<&String> = a.tree.files.keys().collect();
     let [name] = names.as_slice() else {
+        let shown: Vec<String> = names.iter().map(|n| crate::image::origin(a, n)).collect();
         return Err(NodeError::new(format!(
-            "`{port}` must hold exactly one video file, it holds {}",
-            names.len()
+            "`{port}` must hold exactly one video file, it holds {}{}",
+            names.len(),
+            if shown.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", shown.join(", "))
+            }
         )));
     };
     let ext = std::path::Path::new(name.as_str())
@@ -90,6 +96,9 @@ fn copy_single(
 
 /// Frame count, size and container frame rate, by decoding every frame.
 fn probe(path: &std::path::Path, shown: &str) -> Result<(usize, u32, u32, f64), NodeError> {
+    if std::fs::metadata(path).is_ok_and(|m| m.len() == 0) {
+        return Err(NodeError::new(format!("{shown}: the file is empty")));
+    }
     let (info, count) =
         ffmpeg::count_frames(path).map_err(|e| NodeError::new(format!("{shown}: {e}")))?;
     Ok((count, info.width, info.height, info.fps))

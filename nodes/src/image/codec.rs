@@ -112,6 +112,20 @@ fn decode_other(bytes: &[u8]) -> Result<Gray, String> {
     if reader.format().is_none() {
         return Err(format!("{UNREADABLE})"));
     }
+    // The header's size, to say what is wrong when it is too large (the decoder's own
+    // limit error says only "Memory limit exceeded"); reading it allocates nothing.
+    let dims = image::ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .ok()
+        .and_then(|r| r.into_dimensions().ok());
+    if let Some((w, h)) = dims
+        && u64::from(w) * u64::from(h) > MAX_DECODED_BYTES as u64
+    {
+        return Err(format!(
+            "the image declares {w} × {h} pixels, more than {} MiB decoded",
+            MAX_DECODED_BYTES >> 20
+        ));
+    }
     let img = reader.decode().map_err(|e| format!("{UNREADABLE}: {e})"))?;
     let (width, height) = (img.width(), img.height());
     use image::DynamicImage as D;
@@ -211,6 +225,15 @@ mod tests {
         png[29..33].copy_from_slice(&crc.to_be_bytes());
         let e = decode_gray(&png).unwrap_err();
         assert!(e.contains("60000 × 60000 pixels, more than 512 MiB"), "{e}");
+    }
+
+    #[test]
+    fn a_pnm_header_declaring_gigapixels_is_refused_with_its_size() {
+        let e = decode_gray(b"P5\n100000 100000\n255\n\0\0").unwrap_err();
+        assert!(
+            e.contains("100000 × 100000 pixels, more than 512 MiB"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -123,8 +123,17 @@ pub fn read_stl(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
             w.mesh.faces.push(face);
         }
     } else if bytes.starts_with(b"solid") {
-        let text = std::str::from_utf8(bytes)
-            .map_err(|e| format!("{origin}: ASCII STL is not text (byte {})", e.valid_up_to()))?;
+        let text = std::str::from_utf8(bytes).map_err(|e| match binary_size {
+            // Binary files may begin with "solid" too: then the count is what is wrong.
+            Some(s) => format!(
+                "{origin}: neither ASCII STL (byte {} is not text) nor binary STL ({} triangles \
+                 need {s} bytes, the file has {})",
+                e.valid_up_to(),
+                (s - 84) / 50,
+                bytes.len()
+            ),
+            None => format!("{origin}: ASCII STL is not text (byte {})", e.valid_up_to()),
+        })?;
         let mut corners = Vec::new();
         for (n, line) in text.lines().enumerate() {
             let mut it = line.split_whitespace();
@@ -158,6 +167,12 @@ pub fn read_stl(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
                 }
                 _ => {}
             }
+        }
+        if !corners.is_empty() {
+            return Err(format!(
+                "{origin}: the file ends inside a facet (truncated?), after {} of its vertices",
+                corners.len()
+            ));
         }
     } else {
         return Err(match binary_size {
@@ -228,5 +243,13 @@ mod tests {
         assert!(e.contains("c.stl") && e.contains("needs"), "{e}");
         let e = read_stl(b"solid x\nfacet\nvertex 0 0\n", "d.stl").unwrap_err();
         assert!(e.contains("line 3"), "{e}");
+        let e = read_stl(b"solid x\nfacet\nvertex 0 0 0\n", "e.stl").unwrap_err();
+        assert!(e.contains("e.stl: the file ends inside a facet"), "{e}");
+        let mut solid = write_stl(&cuboid(1.0, 1.0, 1.0));
+        solid[..5].copy_from_slice(b"solid");
+        solid[80..84].copy_from_slice(&7u32.to_le_bytes());
+        solid[100] = 0xff;
+        let e = read_stl(&solid, "f.stl").unwrap_err();
+        assert!(e.contains("7 triangles need 434 bytes"), "{e}");
     }
 }

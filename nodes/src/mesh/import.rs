@@ -97,6 +97,9 @@ impl NodeKind for MeshImport {
             ))
         }
         .map_err(NodeError::new)?;
+        if mesh.faces.is_empty() {
+            return Err(NodeError::new(format!("{origin}: no faces")));
+        }
         let (factor, units) = match p.units.as_str() {
             "m" => (1.0, Units::M),
             "cm" => (1e-2, Units::M),

@@ -42,6 +42,22 @@ struct Element {
     name: String,
     count: usize,
     props: Vec<Property>,
+    /// Its `element` line in the header, for messages.
+    line: usize,
+}
+
+impl Element {
+    /// The fewest bytes one item takes in the body: binary, its scalars and list counts
+    /// (every list empty); ASCII, one character and a separator per value.
+    fn min_size(&self, binary: bool) -> usize {
+        self.props
+            .iter()
+            .map(|p| match (p, binary) {
+                (Property::Scalar(_, t) | Property::List(_, t, _), true) => t.size(),
+                (_, false) => 2,
+            })
+            .sum()
+    }
 }
 
 /// Decodes a PLY mesh; `origin` names the file in error messages.
@@ -74,6 +90,7 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
                     .parse()
                     .map_err(|_| at(&format!("bad element count `{count}`")))?,
                 props: Vec::new(),
+                line: n + 1,
             }),
             ["property", "list", c, i, name] => {
                 let (c, i) = (
@@ -99,9 +116,36 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
         }
     }
     let binary = binary.ok_or_else(|| format!("{origin}: no `format` line"))?;
+    // Every count is checked against the body before it is read, so a corrupt header
+    // (10^12 vertices) fails at once instead of looping or growing without end.
+    let mut room = body.len() + 1;
+    for el in &elements {
+        let min = el.min_size(binary);
+        if min == 0 && matches!(el.name.as_str(), "vertex" | "face") && el.count > 0 {
+            return Err(format!(
+                "{origin}: line {}: element `{}` has no properties",
+                el.line, el.name
+            ));
+        }
+        let need = el.count.checked_mul(min);
+        match need {
+            Some(need) if need <= room => room -= need,
+            _ => {
+                return Err(format!(
+                    "{origin}: line {}: element `{}` declares {} items of at least {min} bytes each, \
+                     but the body holds only {} bytes (truncated or corrupt header)",
+                    el.line,
+                    el.name,
+                    el.count,
+                    body.len()
+                ));
+            }
+        }
+    }
     let mut mesh = TriMesh::default();
     let mut reader = Body::new(body, binary, origin);
-    for el in &elements {
+    // Elements without properties take no bytes, whatever their count: nothing to read.
+    for el in elements.iter().filter(|e| !e.props.is_empty()) {
         for item in 0..el.count {
             let mut xyz = [f64::NAN; 3];
             let mut face: Vec<f64> = Vec::new();
@@ -144,6 +188,14 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
                         return Err(
                             reader.error(&format!("face {item} has {} vertices", face.len()))
                         );
+                    }
+                    if let Some(bad) = face
+                        .iter()
+                        .find(|i| !(i.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(*i)))
+                    {
+                        return Err(reader.error(&format!(
+                            "face {item} refers to vertex {bad}, not a vertex index"
+                        )));
                     }
                     for k in 1..face.len() - 1 {
                         mesh.faces
@@ -264,5 +316,17 @@ mod tests {
                 .unwrap_err()
                 .contains("not a PLY")
         );
+        let head = "ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\n\
+                    property float x\nproperty float y\nproperty float z\nend_header\n";
+        let e = read_ply(head.as_bytes(), "h.ply").unwrap_err();
+        assert!(
+            e.contains("h.ply: line 3") && e.contains("declares 1000000000000 items"),
+            "{e}"
+        );
+        let neg = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
+                   property float z\nelement face 1\nproperty list uchar int vertex_indices\n\
+                   end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 -1 2\n";
+        let e = read_ply(neg.as_bytes(), "n.ply").unwrap_err();
+        assert!(e.contains("refers to vertex -1"), "{e}");
     }
 }

@@ -171,10 +171,13 @@ pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PointCloud, String> {
     let rec =
         24 + if normals { 12 } else { 0 } + if colors { 3 } else { 0 } + if errors { 4 } else { 0 };
     let body = &bytes[hlen..];
-    if body.len() as u64 != count as u64 * rec as u64 {
+    // Checked before anything is allocated: a corrupt count (2^60) must not overflow or
+    // reserve memory, whatever the body holds.
+    let need = (count as u64).checked_mul(rec as u64);
+    if need != Some(body.len() as u64) {
+        let need = need.map_or_else(|| "more than 2^64".to_string(), |n| n.to_string());
         return Err(format!(
-            "{origin}: byte {hlen}: {count} points of {rec} bytes need {} bytes, the file holds {}",
-            count as u64 * rec as u64,
+            "{origin}: byte {hlen}: {count} points of {rec} bytes need {need} bytes, the file holds {}",
             body.len()
         ));
     }
@@ -202,6 +205,20 @@ pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PointCloud, String> {
         if let Some(e) = &mut c.errors {
             e.push(f32_at(o));
         }
+    }
+    if let Some(k) = c
+        .positions
+        .iter()
+        .position(|p| !p.iter().all(|v| v.is_finite()))
+    {
+        let p = c.positions[k];
+        return Err(format!(
+            "{origin}: byte {}: point {k} is not finite ({} {} {})",
+            hlen + k * rec,
+            p.x,
+            p.y,
+            p.z
+        ));
     }
     Ok(c)
 }
@@ -236,6 +253,13 @@ pub fn load_cloud(
     ctx: &NodeContext<'_>,
     a: &Artifact,
 ) -> Result<(PointCloud, CloudManifest), NodeError> {
+    for name in [CLOUD_FILE, POINTS_FILE] {
+        if !a.tree.files.contains_key(name) {
+            return Err(NodeError::new(format!(
+                "the point cloud has no {name} (a PointCloud holds {POINTS_FILE} and {CLOUD_FILE})"
+            )));
+        }
+    }
     let json = ctx.read_file(a, CLOUD_FILE)?;
     let manifest: CloudManifest =
         serde_json::from_slice(&json).map_err(|e| NodeError::new(format!("{CLOUD_FILE}: {e}")))?;
@@ -275,5 +299,17 @@ mod tests {
         assert_eq!(decode_cloud(&encode_cloud(&bare), "p.ply").unwrap(), bare);
         let err = decode_cloud(&bytes[..bytes.len() - 3], "p.ply").unwrap_err();
         assert!(err.contains("p.ply: byte") && err.contains("need"), "{err}");
+        // A count whose size overflows is refused before anything is allocated.
+        let huge = b"ply\nformat binary_little_endian 1.0\nelement vertex 1152921504606846976\n\
+                     property double x\nproperty double y\nproperty double z\nend_header\n";
+        let err = decode_cloud(huge, "h.ply").unwrap_err();
+        assert!(err.contains("need more than 2^64 bytes"), "{err}");
+        let mut nan = bare.clone();
+        nan.positions[1].y = f64::NAN;
+        let err = decode_cloud(&encode_cloud(&nan), "n.ply").unwrap_err();
+        assert!(
+            err.contains("n.ply: byte") && err.contains("point 1 is not finite"),
+            "{err}"
+        );
     }
 }

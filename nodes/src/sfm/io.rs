@@ -55,6 +55,17 @@ pub fn parse_model(
         }
     };
     r.sort_by_id();
+    if r.cameras.is_empty()
+        && let Some(img) = r.images.first()
+    {
+        return Err(ColmapError::in_file(
+            cameras.1,
+            format!(
+                "holds no cameras, but image {} in {} refers to camera {}",
+                img.id, images.1, img.camera_id
+            ),
+        ));
+    }
     r.validate_as([cameras.1, images.1, points.1])?;
     Ok(r)
 }

@@ -160,13 +160,34 @@ fn read_sparse(
         .map(|f| ctx.read_file(a, f))
         .collect::<Result<_, _>>()?;
     let names = files.map(|f| origin(a, f));
-    parse_model(
+    let rec = parse_model(
         (&bytes[0], &names[0]),
         (&bytes[1], &names[1]),
         (&bytes[2], &names[2]),
         binary,
     )
-    .map_err(|e| NodeError::new(e.to_string()))
+    .map_err(|e| NodeError::new(e.to_string()))?;
+    // The readers take `nan` and `inf` as COLMAP writes them; a point or pose that is
+    // not finite would spread NaN through everything downstream.
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if let Some(p) = rec.points.iter().find(|p| !finite(&p.xyz)) {
+        let [x, y, z] = p.xyz;
+        return Err(NodeError::new(format!(
+            "{}: 3D point {} has a position that is not finite ({x} {y} {z})",
+            names[2], p.id
+        )));
+    }
+    if let Some(i) = rec
+        .images
+        .iter()
+        .find(|i| !finite(&i.qvec) || !finite(&i.tvec))
+    {
+        return Err(NodeError::new(format!(
+            "{}: image {} has a pose that is not finite (q {:?}, t {:?})",
+            names[1], i.id, i.qvec, i.tvec
+        )));
+    }
+    Ok(rec)
 }
 
 fn sparse_cloud(rec: &Reconstruction) -> PointCloud {
@@ -262,6 +283,17 @@ impl NodeKind for SfmColmap {
             })?;
             let bytes = ctx.read_file(&a, f)?;
             let d = parse_ply(&bytes, &origin(&a, f)).map_err(|e| NodeError::new(e.to_string()))?;
+            if let Some(k) = d
+                .positions
+                .iter()
+                .position(|p| !p.iter().all(|c| c.is_finite()))
+            {
+                let [x, y, z] = d.positions[k];
+                return Err(NodeError::new(format!(
+                    "{}: vertex {k} has a position that is not finite ({x} {y} {z})",
+                    origin(&a, f)
+                )));
+            }
             let cloud = PointCloud {
                 positions: d.positions.iter().map(|x| Vector3::from(*x)).collect(),
                 normals: d

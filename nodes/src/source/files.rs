@@ -123,6 +123,41 @@ impl NodeKind for Files {
     }
 }
 
+/// The first entry with a name that is not UTF-8 (and does not start with a dot, which
+/// the patterns skip) in the directories that matching `comps` below `dir` lists.
+fn non_utf8_name(dir: &Path, comps: &[&str], opts: glob::MatchOptions) -> Option<PathBuf> {
+    use std::os::unix::ffi::OsStrExt;
+    let (first, rest) = comps.split_first()?;
+    if !first.contains(['*', '?', '[']) {
+        return non_utf8_name(&dir.join(first), rest, opts);
+    }
+    let pattern = glob::Pattern::new(first).ok()?;
+    let entries = std::fs::read_dir(dir).ok()?;
+    for e in entries.flatten() {
+        let name = e.file_name();
+        if name.as_bytes().starts_with(b".") {
+            continue;
+        }
+        let Some(text) = name.to_str() else {
+            return Some(e.path());
+        };
+        let descend = !rest.is_empty() || *first == "**";
+        // `**` descends without following links, so a link cycle cannot loop.
+        let is_dir = if *first == "**" {
+            e.file_type().is_ok_and(|t| t.is_dir())
+        } else {
+            e.path().is_dir()
+        };
+        if descend && is_dir && (*first == "**" || pattern.matches_with(text, opts)) {
+            let below = if *first == "**" { comps } else { rest };
+            if let Some(bad) = non_utf8_name(&e.path(), below, opts) {
+                return Some(bad);
+            }
+        }
+    }
+    None
+}
+
 fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeError> {
     let p: FilesParams = ctx.params_as()?;
     // name -> absolute path
@@ -143,17 +178,45 @@ fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeE
     for pattern in &p.glob {
         let full = resolve(ctx.base_dir, pattern);
         let prefix = resolve(ctx.base_dir, &literal_prefix(pattern).to_string_lossy());
+        // Glob patterns are text: a directory whose name is not UTF-8 would be matched in
+        // its lossy spelling, which names no directory, and report "matches no files".
+        if full.to_str().is_none() {
+            return Err(NodeError::new(format!(
+                "glob `{pattern}`: the path {} is not valid UTF-8, which glob patterns cannot match",
+                full.display()
+            ))
+            .with_details("rename the directory, or list the files in `paths`"));
+        }
         let opts = glob::MatchOptions {
             case_sensitive: true,
             require_literal_separator: true,
             require_literal_leading_dot: true,
         };
+        // The glob crate panics on a name that is not UTF-8 in a directory it lists;
+        // find such a name first and say which.
+        let comps: Vec<&str> = pattern.split('/').collect();
+        let fixed = comps[..comps.len().saturating_sub(1)]
+            .iter()
+            .take_while(|c| !c.contains(['*', '?', '[']))
+            .count();
+        let start = resolve(ctx.base_dir, &comps[..fixed].join("/"));
+        if let Some(bad) = non_utf8_name(&start, &comps[fixed..], opts) {
+            return Err(NodeError::new(format!(
+                "glob `{pattern}`: {} has a name that is not valid UTF-8, which glob patterns cannot match",
+                bad.display()
+            ))
+            .with_details("rename the file, or list it in `paths`"));
+        }
         let matches = glob::glob_with(&full.to_string_lossy(), opts)
             .map_err(|e| NodeError::new(format!("bad glob pattern `{pattern}`: {e}")))?;
         let mut n = 0;
+        let mut dirs = Vec::new();
         for m in matches {
             let path = m.map_err(|e| NodeError::new(format!("glob `{pattern}`: {e}")))?;
             if !path.is_file() {
+                if path.is_dir() {
+                    dirs.push(path.display().to_string());
+                }
                 continue;
             }
             let rel = path
@@ -165,8 +228,13 @@ fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeE
             n += 1;
         }
         if n == 0 && !p.allow_empty {
+            let why = if dirs.is_empty() {
+                String::new()
+            } else {
+                format!(", only directories: {}", dirs.join(", "))
+            };
             return Err(NodeError::new(format!(
-                "glob `{pattern}` matches no files (looked in {})",
+                "glob `{pattern}` matches no files (looked in {}{why})",
                 prefix.display()
             ))
             .with_details("set `allow_empty = true` if that is expected"));
@@ -174,6 +242,15 @@ fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeE
     }
     for rel in &p.paths {
         let path = resolve(ctx.base_dir, rel);
+        if path.is_dir() {
+            return Err(NodeError::new(format!(
+                "input file {} is a directory, not a file",
+                path.display()
+            ))
+            .with_details(
+                "`paths` lists files; take a directory's files with `glob = [\"DIR/*\"]`",
+            ));
+        }
         if !path.is_file() {
             return Err(NodeError::new(format!(
                 "input file {} does not exist",
@@ -228,5 +305,35 @@ mod tests {
         assert_eq!(literal_prefix("data/*/x.png"), PathBuf::from("data"));
         assert_eq!(literal_prefix("*.png"), PathBuf::new());
         assert_eq!(literal_prefix("a/b/**/c.txt"), PathBuf::from("a/b"));
+    }
+
+    #[test]
+    fn names_that_are_not_utf8_are_found_before_globbing() {
+        use std::os::unix::ffi::OsStrExt;
+        let d = tempfile::tempdir().unwrap();
+        let deep = d.path().join("rec/left");
+        std::fs::create_dir_all(&deep).unwrap();
+        std::fs::write(deep.join("0001.png"), b"").unwrap();
+        let opts = glob::MatchOptions {
+            case_sensitive: true,
+            require_literal_separator: true,
+            require_literal_leading_dot: true,
+        };
+        assert_eq!(non_utf8_name(d.path(), &["rec", "**", "*.png"], opts), None);
+        let bad = deep.join(std::ffi::OsStr::from_bytes(b"00\xff2.png"));
+        std::fs::write(&bad, b"").unwrap();
+        assert_eq!(
+            non_utf8_name(d.path(), &["rec", "**", "*.png"], opts),
+            Some(bad.clone())
+        );
+        assert_eq!(
+            non_utf8_name(d.path(), &["rec", "*", "*.png"], opts),
+            Some(bad)
+        );
+        // Directories the pattern does not list are not looked at.
+        assert_eq!(
+            non_utf8_name(d.path(), &["rec", "right", "*.png"], opts),
+            None
+        );
     }
 }

@@ -96,18 +96,46 @@ impl NodeKind for TableCsv {
                 .keys()
                 .filter(|k| k.ends_with(".csv"))
                 .collect();
+            let held = |names: &mut dyn Iterator<Item = &String>| {
+                let shown: Vec<String> = names
+                    .map(|n| {
+                        input
+                            .externals
+                            .get(n)
+                            .map_or_else(|| n.clone(), |p| p.display().to_string())
+                    })
+                    .collect();
+                if shown.is_empty() {
+                    "nothing".to_string()
+                } else {
+                    shown.join(", ")
+                }
+            };
             match csvs.as_slice() {
                 [one] => (*one).clone(),
-                [] => return Err(NodeError::new("the input holds no .csv file")),
+                [] => {
+                    return Err(NodeError::new(format!(
+                        "the input holds no .csv file; it holds: {}",
+                        held(&mut input.tree.files.keys())
+                    )));
+                }
                 many => {
                     return Err(NodeError::new(format!(
-                        "the input holds {} .csv files; choose one with `file`",
-                        many.len()
+                        "the input holds {} .csv files; choose one with `file`: {}",
+                        many.len(),
+                        held(&mut many.iter().copied())
                     )));
                 }
             }
-        } else {
+        } else if input.tree.files.contains_key(&p.file) {
             p.file.clone()
+        } else {
+            let names: Vec<&str> = input.tree.files.keys().map(String::as_str).collect();
+            return Err(NodeError::new(format!(
+                "the input has no file `{}`; it holds: {}",
+                p.file,
+                names.join(", ")
+            )));
         };
         let bytes = ctx.read_file(input, &name)?;
         let origin = input

@@ -309,7 +309,12 @@ struct Tracker<'a> {
     tri: &'a Triangulator,
     cal_size: (u32, u32),
     locks: [Lock; 2],
+    /// Unreadable frames reported on stderr so far (the first few are).
+    warned: usize,
 }
+
+/// How many unreadable frames a track reports on stderr; all are in its `reason` column.
+const WARN_UNREADABLE: usize = 5;
 
 impl Tracker<'_> {
     /// Measures frame `n` from its decoded pair; `names` are the two images' origins.
@@ -344,6 +349,15 @@ impl Tracker<'_> {
                     continue;
                 }
                 Err(e) => {
+                    self.warned += 1;
+                    if self.warned <= WARN_UNREADABLE {
+                        tracing::warn!("{}: {e}; frame {n} is invalid", names[side]);
+                    }
+                    if self.warned == WARN_UNREADABLE {
+                        tracing::warn!(
+                            "further unreadable frames are not reported here; the track's `reason` column names them"
+                        );
+                    }
                     reasons.push(format!("{}: {e}", names[side]));
                     self.locks[side] = Lock::default();
                     continue;
@@ -440,9 +454,11 @@ impl NodeKind for TrackStereo {
             tri: &tri,
             cal_size,
             locks: [Lock::default(); 2],
+            warned: 0,
         };
         let count = source.count;
-        let mut rows = Vec::with_capacity(count);
+        // Not reserved from the count alone: it comes from frames.json.
+        let mut rows = Vec::with_capacity(count.min(1 << 16));
         // Decode the next chunk while the current one is tracked (tracking is sequential:
         // each frame's search region comes from the one before).
         let mut current = source.read(ctx, 0, CHUNK);
