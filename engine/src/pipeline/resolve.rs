@@ -301,10 +301,20 @@ fn coerce(v: Value, from_item: bool, ty: &ParamType, span: Span) -> Result<Value
             })
         }
         (ParamType::Float, Value::Number(n)) => Ok(n.as_f64().map(float_json).unwrap_or(v)),
-        (ParamType::Float, Value::String(s)) if from_item => s
-            .parse::<f64>()
-            .map(float_json)
-            .map_err(|_| err(span, format!("expected number, manifest gives `{s}`"), None)),
+        (ParamType::Float, Value::String(s)) if from_item => match s.parse::<f64>() {
+            Ok(f) if f.is_finite() => Ok(float_json(f)),
+            // `nan` and `inf` parse, but no parameter means them.
+            Ok(_) => Err(err(
+                span,
+                format!("expected a finite number, manifest gives `{s}`"),
+                None,
+            )),
+            Err(_) => Err(err(
+                span,
+                format!("expected number, manifest gives `{s}`"),
+                None,
+            )),
+        },
         (ParamType::Bool, Value::Bool(_)) => Ok(v),
         (ParamType::Bool, Value::String(s)) if from_item => {
             s.parse::<bool>().map(Value::Bool).map_err(|_| {
