@@ -302,8 +302,8 @@ fn a_collection_killed_at_random_moments_keeps_what_it_must_and_finishes_later()
     let gc = t.run(&["cache", "gc", "--keep-runs", "1"]);
     assert_eq!(gc.code, 0, "{}", gc.stderr);
     t.assert_clean("the last gc");
-    eprintln!("{target} gc kills, {mid_way} of them while it was collecting");
-    assert!(mid_way > 0, "no kill landed during a collection");
+    eprintln!("{target} gc kills, {mid_way} of them before it had ended");
+    assert!(mid_way > 0, "no kill landed before a collection ended");
 }
 
 #[test]

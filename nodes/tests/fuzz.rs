@@ -13,7 +13,8 @@
 //!   DRAGFLOW_FUZZ_GROW=1 cargo test -p dragflow-nodes --test fuzz -- --nocapture`
 //!   (GROW adds inputs with new answers to the stored corpus). Findings land in
 //!   `target/fuzz-findings/TARGET/`; each fixed one becomes a corpus file and a case in
-//!   `tests/bad-inputs/`.
+//!   `tests/bad-inputs/`. `DRAGFLOW_FUZZ_REPLAY=DIR` runs the files in DIR through the
+//!   target(s) and nothing else (to reproduce a finding, or check its fix).
 
 #[path = "fuzz/engine.rs"]
 mod engine;
@@ -510,6 +511,22 @@ fn every_reader_survives_fuzzed_input() {
         .map(PathBuf::from)
         .unwrap_or_else(|| manifest.join("../target"))
         .join("fuzz-findings");
+    if let Some(dir) = std::env::var_os("DRAGFLOW_FUZZ_REPLAY") {
+        // Reproduce: run the inputs in DIR through the target(s), nothing else.
+        let mut broken = Vec::new();
+        for t in TARGETS
+            .iter()
+            .filter(|t| only.as_deref().is_none_or(|o| o == t.name))
+        {
+            for input in engine::read_dir_files(Path::new(&dir)) {
+                if let Err(panic) = engine::execute(t, &input) {
+                    broken.push(format!("{}: {panic}", t.name));
+                }
+            }
+        }
+        assert!(broken.is_empty(), "{broken:#?}");
+        return;
+    }
     let mut all = Vec::new();
     for t in TARGETS
         .iter()

@@ -338,7 +338,8 @@ pub fn execute(target: &Target, input: &[u8]) -> Result<Outcome, String> {
     })
 }
 
-fn read_dir_files(dir: &Path) -> Vec<Vec<u8>> {
+/// The files in `dir`, sorted by name, read whole.
+pub fn read_dir_files(dir: &Path) -> Vec<Vec<u8>> {
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .into_iter()
         .flatten()
