@@ -18,7 +18,7 @@ pub mod image;
 pub mod matching;
 pub mod mesh;
 pub mod plot;
-mod ply_scalar;
+mod ply;
 pub mod pointcloud;
 pub mod render;
 pub mod report;

@@ -284,8 +284,20 @@ def plys():
     write("mesh-ply/09-list-length-huge/in/mesh.ply",
           ply_binary(tri[:4] + ["element face 1", "property list int int vertex_indices"],
                      three + struct.pack("<i3i", 1 << 30, 0, 1, 2)))
+    # A big-endian header on a little-endian body: read as big endian, the indices are huge.
     write("mesh-ply/10-big-endian/in/mesh.ply",
           ply_binary(tri, three + face).replace(b"binary_little_endian", b"binary_big_endian"))
+
+    def big(body, eol="\n"):
+        header = "ply\nformat binary_big_endian 1.0\n" + "".join(l + "\n" for l in tri) + "end_header\n"
+        return header.replace("\n", eol).encode() + body
+
+    big_three = struct.pack(">9f", 0, 0, 0, 1, 0, 0, 0, 1, 0)
+    big_face = struct.pack(">B3i", 3, 0, 1, 2)
+    write("mesh-ply/18-big-endian-nan/in/mesh.ply",
+          big(struct.pack(">9f", 0, 0, 0, 1, float("nan"), 0, 0, 1, 0) + big_face))
+    write("mesh-ply/19-crlf-header-truncated/in/mesh.ply",
+          big((big_three + big_face)[:40], eol="\r\n"))
 
     def stl(triangles, count=None, header=b"binary stl"):
         out = header.ljust(80, b"\0") + struct.pack("<I", len(triangles) if count is None else count)

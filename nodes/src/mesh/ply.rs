@@ -1,12 +1,14 @@
 //! PLY meshes: binary little-endian writing (double vertices, int indices), and reading
-//! of the ASCII and binary little-endian variants with vertex `x y z` (float or double,
-//! other vertex properties skipped) and a `vertex_indices` face list (triangles; larger
-//! polygons are fanned).
+//! through the shared PLY reader (`crate::ply`) of any PLY 1.0 file with vertex `x y z`
+//! and a `vertex_indices` face list (triangles; larger polygons are fanned).
 
 use nalgebra::Vector3;
 
 use super::TriMesh;
-use crate::ply_scalar::{Endian, Scalar};
+use crate::ply::{
+    Body, BodyError, BodyProblem, Element, Header, HeaderError, HeaderProblem, Kind, Place, Record,
+    RoomError, scalar_index,
+};
 
 /// Encodes `mesh` as a binary little-endian PLY.
 pub fn write_ply(mesh: &TriMesh) -> Vec<u8> {
@@ -33,177 +35,38 @@ pub fn write_ply(mesh: &TriMesh) -> Vec<u8> {
     out
 }
 
-enum Property {
-    Scalar(String, Scalar),
-    List(String, Scalar, Scalar),
-}
-
-struct Element {
-    name: String,
-    count: usize,
-    props: Vec<Property>,
-    /// Its `element` line in the header, for messages.
-    line: usize,
-}
-
-impl Element {
-    /// The fewest bytes one item takes in the body: binary, its scalars and list counts
-    /// (every list empty); ASCII, one character and a separator per value.
-    fn min_size(&self, binary: bool) -> usize {
-        self.props
-            .iter()
-            .map(|p| match (p, binary) {
-                (Property::Scalar(_, t) | Property::List(_, t, _), true) => t.size(),
-                (_, false) => 2,
-            })
-            .sum()
-    }
-}
-
-/// Decodes a PLY mesh; `origin` names the file in error messages.
+/// Decodes a PLY mesh: vertex `x y z` (any scalar type, other properties skipped) and
+/// face `vertex_indices` (or `vertex_index`) lists, triangles or larger polygons, which
+/// are fanned; other elements are skipped. Any encoding the shared reader takes (ASCII,
+/// binary little or big endian, LF or CRLF header). `origin` names the file in errors,
+/// which give header lines, or body lines and bytes counted from the end of the header.
 pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
-    let end = find(bytes, b"end_header\n")
-        .ok_or_else(|| format!("{origin}: not a PLY file (no `end_header` line)"))?;
-    let header = std::str::from_utf8(&bytes[..end])
-        .map_err(|_| format!("{origin}: the PLY header is not text"))?;
-    let body = &bytes[end + b"end_header\n".len()..];
-    let mut lines = header.lines().enumerate();
-    if lines.next().map(|(_, l)| l.trim()) != Some("ply") {
-        return Err(format!("{origin}: line 1: expected `ply`"));
-    }
-    let mut binary = None;
-    let mut elements: Vec<Element> = Vec::new();
-    for (n, line) in lines {
-        let at = |m: &str| format!("{origin}: line {}: {m}", n + 1);
-        let words: Vec<&str> = line.split_whitespace().collect();
-        match words.as_slice() {
-            ["format", "ascii", _] => binary = Some(false),
-            ["format", "binary_little_endian", _] => binary = Some(true),
-            ["format", other, _] => {
-                return Err(at(&format!(
-                    "format `{other}` is not supported (ascii or binary_little_endian)"
-                )));
-            }
-            ["element", name, count] => elements.push(Element {
-                name: (*name).into(),
-                count: count
-                    .parse()
-                    .map_err(|_| at(&format!("bad element count `{count}`")))?,
-                props: Vec::new(),
-                line: n + 1,
-            }),
-            ["property", "list", c, i, name] => {
-                let (c, i) = (
-                    Scalar::from_name(c).ok_or_else(|| at(&format!("unknown type `{c}`")))?,
-                    Scalar::from_name(i).ok_or_else(|| at(&format!("unknown type `{i}`")))?,
-                );
-                elements
-                    .last_mut()
-                    .ok_or_else(|| at("property before any element"))?
-                    .props
-                    .push(Property::List((*name).into(), c, i));
-            }
-            ["property", t, name] => {
-                let t = Scalar::from_name(t).ok_or_else(|| at(&format!("unknown type `{t}`")))?;
-                elements
-                    .last_mut()
-                    .ok_or_else(|| at("property before any element"))?
-                    .props
-                    .push(Property::Scalar((*name).into(), t));
-            }
-            ["comment", ..] | ["obj_info", ..] | [] => {}
-            _ => return Err(at(&format!("unexpected header line `{line}`"))),
-        }
-    }
-    let binary = binary.ok_or_else(|| format!("{origin}: no `format` line"))?;
-    // Every count is checked against the body before it is read, so a corrupt header
-    // (10^12 vertices) fails at once instead of looping or growing without end.
-    let mut room = body.len() + 1;
-    for el in &elements {
-        let min = el.min_size(binary);
-        if min == 0 && matches!(el.name.as_str(), "vertex" | "face") && el.count > 0 {
+    let header = Header::parse(bytes).map_err(|e| header_error(&e, origin))?;
+    let mut body = Body::new(bytes, &header);
+    let at = Where {
+        origin,
+        header: &header,
+        body_len: body.remaining(),
+    };
+    let mut mesh = TriMesh::default();
+    // Elements after the last vertex or face element are never looked at.
+    let used = header
+        .elements
+        .iter()
+        .rposition(is_mesh_element)
+        .map_or(0, |last| last + 1);
+    for el in &header.elements[..used] {
+        if el.properties.is_empty() && is_mesh_element(el) && el.count > 0 {
             return Err(format!(
                 "{origin}: line {}: element `{}` has no properties",
                 el.line, el.name
             ));
         }
-        let need = el.count.checked_mul(min);
-        match need {
-            Some(need) if need <= room => room -= need,
-            _ => {
-                return Err(format!(
-                    "{origin}: line {}: element `{}` declares {} items of at least {min} bytes each, \
-                     but the body holds only {} bytes (truncated or corrupt header)",
-                    el.line,
-                    el.name,
-                    el.count,
-                    body.len()
-                ));
-            }
-        }
-    }
-    let mut mesh = TriMesh::default();
-    let mut reader = Body::new(body, binary, origin);
-    // Elements without properties take no bytes, whatever their count: nothing to read.
-    for el in elements.iter().filter(|e| !e.props.is_empty()) {
-        for item in 0..el.count {
-            let mut xyz = [f64::NAN; 3];
-            let mut face: Vec<f64> = Vec::new();
-            for p in &el.props {
-                match p {
-                    Property::Scalar(name, t) => {
-                        let v = reader.scalar(*t)?;
-                        match name.as_str() {
-                            "x" => xyz[0] = v,
-                            "y" => xyz[1] = v,
-                            "z" => xyz[2] = v,
-                            _ => {}
-                        }
-                    }
-                    Property::List(name, c, i) => {
-                        let n = reader.scalar(*c)?;
-                        if !(0.0..=1e6).contains(&n) {
-                            return Err(
-                                reader.error(&format!("{} {item}: bad list length {n}", el.name))
-                            );
-                        }
-                        let vals = (0..n as usize)
-                            .map(|_| reader.scalar(*i))
-                            .collect::<Result<Vec<_>, _>>()?;
-                        if name == "vertex_indices" || name == "vertex_index" {
-                            face = vals;
-                        }
-                    }
-                }
-            }
-            match el.name.as_str() {
-                "vertex" => {
-                    if xyz.iter().any(|c| !c.is_finite()) {
-                        return Err(reader.error(&format!("vertex {item} has no finite x y z")));
-                    }
-                    mesh.vertices.push(Vector3::from(xyz));
-                }
-                "face" => {
-                    if face.len() < 3 {
-                        return Err(
-                            reader.error(&format!("face {item} has {} vertices", face.len()))
-                        );
-                    }
-                    if let Some(bad) = face
-                        .iter()
-                        .find(|i| !(i.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(*i)))
-                    {
-                        return Err(reader.error(&format!(
-                            "face {item} refers to vertex {bad}, not a vertex index"
-                        )));
-                    }
-                    for k in 1..face.len() - 1 {
-                        mesh.faces
-                            .push([face[0] as u32, face[k] as u32, face[k + 1] as u32]);
-                    }
-                }
-                _ => {}
-            }
+        body.check_room(el).map_err(|e| at.room(el, &e))?;
+        match el.name.as_str() {
+            "vertex" => read_vertices(&mut body, el, &mut mesh, &at)?,
+            "face" => read_faces(&mut body, el, &mut mesh, &at)?,
+            _ => body.skip(el).map_err(|e| at.body(&e))?,
         }
     }
     let n = mesh.vertices.len() as u32;
@@ -220,64 +83,134 @@ pub fn read_ply(bytes: &[u8], origin: &str) -> Result<TriMesh, String> {
     Ok(mesh)
 }
 
-fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
-    hay.windows(needle.len()).position(|w| w == needle)
+fn is_mesh_element(el: &Element) -> bool {
+    matches!(el.name.as_str(), "vertex" | "face")
 }
 
-/// Reads values from the body, binary or ASCII, with positions for errors.
-struct Body<'a> {
-    bytes: &'a [u8],
-    pos: usize,
-    binary: bool,
+fn read_vertices(
+    body: &mut Body,
+    el: &Element,
+    mesh: &mut TriMesh,
+    at: &Where,
+) -> Result<(), String> {
+    let xyz = ["x", "y", "z"].map(|n| scalar_index(el, &[n]));
+    let [x, y, z] = xyz.map(|i| i.map_err(|m| format!("{}: {m}", at.origin)));
+    let (x, y, z) = (x?, y?, z?);
+    let mut rec = Record::new(el, |_| false);
+    // `check_room` bounded the count by the body's length.
+    mesh.vertices.reserve(el.count as usize);
+    for item in 0..el.count {
+        body.read(el, item, &mut rec).map_err(|e| at.body(&e))?;
+        // A missing coordinate reads as NaN, and is refused here with the others.
+        let v = Vector3::new(rec.value(x), rec.value(y), rec.value(z));
+        if !v.iter().all(|c| c.is_finite()) {
+            return Err(at.place(rec.end, &format!("vertex {item} has no finite x y z")));
+        }
+        mesh.vertices.push(v);
+    }
+    Ok(())
+}
+
+fn read_faces(body: &mut Body, el: &Element, mesh: &mut TriMesh, at: &Where) -> Result<(), String> {
+    let is_indices = |name: &str| name == "vertex_indices" || name == "vertex_index";
+    let list = el
+        .properties
+        .iter()
+        .position(|p| is_indices(&p.name) && matches!(p.kind, Kind::List { .. }));
+    let mut rec = Record::new(el, |p| is_indices(&p.name));
+    mesh.faces.reserve(el.count as usize);
+    for item in 0..el.count {
+        body.read(el, item, &mut rec).map_err(|e| at.body(&e))?;
+        let face = rec.list(list);
+        if face.len() < 3 {
+            return Err(at.place(rec.end, &format!("face {item} has {} vertices", face.len())));
+        }
+        if let Some(bad) = face
+            .iter()
+            .find(|i| !(i.fract() == 0.0 && (0.0..=f64::from(u32::MAX)).contains(*i)))
+        {
+            return Err(at.place(
+                rec.end,
+                &format!("face {item} refers to vertex {bad}, not a vertex index"),
+            ));
+        }
+        for k in 1..face.len() - 1 {
+            mesh.faces
+                .push([face[0] as u32, face[k] as u32, face[k + 1] as u32]);
+        }
+    }
+    Ok(())
+}
+
+/// How the mesh reader words errors: places in the body count from the end of the
+/// header ("body byte 37", "body line 4"), as they always have.
+struct Where<'a> {
     origin: &'a str,
+    header: &'a Header,
+    /// The body's length in bytes.
+    body_len: usize,
 }
 
-impl<'a> Body<'a> {
-    fn new(bytes: &'a [u8], binary: bool, origin: &'a str) -> Body<'a> {
-        Body {
-            bytes,
-            pos: 0,
-            binary,
-            origin,
+impl Where<'_> {
+    fn place(&self, p: Place, m: &str) -> String {
+        match p {
+            Place::Byte(o) => format!(
+                "{}: body byte {}: {m}",
+                self.origin,
+                o.saturating_sub(self.header.body_start)
+            ),
+            Place::Line(l) => format!(
+                "{}: body line {}: {m}",
+                self.origin,
+                l.saturating_sub(self.header.lines)
+            ),
         }
     }
 
-    fn error(&self, m: &str) -> String {
-        if self.binary {
-            format!("{}: body byte {}: {m}", self.origin, self.pos)
-        } else {
-            let line = self.bytes[..self.pos]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-                + 1;
-            format!("{}: body line {line}: {m}", self.origin)
-        }
-    }
-
-    fn scalar(&mut self, t: Scalar) -> Result<f64, String> {
-        if self.binary {
-            let n = t.size();
-            if self.pos + n > self.bytes.len() {
-                return Err(self.error("the file ends early (truncated)"));
+    fn body(&self, e: &BodyError) -> String {
+        let m = match &e.problem {
+            BodyProblem::Truncated => "the file ends early (truncated)".to_string(),
+            BodyProblem::NotANumber(t) | BodyProblem::CountNotANumber(t) => {
+                format!(
+                    "property `{}` of {} {}: `{t}` is not a number",
+                    e.property, e.element, e.item
+                )
             }
-            let v = t.decode(&self.bytes[self.pos..self.pos + n], Endian::Little);
-            self.pos += n;
-            return Ok(v);
+            BodyProblem::BadListLength(n) => {
+                format!("{} {}: bad list length {n}", e.element, e.item)
+            }
+        };
+        self.place(e.at, &m)
+    }
+
+    fn room(&self, el: &Element, e: &RoomError) -> String {
+        // The first element sees the whole body; later ones what the earlier left.
+        let holds = if e.left == self.body_len {
+            format!("the body holds only {} bytes", e.left)
+        } else {
+            format!("only {} bytes of the body are left", e.left)
+        };
+        format!(
+            "{}: line {}: element `{}` declares {} items of at least {} bytes each, \
+             but {holds} (truncated or corrupt header)",
+            self.origin, el.line, el.name, el.count, e.min_size
+        )
+    }
+}
+
+/// Words a header error as the mesh reader always has where tests check it, and as the
+/// shared reader does otherwise.
+fn header_error(e: &HeaderError, origin: &str) -> String {
+    match (&e.problem, e.line) {
+        (HeaderProblem::NoEndHeader, _) => {
+            format!("{origin}: not a PLY file (no `end_header` line)")
         }
-        while self.pos < self.bytes.len() && self.bytes[self.pos].is_ascii_whitespace() {
-            self.pos += 1;
+        (HeaderProblem::NotPly(_), _) => format!("{origin}: line 1: expected `ply`"),
+        (HeaderProblem::BadCount { text, .. }, Some(n)) => {
+            format!("{origin}: line {n}: bad element count `{text}`")
         }
-        let start = self.pos;
-        while self.pos < self.bytes.len() && !self.bytes[self.pos].is_ascii_whitespace() {
-            self.pos += 1;
-        }
-        if start == self.pos {
-            return Err(self.error("the file ends early (truncated)"));
-        }
-        let word = String::from_utf8_lossy(&self.bytes[start..self.pos]).to_string();
-        word.parse::<f64>()
-            .map_err(|_| self.error(&format!("`{word}` is not a number")))
+        (p, Some(n)) => format!("{origin}: line {n}: {p}"),
+        (p, None) => format!("{origin}: {p}"),
     }
 }
 

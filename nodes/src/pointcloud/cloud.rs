@@ -1,12 +1,18 @@
 //! The `PointCloud` artifact: `points.ply` (binary little-endian PLY that MeshLab,
 //! CloudCompare and Open3D open: double x y z, then float nx ny nz, uchar red green
-//! blue and float error where present) and `cloud.json` (count, units, what the
+//! blue and float error where present; read back through the shared PLY reader, which
+//! takes other layouts and encodings too) and `cloud.json` (count, units, what the
 //! points carry, and the cleanup steps that made it).
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use dragflow_engine::{Artifact, NodeContext, NodeError};
+
+use crate::ply::{
+    Body, BodyError, Element, Format, Header, HeaderError, HeaderProblem, PointLayout, Record,
+    scalar_index,
+};
 
 /// Artifact type of a point cloud.
 pub const POINT_CLOUD: &str = "PointCloud";
@@ -139,88 +145,92 @@ pub fn encode_cloud(c: &PointCloud) -> Vec<u8> {
     out
 }
 
-/// Decodes what [`encode_cloud`] wrote (and nothing else: foreign PLY goes through
-/// `sfm.colmap`'s reader).
+/// Decodes a point cloud: what [`encode_cloud`] writes, and any PLY the shared reader
+/// (`crate::ply`) takes with a `vertex` element of `x y z`, and optionally `nx ny nz`,
+/// `red green blue` (or `diffuse_red`…, or `r g b`) and `error`, in any scalar type and
+/// encoding; other properties and elements are skipped. Positions that are not finite
+/// are refused, naming the point. `origin` names the file in errors.
 pub fn decode_cloud(bytes: &[u8], origin: &str) -> Result<PointCloud, String> {
-    let end = b"end_header\n";
-    let hlen = bytes
-        .windows(end.len())
-        .position(|w| w == end)
-        .ok_or_else(|| format!("{origin}: no end_header"))?
-        + end.len();
-    let header =
-        std::str::from_utf8(&bytes[..hlen]).map_err(|_| format!("{origin}: header is not text"))?;
-    let mut count = None;
-    let (mut normals, mut colors, mut errors) = (false, false, false);
-    for (n, line) in header.lines().enumerate() {
-        let w: Vec<&str> = line.split_whitespace().collect();
-        match w.as_slice() {
-            ["element", "vertex", k] => {
-                count = Some(
-                    k.parse::<usize>()
-                        .map_err(|_| format!("{origin}: line {}: bad count", n + 1))?,
-                )
-            }
-            ["property", _, "nx"] => normals = true,
-            ["property", _, "red"] => colors = true,
-            ["property", _, "error"] => errors = true,
-            _ => {}
-        }
+    let header = Header::parse(bytes).map_err(|e| header_error(&e, origin))?;
+    let layout = PointLayout::find(&header).map_err(|m| format!("{origin}: {m}"))?;
+    let vertex = &header.elements[layout.element];
+    let error = scalar_index(vertex, &["error"]).map_err(|m| format!("{origin}: {m}"))?;
+    let mut body = Body::new(bytes, &header);
+    for el in &header.elements[..layout.element] {
+        body.skip(el).map_err(|e| body_error(&e, origin))?;
     }
-    let count = count.ok_or_else(|| format!("{origin}: no vertex element"))?;
-    let rec =
-        24 + if normals { 12 } else { 0 } + if colors { 3 } else { 0 } + if errors { 4 } else { 0 };
-    let body = &bytes[hlen..];
-    // Checked before anything is allocated: a corrupt count (2^60) must not overflow or
-    // reserve memory, whatever the body holds.
-    let need = (count as u64).checked_mul(rec as u64);
-    if need != Some(body.len() as u64) {
-        let need = need.map_or_else(|| "more than 2^64".to_string(), |n| n.to_string());
-        return Err(format!(
-            "{origin}: byte {hlen}: {count} points of {rec} bytes need {need} bytes, the file holds {}",
-            body.len()
-        ));
-    }
-    let f64_at = |o: usize| f64::from_le_bytes(body[o..o + 8].try_into().unwrap_or([0; 8]));
-    let f32_at = |o: usize| f32::from_le_bytes(body[o..o + 4].try_into().unwrap_or([0; 4])) as f64;
+    check_room(&body, vertex, header.format, origin)?;
+    // `check_room` bounded the count by the body's length.
+    let n = vertex.count as usize;
     let mut c = PointCloud {
-        positions: Vec::with_capacity(count),
-        normals: normals.then(|| Vec::with_capacity(count)),
-        colors: colors.then(|| Vec::with_capacity(count)),
-        errors: errors.then(|| Vec::with_capacity(count)),
+        positions: Vec::with_capacity(n),
+        normals: layout.has_normals().then(|| Vec::with_capacity(n)),
+        colors: layout.has_colors().then(|| Vec::with_capacity(n)),
+        errors: error.map(|_| Vec::with_capacity(n)),
     };
-    for i in 0..count {
-        let mut o = i * rec;
-        c.positions
-            .push(Vector3::new(f64_at(o), f64_at(o + 8), f64_at(o + 16)));
-        o += 24;
-        if let Some(n) = &mut c.normals {
-            n.push(Vector3::new(f32_at(o), f32_at(o + 4), f32_at(o + 8)));
-            o += 12;
+    let mut rec = Record::new(vertex, |_| false);
+    for k in 0..vertex.count {
+        body.read(vertex, k, &mut rec)
+            .map_err(|e| body_error(&e, origin))?;
+        let p = Vector3::from(layout.position(&rec));
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(format!(
+                "{origin}: {}: point {k} is not finite ({} {} {})",
+                rec.start, p.x, p.y, p.z
+            ));
         }
-        if let Some(col) = &mut c.colors {
-            col.push([body[o], body[o + 1], body[o + 2]]);
-            o += 3;
+        c.positions.push(p);
+        if let (Some(v), Some(nrm)) = (c.normals.as_mut(), layout.normal(&rec)) {
+            v.push(Vector3::from(nrm));
         }
-        if let Some(e) = &mut c.errors {
-            e.push(f32_at(o));
+        if let (Some(v), Some(col)) = (c.colors.as_mut(), layout.color(&rec)) {
+            v.push(col);
         }
-    }
-    if let Some(k) = c
-        .positions
-        .iter()
-        .position(|p| !p.iter().all(|v| v.is_finite()))
-    {
-        let p = c.positions[k];
-        return Err(format!(
-            "{origin}: byte {}: point {k} is not finite ({} {} {})",
-            hlen + k * rec,
-            p.x,
-            p.y,
-            p.z
-        ));
+        if let Some(v) = c.errors.as_mut() {
+            v.push(rec.value(error));
+        }
     }
     Ok(c)
+}
+
+/// Checks the declared count against the body before anything is allocated. A binary
+/// cloud of fixed-size points (what `encode_cloud` writes) is told in bytes, as it
+/// always was; any other says how many points the file does hold.
+fn check_room(body: &Body, vertex: &Element, format: Format, origin: &str) -> Result<(), String> {
+    if let (Format::Binary(_), Some(rec)) = (format, vertex.fixed_size()) {
+        let need = vertex.count.checked_mul(rec as u64);
+        let left = body.remaining();
+        if need.is_none_or(|n| n > left as u64) {
+            let need = need.map_or_else(|| "more than 2^64".to_string(), |n| n.to_string());
+            return Err(format!(
+                "{origin}: {}: {} points of {rec} bytes need {need} bytes, the file holds {left}",
+                body.place(),
+                vertex.count
+            ));
+        }
+        return Ok(());
+    }
+    if body.check_room(vertex).is_err() {
+        // Skipping (which allocates nothing) finds where the body runs out.
+        if let Some(e) = body.locate_end(vertex) {
+            return Err(body_error(&e, origin));
+        }
+    }
+    Ok(())
+}
+
+/// Words a header error, as this reader always has where tests check it.
+fn header_error(e: &HeaderError, origin: &str) -> String {
+    match (&e.problem, e.line) {
+        (HeaderProblem::NoEndHeader, _) => format!("{origin}: no end_header"),
+        (HeaderProblem::NotText, _) => format!("{origin}: header is not text"),
+        (p, Some(n)) => format!("{origin}: line {n}: {p}"),
+        (p, None) => format!("{origin}: {p}"),
+    }
+}
+
+fn body_error(e: &BodyError, origin: &str) -> String {
+    format!("{origin}: {}: {}", e.at, e.message())
 }
 
 /// Writes a cloud and its manifest into an output directory.

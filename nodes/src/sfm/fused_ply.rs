@@ -1,13 +1,16 @@
 //! Dense point clouds in PLY, as COLMAP's `stereo_fusion` writes `fused.ply`.
 //!
-//! The reader takes any PLY 1.0 file (ASCII, binary little or big endian) with a
-//! `vertex` element: it keeps `x y z`, `nx ny nz` and `red green blue` (or
-//! `diffuse_red`..., or `r g b`) of any scalar type and skips every other property
-//! and element, lists included, so meshes read too. The writer writes exactly what
+//! The reader takes any PLY 1.0 file the shared reader (`crate::ply`) takes (ASCII,
+//! binary little or big endian, LF or CRLF header) with a `vertex` element: it keeps
+//! `x y z`, `nx ny nz` and `red green blue` (or `diffuse_red`..., or `r g b`) of any
+//! scalar type and skips every other property and element, lists included, so meshes
+//! read too. The writer writes exactly what
 //! COLMAP writes: binary little endian, `float` position and normal, `uchar` colour,
 //! leaving out the normals or colours the cloud does not have, as COLMAP does.
 
-use crate::ply_scalar::{Endian, Scalar};
+use crate::ply::{
+    Body, BodyError, Element, Format, Header, HeaderError, Place, PointLayout, Record,
+};
 use crate::sfm::error::ColmapError;
 
 /// A dense point cloud: positions, with normals and colours if the file has them.
@@ -33,15 +36,77 @@ impl DenseCloud {
     }
 }
 
-/// Parses a PLY file; `origin` names it in errors, which give header and ASCII body
-/// lines, or byte offsets in a binary body.
+/// Parses a PLY file through the shared reader (`crate::ply`); `origin` names it in
+/// errors, which give header and ASCII body lines, or byte offsets in a binary body.
+/// Elements before the vertices are skipped, elements after them never looked at.
 pub fn parse_ply(bytes: &[u8], origin: &str) -> Result<DenseCloud, ColmapError> {
-    let header = parse_header(bytes, origin)?;
-    let slots = Slots::find(&header, origin)?;
-    let body = bytes.get(header.body_start..).unwrap_or(&[]);
-    match header.format {
-        Format::Ascii => read_ascii(&header, &slots, body, origin),
-        Format::Binary(endian) => read_binary(&header, &slots, endian, bytes, origin),
+    let header = Header::parse(bytes).map_err(|e| header_error(&e, origin))?;
+    let layout = PointLayout::find(&header).map_err(|m| ColmapError::in_file(origin, m))?;
+    let mut body = Body::new(bytes, &header);
+    let format = header.format;
+    for element in &header.elements[..layout.element] {
+        body.skip(element)
+            .map_err(|e| body_error(&e, format, origin))?;
+    }
+    let vertex = &header.elements[layout.element];
+    if body.check_room(vertex).is_err() {
+        // Say how many vertices the file does hold: skipping (which allocates nothing)
+        // finds where it runs out. It always does, `check_room` being a necessary
+        // condition; were it not to, the count would be proven to fit.
+        if let Some(e) = body.locate_end(vertex) {
+            return Err(body_error(&e, format, origin));
+        }
+    }
+    read_vertices(&mut body, vertex, &layout, format, origin)
+}
+
+fn read_vertices(
+    body: &mut Body,
+    vertex: &Element,
+    layout: &PointLayout,
+    format: Format,
+    origin: &str,
+) -> Result<DenseCloud, ColmapError> {
+    // `check_room` bounded the count by the body's length.
+    let n = vertex.count as usize;
+    let mut cloud = DenseCloud {
+        positions: Vec::with_capacity(n),
+        normals: layout.has_normals().then(|| Vec::with_capacity(n)),
+        colors: layout.has_colors().then(|| Vec::with_capacity(n)),
+    };
+    let mut rec = Record::new(vertex, |_| false);
+    for k in 0..vertex.count {
+        body.read(vertex, k, &mut rec)
+            .map_err(|e| body_error(&e, format, origin))?;
+        cloud.positions.push(layout.position(&rec));
+        if let (Some(v), Some(nrm)) = (cloud.normals.as_mut(), layout.normal(&rec)) {
+            v.push(nrm);
+        }
+        if let (Some(v), Some(c)) = (cloud.colors.as_mut(), layout.color(&rec)) {
+            v.push(c);
+        }
+    }
+    Ok(cloud)
+}
+
+fn header_error(e: &HeaderError, origin: &str) -> ColmapError {
+    match e.line {
+        Some(n) => ColmapError::at_line(origin, n, e.problem.to_string()),
+        None => ColmapError::in_file(origin, e.problem.to_string()),
+    }
+}
+
+/// In a binary body every failure is a body too short for what the header declares,
+/// reported where the property that did not fit starts; ASCII failures say what is
+/// wrong, on the line of the token.
+fn body_error(e: &BodyError, format: Format, origin: &str) -> ColmapError {
+    let (place, message) = match format {
+        Format::Binary(_) => (e.property_at, e.shortfall()),
+        Format::Ascii => (e.at, e.message()),
+    };
+    match place {
+        Place::Byte(o) => ColmapError::at_byte(origin, o as u64, message),
+        Place::Line(l) => ColmapError::at_line(origin, l, message),
     }
 }
 
@@ -95,550 +160,6 @@ fn ply_header(n: usize, normals: bool, colors: bool) -> String {
     }
     h.push_str("end_header\n");
     h
-}
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Format {
-    Ascii,
-    Binary(Endian),
-}
-
-#[derive(Clone, Debug)]
-enum Kind {
-    Scalar(Scalar),
-    List { count: Scalar, item: Scalar },
-}
-
-#[derive(Clone, Debug)]
-struct Property {
-    name: String,
-    kind: Kind,
-}
-
-#[derive(Clone, Debug)]
-struct Element {
-    name: String,
-    count: u64,
-    properties: Vec<Property>,
-}
-
-impl Element {
-    /// The smallest record: scalars and list counts, every list empty.
-    fn min_size(&self) -> usize {
-        self.properties
-            .iter()
-            .map(|p| match p.kind {
-                Kind::Scalar(s) | Kind::List { count: s, .. } => s.size(),
-            })
-            .sum()
-    }
-
-    /// The record size when every property is a scalar.
-    fn fixed_size(&self) -> Option<usize> {
-        self.properties
-            .iter()
-            .map(|p| match p.kind {
-                Kind::Scalar(s) => Some(s.size()),
-                Kind::List { .. } => None,
-            })
-            .sum()
-    }
-}
-
-struct Header {
-    format: Format,
-    elements: Vec<Element>,
-    /// Offset of the first body byte.
-    body_start: usize,
-    /// The number of header lines, so ASCII body lines continue the count.
-    lines: usize,
-}
-
-fn parse_header(bytes: &[u8], origin: &str) -> Result<Header, ColmapError> {
-    let mut format = None;
-    let mut elements: Vec<Element> = Vec::new();
-    let mut pos = 0;
-    let mut number = 0;
-    loop {
-        let Some(len) = bytes
-            .get(pos..)
-            .and_then(|r| r.iter().position(|&b| b == b'\n'))
-        else {
-            return Err(ColmapError::in_file(
-                origin,
-                "the PLY header has no end_header line",
-            ));
-        };
-        let raw = bytes.get(pos..pos + len).unwrap_or(&[]);
-        pos += len + 1;
-        number += 1;
-        let err = |m: String| ColmapError::at_line(origin, number, m);
-        let line = std::str::from_utf8(raw)
-            .map_err(|_| err("the PLY header is not text".into()))?
-            .trim_ascii();
-        if number == 1 {
-            if line != "ply" {
-                return Err(err(format!(
-                    "not a PLY file: the first line is '{line}', not 'ply'"
-                )));
-            }
-            continue;
-        }
-        let words: Vec<&str> = line.split_ascii_whitespace().collect();
-        match words.as_slice() {
-            [] | ["comment", ..] | ["obj_info", ..] => {}
-            ["format", f, version] => {
-                format = Some(parse_format(f, version).map_err(err)?);
-            }
-            ["element", name, count] => {
-                let count = count.parse().map_err(|_| {
-                    err(format!("element {name}: count is not a number: '{count}'"))
-                })?;
-                elements.push(Element {
-                    name: name.to_string(),
-                    count,
-                    properties: Vec::new(),
-                });
-            }
-            ["property", rest @ ..] => {
-                let property = parse_property(rest).map_err(err)?;
-                let element = elements
-                    .last_mut()
-                    .ok_or_else(|| err("property before any element".into()))?;
-                element.properties.push(property);
-            }
-            ["end_header"] => {
-                let format = format.ok_or_else(|| err("the header has no format line".into()))?;
-                return Ok(Header {
-                    format,
-                    elements,
-                    body_start: pos,
-                    lines: number,
-                });
-            }
-            _ => return Err(err(format!("not a PLY header line: '{line}'"))),
-        }
-    }
-}
-
-fn parse_format(name: &str, version: &str) -> Result<Format, String> {
-    if version != "1.0" {
-        return Err(format!("unsupported PLY version '{version}' (only 1.0)"));
-    }
-    match name {
-        "ascii" => Ok(Format::Ascii),
-        "binary_little_endian" => Ok(Format::Binary(Endian::Little)),
-        "binary_big_endian" => Ok(Format::Binary(Endian::Big)),
-        _ => Err(format!("unknown PLY format '{name}'")),
-    }
-}
-
-fn parse_property(words: &[&str]) -> Result<Property, String> {
-    let scalar =
-        |t: &str| Scalar::from_name(t).ok_or_else(|| format!("unknown property type '{t}'"));
-    let (kind, name) = match words {
-        ["list", count, item, name] => (
-            Kind::List {
-                count: scalar(count)?,
-                item: scalar(item)?,
-            },
-            name,
-        ),
-        [ty, name] => (Kind::Scalar(scalar(ty)?), name),
-        _ => {
-            return Err(format!(
-                "malformed property line: 'property {}'",
-                words.join(" ")
-            ));
-        }
-    };
-    Ok(Property {
-        name: name.to_string(),
-        kind,
-    })
-}
-
-/// Which vertex property feeds which output value.
-struct Slots {
-    /// Index of the vertex element among the elements.
-    element: usize,
-    /// For each vertex property, where its value goes (see `SLOT_*`), if anywhere.
-    target: Vec<Option<usize>>,
-    /// The scalar types of the colour properties, to scale float colours.
-    color_is_float: [bool; 3],
-    normals: bool,
-    colors: bool,
-}
-
-/// Value slots per vertex: x y z, nx ny nz, r g b.
-const NUM_SLOTS: usize = 9;
-const SLOT_NAMES: [&[&str]; NUM_SLOTS] = [
-    &["x"],
-    &["y"],
-    &["z"],
-    &["nx"],
-    &["ny"],
-    &["nz"],
-    &["red", "diffuse_red", "r"],
-    &["green", "diffuse_green", "g"],
-    &["blue", "diffuse_blue", "b"],
-];
-
-impl Slots {
-    fn find(header: &Header, origin: &str) -> Result<Self, ColmapError> {
-        let err = |m: String| ColmapError::in_file(origin, m);
-        let element = header
-            .elements
-            .iter()
-            .position(|e| e.name == "vertex")
-            .ok_or_else(|| err("the PLY file has no 'vertex' element".into()))?;
-        let props = &header.elements[element].properties;
-        let mut target = vec![None; props.len()];
-        let mut found = [false; NUM_SLOTS];
-        let mut color_is_float = [false; 3];
-        for (slot, names) in SLOT_NAMES.iter().enumerate() {
-            // The first alias present wins: `red` over `diffuse_red` over `r`.
-            let Some(i) = names
-                .iter()
-                .find_map(|n| props.iter().position(|p| p.name == *n))
-            else {
-                continue;
-            };
-            let Some(Kind::Scalar(s)) = props.get(i).map(|p| &p.kind) else {
-                return Err(err(format!("vertex property '{}' is a list", names[0])));
-            };
-            found[slot] = true;
-            if let Some(t) = target.get_mut(i) {
-                *t = Some(slot);
-            }
-            if slot >= 6 {
-                color_is_float[slot - 6] = s.is_float();
-            }
-        }
-        let group = |range: std::ops::Range<usize>, what: &str| -> Result<bool, ColmapError> {
-            let have = found[range.clone()].iter().filter(|&&f| f).count();
-            match have {
-                0 => Ok(false),
-                3 => Ok(true),
-                _ => Err(err(format!(
-                    "the vertex element has only some of its {what} properties ({})",
-                    range
-                        .map(|k| SLOT_NAMES[k][0])
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                ))),
-            }
-        };
-        if !group(0..3, "position")? {
-            return Err(err("the vertex element has no x y z properties".into()));
-        }
-        Ok(Slots {
-            element,
-            target,
-            color_is_float,
-            normals: group(3..6, "normal")?,
-            colors: group(6..9, "colour")?,
-        })
-    }
-}
-
-/// Collects the vertices' values into a cloud.
-struct Builder<'s> {
-    slots: &'s Slots,
-    cloud: DenseCloud,
-}
-
-impl<'s> Builder<'s> {
-    fn new(slots: &'s Slots, capacity: usize) -> Self {
-        let cloud = DenseCloud {
-            positions: Vec::with_capacity(capacity),
-            normals: slots.normals.then(|| Vec::with_capacity(capacity)),
-            colors: slots.colors.then(|| Vec::with_capacity(capacity)),
-        };
-        Self { slots, cloud }
-    }
-
-    fn push(&mut self, v: &[f64; NUM_SLOTS]) {
-        self.cloud.positions.push([v[0], v[1], v[2]]);
-        if let Some(n) = self.cloud.normals.as_mut() {
-            n.push([v[3], v[4], v[5]]);
-        }
-        if let Some(c) = self.cloud.colors.as_mut() {
-            let f = self.slots.color_is_float;
-            c.push([to_u8(v[6], f[0]), to_u8(v[7], f[1]), to_u8(v[8], f[2])]);
-        }
-    }
-}
-
-/// Integer colours are taken as 0–255 and float colours as 0–1, both clamped.
-fn to_u8(v: f64, is_float: bool) -> u8 {
-    let v = if is_float { (v * 255.0).round() } else { v };
-    v.clamp(0.0, 255.0) as u8
-}
-
-fn too_few(declared: u64, held: usize) -> String {
-    format!("{declared} vertices declared but the file holds only {held}")
-}
-
-fn read_binary(
-    header: &Header,
-    slots: &Slots,
-    endian: Endian,
-    bytes: &[u8],
-    origin: &str,
-) -> Result<DenseCloud, ColmapError> {
-    let mut r = BinReader {
-        bytes,
-        pos: header.body_start,
-        endian,
-        origin,
-    };
-    for element in header.elements.iter().take(slots.element) {
-        r.skip_element(element)?;
-    }
-    let vertex = &header.elements[slots.element];
-    let remaining = r.remaining();
-    let capacity = match vertex.fixed_size() {
-        Some(size) => {
-            let held = remaining / size.max(1);
-            if vertex.count > held as u64 {
-                return Err(r.error(too_few(vertex.count, held)));
-            }
-            held.min(vertex.count as usize)
-        }
-        None => (remaining / vertex.min_size().max(1))
-            .min(usize::try_from(vertex.count).unwrap_or(usize::MAX)),
-    };
-    let mut builder = Builder::new(slots, capacity);
-    let mut values = [0.0; NUM_SLOTS];
-    for k in 0..vertex.count {
-        for (p, target) in vertex.properties.iter().zip(&slots.target) {
-            let v = r.property(p).map_err(|at| {
-                ColmapError::at_byte(origin, at as u64, too_few(vertex.count, k as usize))
-            })?;
-            if let (Some(slot), Some(v)) = (target, v) {
-                values[*slot] = v;
-            }
-        }
-        builder.push(&values);
-    }
-    Ok(builder.cloud)
-}
-
-struct BinReader<'a> {
-    bytes: &'a [u8],
-    pos: usize,
-    endian: Endian,
-    origin: &'a str,
-}
-
-impl BinReader<'_> {
-    fn remaining(&self) -> usize {
-        self.bytes.len().saturating_sub(self.pos)
-    }
-
-    fn error(&self, message: String) -> ColmapError {
-        ColmapError::at_byte(self.origin, self.pos as u64, message)
-    }
-
-    /// One scalar; on truncation the offset where it should have started.
-    fn scalar(&mut self, s: Scalar) -> Result<f64, usize> {
-        let n = s.size();
-        let b = self
-            .bytes
-            .get(self.pos..)
-            .and_then(|r| r.get(..n))
-            .ok_or(self.pos)?;
-        self.pos += n;
-        Ok(s.decode(b, self.endian))
-    }
-
-    /// A property's value (`None` for a list, which is skipped).
-    fn property(&mut self, p: &Property) -> Result<Option<f64>, usize> {
-        match p.kind {
-            Kind::Scalar(s) => self.scalar(s).map(Some),
-            Kind::List { count, item } => {
-                let at = self.pos;
-                let n = self.scalar(count)?;
-                let len = list_len(n).ok_or(at)?;
-                let skip = len.checked_mul(item.size()).ok_or(at)?;
-                if skip > self.remaining() {
-                    return Err(at);
-                }
-                self.pos += skip;
-                Ok(None)
-            }
-        }
-    }
-
-    fn skip_element(&mut self, e: &Element) -> Result<(), ColmapError> {
-        let short = |held: u64| {
-            format!(
-                "element '{}' declares {} items but the file holds only {held}",
-                e.name, e.count
-            )
-        };
-        if let Some(size) = e.fixed_size() {
-            if size == 0 {
-                return Ok(()); // No properties: nothing to skip, however large the count.
-            }
-            let held = (self.remaining() / size) as u64;
-            if e.count > held {
-                return Err(self.error(short(held)));
-            }
-            self.pos += e.count as usize * size;
-            return Ok(());
-        }
-        for k in 0..e.count {
-            for p in &e.properties {
-                self.property(p)
-                    .map_err(|at| ColmapError::at_byte(self.origin, at as u64, short(k)))?;
-            }
-        }
-        Ok(())
-    }
-}
-
-/// A list count as a length; negative or fractional counts are corrupt.
-fn list_len(n: f64) -> Option<usize> {
-    (n >= 0.0 && n.fract() == 0.0 && n <= u32::MAX as f64).then_some(n as usize)
-}
-
-fn read_ascii(
-    header: &Header,
-    slots: &Slots,
-    body: &[u8],
-    origin: &str,
-) -> Result<DenseCloud, ColmapError> {
-    let mut t = Tokens {
-        rest: body,
-        line: header.lines + 1,
-        last_line: header.lines,
-        origin,
-    };
-    // An element without properties has nothing to skip, however large its count.
-    let before = header.elements.iter().take(slots.element);
-    for element in before.filter(|e| !e.properties.is_empty()) {
-        for k in 0..element.count {
-            t.skip_item(element).map_err(|e| {
-                e.unwrap_or_else(|line| {
-                    ColmapError::at_line(
-                        origin,
-                        line,
-                        format!(
-                            "element '{}' declares {} items but the file holds only {k}",
-                            element.name, element.count
-                        ),
-                    )
-                })
-            })?;
-        }
-    }
-    let vertex = &header.elements[slots.element];
-    let per_vertex = 2 * vertex.properties.len().max(1);
-    let capacity =
-        (body.len() / per_vertex).min(usize::try_from(vertex.count).unwrap_or(usize::MAX));
-    let mut builder = Builder::new(slots, capacity);
-    let mut values = [0.0; NUM_SLOTS];
-    for k in 0..vertex.count {
-        for (p, target) in vertex.properties.iter().zip(&slots.target) {
-            let v = t.property(p, k).map_err(|e| {
-                e.unwrap_or_else(|line| {
-                    ColmapError::at_line(origin, line, too_few(vertex.count, k as usize))
-                })
-            })?;
-            if let (Some(slot), Some(v)) = (target, v) {
-                values[*slot] = v;
-            }
-        }
-        builder.push(&values);
-    }
-    Ok(builder.cloud)
-}
-
-/// Whitespace-separated tokens of an ASCII PLY body, with their line numbers.
-struct Tokens<'a> {
-    rest: &'a [u8],
-    line: usize,
-    /// The line of the last token read, where a premature end is reported.
-    last_line: usize,
-    origin: &'a str,
-}
-
-/// An ASCII read failure: a real error, or the line where the file ran out.
-type AsciiError = Result<ColmapError, usize>;
-
-impl<'a> Tokens<'a> {
-    /// The next token and its line, or `Err(line of the last token)` at the end.
-    fn next(&mut self) -> Result<(&'a [u8], usize), usize> {
-        while let Some((&b, rest)) = self.rest.split_first() {
-            if !b.is_ascii_whitespace() {
-                break;
-            }
-            if b == b'\n' {
-                self.line += 1;
-            }
-            self.rest = rest;
-        }
-        if self.rest.is_empty() {
-            return Err(self.last_line);
-        }
-        self.last_line = self.line;
-        let len = self
-            .rest
-            .iter()
-            .position(u8::is_ascii_whitespace)
-            .unwrap_or(self.rest.len());
-        let (tok, rest) = self.rest.split_at(len);
-        self.rest = rest;
-        Ok((tok, self.line))
-    }
-
-    fn number(&mut self, what: &dyn Fn() -> String) -> Result<f64, AsciiError> {
-        let (tok, line) = self.next().map_err(Err)?;
-        let text = String::from_utf8_lossy(tok);
-        text.parse::<f64>().map_err(|_| {
-            Ok(ColmapError::at_line(
-                self.origin,
-                line,
-                format!("{} is not a number: '{text}'", what()),
-            ))
-        })
-    }
-
-    fn property(&mut self, p: &Property, k: u64) -> Result<Option<f64>, AsciiError> {
-        let what = || format!("property '{}' of vertex {k}", p.name);
-        match p.kind {
-            Kind::Scalar(_) => self.number(&what).map(Some),
-            Kind::List { .. } => self.skip_list(&what).map(|()| None),
-        }
-    }
-
-    fn skip_list(&mut self, what: &dyn Fn() -> String) -> Result<(), AsciiError> {
-        let n = self.number(&|| format!("the count of {}", what()))?;
-        let len = list_len(n).ok_or_else(|| {
-            Ok(ColmapError::at_line(
-                self.origin,
-                self.line,
-                format!("the count of {} is not a valid list length: {n}", what()),
-            ))
-        })?;
-        for _ in 0..len {
-            self.next().map_err(Err)?;
-        }
-        Ok(())
-    }
-
-    fn skip_item(&mut self, e: &Element) -> Result<(), AsciiError> {
-        for p in &e.properties {
-            let what = || format!("property '{}' of element '{}'", p.name, e.name);
-            match p.kind {
-                Kind::Scalar(_) => self.next().map(|_| ()).map_err(Err)?,
-                Kind::List { .. } => self.skip_list(&what)?,
-            }
-        }
-        Ok(())
-    }
 }
 
 #[cfg(test)]

@@ -1,16 +1,49 @@
-//! PLY scalar types, shared by the mesh reader (`mesh::ply`) and the point-cloud reader
-//! (`sfm::fused_ply`).
+//! The one PLY reader of the project: the mesh reader (`mesh::ply`), the dense-cloud
+//! reader (`sfm::fused_ply`) and the point-cloud artifact reader (`pointcloud::cloud`)
+//! all parse through it, so they accept the same files.
+//!
+//! It takes any PLY 1.0 file: LF or CRLF header lines, comments and `obj_info`, elements
+//! in any order, ASCII, binary little-endian or binary big-endian bodies, scalar and
+//! list properties of every PLY type. Callers walk the elements in file order with a
+//! [`Body`], reading the ones they need into a [`Record`] and skipping the others.
+//!
+//! Nothing a file declares is trusted: before a caller reserves memory for an element,
+//! [`Body::check_room`] compares its count with what the rest of the body can hold, and
+//! a list longer than the whole body is refused before it is read, so a corrupt count
+//! (2^60 vertices) fails at once instead of allocating or looping.
+//!
+//! Errors are values ([`HeaderError`], [`RoomError`], [`BodyError`]) that say what and
+//! where, in header lines, ASCII body lines or byte offsets; each caller words them the
+//! way its own messages (and the bad-input corpus) have always read.
+
+mod body;
+mod header;
+mod points;
+#[cfg(test)]
+mod tests;
+
+pub(crate) use body::{Body, BodyError, BodyProblem, Place, Record, RoomError};
+pub(crate) use header::{Element, Format, Header, HeaderError, HeaderProblem, Kind};
+pub(crate) use points::{PointLayout, scalar_index};
 
 /// A PLY scalar type.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum Scalar {
+    /// `char` / `int8`.
     I8,
+    /// `uchar` / `uint8`.
     U8,
+    /// `short` / `int16`.
     I16,
+    /// `ushort` / `uint16`.
     U16,
+    /// `int` / `int32`.
     I32,
+    /// `uint` / `uint32`.
     U32,
+    /// `float` / `float32`.
     F32,
+    /// `double` / `float64`.
     F64,
 }
 
@@ -45,7 +78,8 @@ impl Scalar {
         matches!(self, Scalar::F32 | Scalar::F64)
     }
 
-    /// Decodes exactly `self.size()` bytes.
+    /// Decodes the first `self.size()` bytes of `b` (missing bytes read as zero; the
+    /// body reader never passes fewer).
     pub(crate) fn decode(self, b: &[u8], endian: Endian) -> f64 {
         fn arr<const N: usize>(b: &[u8], endian: Endian) -> [u8; N] {
             let mut a = [0u8; N];
@@ -73,6 +107,8 @@ impl Scalar {
 /// Byte order of a binary PLY body.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) enum Endian {
+    /// `binary_little_endian`.
     Little,
+    /// `binary_big_endian`.
     Big,
 }
