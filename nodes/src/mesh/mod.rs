@@ -9,6 +9,7 @@ pub mod formats;
 mod import;
 pub mod isosurface;
 mod kind;
+mod lattice;
 mod particle;
 pub mod pivot;
 mod ply;

@@ -4,7 +4,7 @@
 //! consistently oriented, outward (positive volume), or the node fails saying why.
 
 use serde::Deserialize;
-use serde_json::{Map, json};
+use serde_json::{Map, Value, json};
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
@@ -267,6 +267,31 @@ impl NodeKind for MeshReconstruct {
             detail.insert("cell".into(), json!(report.cell));
             detail.insert("iterations".into(), json!(report.iterations));
             detail.insert("isovalue".into(), json!(report.isovalue));
+            // The adaptive levels: nodes held per level against the whole grid's, and
+            // the solver's largest footprint (from its arrays' lengths, so the record
+            // stays the same from run to run).
+            let levels: Vec<Value> = report
+                .levels
+                .iter()
+                .map(|l| {
+                    json!({
+                        "depth": l.depth,
+                        "nodes": l.nodes,
+                        "unknowns": l.unknowns,
+                        "grid_nodes": l.grid_nodes,
+                    })
+                })
+                .collect();
+            detail.insert(
+                "octree".into(),
+                json!({
+                    "levels": levels,
+                    "nodes": report.levels.iter().map(|l| l.nodes).sum::<usize>(),
+                    "grid_nodes": report.levels.iter().map(|l| l.grid_nodes).sum::<usize>(),
+                    "band_cells": settings.band,
+                }),
+            );
+            detail.insert("solver_peak_bytes".into(), json!(report.peak_bytes));
             if p.keep_largest {
                 let (largest, shells) = largest_component(&mesh);
                 detail.insert("shells".into(), json!(shells));
