@@ -11,6 +11,7 @@ object: seconds per step, point counts, and the mesh in metres (1 / scale).
 """
 
 import json
+import resource
 import sys
 import time
 
@@ -64,8 +65,10 @@ def main():
     t["normals"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=depth, scale=1.2)
     t["poisson"] = time.perf_counter() - t0
+    rss_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
     m_per_unit = 1.0 / scale
     v = np.asarray(mesh.vertices) * m_per_unit
@@ -86,6 +89,10 @@ def main():
         "edge_manifold_closed": bool(mesh.is_edge_manifold(allow_boundary_edges=False)),
         "area_m2": float(area),
         "volume_m3": float(volume),
+        # Max RSS of the whole script (KB on Linux), and how much the Poisson step
+        # raised it: a lower bound of the step's own peak.
+        "peak_rss_mb": rss_after / 1024,
+        "poisson_rss_growth_mb": (rss_after - rss_before) / 1024,
     }
     print(json.dumps(out))
 

@@ -9,6 +9,11 @@
 #   bash bench/geometry/run.sh        (from the repository root; ~5 minutes plus the
 #                                      build and, once, pip's Open3D download)
 #
+# Then, once: the peak memory (max RSS) of the Poisson step alone at depth 8 and at depth
+# 10 (a forced rerun of the surface node, everything upstream cached), and the whole
+# geometry chain of one study particle (the validation's cube station: sfm.colmap →
+# pointcloud.clean → mesh.reconstruct → mesh.scale → mesh.properties, defaults).
+#
 # Knobs: BENCH_REPS=3 (repetitions, medians reported), DRAGFLOW=/path/to/bin,
 # O3D_PY=/path/to/python-with-open3d. Results: bench/results/geometry.json and .md.
 set -euo pipefail
@@ -96,14 +101,69 @@ for ((r = 0; r < REPS; r++)); do
   scale=$(python3 -c "import json; print(json.load(open('$WORK/truth/scene.json'))['scale'])")
   "$O3D_PY" "$ROOT/bench/geometry/open3d_geometry.py" "$WORK/model/dense/fused.ply" "$scale" 8 >>"$WORK/open3d.jsonl"
 done
+# Peak memory of the Poisson step alone: rerun only the surface node (its inputs come
+# from the cache) under /usr/bin/time; depth 10 the same way.
+rss_of() { # KB of the max resident set of a command
+  /usr/bin/time -f '%M' -o "$WORK/rss.txt" "$@" >/dev/null 2>&1
+  cat "$WORK/rss.txt"
+}
+log "peak memory of the Poisson step (depth 8, then depth 10)"
+rss8=$(rss_of "$DF" run "$WORK/mesh.toml" --force surface -q)
+sed 's/^depth = 8$/depth = 10/' "$WORK/mesh.toml" >"$WORK/mesh10.toml"
+"$DF" run "$WORK/mesh10.toml" -q --cache "$WORK/.dragflow" 2>/dev/null || true
+t0=$(date +%s.%N)
+rss10=$(rss_of "$DF" run "$WORK/mesh10.toml" --force surface -q)
+t10=$(python3 -c "import time; print(time.time() - $t0)")
+"$DF" show "$WORK/mesh10.toml" surface --out "$WORK/mesh10" >/dev/null
+
+# The geometry chain of one particle, as the study runs it (the validation's cube).
+cat >"$WORK/chain.toml" <<'TOML'
+[nodes.cube]
+kind = "synth.shape"
+shape = "cube"
+edge_mm = 20
+mass_g = 0.245
+
+[nodes.photos]
+kind = "synth.photogrammetry"
+inputs = { mesh = "cube.mesh" }
+seed = 21
+
+[nodes.sfm]
+kind = "sfm.colmap"
+inputs = { model = "photos.model" }
+
+[nodes.clean]
+kind = "pointcloud.clean"
+inputs = { cloud = "sfm.cloud" }
+
+[nodes.surface]
+kind = "mesh.reconstruct"
+inputs = { cloud = "clean.cloud" }
+
+[nodes.metric]
+kind = "mesh.scale"
+inputs = { mesh = "surface.mesh", reference = "sfm.cloud" }
+reference_mm = 50
+
+[nodes.geometry]
+kind = "mesh.properties"
+inputs = { mesh = "metric.mesh" }
+mass_g = 0.245
+TOML
+log "the geometry chain of one particle"
+"$DF" run "$WORK/chain.toml" -q
+"$DF" run "$WORK/chain.toml" --force sfm --force clean --force surface --force metric --force geometry 2>&1 | times_of >"$WORK/chain_times.txt"
+
 # dragflow's mesh, scaled by the true scale like Open3D's (mesh.scale would use the
 # scale bar; here both get the same exact factor, so only the surfaces differ).
 "$DF" show "$WORK/mesh.toml" surface --out "$WORK/mesh" >/dev/null
 "$DF" show "$WORK/mesh.toml" clean --out "$WORK/clean" >/dev/null
 
-python3 - "$WORK" "$RESULTS" <<'PY'
+python3 - "$WORK" "$RESULTS" "$rss8" "$rss10" "$t10" <<'PY'
 import json, statistics, struct, sys
 work, results = sys.argv[1], sys.argv[2]
+rss8_mb, rss10_mb, t10 = int(sys.argv[3]) / 1024, int(sys.argv[4]) / 1024, float(sys.argv[5])
 scale = json.load(open(f"{work}/truth/scene.json"))["scale"]
 
 def read_ply(path):
@@ -142,6 +202,9 @@ df_poisson = med(r["surface"] for r in runs)
 o3_clean = med(o["seconds"]["read"] + o["cleanup_s"] for o in o3d)
 o3_poisson = med(o["poisson_s"] for o in o3d)
 o3 = o3d[-1]
+chain_tok = open(f"{work}/chain_times.txt").read().split()
+chain = {chain_tok[i]: float(chain_tok[i + 1]) for i in range(0, len(chain_tok), 2)}
+chain["total"] = sum(chain.values())
 clean_manifest = json.load(open(f"{work}/clean/cloud.json"))
 out = {
     "points_in": clean_manifest["steps"][0]["before"],
@@ -155,6 +218,12 @@ out = {
                    "faces": o3["mesh_faces"], "closed": o3["edge_manifold_closed"]},
     },
     "open3d_version": o3["open3d"],
+    "poisson_peak_rss_mb": {"depth_8": rss8_mb, "depth_10": rss10_mb, "open3d_depth_8_process": o3.get("peak_rss_mb")},
+    "depth_10": {"seconds": t10, "faces": json.load(open(f"{work}/mesh10/mesh.json"))["faces"],
+                 "octree": json.load(open(f"{work}/mesh10/mesh.json"))["detail"]["octree"]["nodes"],
+                 "grid_nodes": json.load(open(f"{work}/mesh10/mesh.json"))["detail"]["octree"]["grid_nodes"]},
+    "octree_depth_8": {k: json.load(open(f"{work}/mesh/mesh.json"))["detail"]["octree"][k] for k in ("nodes", "grid_nodes")},
+    "chain_s": chain,
     "repetitions": len(runs),
 }
 json.dump(out, open(f"{results}/geometry.json", "w"), indent=2)
@@ -165,6 +234,9 @@ md = f"""| step (1 M-point cube cloud, 2 cores) | dragflow | Open3D {out['open3d
 | mesh area vs 2400 mm² | {out['mesh']['dragflow']['area_dev_pct']:+.2f} % | {out['mesh']['open3d']['area_dev_pct']:+.2f} % | |
 | mesh volume vs 8000 mm³ | {out['mesh']['dragflow']['volume_dev_pct']:+.3f} % | {out['mesh']['open3d']['volume_dev_pct']:+.3f} % | |
 | faces | {len(f)} | {o3['mesh_faces']} | |
+| Poisson depth 8: peak memory (max RSS) | {rss8_mb:.0f} MB (a process running only this step) | {o3['peak_rss_mb']:.0f} MB (whole script), of it {o3['poisson_rss_growth_mb']:.0f} MB added by the Poisson step | |
+| Poisson depth 10 | {t10:.1f} s, {rss10_mb:.0f} MB, {out['depth_10']['faces']} faces | | |
+| geometry chain of one particle (sfm → clean → Poisson → scale → properties) | {chain['total']:.2f} s | | |
 """
 open(f"{results}/geometry.md", "w").write(md)
 print(md)
