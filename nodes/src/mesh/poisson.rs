@@ -158,10 +158,11 @@ pub fn reconstruct(
         let samples = aggregate(&grid, points, &normals, &areas);
         let mut fine = Level::layout(grid, level.as_ref(), &samples, settings.band)?;
         let system = System::assemble(&fine, &samples, settings.screening, settings.blur_passes);
-        // The level's arrays while it is solved (the six vectors of the solve, the
-        // neighbours, the flags, the field of the assembly), the stencils, and what
-        // the coarser level keeps until this one is laid out.
-        let held = fine.nodes.len() * (6 * 8 + 24 + 1 + 24)
+        // An upper bound of the level's arrays while it is solved (the level's values
+        // and the six vectors of the solve, the neighbours, the flags, and the field
+        // of the assembly as if it were still held), the stencils, and what the
+        // coarser level keeps until this one is laid out.
+        let held = fine.nodes.len() * (7 * 8 + 24 + 1 + 24)
             + system.stencils.len() * (std::mem::size_of::<Stencil>() + 8)
             + fine.nodes.bytes()
             + fine.unknowns.bytes()
