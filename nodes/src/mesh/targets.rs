@@ -241,7 +241,7 @@ pub fn find_targets_by_colour(cloud: &PointCloud) -> Result<[Target; 2], String>
         };
         let picked = cloud.select(&mask);
         let tree = KdTree::new(&picked.positions);
-        let roots = cluster_roots(&picked.positions, &tree, 4.0 * median_spacing(&tree));
+        let roots = cluster_roots(&tree, 4.0 * median_spacing(&tree));
         let mut by_root: std::collections::BTreeMap<u32, Vec<usize>> = Default::default();
         for (k, r) in roots.iter().enumerate() {
             by_root.entry(*r).or_default().push(k);

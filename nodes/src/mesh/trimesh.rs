@@ -3,9 +3,8 @@
 //! projected area along a direction, and a topology check (closed, consistently
 //! oriented, outward normals).
 
-use std::collections::HashMap;
-
 use nalgebra::{Matrix3, Vector3};
+use rayon::prelude::*;
 
 /// A triangle mesh: vertices in metres, faces as counter-clockwise vertex indices seen
 /// from outside (outward normals by the right-hand rule).
@@ -121,8 +120,11 @@ impl TriMesh {
     /// Edge use of the mesh: holes, non-manifold edges, flipped faces.
     pub fn topology(&self) -> Topology {
         let n = self.vertices.len() as u32;
-        let mut edges: HashMap<(u32, u32), (u32, u32)> = HashMap::new(); // (lo,hi) -> (forward, backward)
+        // Every directed edge as (lo · 2^32 + hi, whether it runs lo → hi), sorted: the
+        // uses of one undirected edge are then adjacent (a sort is several times faster
+        // than a hash map at the half million edges of a depth-8 surface).
         let mut degenerate = 0;
+        let mut edges: Vec<(u64, bool)> = Vec::with_capacity(3 * self.faces.len());
         for f in &self.faces {
             if f.iter().any(|&i| i >= n) || f[0] == f[1] || f[1] == f[2] || f[0] == f[2] {
                 degenerate += 1;
@@ -130,24 +132,21 @@ impl TriMesh {
             }
             for k in 0..3 {
                 let (a, b) = (f[k], f[(k + 1) % 3]);
-                let e = edges.entry((a.min(b), a.max(b))).or_insert((0, 0));
-                if a < b {
-                    e.0 += 1;
-                } else {
-                    e.1 += 1;
-                }
+                edges.push(((u64::from(a.min(b)) << 32) | u64::from(a.max(b)), a < b));
             }
         }
+        edges.par_sort_unstable();
         let mut t = Topology {
             boundary_edges: 0,
             non_manifold_edges: 0,
             inconsistent_edges: 0,
             degenerate_faces: degenerate,
         };
-        for &(fw, bw) in edges.values() {
-            match fw + bw {
+        for uses in edges.chunk_by(|a, b| a.0 == b.0) {
+            let forward = uses.iter().filter(|e| e.1).count();
+            match uses.len() {
                 1 => t.boundary_edges += 1,
-                2 if fw != 1 => t.inconsistent_edges += 1,
+                2 if forward != 1 => t.inconsistent_edges += 1,
                 2 => {}
                 _ => t.non_manifold_edges += 1,
             }

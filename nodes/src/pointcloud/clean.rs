@@ -223,13 +223,11 @@ pub fn estimate_noise(tree: &KdTree, k: usize) -> f64 {
 
 /// The cluster of every point (the smallest point index in it) when points closer
 /// than `radius` are linked: union-find over the neighbour lists, the smaller root
-/// winning, so the labelling does not depend on the order of the work.
-pub fn cluster_roots(positions: &[Vector3<f64>], tree: &KdTree, radius: f64) -> Vec<u32> {
-    let n = positions.len();
-    let neighbours: Vec<Vec<u32>> = positions
-        .par_iter()
-        .map(|p| tree.within(p, radius))
-        .collect();
+/// winning, so the labelling does not depend on the order of the work. Points are
+/// the tree's, by index.
+pub fn cluster_roots(tree: &KdTree, radius: f64) -> Vec<u32> {
+    let n = tree.len();
+    let neighbours: Vec<Vec<u32>> = tree.map_points(|p| tree.within_unsorted(p, radius));
     let mut parent: Vec<u32> = (0..n as u32).collect();
     fn find(parent: &mut [u32], mut i: u32) -> u32 {
         while parent[i as usize] != i {
@@ -255,7 +253,7 @@ pub fn cluster_roots(positions: &[Vector3<f64>], tree: &KdTree, radius: f64) -> 
 /// Returns the cloud and the number of clusters found.
 pub fn largest_cluster(cloud: &PointCloud, tree: &KdTree, radius: f64) -> (PointCloud, usize) {
     let n = cloud.len();
-    let roots = cluster_roots(&cloud.positions, tree, radius);
+    let roots = cluster_roots(tree, radius);
     let mut size = vec![0usize; n];
     for &r in &roots {
         size[r as usize] += 1;
@@ -269,25 +267,22 @@ pub fn largest_cluster(cloud: &PointCloud, tree: &KdTree, radius: f64) -> (Point
 
 /// Statistical outlier removal (as Open3D's `remove_statistical_outlier`): the mean
 /// distance of every point to its `k` nearest neighbours; points whose mean exceeds
-/// the mean of all plus `n_sigma` standard deviations go.
+/// the mean of all plus `n_sigma` standard deviations go. `tree` holds the cloud's
+/// positions (as in every function here that takes both).
 pub fn remove_statistical_outliers(
     cloud: &PointCloud,
     tree: &KdTree,
     k: usize,
     n_sigma: f64,
 ) -> (PointCloud, f64) {
-    let mean_d: Vec<f64> = cloud
-        .positions
-        .par_iter()
-        .map(|p| {
-            let nn = tree.nearest(p, k + 1);
-            let others = &nn[1.min(nn.len())..];
-            if others.is_empty() {
-                return f64::INFINITY;
-            }
-            others.iter().map(|x| x.1.sqrt()).sum::<f64>() / others.len() as f64
-        })
-        .collect();
+    let mean_d: Vec<f64> = tree.map_points(|p| {
+        let nn = tree.nearest(p, k + 1);
+        let others = &nn[1.min(nn.len())..];
+        if others.is_empty() {
+            return f64::INFINITY;
+        }
+        others.iter().map(|x| x.1.sqrt()).sum::<f64>() / others.len() as f64
+    });
     let finite: Vec<f64> = mean_d.iter().copied().filter(|d| d.is_finite()).collect();
     let m = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
     let var =
@@ -390,14 +385,11 @@ fn local_plane(pts: &[Vector3<f64>], nb: &[(u32, f64)]) -> (Vector3<f64>, Vector
 /// over about k points, so it is meant for flat particles.
 pub fn project_to_planes(cloud: &PointCloud, tree: &KdTree, k: usize) -> PointCloud {
     let pts = &cloud.positions;
-    let moved: Vec<Vector3<f64>> = pts
-        .par_iter()
-        .map(|p| {
-            let nb = tree.nearest(p, k.max(3));
-            let (c, n) = local_plane(pts, &nb);
-            p - n * n.dot(&(p - c))
-        })
-        .collect();
+    let moved: Vec<Vector3<f64>> = tree.map_points(|p| {
+        let nb = tree.nearest(p, k.max(3));
+        let (c, n) = local_plane(pts, &nb);
+        p - n * n.dot(&(p - c))
+    });
     PointCloud {
         positions: moved,
         ..cloud.clone()
@@ -427,7 +419,7 @@ pub fn estimate_normals(
     orientation: Orientation,
 ) -> Result<Vec<Vector3<f64>>, String> {
     let pts = &cloud.positions;
-    let knn: Vec<Vec<(u32, f64)>> = pts.par_iter().map(|p| tree.nearest(p, k.max(3))).collect();
+    let knn: Vec<Vec<(u32, f64)>> = tree.map_points(|p| tree.nearest(p, k.max(3)));
     let mut normals: Vec<Vector3<f64>> = knn.par_iter().map(|nb| local_plane(pts, nb).1).collect();
     let centroid = pts.iter().sum::<Vector3<f64>>() / pts.len().max(1) as f64;
     match orientation {

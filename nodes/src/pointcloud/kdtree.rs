@@ -1,17 +1,32 @@
 //! A static 3-D k-d tree for the neighbour queries of point-cloud cleanup, normal
-//! estimation and ball pivoting: k nearest neighbours and fixed-radius searches.
+//! estimation, ball pivoting and Poisson's sample weights: k nearest neighbours and
+//! fixed-radius searches.
 //!
 //! Built once over a slice of points (median splits on the widest axis, buckets of
 //! up to [`LEAF_SIZE`] points), queried from many threads at once. Points are
 //! referenced by their index in the slice the tree was built from. Ties in distance
 //! are broken by index, so results do not depend on the build order of threads.
+//!
+//! Two things make the queries fast, and neither changes a result:
+//! - the tree keeps its own copy of the points in leaf order, so a leaf is scanned
+//!   from one contiguous block of memory instead of through an index table;
+//! - a far subtree is pruned by the distance from the query to the subtree's
+//!   bounding slab in all three axes at once (kept incrementally, as nanoflann does),
+//!   not only by the distance to the last splitting plane.
 
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
 /// Largest number of points in a leaf.
 pub const LEAF_SIZE: usize = 16;
 
-/// A node: an inner split or a leaf bucket `[start, end)` of `order`.
+/// Relative slack on pruning bounds. A bound is a sum of squares computed in another
+/// order than a point's own distance, so it can come out an ulp above a point that
+/// lies exactly on it; shrinking the bound by this much only visits a few more
+/// subtrees, and keeps every result equal to a brute-force scan's.
+const BOUND_SLACK: f64 = 1.0 - 1e-9;
+
+/// A node: an inner split or a leaf bucket `[start, end)` of the leaf-ordered points.
 #[derive(Clone, Debug)]
 enum Node {
     Split {
@@ -32,6 +47,8 @@ pub struct KdTree {
     points: Vec<Vector3<f64>>,
     /// Point indices, permuted so that every leaf is a contiguous range.
     order: Vec<u32>,
+    /// `points[order[i]]`: the points in leaf order.
+    sorted: Vec<Vector3<f64>>,
     nodes: Vec<Node>,
 }
 
@@ -41,12 +58,14 @@ impl KdTree {
         let mut tree = KdTree {
             points: points.to_vec(),
             order: (0..points.len() as u32).collect(),
+            sorted: Vec::new(),
             nodes: Vec::new(),
         };
         if !points.is_empty() {
             let n = points.len();
             tree.build(0, n);
         }
+        tree.sorted = tree.order.iter().map(|&i| points[i as usize]).collect();
         tree
     }
 
@@ -63,6 +82,20 @@ impl KdTree {
     /// The points the tree was built from, by index.
     pub fn points(&self) -> &[Vector3<f64>] {
         &self.points
+    }
+
+    /// `f` of every point the tree holds, by index. The points are visited in the
+    /// tree's leaf order, in parallel: neighbouring queries then walk the same leaves
+    /// while they are in the cache, which makes an all-points neighbour query about
+    /// twice as fast as one in the cloud's own order. The results do not depend on it.
+    pub fn map_points<T: Send>(&self, f: impl Fn(&Vector3<f64>) -> T + Sync) -> Vec<T> {
+        let in_order: Vec<T> = self.sorted.par_iter().map(&f).collect();
+        let mut slots: Vec<Option<T>> = (0..self.points.len()).map(|_| None).collect();
+        for (&i, t) in self.order.iter().zip(in_order) {
+            slots[i as usize] = Some(t);
+        }
+        // `order` is a permutation: every slot is filled.
+        slots.into_iter().flatten().collect()
     }
 
     fn build(&mut self, start: usize, end: usize) -> u32 {
@@ -114,15 +147,27 @@ impl KdTree {
         if k == 0 || self.nodes.is_empty() {
             return best;
         }
-        self.nearest_in(0, q, k, &mut best);
+        let mut slab = [0.0; 3];
+        self.nearest_in(0, q, k, 0.0, &mut slab, &mut best);
         best
     }
 
-    fn nearest_in(&self, node: u32, q: &Vector3<f64>, k: usize, best: &mut Vec<(u32, f64)>) {
+    /// `bound` is the squared distance from `q` to the node's region, `slab` its
+    /// per-axis parts.
+    fn nearest_in(
+        &self,
+        node: u32,
+        q: &Vector3<f64>,
+        k: usize,
+        bound: f64,
+        slab: &mut [f64; 3],
+        best: &mut Vec<(u32, f64)>,
+    ) {
         match self.nodes[node as usize] {
             Node::Leaf { start, end } => {
-                for &i in &self.order[start as usize..end as usize] {
-                    let d2 = (self.points[i as usize] - q).norm_squared();
+                let (start, end) = (start as usize, end as usize);
+                for (p, &i) in self.sorted[start..end].iter().zip(&self.order[start..end]) {
+                    let d2 = (p - q).norm_squared();
                     if best.len() == k && !closer((i, d2), best[k - 1]) {
                         continue;
                     }
@@ -144,9 +189,13 @@ impl KdTree {
                 } else {
                     (right, left)
                 };
-                self.nearest_in(near, q, k, best);
-                if best.len() < k || diff * diff <= best[best.len() - 1].1 {
-                    self.nearest_in(far, q, k, best);
+                self.nearest_in(near, q, k, bound, slab, best);
+                let old = slab[axis];
+                let far_bound = bound - old + diff * diff;
+                if best.len() < k || far_bound * BOUND_SLACK <= best[best.len() - 1].1 {
+                    slab[axis] = diff * diff;
+                    self.nearest_in(far, q, k, far_bound, slab, best);
+                    slab[axis] = old;
                 }
             }
         }
@@ -154,19 +203,36 @@ impl KdTree {
 
     /// Indices of all points within distance `r` of `q` (inclusive), sorted by index.
     pub fn within(&self, q: &Vector3<f64>, r: f64) -> Vec<u32> {
-        let mut out = Vec::new();
-        if !self.nodes.is_empty() && r >= 0.0 {
-            self.within_in(0, q, r * r, r, &mut out);
-        }
+        let mut out = self.within_unsorted(q, r);
         out.sort_unstable();
         out
     }
 
-    fn within_in(&self, node: u32, q: &Vector3<f64>, r2: f64, r: f64, out: &mut Vec<u32>) {
+    /// Indices of all points within distance `r` of `q` (inclusive), in the tree's
+    /// order: for callers to whom the order does not matter (a union-find, a count).
+    pub fn within_unsorted(&self, q: &Vector3<f64>, r: f64) -> Vec<u32> {
+        let mut out = Vec::new();
+        if !self.nodes.is_empty() && r >= 0.0 {
+            let mut slab = [0.0; 3];
+            self.within_in(0, q, r * r, 0.0, &mut slab, &mut out);
+        }
+        out
+    }
+
+    fn within_in(
+        &self,
+        node: u32,
+        q: &Vector3<f64>,
+        r2: f64,
+        bound: f64,
+        slab: &mut [f64; 3],
+        out: &mut Vec<u32>,
+    ) {
         match self.nodes[node as usize] {
             Node::Leaf { start, end } => {
-                for &i in &self.order[start as usize..end as usize] {
-                    if (self.points[i as usize] - q).norm_squared() <= r2 {
+                let (start, end) = (start as usize, end as usize);
+                for (p, &i) in self.sorted[start..end].iter().zip(&self.order[start..end]) {
+                    if (p - q).norm_squared() <= r2 {
                         out.push(i);
                     }
                 }
@@ -178,11 +244,18 @@ impl KdTree {
                 right,
             } => {
                 let diff = q[axis] - value;
-                if diff - r <= 0.0 {
-                    self.within_in(left, q, r2, r, out);
-                }
-                if diff + r >= 0.0 {
-                    self.within_in(right, q, r2, r, out);
+                let (near, far) = if diff < 0.0 {
+                    (left, right)
+                } else {
+                    (right, left)
+                };
+                self.within_in(near, q, r2, bound, slab, out);
+                let old = slab[axis];
+                let far_bound = bound - old + diff * diff;
+                if far_bound * BOUND_SLACK <= r2 {
+                    slab[axis] = diff * diff;
+                    self.within_in(far, q, r2, far_bound, slab, out);
+                    slab[axis] = old;
                 }
             }
         }
@@ -228,6 +301,56 @@ mod tests {
             inside.sort_unstable();
             assert_eq!(tree.within(&q, r), inside);
         }
+    }
+
+    /// Points on an integer lattice, each twice: distances tie everywhere, so the
+    /// tie-break by index and the pruning on bounds that equal a distance are tested.
+    #[test]
+    fn ties_on_a_lattice_match_brute_force() {
+        let mut pts = Vec::new();
+        for z in 0..6 {
+            for y in 0..7 {
+                for x in 0..9 {
+                    pts.push(Vector3::new(x as f64, y as f64, z as f64) * 0.1);
+                }
+            }
+        }
+        pts.extend(pts.clone());
+        let tree = KdTree::new(&pts);
+        let queries = pts
+            .iter()
+            .step_by(7)
+            .copied()
+            .chain([Vector3::new(0.35, 0.25, 0.15), Vector3::new(-0.2, 0.3, 0.9)]);
+        for q in queries {
+            let mut all: Vec<(u32, f64)> = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i as u32, (p - q).norm_squared()))
+                .collect();
+            all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            for k in [1, 7, 20, 33] {
+                assert_eq!(tree.nearest(&q, k), all[..k].to_vec(), "q {q:?} k {k}");
+            }
+            for r in [0.1, 0.2, (0.1f64 * 0.1 * 2.0).sqrt()] {
+                let mut inside: Vec<u32> =
+                    all.iter().filter(|x| x.1 <= r * r).map(|x| x.0).collect();
+                inside.sort_unstable();
+                assert_eq!(tree.within(&q, r), inside, "q {q:?} r {r}");
+                let mut unsorted = tree.within_unsorted(&q, r);
+                unsorted.sort_unstable();
+                assert_eq!(unsorted, inside);
+            }
+        }
+    }
+
+    #[test]
+    fn map_points_answers_by_index() {
+        let pts = cloud(2000);
+        let tree = KdTree::new(&pts);
+        let got = tree.map_points(|p| p.x + 10.0 * p.y);
+        let want: Vec<f64> = pts.iter().map(|p| p.x + 10.0 * p.y).collect();
+        assert_eq!(got, want);
     }
 
     #[test]

@@ -115,6 +115,9 @@ impl Default for PointcloudClean {
 /// Runs the steps, recording each.
 struct Recorder {
     steps: Vec<StepRecord>,
+    /// When the last step ended: the log says how long each took (the record does
+    /// not, so the artifact stays the same from run to run).
+    clock: std::time::Instant,
 }
 
 impl Recorder {
@@ -132,7 +135,12 @@ impl Recorder {
             after: after.len(),
             detail,
         });
-        tracing::info!("{step}: {before} → {} points", after.len());
+        tracing::info!(
+            "{step}: {before} → {} points in {:.2} s",
+            after.len(),
+            self.clock.elapsed().as_secs_f64()
+        );
+        self.clock = std::time::Instant::now();
     }
 }
 
@@ -154,7 +162,10 @@ fn corner(v: &[f64], name: &str) -> Result<Vector3<f64>, NodeError> {
 }
 
 fn clean(p: &Params, mut cloud: PointCloud) -> Result<(PointCloud, Vec<StepRecord>), NodeError> {
-    let mut rec = Recorder { steps: Vec::new() };
+    let mut rec = Recorder {
+        steps: Vec::new(),
+        clock: std::time::Instant::now(),
+    };
     if let Some(colors) = cloud.colors.as_ref().filter(|_| p.dark_method != "off") {
         let before = cloud.len();
         let (threshold, mut info) = if p.dark_method == "fixed" {
