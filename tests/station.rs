@@ -218,7 +218,9 @@ fn the_photogrammetry_defaults_hold_on_stations_they_were_not_chosen_for() {
     p.write("p.toml", &pipeline());
     p.run_ok("p.toml", &["-q"]);
     let mut failures = Vec::new();
-    eprintln!("station | area dev | volume dev | scale dev | dark threshold | depth, cell/√(σs)");
+    eprintln!(
+        "station | area dev | volume dev | scale dev | dark threshold | depth, cell/√(σs), filter passes"
+    );
     for s in STATIONS {
         let n = s.name;
         let geo = json_file(
@@ -360,7 +362,22 @@ fn the_photogrammetry_defaults_hold_on_stations_they_were_not_chosen_for() {
         } else {
             format!("depth {} (given)", d["depth"])
         };
-        eprintln!("{n} | {da:+.2} % | {dv:+.3} % | {ds:+.4} % | {threshold} | {rule}");
+        // The filter passes follow the same rule: the variance of the splat (1/6 cell²)
+        // and the passes (½ cell² each) times h² is what one pass gives at the rule's
+        // cell, none below zero, at most 8; recomputed from the recorded estimates.
+        assert_eq!(d["filter"], "auto", "{n}: {d}");
+        let rule_cell =
+            2.5 * (num(&d["noise_estimate"], "noise") * num(&d["point_spacing"], "spacing")).sqrt();
+        let variance = (1.0 / 6.0 + 0.5) * (rule_cell / cell).powi(2) - 1.0 / 6.0;
+        let passes_wanted = (variance.max(0.0) / 0.5).min(8.0);
+        let passes = num(&d["filter_passes"], "filter passes");
+        assert!(
+            (passes - passes_wanted).abs() < 1e-9,
+            "{n}: {passes} filter passes, the rule's {passes_wanted}"
+        );
+        eprintln!(
+            "{n} | {da:+.2} % | {dv:+.3} % | {ds:+.4} % | {threshold} | {rule}, {passes:.2} passes"
+        );
 
         assert!(ds.abs() < 0.1, "{n}: scale {ds} % off");
         let within = da.abs() < 2.0 && dv.abs() < 1.0;

@@ -11,11 +11,18 @@
 //! than `max_depth` allows (the regular grid's memory grows eightfold per level) and
 //! no coarser than `min_depth`'s; the depth (levels of the cascade) is the smallest
 //! whose 2^depth cells span the cloud.
+//!
+//! The same argument sizes the filter over Poisson's vector field
+//! ([`filter_passes`]): the filter widens the footprint the noise is averaged over, and
+//! the slope left after it falls with the footprint's variance. The filter the
+//! defaults use at the rule's own cell (one pass) is scaled so that the slope stays
+//! the same at any other cell: a grid held coarser than the rule asks for (a clean or
+//! dense cloud at the finest depth allowed) needs less of it and keeps edges sharper,
+//! a given grid finer than the noise allows gets more.
 
-use nalgebra::Vector3;
 use serde_json::{Map, Value, json};
 
-use super::poisson::{cell_of, largest_extent};
+use super::poisson::{FILTER_PASSES, MAX_FILTER_PASSES, cell_of, largest_extent};
 use crate::pointcloud::clean::{estimate_noise, median_spacing};
 use crate::pointcloud::kdtree::KdTree;
 
@@ -54,23 +61,17 @@ impl Resolution {
     }
 }
 
-/// Chooses the resolution for `points` (border `margin`): the cell
+/// Chooses the resolution for the points of `tree` (border `margin`): the cell
 /// `factor · √(σ · s)` within the cells of `max_depth` and `min_depth`.
 pub fn choose_resolution(
-    points: &[Vector3<f64>],
+    tree: &KdTree,
     margin: f64,
     factor: f64,
     min_depth: u32,
     max_depth: u32,
 ) -> Result<Resolution, String> {
-    let tree = KdTree::new(points);
-    let noise = estimate_noise(&tree, NOISE_NEIGHBOURS);
-    let spacing = median_spacing(&tree);
-    if !(noise.is_finite() && spacing.is_finite() && spacing > 0.0) {
-        return Err(format!(
-            "cannot choose a resolution: the cloud's spacing ({spacing:e}) or noise ({noise:e}) is not usable; give depth"
-        ));
-    }
+    let (noise, spacing) = noise_and_spacing(tree)?;
+    let points = tree.points();
     let wanted = factor * (noise * spacing).sqrt();
     let largest = largest_extent(points).ok_or("all points coincide")?;
     let cell_at = |d: u32| cell_of(largest, d, margin);
@@ -107,10 +108,45 @@ pub fn choose_resolution(
     })
 }
 
+/// The noise along the normal and the median spacing of the tree's points, or why
+/// they are not usable.
+pub fn noise_and_spacing(tree: &KdTree) -> Result<(f64, f64), String> {
+    let noise = estimate_noise(tree, NOISE_NEIGHBOURS);
+    let spacing = median_spacing(tree);
+    if !(noise.is_finite() && noise >= 0.0 && spacing.is_finite() && spacing > 0.0) {
+        return Err(format!(
+            "cannot choose a resolution: the cloud's spacing ({spacing:e}) or noise ({noise:e}) is not usable; give depth and filter = \"passes\""
+        ));
+    }
+    Ok((noise, spacing))
+}
+
+/// Variance of the trilinear splat (a hat function, per axis), in cells².
+const SPLAT_VARIANCE: f64 = 1.0 / 6.0;
+
+/// Variance of one [1 2 1]/4 pass, in cells².
+const PASS_VARIANCE: f64 = 0.5;
+
+/// The filter passes for a grid of cell `cell` on a cloud with `noise` and
+/// `spacing`: the variance the defaults have at the rule's own cell (the splat and
+/// [`FILTER_PASSES`] passes) scaled by (rule's cell / cell)², so that the slope the
+/// noise leaves, σ·s / (variance · h²), is the same at any cell; less the splat's own
+/// variance; none for a noiseless cloud; at most [`MAX_FILTER_PASSES`].
+pub fn filter_passes(cell: f64, noise: f64, spacing: f64, factor: f64) -> f64 {
+    let rule_cell = factor * (noise * spacing).sqrt();
+    if !(cell > 0.0 && rule_cell.is_finite()) {
+        return FILTER_PASSES;
+    }
+    let at_rule = SPLAT_VARIANCE + PASS_VARIANCE * FILTER_PASSES;
+    let wanted = at_rule * (rule_cell / cell).powi(2) - SPLAT_VARIANCE;
+    (wanted.max(0.0) / PASS_VARIANCE).min(MAX_FILTER_PASSES)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::mesh::poisson::cell_size;
+    use nalgebra::Vector3;
 
     /// A unit-sphere cloud with normal noise `sigma`.
     fn sphere(n: usize, sigma: f64) -> Vec<Vector3<f64>> {
@@ -133,7 +169,7 @@ mod tests {
         let mut last = 0.0;
         for sigma in [0.0005, 0.004, 0.016] {
             let pts = sphere(40_000, sigma);
-            let r = choose_resolution(&pts, 0.1, 1.5, 4, 9).unwrap();
+            let r = choose_resolution(&KdTree::new(&pts), 0.1, 1.5, 4, 9).unwrap();
             // The rule, recomputed from the reported estimates.
             let wanted = 1.5 * (r.noise * r.spacing).sqrt();
             assert!((r.wanted_cell - wanted).abs() < 1e-12);
@@ -146,7 +182,33 @@ mod tests {
             assert!(r.cell > last, "the cell grows with the noise: {r:?}");
             last = r.cell;
         }
-        let r = choose_resolution(&sphere(40_000, 0.0005), 0.1, 1.5, 4, 9).unwrap();
+        let r = choose_resolution(&KdTree::new(&sphere(40_000, 0.0005)), 0.1, 1.5, 4, 9).unwrap();
         assert_eq!(r.depth, 9, "a clean sphere gets the finest cell: {r:?}");
+    }
+
+    #[test]
+    fn the_filter_keeps_the_noise_slope_of_the_rules_cell() {
+        let (noise, spacing, factor): (f64, f64, f64) = (2e-4, 1e-3, 2.5);
+        let rule = factor * (noise * spacing).sqrt();
+        // At the rule's own cell: the default passes.
+        assert!((filter_passes(rule, noise, spacing, factor) - FILTER_PASSES).abs() < 1e-12);
+        // Slope ∝ σs / (variance · h²): the total variance times h² is the rule's.
+        let total =
+            |h: f64| SPLAT_VARIANCE + PASS_VARIANCE * filter_passes(h, noise, spacing, factor);
+        let at_rule = total(rule) * rule * rule;
+        for f in [0.6, 0.8, 1.1] {
+            let h = rule * f;
+            assert!(
+                (total(h) * h * h / at_rule - 1.0).abs() < 1e-12,
+                "cell {f} × the rule's"
+            );
+        }
+        // Much coarser: no filter; much finer: the cap; no noise: none.
+        assert_eq!(filter_passes(rule * 3.0, noise, spacing, factor), 0.0);
+        assert_eq!(
+            filter_passes(rule * 0.1, noise, spacing, factor),
+            MAX_FILTER_PASSES
+        );
+        assert_eq!(filter_passes(rule, 0.0, spacing, factor), 0.0);
     }
 }

@@ -56,9 +56,12 @@ pub struct PoissonSettings {
     /// samples and its divergence 4, so 5 holds all of it; beyond the band the
     /// coarser solution stands.
     pub band: usize,
-    /// Passes of the [1 2 1]/4 filter over the vector field along each axis (see
-    /// [`BLUR_PASSES`]).
-    pub blur_passes: usize,
+    /// Passes of the [1 2 1]/4 filter over the vector field along each axis; a
+    /// fraction is one pass of the filter [a, 1 − 2a, a] with a = ¼ × the fraction
+    /// (the variance of a pass scales with it). See [`FILTER_PASSES`] and
+    /// [`super::depth::filter_passes`]. Where many passes widen the field beyond the
+    /// band, the band widens with them.
+    pub filter_passes: f64,
 }
 
 impl Default for PoissonSettings {
@@ -72,7 +75,7 @@ impl Default for PoissonSettings {
             max_iterations: 20,
             tolerance: 1e-6,
             band: 5,
-            blur_passes: BLUR_PASSES,
+            filter_passes: FILTER_PASSES,
         }
     }
 }
@@ -97,6 +100,11 @@ pub struct PoissonReport {
     /// coarser one it starts from), computed from their lengths: it follows the band,
     /// not the bounding box.
     pub peak_bytes: usize,
+    /// The band's half-width used, in cells (the setting, or wider for many filter
+    /// passes).
+    pub band: usize,
+    /// The filter passes applied.
+    pub filter_passes: f64,
 }
 
 /// The size of one level of the cascade.
@@ -118,6 +126,17 @@ pub fn reconstruct(
     normals: &[Vector3<f64>],
     settings: &PoissonSettings,
 ) -> Result<(TriMesh, PoissonReport), String> {
+    reconstruct_with(&KdTree::new(points), normals, settings)
+}
+
+/// [`reconstruct`] of the points of `tree` (a caller that has already built it, for
+/// the noise estimate, saves building it again for the sample areas).
+pub fn reconstruct_with(
+    tree: &KdTree,
+    normals: &[Vector3<f64>],
+    settings: &PoissonSettings,
+) -> Result<(TriMesh, PoissonReport), String> {
+    let points = tree.points();
     if points.len() != normals.len() {
         return Err(format!(
             "{} points but {} normals",
@@ -143,12 +162,19 @@ pub fn reconstruct(
         .iter()
         .map(|n| n.try_normalize(1e-300).unwrap_or_else(Vector3::zeros))
         .collect();
-    let areas = sample_areas(points, settings.density_neighbours.max(3));
+    let areas = sample_areas(tree, settings.density_neighbours.max(3));
     tracing::info!(
         "poisson: sample areas {:.2} s",
         clock.elapsed().as_secs_f64()
     );
     let levels = Levels::new(points, settings)?;
+    let passes = settings.filter_passes.clamp(0.0, MAX_FILTER_PASSES);
+    // The field reaches the splat's cell and one more per pass, but all except a
+    // binomial tail below 0.3 % lies within three of its standard deviations
+    // (√(1/6 + passes/2) cells); with its divergence and a cell to spare, the band
+    // holds that (5 cells up to 1⅔ passes, 9 at 8).
+    let sigma = (1.0 / 6.0 + 0.5 * passes).sqrt();
+    let band = settings.band.max(2 + (3.0 * sigma).ceil() as usize);
     let mut iterations = Vec::new();
     let mut reports = Vec::new();
     let mut peak_bytes = 0usize;
@@ -156,8 +182,8 @@ pub fn reconstruct(
     for depth in levels.depths() {
         let grid = levels.grid(depth);
         let samples = aggregate(&grid, points, &normals, &areas);
-        let mut fine = Level::layout(grid, level.as_ref(), &samples, settings.band)?;
-        let system = System::assemble(&fine, &samples, settings.screening, settings.blur_passes);
+        let mut fine = Level::layout(grid, level.as_ref(), &samples, band)?;
+        let system = System::assemble(&fine, &samples, settings.screening, passes);
         // An upper bound of the level's arrays while it is solved (the level's values
         // and the six vectors of the solve, the neighbours, the flags, and the field
         // of the assembly as if it were still held), the stencils, and what the
@@ -205,22 +231,20 @@ pub fn reconstruct(
         sample_area: system_weights,
         levels: reports,
         peak_bytes,
+        band,
+        filter_passes: passes,
     };
     Ok((mesh, report))
 }
 
 /// The area each sample stands for, π r² / k with r the distance to its k-th
 /// neighbour: for a locally uniform sampling of density σ, E[π r_k²] = k / σ.
-fn sample_areas(points: &[Vector3<f64>], k: usize) -> Vec<f64> {
-    let tree = KdTree::new(points);
-    points
-        .par_iter()
-        .map(|p| {
-            let nn = tree.nearest(p, k + 1);
-            let r2 = nn.last().map(|x| x.1).unwrap_or(0.0);
-            std::f64::consts::PI * r2 / k as f64
-        })
-        .collect()
+fn sample_areas(tree: &KdTree, k: usize) -> Vec<f64> {
+    tree.map_points(|p| {
+        let nn = tree.nearest(p, k + 1);
+        let r2 = nn.last().map(|x| x.1).unwrap_or(0.0);
+        std::f64::consts::PI * r2 / k as f64
+    })
 }
 
 /// The finest cell of a reconstruction at `depth` with border `margin` (a fraction of
@@ -469,7 +493,7 @@ impl<'l> System<'l> {
         level: &'l Level,
         samples: &[Sample],
         alpha: f64,
-        blur_passes: usize,
+        filter_passes: f64,
     ) -> System<'l> {
         let n = level.nodes.len();
         let grid = &level.grid;
@@ -488,9 +512,7 @@ impl<'l> System<'l> {
                 field[st.corners[c] as usize] += v * st.w[c];
             }
         }
-        for _ in 0..blur_passes {
-            field = blur(nb, &field);
-        }
+        field = filter(nb, field, filter_passes);
         // b_a = Σ_k (V_edge(a−e_k, a) − V_edge(a, a+e_k)), edge values the mean of the
         // two nodes' components: the adjoint of the forward-difference gradient.
         let mut rhs: Vec<f64> = (0..n)
@@ -692,17 +714,37 @@ fn aggregate(
 /// Chunk of the deterministic reductions.
 const CHUNK: usize = 1 << 14;
 
-/// Passes of the [1 2 1]/4 filter over the vector field along each axis. The splat
-/// alone makes the indicator jump within two cells; the filter widens the transition,
-/// as the quadratic B-splines of Kazhdan's octree do, which smooths noise but rounds
-/// edges. Chosen on the perturbed stations (tests/station.rs), whose worst area error
-/// was 0.73 % with one pass, 0.84 % with two (−0.66 % on the clean cube, sharper with
-/// fewer) and 1.27 % with none (the noisy sphere).
-const BLUR_PASSES: usize = 1;
+/// Passes of the [1 2 1]/4 filter over the vector field along each axis where nothing
+/// else decides (a given `filter_passes`, or the noise rule at the resolution it asks
+/// for, [`super::depth::filter_passes`]). The splat alone makes the indicator jump
+/// within two cells; the filter widens the transition, as the quadratic B-splines of
+/// Kazhdan's octree do, which smooths noise but rounds edges. Chosen on the perturbed
+/// stations (tests/station.rs) at the resolution the noise rule asks for: their worst
+/// area error was 0.73 % with one pass, 0.84 % with two and 1.27 % with none (the
+/// noisy sphere).
+pub const FILTER_PASSES: f64 = 1.0;
 
-/// One pass of the separable [1 2 1]/4 filter over the held nodes (zero beyond them:
-/// the band holds the whole support of the field, see [`PoissonSettings::band`]).
-fn blur(nb: &[[u32; 6]], f: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+/// Most passes a reconstruction applies (the band, and so the memory, grows by a cell
+/// per pass).
+pub const MAX_FILTER_PASSES: f64 = 8.0;
+
+/// `passes` passes of the filter over the held nodes: whole [1 2 1]/4 passes, then
+/// the fraction left as one pass of [a, 1 − 2a, a], a = ¼ × the fraction.
+fn filter(nb: &[[u32; 6]], mut field: Vec<Vector3<f64>>, passes: f64) -> Vec<Vector3<f64>> {
+    let whole = passes.floor();
+    for _ in 0..whole as usize {
+        field = blur(nb, &field, 0.25);
+    }
+    let rest = passes - whole;
+    if rest > 1e-9 {
+        field = blur(nb, &field, 0.25 * rest);
+    }
+    field
+}
+
+/// One pass of the separable filter [a, 1 − 2a, a] over the held nodes (zero beyond
+/// them: the band holds the whole support of the field, see [`PoissonSettings::band`]).
+fn blur(nb: &[[u32; 6]], f: &[Vector3<f64>], a: f64) -> Vec<Vector3<f64>> {
     let mut cur = f.to_vec();
     let mut next = vec![Vector3::zeros(); f.len()];
     for axis in 0..3 {
@@ -712,11 +754,11 @@ fn blur(nb: &[[u32; 6]], f: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
             .for_each(|(chunk, out)| {
                 for (k, o) in out.iter_mut().enumerate() {
                     let c = chunk * CHUNK + k;
-                    let mut v = src[c] * 0.5;
+                    let mut v = src[c] * (1.0 - 2.0 * a);
                     for d in [2 * axis, 2 * axis + 1] {
                         let q = nb[c][d];
                         if q != NONE {
-                            v += src[q as usize] * 0.25;
+                            v += src[q as usize] * a;
                         }
                     }
                     *o = v;
@@ -790,6 +832,43 @@ impl Level {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A pass of the filter has variance ½ cell² along each axis, and a fraction of a
+    /// pass that fraction of it; the field's sum is kept (the support stays inside).
+    #[test]
+    fn filter_variance_is_half_a_cell_squared_per_pass() {
+        let dims = [21, 21, 21];
+        let lat = Lattice::boxed(dims, [0; 3], dims).unwrap();
+        let nb = lat.neighbours();
+        let centre = lat.find(10, 10, 10).unwrap() as usize;
+        for passes in [0.0, 0.3, 1.0, 2.6, 5.0] {
+            let mut f = vec![Vector3::zeros(); lat.len()];
+            f[centre] = Vector3::new(1.0, 2.0, -1.0);
+            let g = filter(&nb, f, passes);
+            let (mut sum, mut var) = (Vector3::zeros(), [0.0; 3]);
+            for z in 0..21 {
+                for y in 0..21 {
+                    for x in 0..21 {
+                        let v = g[lat.find(x, y, z).unwrap() as usize];
+                        sum += v;
+                        for (k, c) in [x, y, z].into_iter().enumerate() {
+                            var[k] += v.x * (c as f64 - 10.0).powi(2);
+                        }
+                    }
+                }
+            }
+            assert!(
+                (sum - Vector3::new(1.0, 2.0, -1.0)).norm() < 1e-12,
+                "{passes}: {sum:?}"
+            );
+            for v in var {
+                assert!(
+                    (v - 0.5 * passes).abs() < 1e-12,
+                    "{passes} passes: variance {v}"
+                );
+            }
+        }
+    }
 
     /// Points on a sphere of radius r (Fibonacci spiral) with outward normals.
     fn sphere(n: usize, r: f64) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {

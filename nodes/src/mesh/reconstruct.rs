@@ -9,10 +9,12 @@ use serde_json::{Map, Value, json};
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
 use super::TriMesh;
-use super::depth::choose_resolution;
+use super::depth::{choose_resolution, filter_passes, noise_and_spacing};
 use super::particle::{MESH, MeshInfo, write_mesh_artifact};
 use super::pivot::ball_pivot;
-use super::poisson::{PoissonSettings, reconstruct};
+use super::poisson::{
+    FILTER_PASSES, MAX_FILTER_PASSES, PoissonSettings, cell_size, reconstruct_with,
+};
 use super::sheet::{repair_sheet, thicken};
 use crate::pointcloud::clean::median_spacing;
 use crate::pointcloud::kdtree::KdTree;
@@ -40,6 +42,8 @@ struct Params {
     max_depth: i64,
     screening: f64,
     max_iterations: i64,
+    filter: String,
+    filter_passes: f64,
     radii: Vec<f64>,
     thickness_mm: f64,
     thickness: f64,
@@ -53,14 +57,20 @@ impl MeshReconstruct {
         MeshReconstruct {
             spec: KindSpec {
                 name: "mesh.reconstruct".into(),
-                version: 2, // 2: depth chosen from the cloud's noise and spacing by default
+                // 2: depth chosen from the cloud's noise and spacing by default;
+                // 3: the filter over the vector field sized by the same rule.
+                version: 3,
                 summary: "Surface reconstruction: screened Poisson (solids) or ball pivoting + thickness (foils)".into(),
                 doc: "poisson: screened Poisson reconstruction (Kazhdan & Hoppe 2013) on a grid of 2^depth cells \
                       over the cloud's largest extent, needs outward normals (pointcloud.clean makes them); \
                       the largest closed shell is kept (keep_largest). depth = 0 (the default) chooses the \
                       grid cell from the cloud: depth_factor × √(noise × spacing), both estimated from the cloud \
                       (a finer grid resolves the noise and inflates the area), no finer than max_depth allows \
-                      and no coarser than depth 5's; mesh.json records the estimates, the cell, the depth and why. ball_pivoting: the Ball Pivoting \
+                      and no coarser than depth 5's; mesh.json records the estimates, the cell, the depth and why. \
+                      The vector field is filtered (filter = \"auto\", the default) by as many passes as keep the \
+                      slope the noise leaves at what one pass leaves at the rule's own cell: fewer on a grid held \
+                      coarser (clean or dense clouds), more on a given grid finer than the noise allows; \
+                      filter = \"passes\" applies filter_passes. ball_pivoting: the Ball Pivoting \
                       Algorithm (Bernardini et al. 1999) with balls of `radii` median point spacings, holes of \
                       up to max_hole_edges edges filled, then the sheet is given its thickness (thickness_mm \
                       on a metric cloud, i.e. after mesh.scale, or `thickness` in the cloud's units) so that \
@@ -86,6 +96,14 @@ impl MeshReconstruct {
                         .range(Some(0.0), Some(1e6)),
                     ParamSpec::optional("max_iterations", ParamType::Int, json!(20), "conjugate-gradient iterations per level")
                         .range(Some(1.0), Some(100_000.0)),
+                    ParamSpec::optional(
+                        "filter",
+                        ParamType::Choice(vec!["auto".into(), "passes".into()]),
+                        json!("auto"),
+                        "Poisson: filter passes over the vector field from the noise rule (auto) or filter_passes",
+                    ),
+                    ParamSpec::optional("filter_passes", ParamType::Float, json!(FILTER_PASSES), "Poisson with filter = \"passes\": passes of the [1 2 1] filter (fractions allowed)")
+                        .range(Some(0.0), Some(MAX_FILTER_PASSES)),
                     ParamSpec::optional(
                         "radii",
                         ParamType::List(Box::new(ParamType::Float)),
@@ -228,10 +246,14 @@ impl NodeKind for MeshReconstruct {
             solid
         } else {
             let margin = PoissonSettings::default().margin;
-            let (depth, cell) = match p.depth {
+            // The depth and cell, and the noise and spacing where the filter needs them.
+            let auto_filter = p.filter == "auto";
+            // One k-d tree for the noise estimate and the sample areas.
+            let tree = KdTree::new(&cloud.positions);
+            let (depth, cell, scales) = match p.depth {
                 0 => {
                     let choice = choose_resolution(
-                        &cloud.positions,
+                        &tree,
                         margin,
                         p.depth_factor,
                         MIN_AUTO_DEPTH,
@@ -240,7 +262,11 @@ impl NodeKind for MeshReconstruct {
                     .map_err(NodeError::new)?;
                     tracing::info!("poisson depth {}: {}", choice.depth, choice.reason);
                     detail.extend(choice.to_json());
-                    (choice.depth, Some(choice.cell))
+                    (
+                        choice.depth,
+                        Some(choice.cell),
+                        Some((choice.noise, choice.spacing)),
+                    )
                 }
                 d if d < 3 => {
                     return Err(NodeError::new(format!(
@@ -250,19 +276,40 @@ impl NodeKind for MeshReconstruct {
                 d => {
                     detail.insert("depth".into(), json!(d));
                     detail.insert("depth_rule".into(), json!("given"));
-                    (d as u32, None)
+                    let scales = if auto_filter {
+                        let (noise, spacing) = noise_and_spacing(&tree).map_err(NodeError::new)?;
+                        detail.insert("noise_estimate".into(), json!(noise));
+                        detail.insert("point_spacing".into(), json!(spacing));
+                        Some((noise, spacing))
+                    } else {
+                        None
+                    };
+                    (d as u32, None, scales)
                 }
             };
+            let passes = match scales {
+                Some((noise, spacing)) if auto_filter => {
+                    let h = match cell {
+                        Some(c) => c,
+                        None => cell_size(&cloud.positions, depth, margin)
+                            .ok_or_else(|| NodeError::new("all points coincide"))?,
+                    };
+                    filter_passes(h, noise, spacing, p.depth_factor)
+                }
+                _ => p.filter_passes,
+            };
+            detail.insert("filter".into(), json!(p.filter));
             let settings = PoissonSettings {
                 depth,
                 cell,
                 margin,
                 screening: p.screening,
                 max_iterations: p.max_iterations as usize,
+                filter_passes: passes,
                 ..Default::default()
             };
             let (mesh, report) =
-                reconstruct(&cloud.positions, normals, &settings).map_err(NodeError::new)?;
+                reconstruct_with(&tree, normals, &settings).map_err(NodeError::new)?;
             detail.insert("grid".into(), json!(report.grid));
             detail.insert("cell".into(), json!(report.cell));
             detail.insert("iterations".into(), json!(report.iterations));
@@ -288,10 +335,11 @@ impl NodeKind for MeshReconstruct {
                     "levels": levels,
                     "nodes": report.levels.iter().map(|l| l.nodes).sum::<usize>(),
                     "grid_nodes": report.levels.iter().map(|l| l.grid_nodes).sum::<usize>(),
-                    "band_cells": settings.band,
+                    "band_cells": report.band,
                 }),
             );
             detail.insert("solver_peak_bytes".into(), json!(report.peak_bytes));
+            detail.insert("filter_passes".into(), json!(report.filter_passes));
             if p.keep_largest {
                 let (largest, shells) = largest_component(&mesh);
                 detail.insert("shells".into(), json!(shells));
