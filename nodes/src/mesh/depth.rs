@@ -22,7 +22,9 @@
 
 use serde_json::{Map, Value, json};
 
-use super::poisson::{FILTER_PASSES, MAX_FILTER_PASSES, cell_of, largest_extent};
+use super::poisson::{
+    FILTER_PASSES, MAX_FILTER_PASSES, PASS_VARIANCE, SPLAT_VARIANCE, cell_of, largest_extent,
+};
 use crate::pointcloud::clean::{estimate_noise, median_spacing};
 use crate::pointcloud::kdtree::KdTree;
 
@@ -120,12 +122,6 @@ pub fn noise_and_spacing(tree: &KdTree) -> Result<(f64, f64), String> {
     }
     Ok((noise, spacing))
 }
-
-/// Variance of the trilinear splat (a hat function, per axis), in cells².
-const SPLAT_VARIANCE: f64 = 1.0 / 6.0;
-
-/// Variance of one [1 2 1]/4 pass, in cells².
-const PASS_VARIANCE: f64 = 0.5;
 
 /// The filter passes for a grid of cell `cell` on a cloud with `noise` and
 /// `spacing`: the variance the defaults have at the rule's own cell (the splat and

@@ -173,7 +173,7 @@ pub fn reconstruct_with(
     // binomial tail below 0.3 % lies within three of its standard deviations
     // (√(1/6 + passes/2) cells); with its divergence and a cell to spare, the band
     // holds that (5 cells up to 1⅔ passes, 9 at 8).
-    let sigma = (1.0 / 6.0 + 0.5 * passes).sqrt();
+    let sigma = (SPLAT_VARIANCE + PASS_VARIANCE * passes).sqrt();
     let band = settings.band.max(2 + (3.0 * sigma).ceil() as usize);
     let mut iterations = Vec::new();
     let mut reports = Vec::new();
@@ -724,6 +724,12 @@ const CHUNK: usize = 1 << 14;
 /// noisy sphere).
 pub const FILTER_PASSES: f64 = 1.0;
 
+/// Variance of the trilinear splat (a hat function, per axis), in cells².
+pub const SPLAT_VARIANCE: f64 = 1.0 / 6.0;
+
+/// Variance of one [1 2 1]/4 pass of the filter, in cells².
+pub const PASS_VARIANCE: f64 = 0.5;
+
 /// Most passes a reconstruction applies (the band, and so the memory, grows by a cell
 /// per pass).
 pub const MAX_FILTER_PASSES: f64 = 8.0;
@@ -867,6 +873,22 @@ mod tests {
                     "{passes} passes: variance {v}"
                 );
             }
+        }
+    }
+
+    /// Many filter passes widen the band with the field: three standard deviations of
+    /// the splat and the passes, plus two cells.
+    #[test]
+    fn the_band_widens_with_many_filter_passes() {
+        let (p, n) = sphere(4000, 1.0);
+        for (passes, band) in [(0.0, 5), (1.0, 5), (4.0, 7), (8.0, 9)] {
+            let s = PoissonSettings {
+                depth: 5,
+                filter_passes: passes,
+                ..Default::default()
+            };
+            let (_, rep) = reconstruct(&p, &n, &s).unwrap();
+            assert_eq!((rep.band, rep.filter_passes), (band, passes));
         }
     }
 

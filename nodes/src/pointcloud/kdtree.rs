@@ -143,62 +143,14 @@ impl KdTree {
     /// The `k` points nearest to `q` as `(index, squared distance)`, nearest first
     /// (fewer when the tree holds fewer points). A point at `q` itself is included.
     pub fn nearest(&self, q: &Vector3<f64>, k: usize) -> Vec<(u32, f64)> {
-        let mut best: Vec<(u32, f64)> = Vec::with_capacity(k + 1);
-        if k == 0 || self.nodes.is_empty() {
-            return best;
+        let mut search = Nearest {
+            k,
+            best: Vec::with_capacity(k + 1),
+        };
+        if k > 0 && !self.nodes.is_empty() {
+            self.search(0, q, 0.0, &mut [0.0; 3], &mut search);
         }
-        let mut slab = [0.0; 3];
-        self.nearest_in(0, q, k, 0.0, &mut slab, &mut best);
-        best
-    }
-
-    /// `bound` is the squared distance from `q` to the node's region, `slab` its
-    /// per-axis parts.
-    fn nearest_in(
-        &self,
-        node: u32,
-        q: &Vector3<f64>,
-        k: usize,
-        bound: f64,
-        slab: &mut [f64; 3],
-        best: &mut Vec<(u32, f64)>,
-    ) {
-        match self.nodes[node as usize] {
-            Node::Leaf { start, end } => {
-                let (start, end) = (start as usize, end as usize);
-                for (p, &i) in self.sorted[start..end].iter().zip(&self.order[start..end]) {
-                    let d2 = (p - q).norm_squared();
-                    if best.len() == k && !closer((i, d2), best[k - 1]) {
-                        continue;
-                    }
-                    // Insertion into a short sorted list beats a heap for small k.
-                    let pos = best.partition_point(|&b| closer(b, (i, d2)));
-                    best.insert(pos, (i, d2));
-                    best.truncate(k);
-                }
-            }
-            Node::Split {
-                axis,
-                value,
-                left,
-                right,
-            } => {
-                let diff = q[axis] - value;
-                let (near, far) = if diff < 0.0 {
-                    (left, right)
-                } else {
-                    (right, left)
-                };
-                self.nearest_in(near, q, k, bound, slab, best);
-                let old = slab[axis];
-                let far_bound = bound - old + diff * diff;
-                if best.len() < k || far_bound * BOUND_SLACK <= best[best.len() - 1].1 {
-                    slab[axis] = diff * diff;
-                    self.nearest_in(far, q, k, far_bound, slab, best);
-                    slab[axis] = old;
-                }
-            }
-        }
+        search.best
     }
 
     /// Indices of all points within distance `r` of `q` (inclusive), sorted by index.
@@ -211,30 +163,31 @@ impl KdTree {
     /// Indices of all points within distance `r` of `q` (inclusive), in the tree's
     /// order: for callers to whom the order does not matter (a union-find, a count).
     pub fn within_unsorted(&self, q: &Vector3<f64>, r: f64) -> Vec<u32> {
-        let mut out = Vec::new();
+        let mut search = Within {
+            r2: r * r,
+            out: Vec::new(),
+        };
         if !self.nodes.is_empty() && r >= 0.0 {
-            let mut slab = [0.0; 3];
-            self.within_in(0, q, r * r, 0.0, &mut slab, &mut out);
+            self.search(0, q, 0.0, &mut [0.0; 3], &mut search);
         }
-        out
+        search.out
     }
 
-    fn within_in(
+    /// Offers `search` every point of `node` that may lie within its reach. `bound` is
+    /// the squared distance from `q` to the node's region, `slab` its per-axis parts.
+    fn search(
         &self,
         node: u32,
         q: &Vector3<f64>,
-        r2: f64,
         bound: f64,
         slab: &mut [f64; 3],
-        out: &mut Vec<u32>,
+        search: &mut impl Search,
     ) {
         match self.nodes[node as usize] {
             Node::Leaf { start, end } => {
                 let (start, end) = (start as usize, end as usize);
                 for (p, &i) in self.sorted[start..end].iter().zip(&self.order[start..end]) {
-                    if (p - q).norm_squared() <= r2 {
-                        out.push(i);
-                    }
+                    search.offer(i, (p - q).norm_squared());
                 }
             }
             Node::Split {
@@ -249,15 +202,68 @@ impl KdTree {
                 } else {
                     (right, left)
                 };
-                self.within_in(near, q, r2, bound, slab, out);
+                self.search(near, q, bound, slab, search);
                 let old = slab[axis];
                 let far_bound = bound - old + diff * diff;
-                if far_bound * BOUND_SLACK <= r2 {
+                if far_bound * BOUND_SLACK <= search.reach() {
                     slab[axis] = diff * diff;
-                    self.within_in(far, q, r2, far_bound, slab, out);
+                    self.search(far, q, far_bound, slab, search);
                     slab[axis] = old;
                 }
             }
+        }
+    }
+}
+
+/// What a query does with the points offered to it, and how far it still looks.
+trait Search {
+    /// The squared distance beyond which no point is wanted any more.
+    fn reach(&self) -> f64;
+    /// A point and its squared distance from the query.
+    fn offer(&mut self, i: u32, d2: f64);
+}
+
+/// The `k` nearest, kept sorted.
+struct Nearest {
+    k: usize,
+    best: Vec<(u32, f64)>,
+}
+
+impl Search for Nearest {
+    fn reach(&self) -> f64 {
+        if self.best.len() < self.k {
+            f64::INFINITY
+        } else {
+            self.best[self.k - 1].1
+        }
+    }
+
+    fn offer(&mut self, i: u32, d2: f64) {
+        let k = self.k;
+        if self.best.len() == k && !closer((i, d2), self.best[k - 1]) {
+            return;
+        }
+        // Insertion into a short sorted list beats a heap for small k.
+        let pos = self.best.partition_point(|&b| closer(b, (i, d2)));
+        self.best.insert(pos, (i, d2));
+        self.best.truncate(k);
+    }
+}
+
+/// Every point within a radius.
+struct Within {
+    r2: f64,
+    out: Vec<u32>,
+}
+
+impl Search for Within {
+    fn reach(&self) -> f64 {
+        self.r2
+    }
+
+    fn offer(&mut self, i: u32, d2: f64) {
+        if d2 <= self.r2 {
+            self.out.push(i);
         }
     }
 }
