@@ -290,17 +290,23 @@ mod tests {
             .collect()
     }
 
+    /// Every point as (index, squared distance from `q`), nearest first, ties by index.
+    fn brute_force(pts: &[Vector3<f64>], q: &Vector3<f64>) -> Vec<(u32, f64)> {
+        let mut all: Vec<(u32, f64)> = pts
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i as u32, (p - q).norm_squared()))
+            .collect();
+        all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        all
+    }
+
     #[test]
     fn nearest_and_within_match_brute_force() {
         let pts = cloud(3000);
         let tree = KdTree::new(&pts);
         for q in cloud(50).iter().map(|p| p * 1.1) {
-            let mut all: Vec<(u32, f64)> = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (i as u32, (p - q).norm_squared()))
-                .collect();
-            all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            let all = brute_force(&pts, &q);
             assert_eq!(tree.nearest(&q, 12), all[..12].to_vec());
             let r = 0.15;
             let mut inside: Vec<u32> = all.iter().filter(|x| x.1 <= r * r).map(|x| x.0).collect();
@@ -329,12 +335,7 @@ mod tests {
             .copied()
             .chain([Vector3::new(0.35, 0.25, 0.15), Vector3::new(-0.2, 0.3, 0.9)]);
         for q in queries {
-            let mut all: Vec<(u32, f64)> = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (i as u32, (p - q).norm_squared()))
-                .collect();
-            all.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            let all = brute_force(&pts, &q);
             for k in [1, 7, 20, 33] {
                 assert_eq!(tree.nearest(&q, k), all[..k].to_vec(), "q {q:?} k {k}");
             }
