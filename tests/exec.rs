@@ -168,6 +168,60 @@ env = { UNUSED = "x" }
     assert_eq!(p.read("o/n.txt"), "42\nto-stdout\n");
 }
 
+#[test]
+fn each_command_starts_from_a_clean_scratch_though_scratch_space_is_reused() {
+    // Four steps of one shape, one after another (-j 1), so that each reuses the scratch
+    // the one before it left: every step records what it finds, then litters its working
+    // directory, HOME and inputs. Outputs shrink from step to step, so a reused input
+    // copy that kept a longer file's tail would show.
+    let p = Project::new();
+    let look = "find . | LC_ALL=C sort > {out}/listing.txt; cat {in.prev}/x.txt > {out}/seen.txt; ls -A $HOME > {out}/home.txt; pwd > {out}/pwd.txt";
+    let litter = "echo junk > left.txt; mkdir -p $HOME/.cache/deep; echo j > $HOME/.cache/deep/f; echo extra > {in.prev}/extra.txt; mkdir {in.prev}/sub; ln -s / in/link; chmod 500 $HOME";
+    let mut toml = String::from(
+        "[nodes.s0]\nkind = \"exec\"\nargv = [\"sh\", \"-c\", \"printf 'aaaaaaaaaaaaaaaa\\\\n' > {out}/x.txt\"]\noutputs = [\"x.txt\"]\n",
+    );
+    for (i, word) in ["bbbbbbbb", "cccc", "dd"].iter().enumerate() {
+        toml += &format!(
+            "\n[nodes.s{n}]\nkind = \"exec\"\ninputs = {{ prev = \"s{i}\" }}\nargv = [\"sh\", \"-c\", {cmd:?}]\noutputs = [\"x.txt\", \"seen.txt\", \"listing.txt\", \"home.txt\", \"pwd.txt\"]\n",
+            n = i + 1,
+            cmd = format!("{look}; {litter}; echo {word} > {{out}}/x.txt"),
+        );
+    }
+    p.write("clean.toml", &toml);
+    p.run_ok("clean.toml", &["-j", "1"]);
+    let mut pwds = Vec::new();
+    for (n, seen) in [(1, "aaaaaaaaaaaaaaaa\n"), (2, "bbbbbbbb\n"), (3, "cccc\n")] {
+        let r = p.dragflow(&[
+            "show",
+            "clean.toml",
+            &format!("s{n}.out"),
+            "--out",
+            &format!("o{n}"),
+        ]);
+        assert_eq!(r.code, 0, "{}", r.stderr);
+        assert_eq!(p.read(&format!("o{n}/seen.txt")), seen, "step {n}");
+        let inputs = if n == 1 {
+            "x.txt\n"
+        } else {
+            "home.txt\n./in/prev/listing.txt\n./in/prev/pwd.txt\n./in/prev/seen.txt\n./in/prev/x.txt\n"
+        };
+        assert_eq!(
+            p.read(&format!("o{n}/listing.txt")),
+            format!(".\n./home\n./in\n./in/prev\n./in/prev/{inputs}"),
+            "step {n} found what an earlier step left"
+        );
+        assert_eq!(p.read(&format!("o{n}/home.txt")), "", "step {n}");
+        pwds.push(p.read(&format!("o{n}/pwd.txt")));
+    }
+    // The scratch was reused (that is what makes quick steps cheap), and it is gone
+    // after the run.
+    assert_eq!(pwds[1], pwds[2]);
+    let tmp: Vec<_> = std::fs::read_dir(p.path().join(".dragflow/tmp"))
+        .unwrap()
+        .collect();
+    assert!(tmp.is_empty(), "{tmp:?}");
+}
+
 /// Runs `dragflow ARGS` in the project with extra environment variables.
 fn dragflow_with_env(p: &Project, args: &[&str], env: &[(&str, &str)]) -> common::Run {
     let out = std::process::Command::new(common::bin())

@@ -9,7 +9,7 @@
 //! stat/ab/cdef…      stat cache: (device, inode, size, mtime, ctime) -> content hash
 //! runs/              run records written by the engine
 //! roots/             registered lockfiles that garbage collection must keep alive
-//! tmp/               scratch space; everything is created here and renamed into place
+//! tmp/               scratch space (reused between jobs); everything is created here and renamed into place
 //! store.lock         shared by runs, exclusive for gc
 //! ```
 //!
@@ -28,8 +28,10 @@ mod hash;
 pub mod lease;
 mod lock;
 mod maintenance;
+mod scratch;
 mod stat;
 mod store;
+mod stripe;
 mod tree;
 
 pub use atomic::{fsync_dir, write_atomic};
@@ -37,6 +39,7 @@ pub use error::{CacheError, Result};
 pub use hash::{Hash, hash_bytes, hash_file};
 pub use lock::{KeyLock, Locking, StoreGuard};
 pub use maintenance::{DuReport, GcReport, VerifyReport};
+pub use scratch::Scratch;
 pub use stat::FileSignature;
-pub use store::{ActionEntry, ObjectStamp, Scratch, Store};
+pub use store::{ActionEntry, ObjectStamp, Store};
 pub use tree::{Tree, TreeEntry};

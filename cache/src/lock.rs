@@ -11,7 +11,8 @@ use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};
 
 use crate::lease::{Lease, lease_time, own_store, share_store};
-use crate::{CacheError, Result};
+use crate::stripe::StripeHold;
+use crate::{CacheError, Hash, Result};
 
 /// How a store locks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -80,51 +81,46 @@ enum Hold {
     Lease(#[allow(dead_code)] Lease),
 }
 
+#[derive(Debug)]
+enum KeyHold {
+    Stripe(#[allow(dead_code)] StripeHold),
+    Lease(#[allow(dead_code)] Lease),
+}
+
 /// An exclusive lock on one node key, released when dropped (or when the process dies:
 /// a `flock` goes with it, a lease runs out).
 #[derive(Debug)]
 pub struct KeyLock {
-    _hold: Hold,
+    _hold: KeyHold,
     path: PathBuf,
 }
 
 impl KeyLock {
-    /// Blocks until the lock at `path` is ours.
-    pub(crate) fn acquire(path: &Path, locking: Locking) -> Result<KeyLock> {
-        if locking == Locking::Lease {
-            let lease = Lease::create(&lease_path(path), lease_time())?;
-            return Ok(KeyLock {
-                _hold: Hold::Lease(lease),
-                path: path.to_path_buf(),
-            });
-        }
-        let file = open_lock_file(path)?;
-        file.lock().map_err(CacheError::io("locking", path))?;
+    /// Blocks until `key`, whose lock is at `path` (a stripe file under flock, its own
+    /// file under leases), is ours.
+    pub(crate) fn acquire(path: &Path, key: Hash, locking: Locking) -> Result<KeyLock> {
+        let hold = if locking == Locking::Lease {
+            KeyHold::Lease(Lease::create(&lease_path(path), lease_time())?)
+        } else {
+            KeyHold::Stripe(StripeHold::acquire(path, key, open_lock_file)?)
+        };
         Ok(KeyLock {
-            _hold: Hold::Flock(file),
+            _hold: hold,
             path: path.to_path_buf(),
         })
     }
 
     /// Takes the lock if nobody holds it.
-    pub(crate) fn try_acquire(path: &Path, locking: Locking) -> Result<Option<KeyLock>> {
-        if locking == Locking::Lease {
-            return Ok(
-                Lease::try_create(&lease_path(path), lease_time())?.map(|l| KeyLock {
-                    _hold: Hold::Lease(l),
-                    path: path.to_path_buf(),
-                }),
-            );
-        }
-        let file = open_lock_file(path)?;
-        match file.try_lock() {
-            Ok(()) => Ok(Some(KeyLock {
-                _hold: Hold::Flock(file),
-                path: path.to_path_buf(),
-            })),
-            Err(std::fs::TryLockError::WouldBlock) => Ok(None),
-            Err(std::fs::TryLockError::Error(e)) => Err(CacheError::io("locking", path)(e)),
-        }
+    pub(crate) fn try_acquire(path: &Path, key: Hash, locking: Locking) -> Result<Option<KeyLock>> {
+        let hold = if locking == Locking::Lease {
+            Lease::try_create(&lease_path(path), lease_time())?.map(KeyHold::Lease)
+        } else {
+            StripeHold::try_acquire(path, key, open_lock_file)?.map(KeyHold::Stripe)
+        };
+        Ok(hold.map(|hold| KeyLock {
+            _hold: hold,
+            path: path.to_path_buf(),
+        }))
     }
 
     /// The lock file.

@@ -5,11 +5,13 @@ use std::fs::{self, File};
 use std::io::{Read, Write};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
 use crate::atomic::{fsync_dir, unique_name, write_atomic};
 use crate::lock::{KeyLock, Locking, StoreGuard};
+use crate::scratch::{Scratch, ScratchPool, layout_of};
 use crate::stat::{FileSignature, StatEntry, now_ns};
 use crate::{CacheError, Hash, Result, Tree, hash_bytes, hash_file};
 
@@ -78,6 +80,10 @@ pub struct ActionEntry {
 pub struct Store {
     root: PathBuf,
     locking: Locking,
+    scratch_pool: Arc<ScratchPool>,
+    /// Small objects this process found good, with their stamp then (see
+    /// `existing_good`).
+    checked_objects: Arc<Mutex<BTreeMap<Hash, ObjectStamp>>>,
 }
 
 const SUBDIRS: [&str; 7] = [
@@ -96,7 +102,12 @@ impl Store {
             .canonicalize()
             .map_err(CacheError::io("resolving", &root))?;
         let locking = Locking::for_store(&root);
-        Ok(Store { root, locking })
+        Ok(Store {
+            root,
+            locking,
+            scratch_pool: Arc::default(),
+            checked_objects: Arc::default(),
+        })
     }
 
     /// How this store locks (flock, or leases on a network file system).
@@ -124,16 +135,24 @@ impl Store {
         self.root.join("roots")
     }
 
-    /// A fresh scratch directory under `tmp/`, removed when the returned guard drops.
+    /// An empty scratch directory under `tmp/`, emptied and given back for reuse when the
+    /// returned guard drops.
     pub fn scratch(&self, label: &str) -> Result<Scratch> {
-        let safe: String = label
-            .chars()
-            .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-            .take(40)
-            .collect();
-        let path = self.tmp_root().join(unique_name(&safe));
-        fs::create_dir_all(&path).map_err(CacheError::io("creating directory", &path))?;
-        Ok(Scratch { path })
+        self.scratch_with(label, &[], &[])
+    }
+
+    /// A scratch directory under `tmp/` that holds exactly the directories `dirs`
+    /// (relative paths, with their parents), all empty, and perhaps the files `files`,
+    /// empty: the caller creates those, truncating, before it reads any. A scratch given
+    /// back with the same layout is reused as it is: see [`Scratch`].
+    pub fn scratch_with(
+        &self,
+        label: &str,
+        dirs: &[PathBuf],
+        files: &[PathBuf],
+    ) -> Result<Scratch> {
+        self.scratch_pool
+            .take(&self.tmp_root(), label, layout_of(dirs, files)?)
     }
 
     /// Hold shared for the length of a run; garbage collection waits for it. `on_wait`
@@ -190,11 +209,14 @@ impl Store {
     /// Like [`Store::put_file`], but without waiting for the disk: the object is visible
     /// at once and durable after the next [`Store::sync`]. Write entries naming staged
     /// objects only after that sync, so a crash never leaves an entry without its objects.
+    /// The file is moved into the store, or left where it is when the store has a good
+    /// copy already.
     pub fn stage_file(&self, path: &Path) -> Result<(Hash, u64, ObjectStamp)> {
         let h = hash_file(path)?;
         let dest = self.object_path(&h);
         if let Some(meta) = self.existing_good(&h, &dest) {
-            let _ = fs::remove_file(path);
+            // Left for the caller's scratch to reuse or remove (a new inode costs more
+            // than keeping this one).
             return Ok((h, meta.size(), ObjectStamp::of(&meta)));
         }
         rename_into(path, &dest)?;
@@ -205,13 +227,28 @@ impl Store {
     /// A small object that is already stored and still hashes right: staging it again
     /// would only cost a new inode. (Large ones are simply replaced: rehashing them would
     /// cost more than the rename.)
+    ///
+    /// An object checked once by this process is trusted while its stamp stays the same
+    /// (the same rule as cache hits): a quick job's empty logs and its log tree are the
+    /// same objects every time, and reading them again for every job showed in profiles.
     fn existing_good(&self, h: &Hash, dest: &Path) -> Option<fs::Metadata> {
         let meta = fs::metadata(dest).ok()?;
         if meta.len() > SMALL_OBJECT {
             return None;
         }
+        let stamp = ObjectStamp::of(&meta);
+        let checked = |known: &BTreeMap<Hash, ObjectStamp>| known.get(h) == Some(&stamp);
+        if self.checked_objects.lock().is_ok_and(|k| checked(&k)) {
+            return Some(meta);
+        }
         let bytes = fs::read(dest).ok()?;
-        (hash_bytes(&bytes) == *h).then_some(meta)
+        if hash_bytes(&bytes) != *h {
+            return None;
+        }
+        if let Ok(mut known) = self.checked_objects.lock() {
+            known.insert(*h, stamp);
+        }
+        Some(meta)
     }
 
     /// Like [`Store::put_bytes`], durable after the next [`Store::sync`].
@@ -310,8 +347,9 @@ impl Store {
         }
     }
 
-    /// Copies an object to `dest`, hashing while copying; on a mismatch `dest` and the
-    /// object are deleted and [`CacheError::Corrupt`] is returned.
+    /// Copies an object to `dest` (replacing the content of an existing file), hashing
+    /// while copying; on a mismatch `dest` and the object are deleted and
+    /// [`CacheError::Corrupt`] is returned.
     pub fn copy_object(&self, h: &Hash, dest: &Path) -> Result<()> {
         let path = self.object_path(h);
         let mut src = match File::open(&path) {
@@ -324,9 +362,22 @@ impl Store {
         if let Some(parent) = dest.parent() {
             fs::create_dir_all(parent).map_err(CacheError::io("creating directory", parent))?;
         }
-        let mut out = File::create(dest).map_err(CacheError::io("creating", dest))?;
+        // Written in place and cut to length afterwards, not truncated first: an existing
+        // `dest` is usually a reused scratch file (see `Scratch`), and truncating a file
+        // with unwritten data makes ext4 write that data out first.
+        let mut out = fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(dest)
+            .map_err(CacheError::io("creating", dest))?;
+        let old_len = out
+            .metadata()
+            .map_err(CacheError::io("reading metadata of", dest))?
+            .len();
         let mut hasher = blake3::Hasher::new();
         let mut buf = vec![0u8; 1 << 16];
+        let mut written = 0u64;
         loop {
             let n = src
                 .read(&mut buf)
@@ -336,6 +387,11 @@ impl Store {
             }
             hasher.update(&buf[..n]);
             out.write_all(&buf[..n])
+                .map_err(CacheError::io("writing", dest))?;
+            written += n as u64;
+        }
+        if old_len > written {
+            out.set_len(written)
                 .map_err(CacheError::io("writing", dest))?;
         }
         let actual: Hash = hasher.finalize().into();
@@ -408,7 +464,7 @@ impl Store {
 
     /// Blocks until this process holds the lock for `key`.
     pub fn lock_key(&self, key: &Hash) -> Result<KeyLock> {
-        KeyLock::acquire(&self.lock_path(key), self.locking)
+        KeyLock::acquire(&self.lock_path(key), *key, self.locking)
     }
 
     /// Keys share a fixed set of flock files (striping), so locking costs no new inode
@@ -425,7 +481,7 @@ impl Store {
 
     /// Takes the lock for `key` if it is free.
     pub fn try_lock_key(&self, key: &Hash) -> Result<Option<KeyLock>> {
-        KeyLock::try_acquire(&self.lock_path(key), self.locking)
+        KeyLock::try_acquire(&self.lock_path(key), *key, self.locking)
     }
 
     // ----- stat cache ----------------------------------------------------------------
@@ -460,25 +516,6 @@ impl Store {
             }
         }
         Ok((h, sig.size))
-    }
-}
-
-/// A scratch directory under the store's `tmp/`, deleted on drop.
-#[derive(Debug)]
-pub struct Scratch {
-    path: PathBuf,
-}
-
-impl Scratch {
-    /// The directory.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.path);
     }
 }
 
@@ -539,6 +576,12 @@ mod tests {
         let (d, s) = store();
         let (h, _) = s.put_bytes(b"payload").unwrap();
         let dest = d.path().join("out/x");
+        s.copy_object(&h, &dest).unwrap();
+        assert_eq!(fs::read(&dest).unwrap(), b"payload");
+        // Over a longer file, and over a shorter one: exactly the object's bytes.
+        let (short, _) = s.put_bytes(b"pay").unwrap();
+        s.copy_object(&short, &dest).unwrap();
+        assert_eq!(fs::read(&dest).unwrap(), b"pay");
         s.copy_object(&h, &dest).unwrap();
         assert_eq!(fs::read(&dest).unwrap(), b"payload");
         fs::write(s.object_path(&h), b"paylo4d").unwrap();

@@ -69,11 +69,15 @@ impl Committer {
     }
 }
 
-/// How long the committer waits for more entries before a `syncfs`. A chain of quick
-/// nodes otherwise pays one `syncfs` per node; each forces a journal commit, which stalls
-/// the next node's file-system work (mkdir, rename) behind it. Results are used
-/// downstream at once either way; only their cache entries appear up to this much later.
-const LINGER: std::time::Duration = std::time::Duration::from_millis(5);
+/// How long the committer gathers entries before a `syncfs`. Each `syncfs` writes back
+/// every dirty inode and block of the file system, and the next nodes' file work
+/// (creating, renaming) waits behind it: at 5 ms a chain of quick nodes paid one per
+/// node, at 50 ms one per ten (the 200-step chain of `bench/` ran ~15 % faster; longer
+/// gained nothing). Results are used downstream at once either way; only their cache
+/// entries appear, and their key locks are released, up to this much later. Keys of one
+/// lock stripe do not wait for each other within a process, so a key held by a pending
+/// entry stalls no other node of this run (see `dragflow_cache`'s `stripe`).
+const LINGER: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// The most entries one `syncfs` covers before it is issued without waiting longer.
 const MAX_BATCH: usize = 256;

@@ -86,8 +86,7 @@ impl NodeContext<'_> {
     /// The directory whose files become output `port` (created on first use).
     pub fn out_dir(&self, port: &str) -> Result<PathBuf, NodeError> {
         let dir = self.out_root.join(port);
-        std::fs::create_dir_all(&dir)
-            .map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
+        ensure_dir(&dir).map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
         Ok(dir)
     }
 
@@ -117,14 +116,23 @@ pub fn params_as<T: DeserializeOwned>(params: &Params) -> Result<T, NodeError> {
         .map_err(|e| NodeError::new(format!("parameters: {e}")))
 }
 
+/// `create_dir_all`, at the cost of one `stat` where the directory exists already (the
+/// usual case in a reused scratch, where `create_dir_all` tries `mkdir` first).
+pub fn ensure_dir(dir: &Path) -> std::io::Result<()> {
+    if dir.is_dir() {
+        Ok(())
+    } else {
+        std::fs::create_dir_all(dir)
+    }
+}
+
 /// See [`NodeContext::materialize`].
 pub fn materialize(store: &Store, artifact: &Artifact, dest: &Path) -> Result<(), NodeError> {
-    std::fs::create_dir_all(dest)
-        .map_err(|e| NodeError::new(format!("creating {}: {e}", dest.display())))?;
+    ensure_dir(dest).map_err(|e| NodeError::new(format!("creating {}: {e}", dest.display())))?;
     for (rel, entry) in &artifact.tree.files {
         let target = dest.join(rel);
         if let Some(parent) = target.parent() {
-            std::fs::create_dir_all(parent)
+            ensure_dir(parent)
                 .map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
         }
         match artifact.externals.get(rel) {

@@ -30,5 +30,5 @@ pub use context::{NodeContext, ScanContext};
 pub use diag::Diagnostic;
 pub use spec::{
     KindSpec, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec, Registry,
-    Tolerance,
+    ScratchLayout, Tolerance,
 };

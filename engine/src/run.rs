@@ -16,7 +16,7 @@ use crate::context::{NodeContext, Progress, ScanContext};
 use crate::graph::Graph;
 use crate::key::{InputHash, KeyFields};
 use crate::record::{LatestIndex, NodeRecord, Status};
-use crate::spec::{NodeError, NodeKind, Params};
+use crate::spec::{NodeError, NodeKind, OUT_DIR, Params, WORK_DIR};
 
 /// Receives events while a pipeline runs (progress bars, logs).
 pub trait Observer: Send + Sync {
@@ -318,19 +318,29 @@ pub fn run_job(
         }
     }
     observer.started(&job.id);
-    let scratch = match store.scratch(&job.id) {
+    // `out/<port>` for every output, `work/`, and what the kind makes there first: made
+    // once and reused by later jobs of the same layout (see `Store::scratch_with`).
+    let (mut dirs, files) = job
+        .kind
+        .scratch_layout(&job.params, &job.inputs)
+        .into_parts();
+    dirs.extend([OUT_DIR, WORK_DIR].map(PathBuf::from));
+    dirs.extend(
+        job.output_types
+            .keys()
+            .map(|port| Path::new(OUT_DIR).join(port)),
+    );
+    let scratch = match store.scratch_with(&job.id, &dirs, &files) {
         Ok(s) => s,
-        Err(e) => return fail(e.into(), &fields),
+        Err(e) => {
+            return fail(
+                NodeError::new(format!("creating scratch space: {e}")),
+                &fields,
+            );
+        }
     };
-    let out_root = scratch.path().join("out");
-    let work = scratch.path().join("work");
-    if let Err(e) = std::fs::create_dir_all(&out_root).and_then(|_| std::fs::create_dir_all(&work))
-    {
-        return fail(
-            NodeError::new(format!("creating scratch space: {e}")),
-            &fields,
-        );
-    }
+    let out_root = scratch.path().join(OUT_DIR);
+    let work = scratch.path().join(WORK_DIR);
     let progress = JobProgress {
         id: &job.id,
         observer,

@@ -3,12 +3,13 @@
 
 use std::collections::BTreeMap;
 use std::fmt;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
-use crate::artifact::Artifact;
+use crate::artifact::{Artifact, InputItem};
 use crate::context::{NodeContext, ScanContext};
 
 /// Resolved parameters of one node instance: name -> canonical JSON value.
@@ -280,8 +281,74 @@ pub trait NodeKind: Send + Sync {
         None
     }
 
+    /// What `run` creates in its scratch and output directories before it reads
+    /// anything there, for these parameters and inputs. The engine hands `run` these
+    /// ready, and scratch space is reused between jobs of the same layout, which spares
+    /// every job the creation and removal of its directories (about 0.2 ms each on ext4,
+    /// the bulk of a quick job's overhead) and of the inodes of the files listed. Default:
+    /// nothing beyond the output directories.
+    fn scratch_layout(
+        &self,
+        _params: &Params,
+        _inputs: &BTreeMap<String, Vec<InputItem>>,
+    ) -> ScratchLayout {
+        ScratchLayout::default()
+    }
+
     /// Computes the outputs: each output port's files go into `ctx.out_dir(port)`.
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError>;
+}
+
+/// Directories and files a kind creates in a job's scratch (`ctx.scratch()`) and output
+/// directories (`ctx.out_dir(port)`) before it reads anything there: see
+/// [`NodeKind::scratch_layout`]. Paths are relative, without `..`; others are ignored
+/// (`run` makes those itself, as it would anyway).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ScratchLayout {
+    dirs: Vec<PathBuf>,
+    files: Vec<PathBuf>,
+}
+
+impl ScratchLayout {
+    /// A directory below `ctx.scratch()`; it is there, empty, when `run` starts.
+    pub fn dir(&mut self, rel: impl AsRef<Path>) {
+        if let Some(p) = plain(rel.as_ref()) {
+            self.dirs.push(Path::new(WORK_DIR).join(p));
+        }
+    }
+
+    /// A file below `ctx.scratch()` that `run` creates, truncating, before it reads it:
+    /// its directory is there when `run` starts, and the file may be, empty.
+    pub fn file(&mut self, rel: impl AsRef<Path>) {
+        if let Some(p) = plain(rel.as_ref()) {
+            self.files.push(Path::new(WORK_DIR).join(p));
+        }
+    }
+
+    /// A file of output `port` that `run` creates, truncating, before it reads it.
+    pub fn output_file(&mut self, port: &str, rel: impl AsRef<Path>) {
+        if let (Some(port), Some(p)) = (plain(Path::new(port)), plain(rel.as_ref())) {
+            self.files.push(Path::new(OUT_DIR).join(port).join(p));
+        }
+    }
+
+    /// The directories and files, relative to the job's scratch root.
+    pub(crate) fn into_parts(self) -> (Vec<PathBuf>, Vec<PathBuf>) {
+        (self.dirs, self.files)
+    }
+}
+
+/// Below a job's scratch root: the kind's scratch, and the output directories.
+pub(crate) const WORK_DIR: &str = "work";
+/// See [`WORK_DIR`].
+pub(crate) const OUT_DIR: &str = "out";
+
+/// `p` if it is a plain relative path (names only, at least one).
+fn plain(p: &Path) -> Option<&Path> {
+    let names = p
+        .components()
+        .all(|c| matches!(c, std::path::Component::Normal(_)));
+    (names && p.components().next().is_some()).then_some(p)
 }
 
 /// A numeric tolerance: `a` and `b` agree when `|a − b| ≤ atol + rtol·|b|` (NumPy's

@@ -26,7 +26,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use dragflow_engine::{
-    KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec,
+    InputItem, KindSpec, NodeContext, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType,
+    Params, PortSpec, ScratchLayout,
 };
 use serde::Deserialize;
 use serde_json::json;
@@ -194,26 +195,48 @@ impl NodeKind for Exec {
         issues
     }
 
+    fn scratch_layout(
+        &self,
+        _params: &Params,
+        inputs: &BTreeMap<String, Vec<InputItem>>,
+    ) -> ScratchLayout {
+        let mut layout = ScratchLayout::default();
+        layout.dir(HOME_DIR);
+        for (port, items) in inputs {
+            layout.dir(input_dir(port, None));
+            for item in items {
+                let dest = input_dir(port, item.item.as_deref());
+                layout.dir(&dest);
+                // Copies of cached files (external ones are symbolic links).
+                for rel in item.artifact.tree.files.keys() {
+                    if !item.artifact.externals.contains_key(rel) {
+                        layout.file(dest.join(rel));
+                    }
+                }
+            }
+        }
+        for log in [STDOUT_LOG, STDERR_LOG] {
+            layout.output_file("log", log);
+        }
+        layout
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: ExecParams = ctx.params_as()?;
         // The command runs in the scratch directory, with its inputs below `in/`; `{out}`
         // is the output directory itself and its logs go straight to the `log` output, so
         // nothing is copied or moved afterwards.
         let cwd = ctx.scratch().to_path_buf();
-        let inputs_dir = cwd.join("in");
         let out = ctx.out_dir("out")?;
         let log = ctx.out_dir("log")?;
         let mut in_dirs: BTreeMap<String, PathBuf> = BTreeMap::new();
         for (port, items) in ctx.inputs.iter() {
-            let dir = inputs_dir.join(port);
+            let dir = cwd.join(input_dir(port, None));
             for item in items {
-                let dest = match &item.item {
-                    Some(key) => dir.join(key),
-                    None => dir.clone(),
-                };
+                let dest = cwd.join(input_dir(port, item.item.as_deref()));
                 ctx.materialize(&item.artifact, &dest)?;
             }
-            fs::create_dir_all(&dir)
+            dragflow_engine::context::ensure_dir(&dir)
                 .map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
             in_dirs.insert(port.clone(), dir);
         }
@@ -225,14 +248,14 @@ impl NodeKind for Exec {
         let (program, args) = argv
             .split_first()
             .ok_or_else(|| NodeError::new("argv is empty"))?;
-        let stdout_path = log.join("stdout.txt");
-        let stderr_path = log.join("stderr.txt");
+        let stdout_path = log.join(STDOUT_LOG);
+        let stderr_path = log.join(STDERR_LOG);
         let open = |p: &Path| {
             fs::File::create(p)
                 .map_err(|e| NodeError::new(format!("creating {}: {e}", p.display())))
         };
-        let home = cwd.join("home");
-        fs::create_dir_all(&home)
+        let home = cwd.join(HOME_DIR);
+        dragflow_engine::context::ensure_dir(&home)
             .map_err(|e| NodeError::new(format!("creating {}: {e}", home.display())))?;
         let mut env = inherited(&p.inherit_env);
         for (var, dir) in [("HOME", &home), ("TMPDIR", &home)] {
@@ -297,6 +320,24 @@ impl NodeKind for Exec {
             .with_details(tail(&stderr_path)));
         }
         keep_declared_outputs(&p.outputs, &out)
+    }
+}
+
+/// The command's `HOME` and `TMPDIR`, relative to its working directory.
+const HOME_DIR: &str = "home";
+
+/// The command's standard output and error, in its `log` output.
+const STDOUT_LOG: &str = "stdout.txt";
+/// See [`STDOUT_LOG`].
+const STDERR_LOG: &str = "stderr.txt";
+
+/// Where input `port` (item `item` of a fan-in) is materialized, relative to the
+/// command's working directory.
+fn input_dir(port: &str, item: Option<&str>) -> PathBuf {
+    let dir = Path::new("in").join(port);
+    match item {
+        Some(key) => dir.join(key),
+        None => dir,
     }
 }
 
@@ -478,15 +519,12 @@ impl Drop for LiveGroup {
     }
 }
 
-/// The exit of the child (not yet reaped), reported by a thread blocked in waitid.
-type Exit = mpsc::Receiver<std::io::Result<()>>;
-
 /// Stops the group: SIGTERM, up to `grace` for the command to exit, then SIGKILL.
-fn stop_group(pgid: u32, exit: &Exit, grace: Duration) {
+fn stop_group(pgid: u32, exit: &ExitWatch, grace: Duration) {
     signal_group(pgid, libc::SIGTERM);
-    if exit.recv_timeout(grace).is_err() {
+    if !matches!(exit.wait(Some(grace)), Ok(true)) {
         signal_group(pgid, libc::SIGKILL);
-        let _ = exit.recv();
+        let _ = exit.wait(None);
     }
     // What the command started and left in its group goes too.
     signal_group(pgid, libc::SIGKILL);
@@ -497,10 +535,7 @@ fn stop_group(pgid: u32, exit: &Exit, grace: Duration) {
 fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<ExitStatus, Stop> {
     let pgid = child.id();
     let _live = LiveGroup::register(pgid);
-    let (tx, exit) = mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(wait_exited(pgid));
-    });
+    let exit = ExitWatch::new(pgid);
     let start = Instant::now();
     let outcome = loop {
         // Sleep until the command exits or the next check is due.
@@ -509,28 +544,16 @@ fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<Exi
             let left = t.saturating_sub(start.elapsed());
             wait = Some(wait.map_or(left, |w| w.min(left)));
         }
-        let got = match wait {
-            Some(w) => exit.recv_timeout(w),
-            None => exit
-                .recv()
-                .map_err(|_| mpsc::RecvTimeoutError::Disconnected),
-        };
-        match got {
-            Ok(Ok(())) => {
+        match exit.wait(wait) {
+            Ok(true) => {
                 signal_group(pgid, libc::SIGKILL);
                 break Ok(());
             }
-            Ok(Err(e)) => {
+            Ok(false) => {}
+            Err(e) => {
                 signal_group(pgid, libc::SIGKILL);
                 break Err(Stop::Wait(e));
             }
-            Err(mpsc::RecvTimeoutError::Disconnected) => {
-                signal_group(pgid, libc::SIGKILL);
-                break Err(Stop::Wait(std::io::Error::other(
-                    "the waiting thread ended",
-                )));
-            }
-            Err(mpsc::RecvTimeoutError::Timeout) => {}
         }
         if limits.timeout.is_some_and(|t| start.elapsed() >= t) {
             stop_group(pgid, &exit, limits.grace);
@@ -548,6 +571,78 @@ fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<Exi
     let status = child.wait();
     outcome?;
     status.map_err(Stop::Wait)
+}
+
+/// Notice of the child's exit, leaving it unreaped: a pidfd to poll where the kernel has
+/// them (Linux 5.3 on), else a thread blocked in `waitid`. The pidfd spares every
+/// command a thread (its stack mapped and unmapped, two wake-ups).
+enum ExitWatch {
+    Pidfd(std::os::fd::OwnedFd),
+    Thread(mpsc::Receiver<std::io::Result<()>>),
+}
+
+impl ExitWatch {
+    fn new(pid: u32) -> ExitWatch {
+        // SAFETY: pidfd_open(2) on our own child, which is not reaped before the watch
+        // is dropped; a descriptor it returns is ours to own.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+        if let Ok(fd) = i32::try_from(fd)
+            && fd >= 0
+        {
+            // SAFETY: a fresh descriptor nobody else owns.
+            return ExitWatch::Pidfd(unsafe { std::os::fd::FromRawFd::from_raw_fd(fd) });
+        }
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(wait_exited(pid));
+        });
+        ExitWatch::Thread(rx)
+    }
+
+    /// Waits up to `timeout` (`None`: as long as it takes); true once the child exited.
+    fn wait(&self, timeout: Option<Duration>) -> std::io::Result<bool> {
+        match self {
+            ExitWatch::Pidfd(fd) => {
+                let until = timeout.map(|t| Instant::now() + t);
+                loop {
+                    let ms = until.map_or(-1, |u| {
+                        let left = u.saturating_duration_since(Instant::now());
+                        // Rounded up, so that a wait never ends before the deadline.
+                        i32::try_from(left.as_nanos().div_ceil(1_000_000)).unwrap_or(i32::MAX)
+                    });
+                    let mut p = libc::pollfd {
+                        fd: std::os::fd::AsRawFd::as_raw_fd(fd),
+                        events: libc::POLLIN,
+                        revents: 0,
+                    };
+                    // SAFETY: one valid pollfd, for the length of the call.
+                    match unsafe { libc::poll(&mut p, 1, ms) } {
+                        0 => return Ok(false),
+                        r if r > 0 => return Ok(true),
+                        _ => {
+                            let e = std::io::Error::last_os_error();
+                            if e.kind() != std::io::ErrorKind::Interrupted {
+                                return Err(e);
+                            }
+                        }
+                    }
+                }
+            }
+            ExitWatch::Thread(rx) => {
+                let got = match timeout {
+                    Some(t) => rx.recv_timeout(t),
+                    None => rx.recv().map_err(|_| mpsc::RecvTimeoutError::Disconnected),
+                };
+                match got {
+                    Ok(r) => r.map(|()| true),
+                    Err(mpsc::RecvTimeoutError::Timeout) => Ok(false),
+                    Err(mpsc::RecvTimeoutError::Disconnected) => {
+                        Err(std::io::Error::other("the waiting thread ended"))
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// Bytes of the files below `dir` (symbolic links not followed).
