@@ -200,15 +200,26 @@ fn leases_dir(lock: &Path) -> PathBuf {
 }
 
 fn open_lock_file(path: &Path) -> Result<File> {
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(CacheError::io("creating directory", parent))?;
+    let open = || {
+        OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(path)
+    };
+    match open() {
+        // The directory is made only when missing (`gc` removes it): one system call in
+        // the usual case, for every node a run computes.
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent)
+                    .map_err(CacheError::io("creating directory", parent))?;
+            }
+            open()
+        }
+        other => other,
     }
-    OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(path)
-        .map_err(CacheError::io("opening lock", path))
+    .map_err(CacheError::io("opening lock", path))
 }
 
 #[cfg(test)]

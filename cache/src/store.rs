@@ -359,7 +359,9 @@ impl Store {
             }
             Err(e) => return Err(CacheError::io("opening", &path)(e)),
         };
-        if let Some(parent) = dest.parent() {
+        if let Some(parent) = dest.parent()
+            && !parent.is_dir()
+        {
             fs::create_dir_all(parent).map_err(CacheError::io("creating directory", parent))?;
         }
         // Written in place and cut to length afterwards, not truncated first: an existing

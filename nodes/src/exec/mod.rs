@@ -682,26 +682,43 @@ fn expand(arg: &str, in_dirs: &BTreeMap<String, PathBuf>, out: &Path) -> Result<
 /// symlink may lead out), then removes everything that was not declared: the output is
 /// exactly the declared files.
 fn keep_declared_outputs(declared: &[String], out: &Path) -> Result<(), NodeError> {
-    let out_real = out
-        .canonicalize()
-        .map_err(|e| NodeError::new(format!("resolving {{out}}: {e}")))?;
+    // Resolved only when needed: a path with no symbolic link on the way cannot leave
+    // `{out}`, and `canonicalize` costs a `readlink` per component of the whole path.
+    let mut out_real: Option<PathBuf> = None;
+    let mut resolved_out = || -> Result<PathBuf, NodeError> {
+        if let Some(r) = &out_real {
+            return Ok(r.clone());
+        }
+        let r = out
+            .canonicalize()
+            .map_err(|e| NodeError::new(format!("resolving {{out}}: {e}")))?;
+        out_real = Some(r.clone());
+        Ok(r)
+    };
     let mut keep: Vec<PathBuf> = Vec::with_capacity(declared.len());
     for o in declared {
         let want_dir = o.ends_with('/');
         let rel = o.trim_end_matches('/');
         let path = out.join(rel);
-        let real = path.canonicalize().map_err(|_| {
-            NodeError::new(format!(
-                "declared output `{o}` was not created under {{out}}"
-            ))
-        })?;
-        if !real.starts_with(&out_real) {
-            return Err(NodeError::new(format!(
-                "declared output `{o}` resolves to {}, outside {{out}}; refused",
-                real.display()
-            )));
-        }
-        if want_dir != real.is_dir() {
+        let is_dir = match without_links(out, rel) {
+            Some(meta) => meta.is_dir(),
+            None => {
+                let root = resolved_out()?;
+                let real = path.canonicalize().map_err(|_| {
+                    NodeError::new(format!(
+                        "declared output `{o}` was not created under {{out}}"
+                    ))
+                })?;
+                if !real.starts_with(&root) {
+                    return Err(NodeError::new(format!(
+                        "declared output `{o}` resolves to {}, outside {{out}}; refused",
+                        real.display()
+                    )));
+                }
+                real.is_dir()
+            }
+        };
+        if want_dir != is_dir {
             return Err(NodeError::new(if want_dir {
                 format!("declared output `{o}` should be a directory but is a file")
             } else {
@@ -709,11 +726,30 @@ fn keep_declared_outputs(declared: &[String], out: &Path) -> Result<(), NodeErro
             }));
         }
         if want_dir {
-            check_inside(&path, &out_real)?;
+            check_inside(&path, &resolved_out()?)?;
         }
         keep.push(path);
     }
     prune(out, &keep)
+}
+
+/// The metadata of `root/rel` when it exists and no component of `rel` is a symbolic
+/// link (one `lstat` per component); `None` otherwise.
+fn without_links(root: &Path, rel: &str) -> Option<fs::Metadata> {
+    let mut at = root.to_path_buf();
+    let mut meta = None;
+    for c in Path::new(rel).components() {
+        let std::path::Component::Normal(name) = c else {
+            return None;
+        };
+        at.push(name);
+        let m = fs::symlink_metadata(&at).ok()?;
+        if m.file_type().is_symlink() {
+            return None;
+        }
+        meta = Some(m);
+    }
+    meta
 }
 
 /// Every file below `dir` must resolve inside `root`.
