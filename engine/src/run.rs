@@ -74,6 +74,13 @@ pub trait Executor {
     /// Called after each wave of submissions, before the coordinator waits for results:
     /// an executor that batches (one Slurm job array per wave) sends the batch now.
     fn flush(&self) {}
+
+    /// Whether `submit` runs the job to its end before it returns: the coordinator then
+    /// looks at each result before it submits the next job (so that a failure stops the
+    /// run where a worker thread would have).
+    fn runs_inline(&self) -> bool {
+        false
+    }
 }
 
 /// A job and where its result goes.
@@ -89,6 +96,10 @@ type Queued = (Job, mpsc::Sender<JobResult>);
 pub struct LocalExecutor {
     queue: std::sync::Mutex<Option<mpsc::Sender<Queued>>>,
     committer: Arc<Committer>,
+    /// With one job at a time, jobs run on the coordinating thread itself: handing each
+    /// to a worker thread and its result back costs two thread wake-ups per job (tens
+    /// of microseconds each on a virtual machine), a measurable part of a quick step.
+    inline: Option<(Store, Arc<dyn Observer>)>,
 }
 
 impl LocalExecutor {
@@ -104,6 +115,13 @@ impl LocalExecutor {
             jobs
         };
         let committer = Arc::new(Committer::start(store.clone()));
+        if jobs == 1 {
+            return Ok(LocalExecutor {
+                queue: std::sync::Mutex::new(None),
+                committer,
+                inline: Some((store, observer)),
+            });
+        }
         let (tx, rx) = mpsc::channel::<Queued>();
         let rx = Arc::new(std::sync::Mutex::new(rx));
         for i in 0..jobs {
@@ -121,6 +139,7 @@ impl LocalExecutor {
         Ok(LocalExecutor {
             queue: std::sync::Mutex::new(Some(tx)),
             committer,
+            inline: None,
         })
     }
 
@@ -148,34 +167,51 @@ fn worker(
             Err(_) => return,
         };
         let Ok((job, done)) = next else { return };
-        let index = job.index;
-        let id = job.id.clone();
-        let kind = job.kind.spec().name.clone();
-        // A panicking node must not take the run down with it.
-        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-            run_job(store, job, observer, committer)
-        }))
-        .unwrap_or_else(|_| {
-            failed(
-                index,
-                &id,
-                &kind,
-                None,
-                None,
-                NodeError::new("the node panicked (a bug in dragflow)"),
-            )
-        });
-        let _ = done.send(result);
+        let _ = done.send(run_caught(store, job, observer, committer));
     }
+}
+
+/// [`run_job`], with a panicking node reported as its failure: it must not take the run
+/// down with it.
+fn run_caught(
+    store: &Store,
+    job: Job,
+    observer: &dyn Observer,
+    committer: &Committer,
+) -> JobResult {
+    let index = job.index;
+    let id = job.id.clone();
+    let kind = job.kind.spec().name.clone();
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        run_job(store, job, observer, committer)
+    }))
+    .unwrap_or_else(|_| {
+        failed(
+            index,
+            &id,
+            &kind,
+            None,
+            None,
+            NodeError::new("the node panicked (a bug in dragflow)"),
+        )
+    })
 }
 
 impl Executor for LocalExecutor {
     fn submit(&self, job: Job, done: mpsc::Sender<JobResult>) {
+        if let Some((store, observer)) = &self.inline {
+            let _ = done.send(run_caught(store, job, observer.as_ref(), &self.committer));
+            return;
+        }
         if let Ok(q) = self.queue.lock()
             && let Some(tx) = q.as_ref()
         {
             let _ = tx.send((job, done));
         }
+    }
+
+    fn runs_inline(&self) -> bool {
+        self.inline.is_some()
     }
 }
 
@@ -684,6 +720,9 @@ pub fn execute(
                 tx.clone(),
             );
             running += 1;
+            if executor.runs_inline() {
+                break;
+            }
         }
         executor.flush();
         if running == 0 {
