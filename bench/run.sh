@@ -12,7 +12,7 @@
 #   BENCH_N=200              steps per chain / fan-in
 #   BENCH_REPS=5             repetitions of the fast measurements (no-op, dry run)
 #   BENCH_DVC_REPS=3         ... for DVC (each DVC call takes seconds)
-#   BENCH_COLD_REPS=3        cold runs of dragflow, Snakemake and the shell script
+#   BENCH_COLD_REPS=7        cold runs of dragflow, Snakemake and the shell script
 #   BENCH_DVC_COLD_REPS=1    cold runs of DVC (a minute or more each)
 #   BENCH_CHANGE_REPS=3      parameter-change reruns (each with a different new value)
 #   BENCH_HASH_FILES=16 BENCH_HASH_MIB=64   workload C: 16 x 64 MiB = 1 GiB
@@ -32,7 +32,7 @@ VENV=$BENCH/.venv
 N=${BENCH_N:-200}
 REPS=${BENCH_REPS:-5}
 DVC_REPS=${BENCH_DVC_REPS:-3}
-COLD_REPS=${BENCH_COLD_REPS:-3}
+COLD_REPS=${BENCH_COLD_REPS:-7}
 DVC_COLD_REPS=${BENCH_DVC_COLD_REPS:-1}
 CHANGE_REPS=${BENCH_CHANGE_REPS:-3}
 HASH_FILES=${BENCH_HASH_FILES:-16}
@@ -195,11 +195,17 @@ bench_flow() {
   gen
   extra "${wl}_jobs" "$jobs"
 
-  # ---------------- plain shell (the floor): cold runs only
-  log "$wl: shell"
+  # ---------------- plain shell (the floor) and dragflow's cold runs, taken in turns: the
+  # goal is their ratio, and this machine's speed drifts within a minute.
+  log "$wl: shell and dragflow (-j $jobs), cold runs in turns"
+  local C=$W/dragflow/cache
+  gen --only dragflow
   for r in $(seq "$COLD_REPS"); do
     rm -rf "$W/shell/$outdir" "$W/shell/fan_all.txt"
     t "$wl" shell cold "$r" "$W/shell" "$L/shell-cold-$r" -- sh run.sh
+    rm -rf "$C"
+    t "$wl" dragflow cold "$r" "$W/dragflow" "$L/df-cold-$r" -- "$DF" run "$pipe" --cache "$C" -j "$jobs" --json
+    assert_eq "$(df_count "$L/df-cold-$r.out" ran)" "$nodes" "dragflow $wl cold run: nodes that ran"
   done
   diff <($expect 0) "$W/shell/$peer_final" >/dev/null || die "$wl: shell output differs from the expected one"
   if [[ $wl == fanin ]]; then
@@ -210,15 +216,8 @@ bench_flow() {
     diff <($expect 0) "$W/shell/$peer_final" >/dev/null || die "$wl: shell (xargs -P 2) output differs"
   fi
 
-  # ---------------- dragflow
+  # ---------------- dragflow (its cold runs are above)
   log "$wl: dragflow (-j $jobs)"
-  local C=$W/dragflow/cache
-  gen --only dragflow
-  for r in $(seq "$COLD_REPS"); do
-    rm -rf "$C"
-    t "$wl" dragflow cold "$r" "$W/dragflow" "$L/df-cold-$r" -- "$DF" run "$pipe" --cache "$C" -j "$jobs" --json
-    assert_eq "$(df_count "$L/df-cold-$r.out" ran)" "$nodes" "dragflow $wl cold run: nodes that ran"
-  done
   rm -rf "$W/dragflow/show"
   "$DF" show "$W/dragflow/$pipe" "$final_node" --cache "$C" --out "$W/dragflow/show" -q
   diff <($expect 0) "$W/dragflow/show/$final_file" >/dev/null || die "dragflow $wl: wrong final output"
