@@ -86,7 +86,8 @@ pub trait Executor {
 /// A job and where its result goes.
 type Queued = (Job, mpsc::Sender<JobResult>);
 
-/// Runs jobs on `jobs` dedicated threads of its own.
+/// Runs jobs on `jobs` dedicated threads of its own (one job at a time: on the calling
+/// thread).
 ///
 /// Not on a rayon pool: the nodes' own parallel work runs on rayon, and a rayon thread
 /// that waits inside one node's `join` takes up other queued work meanwhile, which
@@ -103,7 +104,7 @@ pub struct LocalExecutor {
 }
 
 impl LocalExecutor {
-    /// `jobs` worker threads (0: one per core).
+    /// `jobs` worker threads (0: one per core; 1: none, jobs run inside `submit`).
     pub fn new(
         jobs: usize,
         store: Store,
