@@ -184,6 +184,21 @@ struct Seen {
     obs: Result<Vec<Observed>, String>,
 }
 
+/// A refinement from a neighbour's rotation: where it started and what it found.
+#[derive(Clone, Copy)]
+struct Refined {
+    start: UnitQuaternion<f64>,
+    result: Candidate,
+}
+
+/// Whether two rotations are the same to the bit (the same start of a refinement).
+fn same_rotation(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> bool {
+    a.coords
+        .iter()
+        .zip(b.coords.iter())
+        .all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
 fn angle_deg(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
     a.angle_to(b).to_degrees()
 }
@@ -313,6 +328,7 @@ impl NodeKind for MatchOrientation {
             .map(|(k, f)| (*f, k))
             .collect();
         // Observe: decode chunk by chunk, cut the silhouettes of the valid frames.
+        let clock = std::time::Instant::now();
         let mut seen: Vec<Seen> = Vec::new();
         let count = source.count;
         let mut start = 0;
@@ -362,6 +378,12 @@ impl NodeKind for MatchOrientation {
         }
         let spacing = 193.0 / (bank.info.views as f64).sqrt();
         let step0 = (spacing / 2.0).max(1.0);
+        tracing::debug!(
+            "{} frames observed in {:.2} s",
+            seen.len(),
+            clock.elapsed().as_secs_f64()
+        );
+        let clock = std::time::Instant::now();
         // Pass 1: every frame on its own.
         let mut results: Vec<FrameResult> = seen
             .par_iter()
@@ -401,16 +423,28 @@ impl NodeKind for MatchOrientation {
                 r
             })
             .collect();
+        tracing::debug!(
+            "pass 1 (bank candidates, refined) in {:.2} s",
+            clock.elapsed().as_secs_f64()
+        );
+        let clock = std::time::Instant::now();
         // Pass 2: refine from the neighbours' rotations, keep what scores better.
         if !paper && p.prior {
+            // The refinements made so far, per frame: (start, result). A neighbour the
+            // first round left alone offers the second round the same start, and a
+            // refinement depends on nothing else, so it is looked up, not redone.
+            let mut made: Vec<Vec<Refined>> = vec![Vec::new(); results.len()];
             for _ in 0..2 {
                 let prev = results.clone();
-                results = (0..prev.len())
+                let round: Vec<(FrameResult, Vec<Refined>)> = (0..prev.len())
                     .into_par_iter()
                     .map_init(EvalScratch::default, |s, k| {
                         let mut r = prev[k].clone();
-                        let Some(q) = r.q else { return r };
-                        let Ok(obs) = &seen[k].obs else { return r };
+                        let mut fresh = Vec::new();
+                        let Some(q) = r.q else { return (r, fresh) };
+                        let Ok(obs) = &seen[k].obs else {
+                            return (r, fresh);
+                        };
                         let refs: Vec<&Observed> = obs.iter().collect();
                         let near: Vec<UnitQuaternion<f64>> = [k.wrapping_sub(1), k + 1]
                             .into_iter()
@@ -420,7 +454,18 @@ impl NodeKind for MatchOrientation {
                             .filter(|nq| angle_deg(nq, &q) > 1.0)
                             .collect();
                         for nq in near {
-                            let c = refine(&body, &refs, nq, 2.0, p.min_step_deg, s);
+                            let known = made[k].iter().find(|m| same_rotation(&m.start, &nq));
+                            let c = match known {
+                                Some(m) => m.result,
+                                None => {
+                                    let c = refine(&body, &refs, nq, 2.0, p.min_step_deg, s);
+                                    fresh.push(Refined {
+                                        start: nq,
+                                        result: c,
+                                    });
+                                    c
+                                }
+                            };
                             // A neighbour's pose that explains this frame nearly as
                             // well (better or worse) with another flow area makes it
                             // ambiguous; the same pose refined a little further does not.
@@ -435,10 +480,20 @@ impl NodeKind for MatchOrientation {
                                 r.score = c.score;
                             }
                         }
-                        r
+                        (r, fresh)
                     })
                     .collect();
+                results = Vec::with_capacity(round.len());
+                for ((r, fresh), m) in round.into_iter().zip(made.iter_mut()) {
+                    results.push(r);
+                    m.extend(fresh);
+                }
             }
+            tracing::debug!(
+                "pass 2 ({} refinements from neighbours) in {:.2} s",
+                made.iter().map(Vec::len).sum::<usize>(),
+                clock.elapsed().as_secs_f64()
+            );
         }
         // Per-camera IoU and the nearest view of the left camera's direction.
         let dirs: Vec<Vector3<f64>> = bank.views.iter().map(|d| d.direction).collect();

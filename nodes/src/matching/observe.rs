@@ -5,7 +5,7 @@
 //! interpolated there, then thresholded, so the silhouette's outline is sub-pixel and
 //! the view is the one a camera on the ray would have (off-axis skew removed).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::camera::Camera;
 use crate::image::Gray;
@@ -86,7 +86,8 @@ fn bilinear(img: &Gray, u: f64, v: f64) -> f64 {
     if !(u >= 0.0 && v >= 0.0 && u <= (w - 1) as f64 && v <= (h - 1) as f64) {
         return 0.0;
     }
-    let (x0, y0) = (u.floor() as usize, v.floor() as usize);
+    // Truncation is the floor of these non-negative values (and no libm call).
+    let (x0, y0) = (u as usize, v as usize);
     let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
     let (fx, fy) = (u - x0 as f64, v - y0 as f64);
     let p = |x: usize, y: usize| f64::from(img.data[y * w + x]);
@@ -189,30 +190,17 @@ pub fn observe(
         * 1.25
         + 3.0;
     let pixel_m = d / f;
-    let sample = |spacing: f64, n: usize| -> Mask {
-        let mut m = Mask::new(n, n);
-        let ray_to_cam = (world_to_ray * cam.rotation.transpose()).transpose();
-        let c = n as f64 / 2.0;
-        for j in 0..n {
-            for i in 0..n {
-                let (a, b) = (
-                    (i as f64 + 0.5 - c) * spacing,
-                    (j as f64 + 0.5 - c) * spacing,
-                );
-                let dir = ray_to_cam * Vector3::new(a, b, d);
-                if let Some(q) = cam.camera.project(&dir)
-                    && bilinear(img, q.x, q.y) > t
-                {
-                    m.set(i, j);
-                }
-            }
-        }
-        m
+    let sampler = GridSampler {
+        img,
+        camera: &cam.camera,
+        ray_to_cam: (world_to_ray * cam.rotation.transpose()).transpose(),
+        distance_m: d,
+        threshold: t,
     };
     let ss = params.supersample.max(1);
     let n_coarse = (2.0 * reach).ceil() as usize;
-    let coarse = sample(pixel_m, n_coarse);
-    let fine = sample(pixel_m / ss as f64, n_coarse * ss);
+    let coarse = sampler.every_sample(pixel_m, n_coarse);
+    let fine = sampler.by_blocks(pixel_m / ss as f64, n_coarse, ss);
     let (moments, coarse_moments) = (Moments::of_mask(&fine), Moments::of_mask(&coarse));
     if moments.m00 < params.min_area_px * (ss * ss) as f64 {
         return Err(format!("the silhouette in the {name} image is too small"));
@@ -245,6 +233,187 @@ pub fn observe(
     })
 }
 
+/// The thresholded image resampled on a square grid across the ray, centred on it:
+/// sample (i, j) of an `n` × `n` grid of spacing `s` lies at ((i + ½ − n/2) s,
+/// (j + ½ − n/2) s) in the ray frame, at the tracked distance, and is set when the
+/// bilinear interpolation of the image where it projects is above the threshold.
+struct GridSampler<'a> {
+    img: &'a Gray,
+    camera: &'a Camera,
+    /// Ray frame → camera frame.
+    ray_to_cam: Matrix3<f64>,
+    distance_m: f64,
+    threshold: f64,
+}
+
+/// How far (px) the image of a block of samples may bulge out of the box of its
+/// corners' images: the camera model bends a pixel-sized square by far less.
+const BLOCK_MARGIN_PX: f64 = 0.25;
+
+impl GridSampler<'_> {
+    /// Where the ray-frame point (a, b) projects in the image.
+    fn image_point(&self, a: f64, b: f64) -> Option<Vector2<f64>> {
+        self.camera
+            .project(&(self.ray_to_cam * Vector3::new(a, b, self.distance_m)))
+    }
+
+    fn is_set(&self, a: f64, b: f64) -> bool {
+        self.image_point(a, b)
+            .is_some_and(|q| bilinear(self.img, q.x, q.y) > self.threshold)
+    }
+
+    /// The grid of `n` × `n` samples of spacing `spacing`, every sample evaluated.
+    fn every_sample(&self, spacing: f64, n: usize) -> Mask {
+        let mut m = Mask::new(n, n);
+        let c = n as f64 / 2.0;
+        for j in 0..n {
+            for i in 0..n {
+                if self.is_set(
+                    (i as f64 + 0.5 - c) * spacing,
+                    (j as f64 + 0.5 - c) * spacing,
+                ) {
+                    m.set(i, j);
+                }
+            }
+        }
+        m
+    }
+
+    /// The same grid as [`every_sample`](Self::every_sample) with `n` = `blocks` ·
+    /// `block`, without evaluating the blocks of `block` × `block` samples that cannot
+    /// be set. A bilinear interpolation lies between its four pixels, so a sample can
+    /// only be set when one of the pixels around where it projects is above the
+    /// threshold; the samples of a block project inside the box of the images of the
+    /// block's corners (widened by [`BLOCK_MARGIN_PX`]), and a block whose box holds no
+    /// such pixel is left clear. Most of the grid is background, so most blocks cost
+    /// one corner's projection instead of `block`² samples.
+    fn by_blocks(&self, spacing: f64, blocks: usize, block: usize) -> Mask {
+        let n = blocks * block;
+        // A negative threshold sets the samples outside the image too.
+        if block <= 1 || self.threshold < 0.0 {
+            return self.every_sample(spacing, n);
+        }
+        let c = n as f64 / 2.0;
+        // Block corners: half a sample outside the block's outer samples.
+        let edge = |k: usize| ((k * block) as f64 - c) * spacing;
+        let corners: Vec<Option<Vector2<f64>>> = (0..=blocks)
+            .flat_map(|jb| (0..=blocks).map(move |ib| (ib, jb)))
+            .map(|(ib, jb)| self.image_point(edge(ib), edge(jb)))
+            .collect();
+        let hot = HotPixels::new(self.img, self.threshold, corners.iter().flatten());
+        let mut m = Mask::new(n, n);
+        for jb in 0..blocks {
+            for ib in 0..blocks {
+                let at = |di: usize, dj: usize| corners[(jb + dj) * (blocks + 1) + ib + di];
+                let quad = [at(0, 0), at(1, 0), at(0, 1), at(1, 1)];
+                if let [Some(a), Some(b), Some(e), Some(g)] = quad {
+                    let (u0, u1) = (
+                        a.x.min(b.x).min(e.x).min(g.x),
+                        a.x.max(b.x).max(e.x).max(g.x),
+                    );
+                    let (v0, v1) = (
+                        a.y.min(b.y).min(e.y).min(g.y),
+                        a.y.max(b.y).max(e.y).max(g.y),
+                    );
+                    if !hot.any_around(
+                        [u0 - BLOCK_MARGIN_PX, u1 + BLOCK_MARGIN_PX],
+                        [v0 - BLOCK_MARGIN_PX, v1 + BLOCK_MARGIN_PX],
+                    ) {
+                        continue;
+                    }
+                }
+                for j in jb * block..(jb + 1) * block {
+                    for i in ib * block..(ib + 1) * block {
+                        if self.is_set(
+                            (i as f64 + 0.5 - c) * spacing,
+                            (j as f64 + 0.5 - c) * spacing,
+                        ) {
+                            m.set(i, j);
+                        }
+                    }
+                }
+            }
+        }
+        m
+    }
+}
+
+/// Counts of the pixels above a threshold over a window of an image (a summed-area
+/// table), to ask whether a box of image positions can interpolate above it.
+struct HotPixels {
+    /// The window: pixels x0 .. x0 + w, y0 .. y0 + h.
+    x0: i64,
+    y0: i64,
+    w: i64,
+    h: i64,
+    /// (w + 1) × (h + 1) prefix sums.
+    sums: Vec<u32>,
+}
+
+impl HotPixels {
+    /// The window over the pixels around `points` (clipped to the image).
+    fn new<'p>(
+        img: &Gray,
+        threshold: f64,
+        points: impl Iterator<Item = &'p Vector2<f64>>,
+    ) -> HotPixels {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points {
+            lo = [lo[0].min(p.x), lo[1].min(p.y)];
+            hi = [hi[0].max(p.x), hi[1].max(p.y)];
+        }
+        let (iw, ih) = (i64::from(img.width), i64::from(img.height));
+        // Finite (it came from the points) or an empty window.
+        let clip = |v: f64, n: i64| (v.floor() as i64).clamp(0, n);
+        let (x0, y0) = (clip(lo[0] - 2.0, iw), clip(lo[1] - 2.0, ih));
+        let (x1, y1) = (clip(hi[0] + 3.0, iw), clip(hi[1] + 3.0, ih));
+        let (w, h) = ((x1 - x0).max(0), (y1 - y0).max(0));
+        let stride = (w + 1) as usize;
+        let mut sums = vec![0u32; stride * (h + 1) as usize];
+        for y in 0..h {
+            let row = &img.data[((y0 + y) * iw + x0) as usize..][..w as usize];
+            let mut run = 0u32;
+            for (x, &g) in row.iter().enumerate() {
+                // A hair below the threshold: an interpolation of pixels at the
+                // threshold can round above it.
+                run += u32::from(f64::from(g) > threshold - 1e-9);
+                let k = (y as usize + 1) * stride + x + 1;
+                sums[k] = sums[k - stride] + run;
+            }
+        }
+        HotPixels { x0, y0, w, h, sums }
+    }
+
+    /// Whether an image position in the box `u` × `v` can interpolate above the
+    /// threshold: whether a pixel of the cells the box touches is above it. Positions
+    /// outside the image interpolate to nothing. The box lies within a pixel of the
+    /// points the window was made for (each block's box does); the window holds two
+    /// pixels more on each side.
+    fn any_around(&self, u: [f64; 2], v: [f64; 2]) -> bool {
+        if !(u[0].is_finite() && u[1].is_finite() && v[0].is_finite() && v[1].is_finite()) {
+            return true;
+        }
+        // The cells' pixels: floor(u0) .. floor(u1) + 1, inclusive.
+        let (a, b) = (
+            u[0].floor() as i64 - self.x0,
+            u[1].floor() as i64 + 1 - self.x0,
+        );
+        let (e, g) = (
+            v[0].floor() as i64 - self.y0,
+            v[1].floor() as i64 + 1 - self.y0,
+        );
+        let (a, b) = (a.max(0), b.min(self.w - 1));
+        let (e, g) = (e.max(0), g.min(self.h - 1));
+        if a > b || e > g {
+            return false;
+        }
+        let stride = (self.w + 1) as usize;
+        let at = |x: i64, y: i64| self.sums[y as usize * stride + x as usize];
+        let (b, g) = (b + 1, g + 1);
+        at(b, g) + at(a, e) - at(a, g) - at(b, e) > 0
+    }
+}
+
 fn clip(r: &Rect, w: u32, h: u32) -> Rect {
     let x0 = r.x.max(0);
     let y0 = r.y.max(0);
@@ -255,5 +424,101 @@ fn clip(r: &Rect, w: u32, h: u32) -> Rect {
         y: y0,
         w: x1 - x0,
         h: y1 - y0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_random::Lcg;
+
+    /// A noisy dark image with bright discs of several grey levels, a lone bright
+    /// pixel and a one-pixel line: outlines at every sub-pixel offset.
+    fn scene(rng: &mut Lcg) -> Gray {
+        let (w, h) = (160u32, 120u32);
+        let mut data: Vec<u8> = (0..w * h).map(|_| (rng.uniform() * 12.0) as u8).collect();
+        for _ in 0..6 {
+            let (cx, cy) = (rng.uniform() * 160.0, rng.uniform() * 120.0);
+            let (r, level) = (2.0 + rng.uniform() * 14.0, 30.0 + rng.uniform() * 200.0);
+            for y in 0..h {
+                for x in 0..w {
+                    let d = (f64::from(x) - cx).hypot(f64::from(y) - cy);
+                    if d < r {
+                        data[(y * w + x) as usize] = (level * (1.0 - 0.3 * d / r)) as u8;
+                    }
+                }
+            }
+        }
+        data[(60 * w + 30) as usize] = 250;
+        for x in 100..130 {
+            data[(20 * w + x) as usize] = 90;
+        }
+        Gray {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
+    #[test]
+    fn sampling_by_blocks_sets_exactly_the_samples_every_sample_sets() {
+        let mut rng = Lcg(17);
+        let camera = Camera::from_sensor(160, 120, 6.0, 20.0, [-0.2, 0.06, 0.001, -0.0008, -0.01]);
+        let f = camera.fx;
+        let mut checked = 0;
+        for _ in 0..4 {
+            let img = scene(&mut rng);
+            for _ in 0..6 {
+                // A ray somewhere in the image (the grid may hang over its border).
+                let r = camera
+                    .ray(rng.uniform() * 160.0, rng.uniform() * 120.0)
+                    .unwrap()
+                    .normalize();
+                let d = 0.5 + rng.uniform();
+                let world_to_ray = ray_frame(&Matrix3::identity(), &r);
+                for threshold in [-1.0, 0.0, 11.0, 40.0, 40.5, 89.999, 90.0, 180.3, 255.0] {
+                    let sampler = GridSampler {
+                        img: &img,
+                        camera: &camera,
+                        ray_to_cam: world_to_ray.transpose(),
+                        distance_m: d,
+                        threshold,
+                    };
+                    let pixel_m = d / f;
+                    for (blocks, block) in [(40, 4), (33, 3), (25, 1)] {
+                        let spacing = pixel_m / block as f64;
+                        let every = sampler.every_sample(spacing, blocks * block);
+                        let quick = sampler.by_blocks(spacing, blocks, block);
+                        assert_eq!(every, quick, "threshold {threshold}, block {block}");
+                        checked += every.count();
+                    }
+                }
+            }
+        }
+        assert!(checked > 100_000, "{checked} set samples compared");
+    }
+
+    #[test]
+    fn the_hot_pixel_window_answers_as_a_scan_of_the_image_does() {
+        let mut rng = Lcg(3);
+        let img = scene(&mut rng);
+        let pts = [Vector2::new(20.3, 10.7), Vector2::new(150.2, 117.9)];
+        let hot = HotPixels::new(&img, 60.5, pts.iter());
+        for _ in 0..3000 {
+            // Boxes inside the window, as every block's box is.
+            let (u, v) = (rng.uniform() * 125.0 + 20.0, rng.uniform() * 103.0 + 11.0);
+            let (du, dv) = (rng.uniform() * 3.0, rng.uniform() * 3.0);
+            let mut any = false;
+            for y in (v.floor() as i64)..=((v + dv).floor() as i64 + 1) {
+                for x in (u.floor() as i64)..=((u + du).floor() as i64 + 1) {
+                    if (0..160).contains(&x) && (0..120).contains(&y) {
+                        any |= f64::from(img.data[(y * 160 + x) as usize]) > 60.5;
+                    }
+                }
+            }
+            assert_eq!(hot.any_around([u, u + du], [v, v + dv]), any, "{u} {v}");
+        }
+        // Wholly outside the image: nothing to interpolate.
+        assert!(!hot.any_around([170.0, 171.0], [10.0, 11.0]));
     }
 }

@@ -6,7 +6,8 @@
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::observe::Observed;
-use crate::render::raster::Scratch;
+use crate::render::mask::RunSums;
+use crate::render::raster::{Scratch, for_each_span};
 use crate::render::{Mask, SilhouetteBody};
 
 /// Reusable buffers for [`iou`].
@@ -52,6 +53,10 @@ pub fn render(body: &SilhouetteBody, obs: &Observed, m: &Matrix3<f64>, s: &mut E
 }
 
 /// Intersection over union of the rendered and the observed silhouette.
+///
+/// For a closed mesh the rendered silhouette is never drawn: its centroid and its
+/// overlap with the observed mask are summed over the runs of its contour fill, the
+/// same runs [`render`] would set, so the figure is the same to the last bit.
 pub fn iou(
     body: &SilhouetteBody,
     obs: &Observed,
@@ -59,8 +64,38 @@ pub fn iou(
     s: &mut EvalScratch,
 ) -> f64 {
     let m = body_to_ray(obs, q);
-    render(body, obs, &m, s);
-    s.mask.as_ref().map_or(0.0, |r| r.iou(&obs.mask))
+    if !body.uses_contours() {
+        render(body, obs, &m, s);
+        return s.mask.as_ref().map_or(0.0, |r| r.iou(&obs.mask));
+    }
+    let (w, h) = (obs.mask.width, obs.mask.height);
+    let c = w as f64 / 2.0;
+    if body
+        .project_pinhole(&m, obs.distance_m, obs.spacing_m, [c, c], &mut s.pts)
+        .is_none()
+    {
+        return 0.0;
+    }
+    body.trace(&s.pts, &mut s.raster);
+    let mut drawn = RunSums::default();
+    for_each_span(&mut s.raster, [0.0, 0.0], w, h, |j, i0, i1| {
+        drawn.add(j, i0, i1)
+    });
+    let Some((cx, cy)) = drawn.centroid() else {
+        return 0.0;
+    };
+    let shift = [obs.moments.cx - cx, obs.moments.cy - cy];
+    let (mut inter, mut rendered) = (0u64, 0u64);
+    for_each_span(&mut s.raster, shift, w, h, |j, i0, i1| {
+        inter += obs.mask.count_span(j, i0, i1);
+        rendered += (i1 - i0) as u64;
+    });
+    let union = obs.mask.count() + rendered - inter;
+    if union == 0 {
+        0.0
+    } else {
+        inter as f64 / union as f64
+    }
 }
 
 /// Where the body's centre (of volume) lies relative to the tracked position, across
@@ -114,6 +149,65 @@ pub fn closest_point(c: [Vector3<f64>; 2], u: [Vector3<f64>; 2]) -> Option<Vecto
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::shapes;
+    use crate::render::descriptors::Moments;
+    use crate::test_random::Lcg;
+    use rand_core::SeedableRng;
+
+    #[test]
+    fn the_iou_summed_over_runs_is_the_iou_of_the_drawn_masks() {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(4);
+        let body = SilhouetteBody::new(&shapes::plastic(0.04, &mut rng)).unwrap();
+        assert!(body.uses_contours());
+        let n = 120;
+        let spacing = 2.0 * body.radius / (0.6 * n as f64);
+        let mut obs = Observed {
+            world_to_ray: Matrix3::identity(),
+            distance_m: 0.8,
+            spacing_m: spacing,
+            mask: Mask::new(n, n),
+            moments: Moments::of_mask(&Mask::new(n, n)),
+            coarse: Mask::new(1, 1),
+            coarse_moments: Moments::of_mask(&Mask::new(1, 1)),
+            coarse_spacing_m: spacing,
+            raw: Mask::new(1, 1),
+            threshold: 0.0,
+        };
+        // The observed silhouette: the body drawn in one pose, off the grid's centre.
+        let q0 = UnitQuaternion::from_euler_angles(0.3, -0.7, 1.1);
+        let mut s = EvalScratch::default();
+        body.project_pinhole(
+            &body_to_ray(&obs, &q0),
+            0.8,
+            spacing,
+            [47.3, 71.9],
+            &mut s.pts,
+        )
+        .unwrap();
+        body.draw(&s.pts, &mut obs.mask, &mut s.raster);
+        obs.moments = Moments::of_mask(&obs.mask);
+        // The same pose: the same outline but for where the centroids put it.
+        assert!(iou(&body, &obs, &q0, &mut s) > 0.99);
+        let mut lcg = Lcg(9);
+        let mut seen = Vec::new();
+        for _ in 0..300 {
+            let a = [lcg.uniform(), lcg.uniform(), lcg.uniform()].map(|u| (u - 0.5) * 7.0);
+            let q = UnitQuaternion::from_euler_angles(a[0], a[1], a[2]);
+            let mut reference = EvalScratch::default();
+            render(&body, &obs, &body_to_ray(&obs, &q), &mut reference);
+            let drawn = reference.mask.as_ref().unwrap().iou(&obs.mask);
+            let quick = iou(&body, &obs, &q, &mut s);
+            assert_eq!(quick.to_bits(), drawn.to_bits(), "{q:?}");
+            seen.push(quick);
+        }
+        seen.sort_by(f64::total_cmp);
+        assert!(
+            seen[0] < 0.7 && seen[299] > 0.9,
+            "{} .. {}",
+            seen[0],
+            seen[299]
+        );
+    }
 
     #[test]
     fn the_closest_point_of_two_rays_is_the_midpoint_of_their_common_perpendicular() {

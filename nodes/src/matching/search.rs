@@ -220,14 +220,22 @@ pub fn refine(
     while step >= min_step_deg.to_radians() && evals < 400 {
         let mut improved = false;
         for axis in &axes {
+            let mut moved = false;
             for sign in [1.0, -1.0] {
+                evals += 1;
+                if moved {
+                    // Back along the axis just moved on: the rotation it came from,
+                    // which scored lower. Counted all the same, so that the budget
+                    // runs out where it did when this was rendered.
+                    continue;
+                }
                 let trial = UnitQuaternion::from_axis_angle(axis, sign * step) * q;
                 let sc = rendered_score(body, obs, &trial, s);
-                evals += 1;
                 if sc > best + 1e-12 {
                     best = sc;
                     q = trial;
                     improved = true;
+                    moved = true;
                 }
             }
         }

@@ -6,7 +6,9 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::mask::Mask;
-use super::raster::{EdgeTable, Scratch, rasterize, rasterize_faces, refill_shifted};
+use super::raster::{
+    EdgeTable, Scratch, for_each_span, rasterize, rasterize_faces, refill_shifted, trace_contour,
+};
 use crate::mesh::TriMesh;
 
 /// A mesh ready to be rendered as silhouettes.
@@ -109,6 +111,20 @@ impl SilhouetteBody {
         }
     }
 
+    /// For a closed mesh, traces the contour of the mesh whose vertices project to
+    /// `pts` into `scratch`, for [`raster::for_each_span`](super::raster::for_each_span),
+    /// and returns true. An open mesh has no contour to trace: false, and it must be
+    /// drawn with [`draw`](Self::draw).
+    pub fn trace(&self, pts: &[[f64; 2]], scratch: &mut Scratch) -> bool {
+        match &self.table {
+            Some(t) => {
+                trace_contour(t, &self.mesh.faces, pts, scratch);
+                true
+            }
+            None => false,
+        }
+    }
+
     /// The silhouette of the last [`draw`](Self::draw) (with the same `pts` and
     /// `scratch`) moved by `shift` pixels; `pts` are moved too. For closed meshes only
     /// the contour is scanned again.
@@ -176,15 +192,27 @@ impl SilhouetteBody {
 
     /// The silhouette area along unit direction `e` on a `grid`² raster over the
     /// bounding sphere, m² (orthographic; error ≈ perimeter × sample / 4 at most).
+    ///
+    /// A closed mesh's pixels are counted over the runs of its contour fill, with no
+    /// mask drawn: the same count, as the runs are disjoint.
     pub fn projected_area(&self, e: &Vector3<f64>, grid: usize, buf: &mut AreaBuffers) -> f64 {
         let pixel = 2.04 * self.radius / grid as f64;
         let c = grid as f64 / 2.0;
-        if buf.mask.width != grid || buf.mask.height != grid {
-            buf.mask = Mask::new(grid, grid);
-        }
         self.project_ortho(&super::bank::view_rotation(e), pixel, [c, c], &mut buf.pts);
-        self.draw(&buf.pts, &mut buf.mask, &mut buf.scratch);
-        buf.mask.count() as f64 * pixel * pixel
+        let count = if self.trace(&buf.pts, &mut buf.scratch) {
+            let mut n = 0u64;
+            for_each_span(&mut buf.scratch, [0.0, 0.0], grid, grid, |_, i0, i1| {
+                n += (i1 - i0) as u64
+            });
+            n
+        } else {
+            if buf.mask.width != grid || buf.mask.height != grid {
+                buf.mask = Mask::new(grid, grid);
+            }
+            self.draw(&buf.pts, &mut buf.mask, &mut buf.scratch);
+            buf.mask.count()
+        };
+        count as f64 * pixel * pixel
     }
 }
 
@@ -201,6 +229,41 @@ impl Default for AreaBuffers {
             mask: Mask::new(0, 0),
             pts: Vec::new(),
             scratch: Scratch::default(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes;
+    use crate::render::sphere::fibonacci;
+    use rand_core::SeedableRng;
+
+    #[test]
+    fn projected_areas_counted_over_runs_equal_the_drawn_masks() {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(21);
+        let body = SilhouetteBody::new(&shapes::plastic(0.05, &mut rng)).unwrap();
+        assert!(body.uses_contours());
+        let mut buf = AreaBuffers::default();
+        for (k, e) in fibonacci(50).iter().enumerate() {
+            let grid = 96 + k;
+            let area = body.projected_area(e, grid, &mut buf);
+            // The same raster, drawn.
+            let pixel = 2.04 * body.radius / grid as f64;
+            let c = grid as f64 / 2.0;
+            let mut pts = Vec::new();
+            body.project_ortho(
+                &super::super::bank::view_rotation(e),
+                pixel,
+                [c, c],
+                &mut pts,
+            );
+            let mut mask = Mask::new(grid, grid);
+            body.draw(&pts, &mut mask, &mut Scratch::default());
+            let drawn = mask.count() as f64 * pixel * pixel;
+            assert_eq!(area.to_bits(), drawn.to_bits(), "view {k}");
+            assert!(mask.count() > 1000);
         }
     }
 }

@@ -62,6 +62,27 @@ impl Mask {
         }
     }
 
+    /// Set pixels among `i0 .. i1` of row `j` (the part inside the mask).
+    pub fn count_span(&self, j: usize, i0: usize, i1: usize) -> u64 {
+        let i1 = i1.min(self.width);
+        if i0 >= i1 || j >= self.height {
+            return 0;
+        }
+        let (mut k, end, mut n) = (j * self.width + i0, j * self.width + i1, 0u64);
+        while k < end {
+            let (w, b) = (k / 64, k % 64);
+            let len = (64 - b).min(end - k);
+            let ones = if len == 64 {
+                u64::MAX
+            } else {
+                ((1u64 << len) - 1) << b
+            };
+            n += u64::from((self.bits[w] & ones).count_ones());
+            k += len;
+        }
+        n
+    }
+
     /// Set pixels.
     pub fn count(&self) -> u64 {
         self.bits.iter().map(|w| u64::from(w.count_ones())).sum()
@@ -137,15 +158,9 @@ impl Mask {
     /// Centroid of the set pixels (pixel (i, j) at (i, j), as [`Moments`](super::descriptors::Moments)),
     /// without collecting them: the renderer's hot path needs only this.
     pub fn centroid(&self) -> Option<(f64, f64)> {
-        let (mut n, mut sx, mut sy) = (0u64, 0u64, 0u64);
-        self.for_each_run(|j, i0, i1| {
-            let len = (i1 - i0) as u64;
-            n += len;
-            // Σ i over i0 .. i1.
-            sx += (i0 + i1 - 1) as u64 * len / 2;
-            sy += j as u64 * len;
-        });
-        (n > 0).then(|| (sx as f64 / n as f64, sy as f64 / n as f64))
+        let mut sums = RunSums::default();
+        self.for_each_run(|j, i0, i1| sums.add(j, i0, i1));
+        sums.centroid()
     }
 
     /// Bounding box of the set pixels: (x0, y0, x1, y1), the ends exclusive.
@@ -194,6 +209,38 @@ impl Mask {
             width,
             height,
             bits,
+        })
+    }
+}
+
+/// Pixel count and the sums of the pixels' i and j over disjoint runs of pixels, in
+/// integers: however a set of pixels is cut into runs, the sums and so the centroid
+/// come out the same to the last bit.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RunSums {
+    /// Pixels.
+    pub count: u64,
+    sum_i: u64,
+    sum_j: u64,
+}
+
+impl RunSums {
+    /// Adds the pixels `i0 .. i1` of row `j`.
+    pub fn add(&mut self, j: usize, i0: usize, i1: usize) {
+        let len = (i1 - i0) as u64;
+        self.count += len;
+        // Σ i over i0 .. i1: (i0 + i1 − 1) · len is even.
+        self.sum_i += (i0 + i1 - 1) as u64 * len / 2;
+        self.sum_j += j as u64 * len;
+    }
+
+    /// The centroid (pixel (i, j) at (i, j)), `None` without pixels.
+    pub fn centroid(&self) -> Option<(f64, f64)> {
+        (self.count > 0).then(|| {
+            (
+                self.sum_i as f64 / self.count as f64,
+                self.sum_j as f64 / self.count as f64,
+            )
         })
     }
 }

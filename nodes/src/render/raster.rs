@@ -24,7 +24,14 @@ pub struct EdgeTable {
     offsets: Vec<u32>,
     /// (face, +1 when the face runs lower → higher, −1 otherwise).
     incidence: Vec<(u32, i8)>,
+    /// Per edge: the face running it lower → higher and the face running it back, for
+    /// the common edge of exactly those two faces; [`GENERAL`] twice for any other,
+    /// whose faces `incidence` lists. Saves the indirection on the hot path.
+    pairs: Vec<[u32; 2]>,
 }
+
+/// Marks an edge of [`EdgeTable::pairs`] that is not a plain pair of faces.
+const GENERAL: u32 = u32::MAX;
 
 impl EdgeTable {
     /// The edge table of `mesh` (sorted, so deterministic).
@@ -55,10 +62,19 @@ impl EdgeTable {
         if edges.is_empty() {
             offsets = vec![0];
         }
+        let pairs = (0..edges.len())
+            .map(
+                |e| match &incidence[offsets[e] as usize..offsets[e + 1] as usize] {
+                    [(f, 1), (g, -1)] | [(g, -1), (f, 1)] => [*f, *g],
+                    _ => [GENERAL, GENERAL],
+                },
+            )
+            .collect();
         EdgeTable {
             edges,
             offsets,
             incidence,
+            pairs,
         }
     }
 
@@ -112,6 +128,18 @@ pub fn rasterize(
     mask: &mut Mask,
     scratch: &mut Scratch,
 ) {
+    trace_contour(table, faces, pts, scratch);
+    refill_shifted(scratch, [0.0, 0.0], mask);
+}
+
+/// Finds the contour of the mesh whose vertices project to `pts` and keeps it in
+/// `scratch`, for [`refill_shifted`] and [`for_each_span`], without filling anything.
+pub fn trace_contour(
+    table: &EdgeTable,
+    faces: &[[u32; 3]],
+    pts: &[[f64; 2]],
+    scratch: &mut Scratch,
+) {
     let positive = &mut scratch.positive;
     positive.clear();
     positive.extend(faces.iter().map(|f| {
@@ -120,29 +148,49 @@ pub fn rasterize(
     }));
     let contour = &mut scratch.contour;
     contour.clear();
-    for (e, &[lo, hi]) in table.edges.iter().enumerate() {
-        let (s, t) = (table.offsets[e] as usize, table.offsets[e + 1] as usize);
-        let w: i32 = table.incidence[s..t]
-            .iter()
-            .filter(|(f, _)| positive[*f as usize])
-            .map(|(_, sign)| i32::from(*sign))
-            .sum();
+    for (e, (&[lo, hi], &[f, g])) in table.edges.iter().zip(&table.pairs).enumerate() {
+        let w: i32 = if f != GENERAL {
+            i32::from(positive[f as usize]) - i32::from(positive[g as usize])
+        } else {
+            let (s, t) = (table.offsets[e] as usize, table.offsets[e + 1] as usize);
+            table.incidence[s..t]
+                .iter()
+                .filter(|(f, _)| positive[*f as usize])
+                .map(|(_, sign)| i32::from(*sign))
+                .sum()
+        };
         if w != 0 {
             // The contour runs lo → hi with multiplicity w.
             contour.push((pts[lo as usize], pts[hi as usize], w));
         }
     }
-    refill_shifted(scratch, [0.0, 0.0], mask);
 }
 
-/// Fills `mask` (cleared first) with the silhouette of the last [`rasterize`] with
-/// `scratch`, moved by `shift` pixels: which faces face the camera does not change
-/// with a shift, so only the contour is scanned again.
+/// Fills `mask` (cleared first) with the silhouette of the last [`rasterize`] or
+/// [`trace_contour`] with `scratch`, moved by `shift` pixels: which faces face the
+/// camera does not change with a shift, so only the contour is scanned again.
 pub fn refill_shifted(scratch: &mut Scratch, shift: [f64; 2], mask: &mut Mask) {
     mask.clear();
+    let (width, height) = (mask.width, mask.height);
+    for_each_span(scratch, shift, width, height, |row, i0, i1| {
+        mask.set_span(row, i0, i1)
+    });
+}
+
+/// Calls `f(row, i0, i1)` for the pixels `i0 .. i1` of each run of the silhouette of
+/// the last [`trace_contour`] with `scratch`, moved by `shift` pixels, on a
+/// `width` × `height` grid: the runs of one row are disjoint and in order, and none
+/// is empty or outside the grid. What [`refill_shifted`] sets, without a mask.
+pub fn for_each_span(
+    scratch: &mut Scratch,
+    shift: [f64; 2],
+    width: usize,
+    height: usize,
+    mut f: impl FnMut(usize, usize, usize),
+) {
     let crossings = &mut scratch.crossings;
     crossings.clear();
-    let h = mask.height as f64;
+    let h = height as f64;
     for &(a, b, w) in &scratch.contour {
         let (a, b) = (
             [a[0] + shift[0], a[1] + shift[1]],
@@ -150,8 +198,8 @@ pub fn refill_shifted(scratch: &mut Scratch, shift: [f64; 2], mask: &mut Mask) {
         );
         let (dw, top, bottom) = if b[1] > a[1] { (w, a, b) } else { (-w, b, a) };
         // Rows whose centre y = j + ½ lies in [top.y, bottom.y).
-        let j0 = (top[1] - 0.5).ceil().max(0.0);
-        let j1 = ((bottom[1] - 0.5).ceil() - 1.0).min(h - 1.0);
+        let j0 = ceil(top[1] - 0.5).max(0.0);
+        let j1 = (ceil(bottom[1] - 0.5) - 1.0).min(h - 1.0);
         if j1 < j0 {
             continue;
         }
@@ -163,7 +211,7 @@ pub fn refill_shifted(scratch: &mut Scratch, shift: [f64; 2], mask: &mut Mask) {
         }
     }
     // Counting sort by row (linear), then each row's few crossings by x.
-    let rows = mask.height;
+    let rows = height;
     let starts = &mut scratch.row_start;
     starts.clear();
     starts.resize(rows + 1, 0);
@@ -182,7 +230,7 @@ pub fn refill_shifted(scratch: &mut Scratch, shift: [f64; 2], mask: &mut Mask) {
         *slot += 1;
     }
     // `starts[j]` is now the end of row j (the start of row j + 1).
-    let width = mask.width as f32;
+    let w = width as f64;
     let mut begin = 0usize;
     for (row, &end) in starts.iter().take(rows).enumerate() {
         let line = &mut by_row[begin..end as usize];
@@ -197,12 +245,24 @@ pub fn refill_shifted(scratch: &mut Scratch, shift: [f64; 2], mask: &mut Mask) {
             if winding != 0 {
                 // Pixels with centre in [x0, x1).
                 let (x0, x1) = (line[k].0, line[k + 1].0);
-                let i0 = (x0 - 0.5).ceil().clamp(0.0, width) as usize;
-                let i1 = (x1 - 0.5).ceil().clamp(0.0, width) as usize;
-                mask.set_span(row, i0, i1);
+                let i0 = ceil(f64::from(x0 - 0.5)).clamp(0.0, w) as usize;
+                let i1 = ceil(f64::from(x1 - 0.5)).clamp(0.0, w) as usize;
+                if i0 < i1 {
+                    f(row, i0, i1);
+                }
             }
         }
     }
+}
+
+/// `v.ceil()` without a call into libm (the x86-64 baseline has no rounding
+/// instruction). The same value below 2⁵³ in magnitude, where the truncation is exact,
+/// and up to 2⁶³, where `v` is an integer already; past that the cast saturates, at
+/// values no grid reaches (callers clamp them to the grid).
+#[inline]
+fn ceil(v: f64) -> f64 {
+    let t = v as i64 as f64;
+    if t < v { t + 1.0 } else { t }
 }
 
 /// The silhouette by filling every face (the reference for tests and the fallback
@@ -337,5 +397,101 @@ mod tests {
         rasterize_faces(&cube.faces, &pts, &mut r);
         assert_eq!(m, r);
         assert_eq!(m.count(), 50 * 64);
+    }
+
+    /// Two tetrahedra sharing an edge (vertices 0 and 1): four faces use that edge.
+    fn tetrahedra_on_one_edge() -> TriMesh {
+        let vertices = vec![
+            Vector3::new(0.0, 0.0, -0.01),
+            Vector3::new(0.0, 0.0, 0.01),
+            Vector3::new(0.012, 0.003, 0.0),
+            Vector3::new(0.006, 0.011, 0.001),
+            Vector3::new(-0.011, -0.002, 0.002),
+            Vector3::new(-0.004, -0.012, -0.001),
+        ];
+        let mut faces = Vec::new();
+        for tet in [[0u32, 1, 2, 3], [0, 1, 4, 5]] {
+            let centre: Vector3<f64> = tet
+                .iter()
+                .map(|&i| vertices[i as usize])
+                .sum::<Vector3<f64>>()
+                / 4.0;
+            for skip in 0..4 {
+                let mut f: Vec<u32> = tet.iter().copied().filter(|&i| i != tet[skip]).collect();
+                let [a, b, c] = [0, 1, 2].map(|k| vertices[f[k] as usize]);
+                // Outward: the normal points away from the tetrahedron's centre.
+                if (b - a).cross(&(c - a)).dot(&(a - centre)) < 0.0 {
+                    f.swap(1, 2);
+                }
+                faces.push([f[0], f[1], f[2]]);
+            }
+        }
+        TriMesh { vertices, faces }
+    }
+
+    #[test]
+    fn an_edge_of_four_faces_takes_the_general_path_and_fills_the_same() {
+        let mesh = tetrahedra_on_one_edge();
+        let table = EdgeTable::new(&mesh);
+        assert!(table.is_cycle());
+        let general = table.pairs.iter().filter(|p| p[0] == GENERAL).count();
+        assert_eq!(general, 1, "the shared edge only");
+        assert_eq!(table.len(), 11);
+        for (k, d) in fibonacci(60).iter().enumerate() {
+            let (a, b) = both(&mesh, d, 64, 2.2 * mesh.radius() / 64.0);
+            assert_eq!(a, b, "view {k}");
+        }
+    }
+
+    #[test]
+    fn spans_are_disjoint_ordered_runs_of_exactly_the_filled_pixels() {
+        let mut rng = Pcg64Mcg::seed_from_u64(13);
+        let meshes = [shapes::plastic(0.04, &mut rng), tetrahedra_on_one_edge()];
+        for mesh in &meshes {
+            let table = EdgeTable::new(mesh);
+            for (k, d) in fibonacci(30).iter().enumerate() {
+                // Partly off the grid on some views.
+                let mut pts = project(mesh, d, 70, 2.0 * mesh.radius() / 70.0);
+                pts.iter_mut()
+                    .for_each(|p| p[0] += (k % 3) as f64 * 20.0 - 20.0);
+                let mut scratch = Scratch::default();
+                let mut filled = Mask::new(70, 60);
+                rasterize(&table, &mesh.faces, &pts, &mut filled, &mut scratch);
+                let mut from_spans = Mask::new(70, 60);
+                let mut last: Option<(usize, usize)> = None;
+                for_each_span(&mut scratch, [0.0, 0.0], 70, 60, |j, i0, i1| {
+                    assert!(i0 < i1 && i1 <= 70 && j < 60, "{j} {i0}..{i1}");
+                    if let Some((lj, li1)) = last {
+                        assert!(j > lj || (j == lj && i0 >= li1), "runs out of order");
+                    }
+                    last = Some((j, i1));
+                    from_spans.set_span(j, i0, i1);
+                });
+                assert_eq!(from_spans, filled, "view {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_quick_ceiling_is_the_ceiling() {
+        let mut rng = crate::test_random::Lcg(2);
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.5,
+            -2.5,
+            1e15 + 0.5,
+            -1e15 - 0.5,
+            9.0e15,
+            2f64.powi(60),
+        ];
+        values.extend((0..2000).map(|_| (rng.uniform() - 0.5) * 4000.0));
+        for v in values {
+            assert_eq!(ceil(v), v.ceil(), "{v}");
+        }
     }
 }
