@@ -36,10 +36,11 @@ LOAD_START=$(cut -d' ' -f1-3 /proc/loadavg)
 
 rm -rf "$WORK"
 mkdir -p "$WORK"
-# The validation pipeline's drops and reconstructed cube (pipelines/validation.toml).
-python3 - "$ROOT/pipelines/validation.toml" "$WORK/p.toml" <<'PY'
+# The validation pipeline's drops and reconstructed cube (pipelines/validation.toml), and
+# the calibration of the study it includes (pipelines/study.toml).
+python3 - "$ROOT/pipelines/validation.toml" "$WORK/p.toml" "$ROOT/pipelines/study.toml" <<'PY'
 import re, sys
-text = open(sys.argv[1]).read()
+text = open(sys.argv[1]).read() + "\n" + open(sys.argv[3]).read()
 keep = {"boards", "calib", "cube", "cube_photos", "cube_sfm", "cube_cloud", "cube_surface", "cube_metric",
         "cube_tumble", "track_cube_tumble", "cylinder", "cylinder_tumble", "track_cylinder_tumble"}
 blocks = re.split(r"\n(?=\[nodes\.)", text)

@@ -11,7 +11,7 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 use super::observe::{ObserveParams, Observed, WorldCamera, observe};
 use super::paper::paper_match;
 use super::render_eval::EvalScratch;
-use super::search::{Candidate, bank_candidates, refine};
+use super::search::{Candidate, CoarseMasks, bank_candidates, refine};
 use super::{ORIENTATIONS, load_bank, load_body};
 use crate::calib::{JSON_FILE, STEREO_CALIBRATION, StereoCalibration};
 use crate::camera::world_to_left;
@@ -53,7 +53,8 @@ impl MatchOrientation {
             spec: KindSpec {
                 name: "match.orientation".into(),
                 // 4: colour and 16-bit frames reduced to grey like OpenCV did, videos through ffmpeg
-                version: 4,
+                // 5: bank poses first ranked on a sixteenth of the silhouette, in coarse masks
+                version: 5,
                 summary: "The particle's orientation per frame, from its silhouettes against the mesh".into(),
                 doc: "For every valid frame of `track`: the silhouette in each camera image near the tracked \
                       position (threshold as track.stereo), resampled onto the plane across the camera's ray \
@@ -208,6 +209,7 @@ fn angle_deg(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
 fn refined(
     body: &SilhouetteBody,
     bank: &ViewBank,
+    coarse: Option<&CoarseMasks>,
     obs: &[&Observed],
     p: &Params,
     extra: &[UnitQuaternion<f64>],
@@ -216,7 +218,7 @@ fn refined(
     s: &mut EvalScratch,
 ) -> (Candidate, bool) {
     let mut starts: Vec<(UnitQuaternion<f64>, f64)> = Vec::new();
-    for c in bank_candidates(bank, obs, p.area_tolerance, p.candidates) {
+    for c in bank_candidates(bank, coarse, obs, p.area_tolerance, p.candidates) {
         // Skip starts within a step of one already taken.
         if starts.iter().all(|(q, _)| angle_deg(q, &c.q) > step0) {
             starts.push((c.q, step0));
@@ -383,6 +385,25 @@ impl NodeKind for MatchOrientation {
             seen.len(),
             clock.elapsed().as_secs_f64()
         );
+        // The first ranking of the bank's poses looks up points a sample apart: in
+        // masks no finer than the finest observed sample (the nearest frame's).
+        let finest = seen
+            .iter()
+            .filter_map(|f| f.obs.as_ref().ok())
+            .flatten()
+            .map(|o| o.coarse_spacing_m)
+            .fold(f64::INFINITY, f64::min);
+        let coarse = if paper {
+            None
+        } else {
+            CoarseMasks::new(&bank, finest)
+        };
+        if let Some(c) = &coarse {
+            tracing::debug!(
+                "bank poses first ranked in masks of {0} × {0} bank pixels",
+                c.factor()
+            );
+        }
         let clock = std::time::Instant::now();
         // Pass 1: every frame on its own.
         let mut results: Vec<FrameResult> = seen
@@ -415,8 +436,17 @@ impl NodeKind for MatchOrientation {
                     }
                     return r;
                 }
-                let (best, ambiguous) =
-                    refined(&body, &bank, &refs, &p, &[], step0, &vel[f.row], s);
+                let (best, ambiguous) = refined(
+                    &body,
+                    &bank,
+                    coarse.as_ref(),
+                    &refs,
+                    &p,
+                    &[],
+                    step0,
+                    &vel[f.row],
+                    s,
+                );
                 r.q = Some(best.q);
                 r.score = best.score;
                 r.ambiguous = ambiguous;

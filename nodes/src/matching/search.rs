@@ -18,7 +18,7 @@ use super::observe::Observed;
 use super::render_eval::{EvalScratch, iou};
 use crate::render::bank::view_rotation;
 use crate::render::sphere::nearest;
-use crate::render::{SilhouetteBody, ViewBank};
+use crate::render::{Mask, SilhouetteBody, ViewBank};
 
 /// A candidate orientation with its score.
 #[derive(Clone, Copy, Debug)]
@@ -31,29 +31,110 @@ pub struct Candidate {
     pub view: usize,
 }
 
-/// Observed points: all set pixels, and those on even rows and columns.
-type PointSets = (Vec<[f64; 2]>, Vec<[f64; 2]>);
+/// Observed set pixels relative to the centroid, in metres.
+struct PointSets {
+    /// All of them.
+    all: Vec<[f64; 2]>,
+    /// Those on even rows and columns.
+    quarter: Vec<[f64; 2]>,
+    /// Those on rows and columns divisible by four.
+    sixteenth: Vec<[f64; 2]>,
+}
 
-/// Observed set pixels relative to the centroid, in metres: all of them, and those on
-/// even rows and columns (a quarter, for a first estimate of every candidate).
+/// A sample needs this many points to rank every pose; a smaller one is skipped.
+const MIN_SAMPLE: usize = 48;
+
+/// The observed points of `obs`'s coarse silhouette, and the samples of them that rank
+/// the candidates before all points score the best.
 fn centred_points(obs: &Observed) -> PointSets {
     let (m, s) = (&obs.coarse_moments, obs.coarse_spacing_m);
-    let mut pts = Vec::with_capacity(obs.coarse.count() as usize);
-    let mut sparse = Vec::with_capacity(pts.capacity() / 4 + 1);
+    let mut all = Vec::with_capacity(obs.coarse.count() as usize);
+    let mut quarter = Vec::with_capacity(all.capacity() / 4 + 1);
+    let mut sixteenth = Vec::with_capacity(all.capacity() / 16 + 1);
     obs.coarse.for_each_set(|i, j| {
         let p = [(i as f64 - m.cx) * s, (j as f64 - m.cy) * s];
-        pts.push(p);
+        all.push(p);
         if i % 2 == 0 && j % 2 == 0 {
-            sparse.push(p);
+            quarter.push(p);
+        }
+        if i % 4 == 0 && j % 4 == 0 {
+            sixteenth.push(p);
         }
     });
-    (pts, sparse)
+    PointSets {
+        all,
+        quarter,
+        sixteenth,
+    }
+}
+
+/// The bank's masks with coarser pixels, `factor` bank pixels a side, each set where
+/// at least half of its bank pixels are: the first ranking of every pose looks up a
+/// sample of the observed points a few bank pixels apart, and the full masks of a
+/// large bank do not stay in the processor's caches, so each lookup would wait on
+/// memory.
+pub struct CoarseMasks {
+    factor: usize,
+    masks: Vec<Mask>,
+}
+
+impl CoarseMasks {
+    /// Coarse masks whose pixel is at most `spacing_m` (the observed silhouettes'
+    /// sample spacing, m), the factor a power of two; `None` when the bank's pixel is
+    /// not even half of it.
+    pub fn new(bank: &ViewBank, spacing_m: f64) -> Option<CoarseMasks> {
+        let factor = coarse_factor(bank.info.pixel_size_m, spacing_m);
+        (factor > 1).then(|| CoarseMasks {
+            factor,
+            masks: bank.masks.iter().map(|m| majority(m, factor)).collect(),
+        })
+    }
+
+    /// Bank pixels per coarse pixel, along each axis.
+    pub fn factor(&self) -> usize {
+        self.factor
+    }
+}
+
+/// The largest power of two (at most 64) of bank pixels `pixel_m` that is no larger
+/// than `spacing_m`; 1 when there is none, or no spacing (no silhouette was seen).
+fn coarse_factor(pixel_m: f64, spacing_m: f64) -> usize {
+    let mut factor = 1;
+    while factor < 64 && spacing_m.is_finite() && (2 * factor) as f64 * pixel_m <= spacing_m {
+        factor *= 2;
+    }
+    factor
+}
+
+/// `m` with `f` × `f` pixels merged, set where at least half of them are.
+fn majority(m: &Mask, f: usize) -> Mask {
+    let (w, h) = (m.width.div_ceil(f), m.height.div_ceil(f));
+    let mut counts = vec![0usize; w * h];
+    m.for_each_run(|j, i0, i1| {
+        let row = (j / f) * w;
+        let mut i = i0;
+        while i < i1 {
+            let end = ((i / f + 1) * f).min(i1);
+            counts[row + i / f] += end - i;
+            i = end;
+        }
+    });
+    let mut out = Mask::new(w, h);
+    for (k, &c) in counts.iter().enumerate() {
+        if 2 * c >= f * f {
+            out.set(k % w, k / w);
+        }
+    }
+    out
 }
 
 /// IoU of bank view `v` (mirrored or not) turned by `psi` against the centred points
-/// `pts`, `all` of them or a sample of them (the hits are scaled up to `all`).
+/// `pts`, `all` of them or a sample of them (the hits are scaled up to `all`), looked
+/// up in the bank's masks or in their `coarse` copies.
+#[allow(clippy::too_many_arguments)] // one pose and where to look it up
 fn bank_iou(
     bank: &ViewBank,
+    coarse: Option<&CoarseMasks>,
     v: usize,
     mirror: bool,
     psi: f64,
@@ -61,13 +142,17 @@ fn bank_iou(
     all: usize,
     scale: f64,
 ) -> f64 {
-    let (m, d) = (&bank.masks[v], &bank.views[v]);
+    let d = &bank.views[v];
+    let (m, factor) = match coarse {
+        Some(c) => (&c.masks[v], c.factor as f64),
+        None => (&bank.masks[v], 1.0),
+    };
     let (s, c) = (-psi).sin_cos();
-    let k = 1.0 / bank.info.pixel_size_m;
+    let k = 1.0 / (bank.info.pixel_size_m * factor);
     // Bank pixel coordinates + ½ as one affine map of the point (mirror folded in).
     let sx = if mirror { -k } else { k };
     let (a, b, e, f) = (sx * c, -sx * s, k * s, k * c);
-    let (ou, ow) = (d.moments.cx + 0.5, d.moments.cy + 0.5);
+    let (ou, ow) = ((d.moments.cx + 0.5) / factor, (d.moments.cy + 0.5) / factor);
     let mut hits = 0u64;
     for o in pts {
         let u = a * o[0] + b * o[1] + ou;
@@ -114,18 +199,33 @@ fn predicted_iou(
     let a = m * view_rotation(&dirs[v]).transpose();
     let psi = a[(1, 0)].atan2(a[(0, 0)]);
     let scale = (bank.info.pixel_size_m / obs.coarse_spacing_m).powi(2);
-    (bank_iou(bank, v, false, psi, pts, pts.len(), scale), v)
+    (
+        bank_iou(bank, None, v, false, psi, pts, pts.len(), scale),
+        v,
+    )
 }
 
-/// The best bank poses for one camera's silhouette: every pose scored on a quarter
-/// of the points, the best 4 × `keep` of them again on all.
+/// The best bank poses for one camera's silhouette: every pose scored on a sixteenth
+/// of the points, the best 16 × `keep` again on a quarter, the best 4 × `keep` of
+/// those on all (a silhouette too small for a sixteenth starts on the quarter). An
+/// estimate from a sample only has to keep the right pose among the best, and the
+/// first stage is where every view of the bank is looked at.
 fn one_camera(
     bank: &ViewBank,
+    coarse: Option<&CoarseMasks>,
     obs: &Observed,
-    (pts, sparse): (&[[f64; 2]], &[[f64; 2]]),
+    sets: &PointSets,
     tolerance: f64,
     keep: usize,
 ) -> Vec<(f64, usize, bool, f64)> {
+    let pts = &sets.all;
+    let mut stages: Vec<(&[[f64; 2]], usize)> = Vec::new();
+    if sets.sixteenth.len() >= MIN_SAMPLE {
+        stages.push((&sets.sixteenth, 16 * keep));
+    }
+    stages.push((&sets.quarter, 4 * keep));
+    stages.push((pts, keep));
+    let first = stages[0].0;
     let obs_area = pts.len() as f64 * obs.coarse_spacing_m.powi(2);
     let scale = (bank.info.pixel_size_m / obs.coarse_spacing_m).powi(2);
     let theta_o = obs.coarse_moments.principal_angle();
@@ -144,7 +244,7 @@ fn one_camera(
             };
             for flip in [0.0, PI] {
                 let psi = base + flip;
-                let s = bank_iou(bank, v, mirror, psi, sparse, pts.len(), scale);
+                let s = bank_iou(bank, coarse, v, mirror, psi, first, pts.len(), scale);
                 best.push((s, v, mirror, psi));
             }
         }
@@ -155,19 +255,28 @@ fn one_camera(
             .then(a.2.cmp(&b.2))
             .then(a.3.total_cmp(&b.3))
     };
-    best.sort_by(order);
-    best.truncate(4 * keep);
-    for c in best.iter_mut() {
-        c.0 = bank_iou(bank, c.1, c.2, c.3, pts, pts.len(), scale);
+    for (k, &(sample, survivors)) in stages.iter().enumerate() {
+        if k > 0 {
+            for c in best.iter_mut() {
+                c.0 = bank_iou(bank, None, c.1, c.2, c.3, sample, pts.len(), scale);
+            }
+        }
+        // The order is total (ties broken by view, mirror, angle): selecting the best
+        // and sorting only them ranks them as sorting everything would.
+        if best.len() > survivors {
+            best.select_nth_unstable_by(survivors, order);
+            best.truncate(survivors);
+        }
+        best.sort_by(order);
     }
-    best.sort_by(order);
-    best.truncate(keep);
     best
 }
 
-/// Candidate orientations from the bank, best first.
+/// Candidate orientations from the bank, best first; every pose is first ranked in
+/// the `coarse` masks where given.
 pub fn bank_candidates(
     bank: &ViewBank,
+    coarse: Option<&CoarseMasks>,
     obs: &[&Observed],
     tolerance: f64,
     keep: usize,
@@ -176,13 +285,12 @@ pub fn bank_candidates(
     let pts: Vec<PointSets> = obs.iter().map(|o| centred_points(o)).collect();
     let mut out = Vec::new();
     for (c, o) in obs.iter().enumerate() {
-        let (all, sparse) = &pts[c];
-        for (s, v, mirror, psi) in one_camera(bank, o, (all, sparse), tolerance, keep) {
+        for (s, v, mirror, psi) in one_camera(bank, coarse, o, &pts[c], tolerance, keep) {
             let q = pose(bank, v, mirror, psi, o);
             let mut score = s;
             for (k, other) in obs.iter().enumerate() {
                 if k != c {
-                    score += predicted_iou(bank, &q, other, &pts[k].0, &dirs).0;
+                    score += predicted_iou(bank, &q, other, &pts[k].all, &dirs).0;
                 }
             }
             out.push(Candidate { q, score, view: v });
@@ -247,5 +355,56 @@ pub fn refine(
         q,
         score: best,
         view: usize::MAX,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_random::Lcg;
+
+    #[test]
+    fn coarse_pixels_are_the_largest_power_of_two_within_the_spacing() {
+        assert_eq!(coarse_factor(1e-4, 4.5e-4), 4);
+        assert_eq!(coarse_factor(1e-4, 4e-4), 4);
+        assert_eq!(coarse_factor(1e-4, 3.99e-4), 2);
+        assert_eq!(coarse_factor(1e-4, 1.9e-4), 1);
+        assert_eq!(coarse_factor(1e-4, 1.0), 64);
+        assert_eq!(coarse_factor(1e-4, f64::INFINITY), 1);
+    }
+
+    #[test]
+    fn a_coarse_pixel_is_set_where_at_least_half_of_its_pixels_are() {
+        let mut rng = Lcg(5);
+        for (w, h, f) in [(37, 29, 2), (64, 64, 4), (50, 23, 8), (40, 33, 16)] {
+            let mut m = Mask::new(w, h);
+            let (cx, cy, r) = (w as f64 * 0.4, h as f64 * 0.6, w.min(h) as f64 * 0.45);
+            for j in 0..h {
+                for i in 0..w {
+                    let inside = (i as f64 - cx).hypot(j as f64 - cy) < r;
+                    if inside != (rng.uniform() < 0.1) {
+                        m.set(i, j);
+                    }
+                }
+            }
+            let c = majority(&m, f);
+            assert_eq!((c.width, c.height), (w.div_ceil(f), h.div_ceil(f)));
+            let mut set = 0;
+            for jb in 0..c.height {
+                for ib in 0..c.width {
+                    let n = (jb * f..((jb + 1) * f).min(h))
+                        .flat_map(|j| (ib * f..((ib + 1) * f).min(w)).map(move |i| (i, j)))
+                        .filter(|&(i, j)| m.get(i, j))
+                        .count();
+                    assert_eq!(
+                        c.get(ib, jb),
+                        2 * n >= f * f,
+                        "{w}x{h}/{f} at {ib},{jb}: {n}"
+                    );
+                    set += usize::from(c.get(ib, jb));
+                }
+            }
+            assert!(set > 0 && set < c.width * c.height);
+        }
     }
 }
