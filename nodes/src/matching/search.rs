@@ -7,8 +7,11 @@
 //! from the observed one by more than the tolerance are skipped. Each of the best
 //! poses of one camera is a full rotation, so it predicts the other camera's view
 //! (the nearest bank view along that camera's ray, turned in-plane as the rotation
-//! says) and is scored there too. Fine: a pattern search over small rotations
-//! maximises the sum of both cameras' IoU with the mesh rendered through each camera.
+//! says) and is scored there too. The IoUs are ranked in stages: every pose in
+//! coarser copies of the bank's masks and on a sample of the observed points, the best
+//! of them on more points in the full masks, the best of those on every point. Fine: a
+//! pattern search over small rotations maximises the sum of both cameras' IoU with the
+//! mesh rendered through each camera.
 
 use std::f64::consts::PI;
 

@@ -44,43 +44,16 @@ impl Mask {
 
     /// Sets pixels `i0 .. i1` of row `j` (clipped to the mask).
     pub fn set_span(&mut self, j: usize, i0: usize, i1: usize) {
-        let i1 = i1.min(self.width);
-        if i0 >= i1 || j >= self.height {
-            return;
-        }
-        let (mut k, end) = (j * self.width + i0, j * self.width + i1);
-        while k < end {
-            let (w, b) = (k / 64, k % 64);
-            let n = (64 - b).min(end - k);
-            let ones = if n == 64 {
-                u64::MAX
-            } else {
-                ((1u64 << n) - 1) << b
-            };
+        for (w, ones) in span_words(self.width, self.height, j, i0, i1) {
             self.bits[w] |= ones;
-            k += n;
         }
     }
 
     /// Set pixels among `i0 .. i1` of row `j` (the part inside the mask).
     pub fn count_span(&self, j: usize, i0: usize, i1: usize) -> u64 {
-        let i1 = i1.min(self.width);
-        if i0 >= i1 || j >= self.height {
-            return 0;
-        }
-        let (mut k, end, mut n) = (j * self.width + i0, j * self.width + i1, 0u64);
-        while k < end {
-            let (w, b) = (k / 64, k % 64);
-            let len = (64 - b).min(end - k);
-            let ones = if len == 64 {
-                u64::MAX
-            } else {
-                ((1u64 << len) - 1) << b
-            };
-            n += u64::from((self.bits[w] & ones).count_ones());
-            k += len;
-        }
-        n
+        span_words(self.width, self.height, j, i0, i1)
+            .map(|(w, ones)| u64::from((self.bits[w] & ones).count_ones()))
+            .sum()
     }
 
     /// Set pixels.
@@ -211,6 +184,36 @@ impl Mask {
             bits,
         })
     }
+}
+
+/// The words of a `width` × `height` mask holding pixels `i0 .. i1` of row `j` (clipped
+/// to the mask), each with the bits of those pixels.
+fn span_words(
+    width: usize,
+    height: usize,
+    j: usize,
+    i0: usize,
+    i1: usize,
+) -> impl Iterator<Item = (usize, u64)> {
+    let i1 = i1.min(width);
+    let (mut k, end) = if i0 < i1 && j < height {
+        (j * width + i0, j * width + i1)
+    } else {
+        (0, 0)
+    };
+    std::iter::from_fn(move || {
+        (k < end).then(|| {
+            let (w, b) = (k / 64, k % 64);
+            let n = (64 - b).min(end - k);
+            k += n;
+            let ones = if n == 64 {
+                u64::MAX
+            } else {
+                ((1u64 << n) - 1) << b
+            };
+            (w, ones)
+        })
+    })
 }
 
 /// Pixel count and the sums of the pixels' i and j over disjoint runs of pixels, in
