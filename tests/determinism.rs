@@ -81,6 +81,7 @@ fn every_artifact_is_the_same_with_one_thread_and_with_two() {
         "mesh.reconstruct",
         "render.views",
         "track.stereo",
+        "match.silhouettes",
         "match.orientation",
         "flow.area",
         "coeffs.force_balance",

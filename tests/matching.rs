@@ -75,6 +75,20 @@ method = "paper"
 kind = "match.orientation"
 inputs = { track = "cylinder_track", frames = "cylinder_tumble.frames", calibration = "calib", mesh = "cylinder.mesh", views = "cylinder_views" }
 
+# The same orientations from silhouettes cut once by match.silhouettes.
+[nodes.cube_silhouettes]
+kind = "match.silhouettes"
+inputs = { track = "cube_track", frames = "cube_tumble.frames", calibration = "calib", mesh = "cube.mesh" }
+
+[nodes.cube_orient_cut]
+kind = "match.orientation"
+inputs = { track = "cube_track", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cube.mesh", views = "cube_views" }
+
+[nodes.cube_orient_paper_cut]
+kind = "match.orientation"
+inputs = { track = "cube_track", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cube.mesh", views = "cube_views" }
+method = "paper"
+
 [nodes.cube_flow]
 kind = "flow.area"
 inputs = { track = "cube_track", orientations = "cube_orient", mesh = "cube.mesh", views = "cube_views" }
@@ -129,6 +143,17 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
     );
     assert!(cube_err < ORIENTATION_MEDIAN_DEG && cyl_err < ORIENTATION_MEDIAN_DEG);
     assert!(cube_flow < FLOW_AREA_MEDIAN_PCT && cyl_flow < FLOW_AREA_MEDIAN_PCT);
+    // Silhouettes cut by match.silhouettes give the orientations the matcher's own cut
+    // gives, to the bit, for both methods (the paper's reads the left camera's only).
+    for (own, shared) in [
+        ("cube_orient", "cube_orient_cut"),
+        ("cube_orient_paper", "cube_orient_paper_cut"),
+    ] {
+        rows(&p, shared);
+        let bytes =
+            |id: &str| std::fs::read(p.path().join(format!("out/{id}/table.parquet"))).unwrap();
+        assert!(bytes(own) == bytes(shared), "{own} and {shared} differ");
+    }
     // Every valid frame of the tracks is matched (none skipped silently).
     let valid = |id: &str| rows(&p, id).iter().filter(|r| r["valid"] == "true").count();
     assert_eq!(cube_n, valid("cube_track"));
@@ -206,15 +231,47 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
             "cube_views",
             "cube_orient",
             "cube_orient_paper",
+            "cube_orient_cut",
+            "cube_orient_paper_cut",
             "cube_flow",
             "cube_flow_paper",
             "report"
         ])
     );
-    assert!(
-        r.with_status("cached")
-            .contains(&"cylinder_orient".to_string())
-    );
+    // The silhouettes do not depend on the bank: they are not cut again.
+    let cached = r.with_status("cached");
+    assert!(cached.contains(&"cylinder_orient".to_string()));
+    assert!(cached.contains(&"cube_silhouettes".to_string()));
+
+    // Wiring that cannot give orientations is refused, saying why.
+    for (inputs, says) in [
+        (
+            r#"track = "cube_track", frames = "cube_tumble.frames", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cube.mesh", views = "cube_views""#,
+            "both `frames` and `silhouettes` are connected",
+        ),
+        (
+            r#"track = "cube_track", calibration = "calib", mesh = "cube.mesh", views = "cube_views""#,
+            "connect `frames` (the silhouettes are cut here) or `silhouettes`",
+        ),
+        (
+            r#"track = "cylinder_track", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cylinder.mesh", views = "cylinder_views""#,
+            "silhouettes.bin: cut along another track",
+        ),
+    ] {
+        p.write(
+            "bad.toml",
+            &format!(
+                "{CALIBRATION}{PIPELINE}\n[nodes.bad]\nkind = \"match.orientation\"\ninputs = {{ {inputs} }}\n"
+            ),
+        );
+        let r = p.dragflow(&["run", "bad.toml", "-q"]);
+        assert_ne!(r.code, 0);
+        assert!(
+            r.stderr.contains("bad") && r.stderr.contains(says),
+            "{}",
+            r.stderr
+        );
+    }
 }
 
 #[test]

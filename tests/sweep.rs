@@ -25,7 +25,15 @@ fn a_three_by_three_sweep_shares_calibration_and_tracking_and_matches_plain_runs
     assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
     let statuses = r.statuses();
     // Upstream of both dimensions: one instance each, run once for the nine points.
-    for id in ["boards", "calib", "sphere", "geometry", "fall", "track"] {
+    for id in [
+        "boards",
+        "calib",
+        "sphere",
+        "geometry",
+        "fall",
+        "track",
+        "silhouettes",
+    ] {
         assert_eq!(
             statuses.get(id).map(String::as_str),
             Some("ran"),
@@ -41,7 +49,7 @@ fn a_three_by_three_sweep_shares_calibration_and_tracking_and_matches_plain_runs
     // Downstream of the views only: three variants; of both: nine.
     assert_eq!((count("views"), count("orient"), count("flow")), (3, 3, 3));
     assert_eq!((count("coeffs"), count("distributions")), (9, 9));
-    assert_eq!(statuses.len(), 6 + 3 * 3 + 2 * 9);
+    assert_eq!(statuses.len(), 7 + 3 * 3 + 2 * 9);
     let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).unwrap();
     let points = v["points"].as_array().unwrap();
     assert_eq!(points.len(), 9);
@@ -49,11 +57,11 @@ fn a_three_by_three_sweep_shares_calibration_and_tracking_and_matches_plain_runs
         points[0]["label"],
         "views.views=50,coeffs.air_density_kg_m3=1.0"
     );
-    // Each point has 11 instances; 6 are shared by all, views/orient/flow by three.
+    // Each point has 12 instances; 7 are shared by all, views/orient/flow by three.
     assert!(
         points
             .iter()
-            .all(|pt| pt["instances"] == 11 && pt["shared"] == 9)
+            .all(|pt| pt["instances"] == 12 && pt["shared"] == 10)
     );
 
     let rows = p.csv_rows("sweep.toml.sweep/sweep.csv");
@@ -131,7 +139,7 @@ fn a_three_by_three_sweep_shares_calibration_and_tracking_and_matches_plain_runs
     assert!(again.with_status("ran").is_empty());
     let plan = p.dragflow(&["plan", "sweep.toml", "--sweep"]);
     assert_eq!(plan.code, 0, "{}", plan.stderr);
-    assert!(plan.stdout.contains("point 8  views.views=200,coeffs.air_density_kg_m3=1.4: 0 of 11 instances would run, 11 cached"), "{}", plan.stdout);
+    assert!(plan.stdout.contains("point 8  views.views=200,coeffs.air_density_kg_m3=1.4: 0 of 12 instances would run, 12 cached"), "{}", plan.stdout);
     // A new value: only what depends on it would run; shared work is marked.
     let plan = p.dragflow(&[
         "plan",
@@ -144,13 +152,13 @@ fn a_three_by_three_sweep_shares_calibration_and_tracking_and_matches_plain_runs
     assert_eq!(plan.code, 0, "{}", plan.stderr);
     assert!(
         plan.stdout
-            .contains("point 0  views.views=100,coeffs.air_density_kg_m3=1.0: 0 of 11"),
+            .contains("point 0  views.views=100,coeffs.air_density_kg_m3=1.0: 0 of 12"),
         "{}",
         plan.stdout
     );
     assert!(
         plan.stdout
-            .contains("point 2  views.views=400,coeffs.air_density_kg_m3=1.0: 5 of 11"),
+            .contains("point 2  views.views=400,coeffs.air_density_kg_m3=1.0: 5 of 12"),
         "{}",
         plan.stdout
     );

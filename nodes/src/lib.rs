@@ -57,6 +57,7 @@ pub fn registry() -> Registry {
     r.register(mesh::MeshImport::new());
     r.register(mesh::MeshProperties::new());
     r.register(render::RenderViews::new());
+    r.register(matching::MatchSilhouettes::new());
     r.register(matching::MatchOrientation::new());
     r.register(flow::FlowArea::new());
     r.register(coeffs::ForceBalance::new());

@@ -2,7 +2,8 @@
 //!
 //! Targets: `pipeline` (the pipeline loader), `manifest` (an items CSV), `colmap_bin`,
 //! `colmap_txt`, `ply` (mesh and `fused.ply` readers), `obj_stl`, `calibration` (OpenCV
-//! FileStorage YAML/XML/JSON) and `image` (PNG, JPEG, TIFF, BMP, PNM). Each must return
+//! FileStorage YAML/XML/JSON), `image` (PNG, JPEG, TIFF, BMP, PNM) and `silhouettes`
+//! (`match.silhouettes`' file, which `exec` nodes may write too). Each must return
 //! an error or a value for any bytes: a panic, a crash, an allocation over 1 GiB, a hang,
 //! an error that does not name the file, or a success that does not survive a round trip
 //! through our writer is a finding.
@@ -443,7 +444,67 @@ fn image_seeds() -> Vec<Vec<u8>> {
     seeds
 }
 
-const TARGETS: [Target; 8] = [
+// ---- silhouettes (match.silhouettes → match.orientation) ----
+
+/// A file read back writes the same bytes: the format has one spelling.
+fn silhouettes(bytes: &[u8]) -> Outcome {
+    use dragflow_nodes::matching::silhouettes::{decode, encode};
+    let (cameras, frames) = decode(bytes)?;
+    assert!(
+        encode(cameras, &frames) == bytes,
+        "silhouettes read back do not write the same bytes"
+    );
+    Ok(format!("{cameras} cameras, {} frames", frames.len().min(3)))
+}
+
+fn silhouettes_seeds() -> Vec<Vec<u8>> {
+    use dragflow_nodes::matching::observe::Observed;
+    use dragflow_nodes::matching::silhouettes::{FrameSilhouettes, encode};
+    use dragflow_nodes::render::Mask;
+    use dragflow_nodes::render::descriptors::Moments;
+    let mask = |w: usize, h: usize| {
+        let mut m = Mask::new(w, h);
+        for j in 0..h {
+            for i in (j % 3..w).step_by(2) {
+                m.set(i, j);
+            }
+        }
+        m
+    };
+    let observed = || {
+        let (fine, coarse, raw) = (mask(12, 12), mask(3, 3), mask(5, 4));
+        Observed {
+            world_to_ray: nalgebra::Matrix3::identity(),
+            distance_m: 0.9,
+            spacing_m: 1e-4,
+            moments: Moments::of_mask(&fine),
+            mask: fine,
+            coarse_moments: Moments::of_mask(&coarse),
+            coarse,
+            coarse_spacing_m: 4e-4,
+            raw,
+            threshold: 40.0,
+        }
+    };
+    let frame = |frame: i64, sides: usize, error: Option<&str>| FrameSilhouettes {
+        frame,
+        position: nalgebra::Vector3::new(0.01, -0.2, 0.9),
+        sides: (0..sides).map(|_| observed()).collect(),
+        error: error.map(String::from),
+    };
+    vec![
+        encode(2, &[frame(1, 2, None), frame(2, 1, Some("no silhouette"))]),
+        encode(
+            1,
+            &[
+                frame(0, 0, Some("left image: truncated")),
+                frame(5, 1, None),
+            ],
+        ),
+    ]
+}
+
+const TARGETS: [Target; 9] = [
     Target {
         name: "pipeline",
         run: |b| load(b, None),
@@ -490,6 +551,12 @@ const TARGETS: [Target; 8] = [
         name: "image",
         run: image,
         seeds: image_seeds,
+        text: false,
+    },
+    Target {
+        name: "silhouettes",
+        run: silhouettes,
+        seeds: silhouettes_seeds,
         text: false,
     },
 ];

@@ -8,21 +8,20 @@ use serde_json::json;
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
-use super::observe::{ObserveParams, Observed, WorldCamera, observe};
+use super::observe::{Observed, WorldCamera};
 use super::paper::paper_match;
 use super::render_eval::EvalScratch;
 use super::search::{Candidate, CoarseMasks, bank_candidates, refine};
+use super::silhouettes::{self, SILHOUETTES, cut, track_frames};
+use super::silhouettes_kind::{CutParams, cut_inputs, cut_param_specs, read_calibration};
 use super::{ORIENTATIONS, load_bank, load_body};
-use crate::calib::{JSON_FILE, STEREO_CALIBRATION, StereoCalibration};
+use crate::calib::{STEREO_CALIBRATION, StereoCalibration};
 use crate::camera::world_to_left;
-use crate::frames::{PairSource, STEREO_FRAMES};
+use crate::frames::STEREO_FRAMES;
 use crate::mesh::MESH;
 use crate::render::{AreaBuffers, SilhouetteBody, VIEW_BANK, ViewBank};
 use crate::table::{Columns, TABLE_FILE, frame_status_columns, write_table};
-use crate::track::{TRACK, Threshold, threshold_param_specs};
-
-/// Frame pairs decoded at once.
-const CHUNK: usize = 16;
+use crate::track::{TRACK, threshold_param_specs};
 
 /// The `match.orientation` kind.
 pub struct MatchOrientation {
@@ -32,10 +31,8 @@ pub struct MatchOrientation {
 #[derive(Deserialize)]
 struct Params {
     method: String,
-    threshold: f64,
-    threshold_method: String,
-    supersample: usize,
-    min_area_px: f64,
+    #[serde(flatten)]
+    cut: CutParams,
     area_tolerance: f64,
     candidates: usize,
     starts: usize,
@@ -43,7 +40,6 @@ struct Params {
     prior: bool,
     ambiguity_margin: f64,
     blur_px: f64,
-    edge_level: f64,
 }
 
 impl MatchOrientation {
@@ -58,7 +54,9 @@ impl MatchOrientation {
                 summary: "The particle's orientation per frame, from its silhouettes against the mesh".into(),
                 doc: "For every valid frame of `track`: the silhouette in each camera image near the tracked \
                       position (threshold as track.stereo), resampled onto the plane across the camera's ray \
-                      (`supersample` samples per pixel, sub-pixel outline). method = refined (default): \
+                      (`supersample` samples per pixel, sub-pixel outline); or, connected to `silhouettes` instead of \
+                      `frames`, the silhouettes match.silhouettes cut along the same track (its cut parameters then \
+                      apply, these are not used), which orientations of one track share. method = refined (default): \
                       candidates from the view bank in both cameras (principal axes aligned, mirror images \
                       included, area within area_tolerance), then the rotation that maximises the sum of both \
                       cameras' IoU with the mesh rendered through a pinhole at the tracked position (pattern \
@@ -75,7 +73,13 @@ impl MatchOrientation {
                     .into(),
                 inputs: vec![
                     PortSpec::new("track", TRACK, "the particle's track (track.stereo)"),
-                    PortSpec::new("frames", STEREO_FRAMES, "the frames it was tracked in"),
+                    PortSpec::new("frames", STEREO_FRAMES, "the frames it was tracked in (or `silhouettes`)").optional(),
+                    PortSpec::new(
+                        "silhouettes",
+                        SILHOUETTES,
+                        "the silhouettes match.silhouettes cut along `track` (or `frames`)",
+                    )
+                    .optional(),
                     PortSpec::new("calibration", STEREO_CALIBRATION, "the stereo calibration"),
                     PortSpec::new("mesh", MESH, "the particle's mesh (metres)"),
                     PortSpec::new("views", VIEW_BANK, "its view bank (render.views)"),
@@ -89,12 +93,7 @@ impl MatchOrientation {
                         json!("refined"),
                         "refined: bank candidates + IoU over both cameras; paper: Hu moments and rectangle check (left camera)",
                     ),
-                ], threshold_param_specs(), vec![
-                    ParamSpec::optional("supersample", ParamType::Int, json!(4), "silhouette samples per image pixel and axis")
-                        .range(Some(1.0), Some(16.0)),
-                    ParamSpec::optional("min_area_px", ParamType::Float, json!(3.0), "smallest silhouette")
-                        .unit("px")
-                        .range(Some(0.0), None),
+                ], threshold_param_specs(), cut_param_specs(), vec![
                     ParamSpec::optional(
                         "area_tolerance",
                         ParamType::Float,
@@ -117,15 +116,6 @@ impl MatchOrientation {
                         "a frame is ambiguous when another rotation scores within this of the best but gives a flow area more than 3 % different",
                     )
                     .range(Some(0.0), Some(2.0)),
-                    ParamSpec::optional(
-                        "edge_level",
-                        ParamType::Float,
-                        json!(0.3),
-                        "cut the silhouette at this share of the particle's bright level (90th percentile) where that \
-                         is above `threshold`: a low threshold dilates the outline through the blur, a high one loses \
-                         faces in shade (0: at `threshold`)",
-                    )
-                    .range(Some(0.0), Some(1.0)),
                     ParamSpec::optional("blur_px", ParamType::Float, json!(1.0), "paper: Gaussian σ of the blurred bank crops")
                         .unit("px")
                         .range(Some(0.0), Some(20.0)),
@@ -293,91 +283,76 @@ impl NodeKind for MatchOrientation {
 
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: Params = ctx.params_as()?;
-        let cal: StereoCalibration =
-            serde_json::from_slice(&ctx.read_file(ctx.input("calibration")?, JSON_FILE)?)
-                .map_err(|e| NodeError::new(format!("{JSON_FILE}: {e}")))?;
-        let cams = world_cameras(&cal);
-        let track = Columns::load(ctx, ctx.input("track")?, "track")?;
-        let (frames, valid) = (track.i64("frame")?, track.valid()?);
-        let pos = track.vec3(["x_m", "y_m", "z_m"])?;
-        let vel = track.vec3(["vx_mps", "vy_mps", "vz_mps"])?;
+        let paper = p.method == "paper";
+        // The paper matches in the left camera only.
+        let cameras = if paper { 1 } else { 2 };
         let (full, _) = load_body(ctx, ctx.input("mesh")?)?;
+        // The search around the tracked position is sized by the particle (the
+        // simplified copy keeps the full mesh's radius).
+        let radius = full.radius;
         let bank = load_bank(ctx, ctx.input("views")?, &full)?;
         // The refinement renders the mesh a few hundred times a frame: draw it from the
         // bank's simplified copy, whose silhouette error render.views measured.
         let body = super::simplified_like_bank(&full, &bank).unwrap_or(full);
-        let scratch = ctx.scratch().join("frames");
-        let mut source = PairSource::from_frames(ctx, ctx.input("frames")?, &scratch)?;
-        if let Some(size) = source.size
-            && size != (cal.image_width, cal.image_height)
-        {
-            return Err(NodeError::new(format!(
-                "the frames are {}×{} px but the calibration is for {}×{} images",
-                size.0, size.1, cal.image_width, cal.image_height
-            )));
-        }
-        let op = ObserveParams {
-            threshold: Threshold::from_params(&p.threshold_method, p.threshold),
-            supersample: p.supersample,
-            min_area_px: p.min_area_px,
-            edge_level: p.edge_level,
-        };
-        let paper = p.method == "paper";
-        let wanted: std::collections::BTreeMap<i64, usize> = frames
-            .iter()
-            .enumerate()
-            .filter(|(k, _)| valid[*k] && pos[*k].iter().all(|c| c.is_finite()))
-            .map(|(k, f)| (*f, k))
-            .collect();
-        // Observe: decode chunk by chunk, cut the silhouettes of the valid frames.
+        let track = Columns::load(ctx, ctx.input("track")?, "track")?;
+        let frames = track.i64("frame")?;
+        let pos = track.vec3(["x_m", "y_m", "z_m"])?;
+        let vel = track.vec3(["vx_mps", "vy_mps", "vz_mps"])?;
+        // Observe: the silhouettes of the valid frames, cut here or by match.silhouettes.
         let clock = std::time::Instant::now();
-        let mut seen: Vec<Seen> = Vec::new();
-        let count = source.count;
-        let mut start = 0;
-        while start < count {
-            let pairs = source.read(ctx, start, CHUNK);
-            let chunk: Vec<Seen> = pairs
-                .into_par_iter()
-                .enumerate()
-                .filter_map(|(k, (l, r))| {
-                    let n = (start + k) as i64;
-                    let row = *wanted.get(&n)?;
-                    let sides = if paper { 1 } else { 2 };
-                    let mut out = Vec::new();
-                    for (side, img) in [l, r].into_iter().enumerate().take(sides) {
-                        let name = ["left", "right"][side];
-                        let img = match img {
-                            Ok(i) => i,
-                            Err(e) => {
-                                return Some(Seen {
-                                    row,
-                                    frame: n,
-                                    obs: Err(format!("{name} image: {e}")),
-                                });
-                            }
-                        };
-                        match observe(&img, &cams[side], &pos[row], body.radius, &op, name) {
-                            Ok(o) => out.push(o),
-                            Err(e) => {
-                                return Some(Seen {
-                                    row,
-                                    frame: n,
-                                    obs: Err(e),
-                                });
-                            }
-                        }
-                    }
-                    Some(Seen {
-                        row,
-                        frame: n,
-                        obs: Ok(out),
-                    })
+        let (cal, cut_frames) = match (
+            ctx.inputs_at("frames").is_empty(),
+            ctx.inputs_at("silhouettes").is_empty(),
+        ) {
+            (false, true) => {
+                let mut inputs = cut_inputs(ctx)?;
+                let cams = world_cameras(&inputs.calibration);
+                let total = inputs.source.count as u64 * 2;
+                let op = p.cut.observe_params();
+                let cut_frames = cut(
+                    ctx,
+                    &mut inputs.source,
+                    &cams,
+                    &inputs.wanted,
+                    radius,
+                    &op,
+                    cameras,
+                    total,
+                );
+                (inputs.calibration, cut_frames)
+            }
+            (true, false) => {
+                let cal = read_calibration(ctx)?;
+                let wanted = track_frames(&frames, &track.valid()?, &pos);
+                let cut_frames =
+                    silhouettes::load(ctx, ctx.input("silhouettes")?, &wanted, cameras)?;
+                (cal, cut_frames)
+            }
+            (false, false) => {
+                return Err(NodeError::new(
+                    "both `frames` and `silhouettes` are connected: connect one (`silhouettes` were cut from frames already)",
+                ));
+            }
+            (true, true) => {
+                return Err(NodeError::new(
+                    "connect `frames` (the silhouettes are cut here) or `silhouettes` (cut by match.silhouettes)",
+                ));
+            }
+        };
+        let cams = world_cameras(&cal);
+        let rows = track_frames(&frames, &track.valid()?, &pos);
+        let row_of: std::collections::BTreeMap<i64, usize> =
+            rows.iter().map(|w| (w.frame, w.row)).collect();
+        let seen: Vec<Seen> = cut_frames
+            .into_iter()
+            .filter_map(|f| {
+                Some(Seen {
+                    frame: f.frame,
+                    row: *row_of.get(&f.frame)?,
+                    obs: f.into_first(cameras),
                 })
-                .collect();
-            seen.extend(chunk);
-            start += CHUNK;
-            ctx.progress(start.min(count) as u64, count as u64 * 2, "frames observed");
-        }
+            })
+            .collect();
         let spacing = 193.0 / (bank.info.views as f64).sqrt();
         let step0 = (spacing / 2.0).max(1.0);
         tracing::debug!(

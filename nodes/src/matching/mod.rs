@@ -1,25 +1,44 @@
 //! Shape matching (paper §3): the particle's silhouettes in the camera images
-//! (`observe`), how well a rotation explains them (`render_eval`), bank candidates and
-//! their refinement (`search`), the paper's Hu-moment matching (`paper`), and the
-//! `match.orientation` kind (`kind`).
+//! (`observe`), kept along a track (`silhouettes`, the `match.silhouettes` kind in
+//! `silhouettes_kind`), how well a rotation explains them (`render_eval`), bank
+//! candidates and their refinement (`search`), the paper's Hu-moment matching
+//! (`paper`), and the `match.orientation` kind (`kind`).
 
 mod kind;
 pub mod observe;
 pub mod paper;
 pub mod render_eval;
 pub mod search;
+pub mod silhouettes;
+mod silhouettes_kind;
 
 pub use kind::{MatchOrientation, world_cameras};
+pub use silhouettes::SILHOUETTES;
+pub use silhouettes_kind::MatchSilhouettes;
 
 use dragflow_engine::{Artifact, NodeContext, NodeError};
 
 use crate::mesh::{MESH_FILE, load_mesh};
 use crate::pointcloud::Units;
 use crate::render::simplify::coarse_mesh;
-use crate::render::{BANK_FILE, MASKS_FILE, SilhouetteBody, ViewBank};
+use crate::render::{BANK_FILE, Extent, MASKS_FILE, SilhouetteBody, ViewBank};
 
 /// Artifact type of per-frame orientations (a table).
 pub const ORIENTATIONS: &str = "Orientations";
+
+/// The mesh of a `Mesh` input, refused unless it is in metres.
+fn load_metric_mesh(
+    ctx: &NodeContext<'_>,
+    a: &Artifact,
+) -> Result<crate::mesh::LoadedMesh, NodeError> {
+    let loaded = load_mesh(ctx, a)?;
+    if loaded.info.units != Units::M {
+        return Err(NodeError::new(format!(
+            "{MESH_FILE}: the mesh is in structure-from-motion units, not metres: scale it first (mesh.scale)"
+        )));
+    }
+    Ok(loaded)
+}
 
 /// The mesh of a `Mesh` input, in metres, ready for silhouettes, and where it came
 /// from (`mesh.json`'s source).
@@ -27,15 +46,17 @@ pub fn load_body(
     ctx: &NodeContext<'_>,
     a: &Artifact,
 ) -> Result<(SilhouetteBody, String), NodeError> {
-    let loaded = load_mesh(ctx, a)?;
-    if loaded.info.units != Units::M {
-        return Err(NodeError::new(format!(
-            "{MESH_FILE}: the mesh is in structure-from-motion units, not metres: scale it first (mesh.scale)"
-        )));
-    }
+    let loaded = load_metric_mesh(ctx, a)?;
     let body = SilhouetteBody::new(&loaded.mesh)
         .map_err(|e| NodeError::new(format!("{MESH_FILE}: {e}")))?;
     Ok((body, loaded.info.source))
+}
+
+/// The centre and reach of the mesh of a `Mesh` input, in metres, as
+/// [`load_body`] would give them (without preparing its silhouettes).
+pub fn load_extent(ctx: &NodeContext<'_>, a: &Artifact) -> Result<Extent, NodeError> {
+    let loaded = load_metric_mesh(ctx, a)?;
+    Extent::of(&loaded.mesh).map_err(|e| NodeError::new(format!("{MESH_FILE}: {e}")))
 }
 
 /// The view bank of a `ViewBank` input, checked to be a bank of `body`.

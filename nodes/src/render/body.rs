@@ -26,9 +26,30 @@ pub struct SilhouetteBody {
     pub closed: bool,
 }
 
-impl SilhouetteBody {
-    /// Prepares `mesh`; refuses meshes with no faces, bad indices or non-finite vertices.
-    pub fn new(mesh: &TriMesh) -> Result<SilhouetteBody, String> {
+/// Where a mesh's body frame lies and how far it reaches: what a [`SilhouetteBody`]
+/// is centred and sized by, without its edge table.
+#[derive(Clone, Copy, Debug)]
+pub struct Extent {
+    /// The centre in the mesh file's coordinates: centre of volume of a closed mesh,
+    /// area-weighted centre of the faces otherwise.
+    pub centre: Vector3<f64>,
+    /// Largest distance of a vertex from the centre.
+    pub radius: f64,
+    /// Whether the mesh is closed and consistently oriented.
+    pub closed: bool,
+    /// Whether silhouettes come from the contour edges (closed, positive volume).
+    contours: bool,
+}
+
+impl Extent {
+    /// The extent of `mesh`; refuses meshes with no faces, bad indices or non-finite
+    /// vertices.
+    pub fn of(mesh: &TriMesh) -> Result<Extent, String> {
+        Extent::with_centred(mesh).map(|(e, _)| e)
+    }
+
+    /// The extent and the mesh moved so that its centre is the origin.
+    fn with_centred(mesh: &TriMesh) -> Result<(Extent, TriMesh), String> {
         if mesh.faces.is_empty() {
             return Err("the mesh has no faces".into());
         }
@@ -73,13 +94,27 @@ impl SilhouetteBody {
         if radius.is_nan() || radius <= 0.0 {
             return Err("the mesh has no extent".into());
         }
-        let table = (closed && integrals.volume > 0.0).then(|| EdgeTable::new(&centred));
-        Ok(SilhouetteBody {
-            mesh: centred,
-            table,
+        let extent = Extent {
             centre,
             radius,
             closed,
+            contours: closed && integrals.volume > 0.0,
+        };
+        Ok((extent, centred))
+    }
+}
+
+impl SilhouetteBody {
+    /// Prepares `mesh`; refuses meshes with no faces, bad indices or non-finite vertices.
+    pub fn new(mesh: &TriMesh) -> Result<SilhouetteBody, String> {
+        let (extent, centred) = Extent::with_centred(mesh)?;
+        let table = extent.contours.then(|| EdgeTable::new(&centred));
+        Ok(SilhouetteBody {
+            mesh: centred,
+            table,
+            centre: extent.centre,
+            radius: extent.radius,
+            closed: extent.closed,
         })
     }
 

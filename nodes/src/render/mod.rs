@@ -13,6 +13,6 @@ pub mod simplify;
 pub mod sphere;
 
 pub use bank::{BANK_FILE, BankInfo, MASKS_FILE, Projection, VIEW_BANK, VIEWS_FILE, ViewBank};
-pub use body::{AreaBuffers, SilhouetteBody};
+pub use body::{AreaBuffers, Extent, SilhouetteBody};
 pub use kind::RenderViews;
 pub use mask::Mask;
