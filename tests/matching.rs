@@ -254,8 +254,20 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
             "connect `frames` (the silhouettes are cut here) or `silhouettes`",
         ),
         (
-            r#"track = "cylinder_track", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cylinder.mesh", views = "cylinder_views""#,
+            r#"track = "cylinder_track", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cube.mesh", views = "cube_views""#,
             "silhouettes.bin: cut along another track",
+        ),
+        (
+            r#"track = "cube_track", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cylinder.mesh", views = "cylinder_views""#,
+            "silhouettes.bin: cut for a particle of radius",
+        ),
+        // The table closes early to set a cut parameter here; `#` comments out the
+        // template's closing brace.
+        (
+            r#"track = "cube_track", silhouettes = "cube_silhouettes", calibration = "calib", mesh = "cube.mesh", views = "cube_views" }
+threshold = 55
+#"#,
+            "set the cut's parameters on the node that cuts",
         ),
     ] {
         p.write(

@@ -449,17 +449,22 @@ fn image_seeds() -> Vec<Vec<u8>> {
 /// A file read back writes the same bytes: the format has one spelling.
 fn silhouettes(bytes: &[u8]) -> Outcome {
     use dragflow_nodes::matching::silhouettes::{decode, encode};
-    let (cameras, frames) = decode(bytes)?;
+    let (header, frames) = decode(bytes)?;
     assert!(
-        encode(cameras, &frames) == bytes,
+        encode(&header, &frames) == bytes,
         "silhouettes read back do not write the same bytes"
     );
-    Ok(format!("{cameras} cameras, {} frames", frames.len().min(3)))
+    Ok(format!(
+        "{} cameras, {} frames",
+        header.cameras,
+        frames.len().min(3)
+    ))
 }
 
 fn silhouettes_seeds() -> Vec<Vec<u8>> {
+    use dragflow_nodes::matching::CutParams;
     use dragflow_nodes::matching::observe::Observed;
-    use dragflow_nodes::matching::silhouettes::{FrameSilhouettes, encode};
+    use dragflow_nodes::matching::silhouettes::{FrameSilhouettes, Header, encode};
     use dragflow_nodes::render::Mask;
     use dragflow_nodes::render::descriptors::Moments;
     let mask = |w: usize, h: usize| {
@@ -492,10 +497,25 @@ fn silhouettes_seeds() -> Vec<Vec<u8>> {
         sides: (0..sides).map(|_| observed()).collect(),
         error: error.map(String::from),
     };
+    let header = |cameras: usize| Header {
+        cameras,
+        radius_m: 0.01,
+        calibration: [3; 32],
+        cut: CutParams {
+            threshold: 40.0,
+            threshold_method: "fixed".into(),
+            supersample: 4,
+            min_area_px: 3.0,
+            edge_level: 0.3,
+        },
+    };
     vec![
-        encode(2, &[frame(1, 2, None), frame(2, 1, Some("no silhouette"))]),
         encode(
-            1,
+            &header(2),
+            &[frame(1, 2, None), frame(2, 1, Some("no silhouette"))],
+        ),
+        encode(
+            &header(1),
             &[
                 frame(0, 0, Some("left image: truncated")),
                 frame(5, 1, None),

@@ -12,8 +12,8 @@ use super::observe::{Observed, WorldCamera};
 use super::paper::paper_match;
 use super::render_eval::EvalScratch;
 use super::search::{Candidate, CoarseMasks, bank_candidates, refine};
-use super::silhouettes::{self, SILHOUETTES, cut, track_frames};
-use super::silhouettes_kind::{CutParams, cut_inputs, cut_param_specs, read_calibration};
+use super::silhouettes::{self, Expected, SILHOUETTES, cut, track_frames};
+use super::silhouettes_kind::{CutParams, cut_param_specs, frame_source, read_calibration};
 use super::{ORIENTATIONS, load_bank, load_body};
 use crate::calib::{STEREO_CALIBRATION, StereoCalibration};
 use crate::camera::world_to_left;
@@ -55,8 +55,9 @@ impl MatchOrientation {
                 doc: "For every valid frame of `track`: the silhouette in each camera image near the tracked \
                       position (threshold as track.stereo), resampled onto the plane across the camera's ray \
                       (`supersample` samples per pixel, sub-pixel outline); or, connected to `silhouettes` instead of \
-                      `frames`, the silhouettes match.silhouettes cut along the same track (its cut parameters then \
-                      apply, these are not used), which orientations of one track share. method = refined (default): \
+                      `frames`, the silhouettes match.silhouettes cut along the same track with the same mesh and \
+                      calibration (its cut parameters then apply; set here, they must be the same), which \
+                      orientations of one track share. method = refined (default): \
                       candidates from the view bank in both cameras (principal axes aligned, mirror images \
                       included, area within area_tolerance), then the rotation that maximises the sum of both \
                       cameras' IoU with the mesh rendered through a pinhole at the tracked position (pattern \
@@ -298,35 +299,38 @@ impl NodeKind for MatchOrientation {
         let frames = track.i64("frame")?;
         let pos = track.vec3(["x_m", "y_m", "z_m"])?;
         let vel = track.vec3(["vx_mps", "vy_mps", "vz_mps"])?;
+        let rows = track_frames(&frames, &track.valid()?, &pos);
+        let (cal, calibration) = read_calibration(ctx)?;
         // Observe: the silhouettes of the valid frames, cut here or by match.silhouettes.
         let clock = std::time::Instant::now();
-        let (cal, cut_frames) = match (
+        let cut_frames = match (
             ctx.inputs_at("frames").is_empty(),
             ctx.inputs_at("silhouettes").is_empty(),
         ) {
             (false, true) => {
-                let mut inputs = cut_inputs(ctx)?;
-                let cams = world_cameras(&inputs.calibration);
-                let total = inputs.source.count as u64 * 2;
-                let op = p.cut.observe_params();
-                let cut_frames = cut(
+                let mut source = frame_source(ctx, &cal)?;
+                let total = source.count as u64 * 2;
+                cut(
                     ctx,
-                    &mut inputs.source,
-                    &cams,
-                    &inputs.wanted,
+                    &mut source,
+                    &world_cameras(&cal),
+                    &rows,
                     radius,
-                    &op,
+                    &p.cut.observe_params(),
                     cameras,
                     total,
-                );
-                (inputs.calibration, cut_frames)
+                )
             }
             (true, false) => {
-                let cal = read_calibration(ctx)?;
-                let wanted = track_frames(&frames, &track.valid()?, &pos);
-                let cut_frames =
-                    silhouettes::load(ctx, ctx.input("silhouettes")?, &wanted, cameras)?;
-                (cal, cut_frames)
+                let expected = Expected {
+                    wanted: &rows,
+                    cameras,
+                    radius_m: radius,
+                    calibration,
+                    cut: &p.cut,
+                    defaults: &CutParams::defaults()?,
+                };
+                silhouettes::load(ctx, ctx.input("silhouettes")?, &expected)?
             }
             (false, false) => {
                 return Err(NodeError::new(
@@ -340,7 +344,6 @@ impl NodeKind for MatchOrientation {
             }
         };
         let cams = world_cameras(&cal);
-        let rows = track_frames(&frames, &track.valid()?, &pos);
         let row_of: std::collections::BTreeMap<i64, usize> =
             rows.iter().map(|w| (w.frame, w.row)).collect();
         let seen: Vec<Seen> = cut_frames

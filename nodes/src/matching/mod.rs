@@ -14,7 +14,7 @@ mod silhouettes_kind;
 
 pub use kind::{MatchOrientation, world_cameras};
 pub use silhouettes::SILHOUETTES;
-pub use silhouettes_kind::MatchSilhouettes;
+pub use silhouettes_kind::{CutParams, MatchSilhouettes};
 
 use dragflow_engine::{Artifact, NodeContext, NodeError};
 

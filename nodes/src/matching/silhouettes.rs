@@ -4,11 +4,16 @@
 //! (another bank resolution, another refinement) then share one cut: in a sweep over
 //! the bank size, the images are decoded and thresholded once per track.
 //!
-//! The file is binary, so every number comes back to the bit: a magic and version, the
-//! number of cameras cut per frame, then per frame its number, the tracked position the
-//! grid was centred on, the silhouettes cut (in camera order, left first) and why the
-//! next one could not be, if one could not. Moments are not stored; they are
-//! recomputed from the masks, which gives the same bits.
+//! The file is binary, so every number comes back to the bit. A header says what the cut
+//! was made with: the number of cameras cut per frame, the particle's radius that sized
+//! the search, the hash of the calibration file and the cut's parameters, so that
+//! `match.orientation` can refuse silhouettes cut for another mesh or calibration. Then
+//! per frame: its number, the tracked position the grid was centred on, the silhouettes
+//! cut (in camera order, left first) and why the next one could not be, if one could not.
+//! Moments are not stored; they are recomputed from the masks, which gives the same bits.
+//! Everything read is checked to be what a cut can write (finite geometry, square grids
+//! `supersample` times finer than the coarse one, bounded sizes), so no later step works
+//! on what no camera could have seen.
 
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
@@ -16,6 +21,7 @@ use rayon::prelude::*;
 use dragflow_engine::{Artifact, NodeContext, NodeError};
 
 use super::observe::{ObserveParams, Observed, WorldCamera, observe};
+use super::silhouettes_kind::CutParams;
 use crate::frames::PairSource;
 use crate::render::Mask;
 use crate::render::descriptors::Moments;
@@ -26,11 +32,29 @@ pub const SILHOUETTES: &str = "Silhouettes";
 pub const SILHOUETTES_FILE: &str = "silhouettes.bin";
 
 /// First bytes of the file: a name and the format's version.
-const MAGIC: &[u8; 8] = b"DFSILH\x00\x01";
+const MAGIC: &[u8; 8] = b"DFSILH\x00\x02";
+/// Most samples of a fine or coarse grid (8192²): a particle many times the size of any
+/// camera image.
+const MAX_GRID_SAMPLES: usize = 1 << 26;
+/// Most samples of a raw crop (5792²): larger than any high-speed camera's image.
+const MAX_RAW_SAMPLES: usize = 1 << 25;
 /// Frame pairs decoded at once.
 const CHUNK: usize = 16;
 /// The camera names, in the order they are cut.
 const CAMERAS: [&str; 2] = ["left", "right"];
+
+/// What a cut was made with.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Header {
+    /// Cameras cut per frame (1: the left; 2: left and right).
+    pub cameras: usize,
+    /// The particle's circumscribed radius that sized the search, m.
+    pub radius_m: f64,
+    /// blake3 of the calibration file the cameras came from.
+    pub calibration: [u8; 32],
+    /// The cut's parameters.
+    pub cut: CutParams,
+}
 
 /// What was cut in one frame of the track.
 #[derive(Clone, Debug)]
@@ -151,25 +175,48 @@ pub fn cut(
         start += CHUNK;
         ctx.progress(start.min(count) as u64, progress_total, "frames observed");
     }
+    // A track frame the frames do not hold keeps why it has no silhouette.
+    for w in wanted {
+        if w.frame < 0 || w.frame as u64 >= count as u64 {
+            out.push(FrameSilhouettes {
+                frame: w.frame,
+                position: w.position,
+                sides: Vec::new(),
+                error: Some(format!("frame {} is not among the {count} frames", w.frame)),
+            });
+        }
+    }
+    out.sort_by_key(|f| f.frame);
     out
 }
 
-/// The file's bytes for silhouettes cut in `cameras` cameras.
-pub fn encode(cameras: usize, frames: &[FrameSilhouettes]) -> Vec<u8> {
+/// The file's bytes for silhouettes cut as `header` says.
+pub fn encode(header: &Header, frames: &[FrameSilhouettes]) -> Vec<u8> {
     let mut b = Vec::new();
-    b.extend_from_slice(MAGIC);
-    b.extend_from_slice(&(cameras as u32).to_le_bytes());
-    b.extend_from_slice(&(frames.len() as u64).to_le_bytes());
     let f64s = |b: &mut Vec<u8>, v: &[f64]| {
         for x in v {
             b.extend_from_slice(&x.to_le_bytes());
         }
+    };
+    let text = |b: &mut Vec<u8>, t: &str| {
+        b.extend_from_slice(&(t.len() as u32).to_le_bytes());
+        b.extend_from_slice(t.as_bytes());
     };
     let mask = |b: &mut Vec<u8>, m: &Mask| {
         b.extend_from_slice(&(m.width as u32).to_le_bytes());
         b.extend_from_slice(&(m.height as u32).to_le_bytes());
         b.extend_from_slice(&m.to_bytes());
     };
+    b.extend_from_slice(MAGIC);
+    b.extend_from_slice(&(header.cameras as u32).to_le_bytes());
+    f64s(&mut b, &[header.radius_m]);
+    b.extend_from_slice(&header.calibration);
+    let c = &header.cut;
+    f64s(&mut b, &[c.threshold]);
+    text(&mut b, &c.threshold_method);
+    b.extend_from_slice(&(c.supersample as u32).to_le_bytes());
+    f64s(&mut b, &[c.min_area_px, c.edge_level]);
+    b.extend_from_slice(&(frames.len() as u64).to_le_bytes());
     for f in frames {
         b.extend_from_slice(&f.frame.to_le_bytes());
         f64s(&mut b, f.position.as_slice());
@@ -188,8 +235,7 @@ pub fn encode(cameras: usize, frames: &[FrameSilhouettes]) -> Vec<u8> {
         match &f.error {
             Some(e) => {
                 b.push(1);
-                b.extend_from_slice(&(e.len() as u32).to_le_bytes());
-                b.extend_from_slice(e.as_bytes());
+                text(&mut b, e);
             }
             None => b.push(0),
         }
@@ -241,52 +287,153 @@ impl<'a> Reader<'a> {
         Ok(v)
     }
 
-    fn mask(&mut self, what: &str) -> Result<Mask, String> {
+    fn text(&mut self, what: &str) -> Result<String, String> {
+        let len = self.u32(what)? as usize;
+        let bytes = self.take(len, what)?;
+        String::from_utf8(bytes.to_vec()).map_err(|_| format!("{what}: its text is not UTF-8"))
+    }
+
+    /// A mask of at most `max` samples.
+    fn mask(&mut self, what: &str, max: usize) -> Result<Mask, String> {
         let (w, h) = (self.u32(what)? as usize, self.u32(what)? as usize);
         // An empty side would let the other be any length, and a scan of the mask walk
         // it: every grid holds a sample.
         if w == 0 || h == 0 {
             return Err(format!("{what}: a mask of {w} × {h} samples"));
         }
-        let bytes = w
-            .checked_mul(h)
-            .map(|n| n.div_ceil(64) * 8)
-            .filter(|&n| n <= self.bytes.len() - self.at)
-            .ok_or_else(|| {
-                format!("{what} of {w} × {h} samples is larger than the rest of the file")
-            })?;
+        if w.saturating_mul(h) > max {
+            return Err(format!(
+                "{what}: a mask of {w} × {h} samples, more than {max}"
+            ));
+        }
+        let bytes = (w * h).div_ceil(64) * 8;
+        if bytes > self.bytes.len() - self.at {
+            return Err(format!(
+                "{what} of {w} × {h} samples is larger than the rest of the file"
+            ));
+        }
         let data = self.take(bytes, what)?;
         let mask = Mask::from_bytes(w, h, data)
             .ok_or_else(|| format!("{what}: its words do not fit {w} × {h}"))?;
         // Bits past the last sample would be counted as silhouette.
         let used = w * h % 64;
-        if used != 0 && data.len() >= 8 {
-            let last = u64::from_le_bytes(data[data.len() - 8..].try_into().unwrap_or([0; 8]));
-            if last >> used != 0 {
-                return Err(format!("{what}: samples are set past its {w} × {h}"));
-            }
+        if let Some(last) = data.last_chunk::<8>()
+            && used != 0
+            && u64::from_le_bytes(*last) >> used != 0
+        {
+            return Err(format!("{what}: samples are set past its {w} × {h}"));
         }
         Ok(mask)
     }
 }
 
-/// The silhouettes of a file written by [`encode`], and the number of cameras they
-/// were cut in.
-pub fn decode(bytes: &[u8]) -> Result<(usize, Vec<FrameSilhouettes>), String> {
-    let mut r = Reader { bytes, at: 0 };
-    if r.take(MAGIC.len(), "the header")? != MAGIC {
+/// The header of a file, checked.
+fn read_header(r: &mut Reader<'_>) -> Result<Header, String> {
+    let what = "the header";
+    if r.take(MAGIC.len(), what)? != MAGIC {
         return Err("not a silhouettes file of this version".into());
     }
-    let cameras = r.u32("the header")? as usize;
+    let cameras = r.u32(what)? as usize;
     if !(1..=2).contains(&cameras) {
         return Err(format!("it says {cameras} cameras were cut (1 or 2)"));
     }
+    let [radius_m] = r.f64s::<1>(what)?;
+    let calibration = r.array::<32>(what)?;
+    let [threshold] = r.f64s::<1>(what)?;
+    let threshold_method = r.text(what)?;
+    let supersample = r.u32(what)? as usize;
+    let [min_area_px, edge_level] = r.f64s::<2>(what)?;
+    if !(radius_m.is_finite() && radius_m > 0.0) {
+        return Err(format!("the particle's radius is {radius_m} m"));
+    }
+    if !(1..=16).contains(&supersample) {
+        return Err(format!("supersample {supersample} (1 to 16)"));
+    }
+    if ![threshold, min_area_px, edge_level]
+        .iter()
+        .all(|v| v.is_finite())
+    {
+        return Err("a cut parameter is not finite".into());
+    }
+    Ok(Header {
+        cameras,
+        radius_m,
+        calibration,
+        cut: CutParams {
+            threshold,
+            threshold_method,
+            supersample,
+            min_area_px,
+            edge_level,
+        },
+    })
+}
+
+/// One camera's silhouette, checked to be what [`observe`] can give: finite geometry, a
+/// rotation for the ray frame, square grids with the fine one `supersample` times finer.
+fn read_observed(r: &mut Reader<'_>, what: &str, supersample: usize) -> Result<Observed, String> {
+    let m = r.f64s::<9>(what)?;
+    let [distance_m, spacing_m, coarse_spacing_m, threshold] = r.f64s::<4>(what)?;
+    let mask = r.mask(what, MAX_GRID_SAMPLES)?;
+    let coarse = r.mask(what, MAX_GRID_SAMPLES)?;
+    let raw = r.mask(what, MAX_RAW_SAMPLES)?;
+    let world_to_ray = Matrix3::from_column_slice(&m);
+    let orthonormal =
+        (world_to_ray * world_to_ray.transpose() - Matrix3::identity()).amax() <= 1e-9;
+    if !(m.iter().all(|v| v.is_finite()) && orthonormal) {
+        return Err(format!("{what}: the ray frame is not a rotation"));
+    }
+    if !([distance_m, coarse_spacing_m]
+        .iter()
+        .all(|v| v.is_finite() && *v > 0.0)
+        && threshold.is_finite())
+    {
+        return Err(format!(
+            "{what}: distance {distance_m} m, spacing {coarse_spacing_m} m, threshold {threshold}"
+        ));
+    }
+    if spacing_m.to_bits() != (coarse_spacing_m / supersample as f64).to_bits() {
+        return Err(format!(
+            "{what}: the fine spacing {spacing_m} m is not 1/{supersample} of the coarse {coarse_spacing_m} m"
+        ));
+    }
+    if mask.width != mask.height
+        || coarse.width != coarse.height
+        || mask.width != coarse.width * supersample
+    {
+        return Err(format!(
+            "{what}: grids of {} × {} and {} × {} samples, where square ones {supersample} times finer belong",
+            mask.width, mask.height, coarse.width, coarse.height
+        ));
+    }
+    Ok(Observed {
+        world_to_ray,
+        distance_m,
+        spacing_m,
+        moments: Moments::of_mask(&mask),
+        mask,
+        coarse_moments: Moments::of_mask(&coarse),
+        coarse,
+        coarse_spacing_m,
+        raw,
+        threshold,
+    })
+}
+
+/// The header and silhouettes of a file written by [`encode`].
+pub fn decode(bytes: &[u8]) -> Result<(Header, Vec<FrameSilhouettes>), String> {
+    let mut r = Reader { bytes, at: 0 };
+    let header = read_header(&mut r)?;
+    let cameras = header.cameras;
     let n = r.u64("the header")?;
     let mut frames: Vec<FrameSilhouettes> = Vec::new();
     for k in 0..n {
         let what = format!("frame entry {k}");
         let frame = i64::from_le_bytes(r.array(&what)?);
         let position = Vector3::from(r.f64s::<3>(&what)?);
+        if !position.iter().all(|c| c.is_finite()) {
+            return Err(format!("frame {frame}: the tracked position is not finite"));
+        }
         let cut = r.u8(&what)? as usize;
         if cut > cameras {
             return Err(format!("{what}: {cut} silhouettes of {cameras} cameras"));
@@ -294,34 +441,11 @@ pub fn decode(bytes: &[u8]) -> Result<(usize, Vec<FrameSilhouettes>), String> {
         let mut sides = Vec::with_capacity(cut);
         for camera in &CAMERAS[..cut] {
             let what = format!("frame {frame}, {camera} camera");
-            let m = r.f64s::<9>(&what)?;
-            let [distance_m, spacing_m, coarse_spacing_m, threshold] = r.f64s::<4>(&what)?;
-            let mask = r.mask(&what)?;
-            let coarse = r.mask(&what)?;
-            let raw = r.mask(&what)?;
-            sides.push(Observed {
-                world_to_ray: Matrix3::from_column_slice(&m),
-                distance_m,
-                spacing_m,
-                moments: Moments::of_mask(&mask),
-                mask,
-                coarse_moments: Moments::of_mask(&coarse),
-                coarse,
-                coarse_spacing_m,
-                raw,
-                threshold,
-            });
+            sides.push(read_observed(&mut r, &what, header.cut.supersample)?);
         }
         let error = match r.u8(&what)? {
             0 => None,
-            1 => {
-                let len = r.u32(&what)? as usize;
-                let text = r.take(len, &what)?;
-                Some(
-                    String::from_utf8(text.to_vec())
-                        .map_err(|_| format!("{what}: its reason is not UTF-8"))?,
-                )
-            }
+            1 => Some(r.text(&what)?),
             b => {
                 return Err(format!(
                     "{what}: byte {b} where 0 or 1 (a reason follows) belongs"
@@ -355,37 +479,71 @@ pub fn decode(bytes: &[u8]) -> Result<(usize, Vec<FrameSilhouettes>), String> {
             bytes.len() - r.at
         ));
     }
-    Ok((cameras, frames))
+    Ok((header, frames))
 }
 
-/// The silhouettes of a `Silhouettes` input, checked to be cut along the `wanted`
-/// frames and positions of this track in at least `cameras` cameras.
+/// What the reader of a cut expects of it.
+pub struct Expected<'a> {
+    /// The track's valid frames, as [`track_frames`] gives them.
+    pub wanted: &'a [Wanted],
+    /// Cameras needed.
+    pub cameras: usize,
+    /// The radius of the reader's mesh, m.
+    pub radius_m: f64,
+    /// blake3 of the reader's calibration file.
+    pub calibration: [u8; 32],
+    /// The reader's own cut parameters: the cut's, or the defaults (left unset).
+    pub cut: &'a CutParams,
+    /// The cut parameters' defaults.
+    pub defaults: &'a CutParams,
+}
+
+/// The silhouettes of a `Silhouettes` input, checked to be cut along the frames and
+/// positions of this track, for the same mesh and calibration, in enough cameras, with
+/// the reader's cut parameters unless the reader left them at their defaults.
 pub fn load(
     ctx: &NodeContext<'_>,
     a: &Artifact,
-    wanted: &[Wanted],
-    cameras: usize,
+    expected: &Expected<'_>,
 ) -> Result<Vec<FrameSilhouettes>, NodeError> {
     let fail = |e: String| NodeError::new(format!("{SILHOUETTES_FILE}: {e}"));
-    let (cut, frames) = decode(&ctx.read_file(a, SILHOUETTES_FILE)?).map_err(fail)?;
-    if cut < cameras {
+    let (header, frames) = decode(&ctx.read_file(a, SILHOUETTES_FILE)?).map_err(fail)?;
+    if header.cameras < expected.cameras {
         return Err(fail(format!(
-            "cut in {cut} camera(s), and this method needs {cameras}"
+            "cut in {} camera(s), and this method needs {}",
+            header.cameras, expected.cameras
         )));
     }
-    let same = frames.len() == wanted.len()
-        && frames.iter().zip(wanted).all(|(f, w)| {
-            f.frame == w.frame
-                && f.position
-                    .iter()
-                    .zip(w.position.iter())
-                    .all(|(a, b)| a.to_bits() == b.to_bits())
-        });
-    if !same {
+    if header.radius_m.to_bits() != expected.radius_m.to_bits() {
+        return Err(fail(format!(
+            "cut for a particle of radius {} m, and `mesh` has {} m: connect the silhouettes cut with this mesh",
+            header.radius_m, expected.radius_m
+        )));
+    }
+    if header.calibration != expected.calibration {
+        return Err(fail(
+            "cut with another calibration than `calibration`: connect the silhouettes cut with this calibration".into(),
+        ));
+    }
+    if expected.cut != &header.cut && expected.cut != expected.defaults {
+        return Err(fail(format!(
+            "cut with {:?}, and this node sets {:?}: set the cut's parameters on the node that cuts",
+            header.cut, expected.cut
+        )));
+    }
+    let same = |f: &FrameSilhouettes, w: &Wanted| {
+        f.frame == w.frame
+            && f.position
+                .iter()
+                .zip(w.position.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+    };
+    let wanted = expected.wanted;
+    if frames.len() != wanted.len() || !frames.iter().zip(wanted).all(|(f, w)| same(f, w)) {
         let first = frames
             .iter()
             .zip(wanted)
-            .position(|(f, w)| (f.frame, f.position) != (w.frame, w.position))
+            .position(|(f, w)| !same(f, w))
             .unwrap_or(frames.len().min(wanted.len()));
         return Err(fail(format!(
             "cut along another track: {} frames against the track's {} valid ones, the first difference at entry {first} \
@@ -401,6 +559,7 @@ pub fn load(
 mod tests {
     use super::*;
     use crate::test_random::Lcg;
+    use nalgebra::UnitQuaternion;
 
     fn random_mask(rng: &mut Lcg, w: usize, h: usize) -> Mask {
         let mut m = Mask::new(w, h);
@@ -414,23 +573,45 @@ mod tests {
         m
     }
 
+    /// A silhouette as `observe` shapes it: supersample 4, a 9 × 9 coarse grid.
     fn observed(rng: &mut Lcg) -> Observed {
         let (mask, coarse, raw) = (
-            random_mask(rng, 37, 37),
+            random_mask(rng, 36, 36),
             random_mask(rng, 9, 9),
             random_mask(rng, 13, 11),
         );
+        let q = UnitQuaternion::from_euler_angles(
+            rng.uniform() * 3.0,
+            rng.uniform(),
+            rng.uniform() * 6.0,
+        );
+        let coarse_spacing_m = 1e-4 + rng.uniform() * 4e-4;
         Observed {
-            world_to_ray: Matrix3::from_fn(|i, j| rng.uniform() - 0.5 + (i * 3 + j) as f64 * 1e-17),
+            world_to_ray: *q.to_rotation_matrix().matrix(),
             distance_m: 1.0 + rng.uniform(),
-            spacing_m: rng.uniform() * 1e-4,
+            spacing_m: coarse_spacing_m / 4.0,
             moments: Moments::of_mask(&mask),
             mask,
             coarse_moments: Moments::of_mask(&coarse),
             coarse,
-            coarse_spacing_m: rng.uniform() * 4e-4,
+            coarse_spacing_m,
             raw,
             threshold: 40.0 + rng.uniform(),
+        }
+    }
+
+    fn header(cameras: usize) -> Header {
+        Header {
+            cameras,
+            radius_m: 0.0123,
+            calibration: [7; 32],
+            cut: CutParams {
+                threshold: 40.0,
+                threshold_method: "fixed".into(),
+                supersample: 4,
+                min_area_px: 3.0,
+                edge_level: 0.3,
+            },
         }
     }
 
@@ -469,12 +650,25 @@ mod tests {
                 == format!("{:?}{:?}", b.moments, b.coarse_moments)
     }
 
+    /// Where frame 0's first side starts: after the header, the frame count, the frame
+    /// number, its position and its count of sides.
+    fn first_side() -> usize {
+        encode(&header(2), &[]).len() + 8 + 24 + 1
+    }
+
+    /// The file of the first frame alone, with `change` made to its bytes.
+    fn changed(change: impl Fn(&mut Vec<u8>)) -> String {
+        let mut b = encode(&header(2), &sample()[..1]);
+        change(&mut b);
+        decode(&b).err().unwrap_or_default()
+    }
+
     #[test]
     fn silhouettes_come_back_to_the_bit() {
         let frames = sample();
-        let bytes = encode(2, &frames);
-        let (cameras, back) = decode(&bytes).unwrap();
-        assert_eq!(cameras, 2);
+        let bytes = encode(&header(2), &frames);
+        let (head, back) = decode(&bytes).unwrap();
+        assert_eq!(head, header(2));
         assert_eq!(back.len(), frames.len());
         for (a, b) in frames.iter().zip(&back) {
             assert_eq!(
@@ -490,7 +684,7 @@ mod tests {
             );
         }
         // The same bytes again: the format has one spelling.
-        assert_eq!(encode(2, &back), bytes);
+        assert_eq!(encode(&head, &back), bytes);
         let first = |k: usize, n: usize| back[k].clone().into_first(n).map(|s| s.len());
         assert_eq!(first(2, 1), Ok(1));
         assert_eq!(
@@ -503,7 +697,7 @@ mod tests {
 
     #[test]
     fn every_cut_of_the_file_fails_with_a_reason() {
-        let bytes = encode(2, &sample());
+        let bytes = encode(&header(2), &sample());
         for n in 0..bytes.len() {
             let e = decode(&bytes[..n]).err().unwrap_or_default();
             assert!(!e.is_empty(), "{n} of {} bytes were accepted", bytes.len());
@@ -514,39 +708,78 @@ mod tests {
             decode(&longer).err(),
             Some("1 bytes follow the last frame".into())
         );
-        // A huge mask size fails before anything is allocated.
-        let mut huge = encode(2, &sample()[..1]);
-        let at = MAGIC.len() + 4 + 8 + 8 + 24 + 1 + 13 * 8;
-        huge[at..at + 8].copy_from_slice(&[0xff; 8]);
-        let e = decode(&huge).err().unwrap_or_default();
-        assert!(e.contains("larger than the rest of the file"), "{e}");
-        // A bit past the last sample of a mask is refused (frame 3's left fine grid is
-        // 37 × 37: 1369 samples, 22 words, 25 bits past them).
-        let mut stray = encode(2, &sample()[..1]);
-        let end = MAGIC.len() + 4 + 8 + 8 + 24 + 1 + 13 * 8 + 8 + 22 * 8;
-        stray[end - 1] |= 0x80;
-        let e = decode(&stray).err().unwrap_or_default();
-        assert!(e.contains("samples are set past its 37 × 37"), "{e}");
-        // A mask with an empty side is refused (its other side could be 2³² − 1 rows).
-        let mut empty = encode(2, &sample()[..1]);
-        let at = MAGIC.len() + 4 + 8 + 8 + 24 + 1 + 13 * 8;
-        empty[at..at + 8].copy_from_slice(&[0, 0, 0, 0, 0xff, 0xff, 0xff, 0xff]);
-        let e = decode(&empty).err().unwrap_or_default();
+        // The fine grid's size is at first_side() + 13 doubles.
+        let at = first_side() + 13 * 8;
+        let size = |w: u32, h: u32| {
+            move |b: &mut Vec<u8>| {
+                b[at..at + 4].copy_from_slice(&w.to_le_bytes());
+                b[at + 4..at + 8].copy_from_slice(&h.to_le_bytes());
+            }
+        };
+        // A huge mask fails before anything is allocated; an empty side too (its other
+        // side could be 2³² − 1 rows).
+        let e = changed(size(u32::MAX, u32::MAX));
+        assert!(e.contains("more than 67108864"), "{e}");
+        let e = changed(size(0, u32::MAX));
         assert!(e.contains("a mask of 0 × 4294967295 samples"), "{e}");
+        // A bit past the last sample: the 36 × 36 grid holds 1296 samples in 21 words,
+        // 48 bits of the last unused.
+        let e = changed(|b| b[at + 8 + 21 * 8 - 1] |= 0x80);
+        assert!(e.contains("samples are set past its 36 × 36"), "{e}");
         // Unsorted frames and a count beyond the cameras are refused.
         let mut frames = sample();
         frames.swap(0, 1);
+        let e = decode(&encode(&header(2), &frames))
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("comes after"), "{e}");
+        let e = decode(&encode(&header(1), &sample()))
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("2 silhouettes of 1 cameras"), "{e}");
+    }
+
+    #[test]
+    fn only_what_a_cut_can_write_is_read() {
+        let at = first_side();
+        let double = |k: usize, v: f64| {
+            move |b: &mut Vec<u8>| b[at + 8 * k..at + 8 * k + 8].copy_from_slice(&v.to_le_bytes())
+        };
+        // A ray frame that is not a rotation (NaN, or stretched).
+        let e = changed(double(4, f64::NAN));
+        assert!(e.contains("the ray frame is not a rotation"), "{e}");
+        let e = changed(double(0, 1.5));
+        assert!(e.contains("the ray frame is not a rotation"), "{e}");
+        // Distance, spacings and threshold.
+        let e = changed(double(9, -1.0));
+        assert!(e.contains("distance -1 m"), "{e}");
+        let e = changed(double(10, 1e-5));
+        assert!(e.contains("is not 1/4 of the coarse"), "{e}");
+        let e = changed(double(12, f64::INFINITY));
+        assert!(e.contains("threshold inf"), "{e}");
+        // A fine grid that is not 4 times the coarse one.
+        let mut frames = sample();
+        frames[0].sides[0].mask = Mask::new(32, 32);
+        let e = decode(&encode(&header(2), &frames[..1]))
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("grids of 32 × 32 and 9 × 9 samples"), "{e}");
+        // The header's own numbers.
+        let mut h = header(2);
+        h.radius_m = 0.0;
         assert!(
-            decode(&encode(2, &frames))
+            decode(&encode(&h, &[]))
                 .err()
                 .unwrap_or_default()
-                .contains("comes after")
+                .contains("radius is 0 m")
         );
+        let mut h = header(2);
+        h.cut.supersample = 17;
         assert!(
-            decode(&encode(1, &sample()))
+            decode(&encode(&h, &[]))
                 .err()
                 .unwrap_or_default()
-                .contains("2 silhouettes of 1 cameras")
+                .contains("supersample 17")
         );
     }
 

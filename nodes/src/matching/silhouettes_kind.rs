@@ -9,7 +9,9 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 use super::kind::world_cameras;
 use super::load_extent;
 use super::observe::ObserveParams;
-use super::silhouettes::{SILHOUETTES, SILHOUETTES_FILE, Wanted, cut, encode, track_frames};
+use super::silhouettes::{
+    Header, SILHOUETTES, SILHOUETTES_FILE, Wanted, cut, encode, track_frames,
+};
 use crate::calib::{JSON_FILE, STEREO_CALIBRATION, StereoCalibration};
 use crate::frames::{PairSource, STEREO_FRAMES};
 use crate::mesh::MESH;
@@ -38,13 +40,18 @@ pub fn cut_param_specs() -> Vec<ParamSpec> {
 }
 
 /// The parameters of [`cut_param_specs`] and the threshold's, as the cut takes them.
-#[derive(Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize)]
 pub struct CutParams {
-    threshold: f64,
-    threshold_method: String,
-    supersample: usize,
-    min_area_px: f64,
-    edge_level: f64,
+    /// Grey threshold (see `threshold_method`).
+    pub threshold: f64,
+    /// fixed, otsu or auto.
+    pub threshold_method: String,
+    /// Grid samples per image pixel and axis.
+    pub supersample: usize,
+    /// Smallest silhouette, px.
+    pub min_area_px: f64,
+    /// Share of the bright level the outline is cut at.
+    pub edge_level: f64,
 }
 
 impl CutParams {
@@ -57,50 +64,54 @@ impl CutParams {
             edge_level: self.edge_level,
         }
     }
+
+    /// The parameters a node gets when none of them is set (the specs' defaults).
+    pub fn defaults() -> Result<CutParams, NodeError> {
+        let values: serde_json::Map<String, serde_json::Value> =
+            [threshold_param_specs(), cut_param_specs()]
+                .concat()
+                .into_iter()
+                .filter_map(|s| Some((s.name.clone(), s.default.clone()?)))
+                .collect();
+        serde_json::from_value(serde_json::Value::Object(values))
+            .map_err(|e| NodeError::new(format!("the cut's default parameters: {e}")))
+    }
 }
 
-/// Frames of a track, the cameras and the frame source, checked against each other:
-/// what cutting silhouettes along a track starts from.
-pub struct CutInputs<'a> {
-    /// The stereo calibration.
-    pub calibration: StereoCalibration,
-    /// The track's valid frames with a finite position, sorted.
-    pub wanted: Vec<Wanted>,
-    /// The frames.
-    pub source: PairSource<'a>,
+/// The stereo calibration at input `calibration`, and the hash of its file (what a cut
+/// records, so that its silhouettes are not read against another calibration).
+pub fn read_calibration(ctx: &NodeContext<'_>) -> Result<(StereoCalibration, [u8; 32]), NodeError> {
+    let bytes = ctx.read_file(ctx.input("calibration")?, JSON_FILE)?;
+    let cal =
+        serde_json::from_slice(&bytes).map_err(|e| NodeError::new(format!("{JSON_FILE}: {e}")))?;
+    Ok((cal, *blake3::hash(&bytes).as_bytes()))
 }
 
-/// The stereo calibration at input `calibration`.
-pub fn read_calibration(ctx: &NodeContext<'_>) -> Result<StereoCalibration, NodeError> {
-    serde_json::from_slice(&ctx.read_file(ctx.input("calibration")?, JSON_FILE)?)
-        .map_err(|e| NodeError::new(format!("{JSON_FILE}: {e}")))
-}
-
-/// Reads the calibration, the track's frames and the `frames` input of a node with
-/// ports `calibration`, `track` and `frames`, and checks the frames' size against the
-/// calibration.
-pub fn cut_inputs<'a>(ctx: &'a NodeContext<'_>) -> Result<CutInputs<'a>, NodeError> {
-    let calibration = read_calibration(ctx)?;
+/// The valid frames with a finite position of the track at input `track`, sorted.
+pub fn read_track_frames(ctx: &NodeContext<'_>) -> Result<Vec<Wanted>, NodeError> {
     let track = Columns::load(ctx, ctx.input("track")?, "track")?;
-    let wanted = track_frames(
+    Ok(track_frames(
         &track.i64("frame")?,
         &track.valid()?,
         &track.vec3(["x_m", "y_m", "z_m"])?,
-    );
+    ))
+}
+
+/// The frames at input `frames`, checked to be the calibration's size.
+pub fn frame_source<'a>(
+    ctx: &'a NodeContext<'_>,
+    cal: &StereoCalibration,
+) -> Result<PairSource<'a>, NodeError> {
     let source = PairSource::from_frames(ctx, ctx.input("frames")?, &ctx.scratch().join("frames"))?;
     if let Some(size) = source.size
-        && size != (calibration.image_width, calibration.image_height)
+        && size != (cal.image_width, cal.image_height)
     {
         return Err(NodeError::new(format!(
             "the frames are {}×{} px but the calibration is for {}×{} images",
-            size.0, size.1, calibration.image_width, calibration.image_height
+            size.0, size.1, cal.image_width, cal.image_height
         )));
     }
-    Ok(CutInputs {
-        calibration,
-        wanted,
-        source,
-    })
+    Ok(source)
 }
 
 /// The `match.silhouettes` kind.
@@ -158,14 +169,15 @@ impl NodeKind for MatchSilhouettes {
         let p: CutParams = ctx.params_as()?;
         let extent = load_extent(ctx, ctx.input("mesh")?)?;
         let bytes = {
-            let mut inputs = cut_inputs(ctx)?;
-            let cams = world_cameras(&inputs.calibration);
-            let total = inputs.source.count as u64;
+            let (cal, calibration) = read_calibration(ctx)?;
+            let wanted = read_track_frames(ctx)?;
+            let mut source = frame_source(ctx, &cal)?;
+            let total = source.count as u64;
             let frames = cut(
                 ctx,
-                &mut inputs.source,
-                &cams,
-                &inputs.wanted,
+                &mut source,
+                &world_cameras(&cal),
+                &wanted,
                 extent.radius,
                 &p.observe_params(),
                 2,
@@ -177,7 +189,13 @@ impl NodeKind for MatchSilhouettes {
                 frames.len() - failed,
                 frames.len()
             );
-            encode(2, &frames)
+            let header = Header {
+                cameras: 2,
+                radius_m: extent.radius,
+                calibration,
+                cut: p,
+            };
+            encode(&header, &frames)
         };
         let path = ctx.out_dir("silhouettes")?.join(SILHOUETTES_FILE);
         std::fs::write(&path, bytes).map_err(|e| NodeError::new(format!("{}: {e}", path.display())))
