@@ -4,6 +4,7 @@
 //! kinds `synth.shape` (`kind`), `mesh.reconstruct`, `mesh.scale`, `mesh.import` and
 //! `mesh.properties`.
 
+pub mod collapse;
 mod depth;
 pub mod formats;
 mod import;

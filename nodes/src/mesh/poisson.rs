@@ -27,6 +27,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 
 use super::TriMesh;
+use super::collapse::collapse_short_edges;
 use super::isosurface::{Grid, extract};
 use super::lattice::{Lattice, NONE, cube_corners};
 use crate::pointcloud::kdtree::KdTree;
@@ -105,7 +106,14 @@ pub struct PoissonReport {
     pub band: usize,
     /// The filter passes applied.
     pub filter_passes: f64,
+    /// Edges shorter than [`COLLAPSE_CELLS`] cells collapsed after the extraction.
+    pub collapsed_edges: usize,
 }
+
+/// Edges of the extracted surface shorter than this many cells are collapsed (where
+/// the surface stays a closed manifold): marching cubes' crossings within a hundredth of
+/// a cell of one grid node, whose faces have next to no area.
+pub const COLLAPSE_CELLS: f64 = 0.01;
 
 /// The size of one level of the cascade.
 #[derive(Clone, Debug, PartialEq)]
@@ -215,8 +223,10 @@ pub fn reconstruct_with(
     let system_weights: f64 = areas.iter().sum();
     let iso = fine.iso;
     let mesh = extract(&fine.grid, &fine.nodes, &fine.neighbours, &fine.x, iso);
+    // Crossings close to one grid node make slivers of no area: their edges go.
+    let (mesh, collapsed_edges) = collapse_short_edges(&mesh, COLLAPSE_CELLS * fine.grid.h);
     tracing::info!(
-        "poisson: extracted {} faces at {:.2} s",
+        "poisson: extracted {} faces ({collapsed_edges} sliver edges collapsed) at {:.2} s",
         mesh.faces.len(),
         clock.elapsed().as_secs_f64()
     );
@@ -224,6 +234,7 @@ pub fn reconstruct_with(
         return Err("the indicator has no level set: are the normals oriented outwards?".into());
     }
     let report = PoissonReport {
+        collapsed_edges,
         grid: fine.grid.dims,
         cell: fine.grid.h,
         iterations,

@@ -58,8 +58,9 @@ impl MeshReconstruct {
             spec: KindSpec {
                 name: "mesh.reconstruct".into(),
                 // 2: depth chosen from the cloud's noise and spacing by default;
-                // 3: the filter over the vector field sized by the same rule.
-                version: 3,
+                // 3: the filter over the vector field sized by the same rule;
+                // 4: sliver edges (under a hundredth of a cell) collapsed.
+                version: 4,
                 summary: "Surface reconstruction: screened Poisson (solids) or ball pivoting + thickness (foils)".into(),
                 doc: "poisson: screened Poisson reconstruction (Kazhdan & Hoppe 2013) on a grid of 2^depth cells \
                       over the cloud's largest extent, needs outward normals (pointcloud.clean makes them); \
@@ -340,6 +341,7 @@ impl NodeKind for MeshReconstruct {
             );
             detail.insert("solver_peak_bytes".into(), json!(report.peak_bytes));
             detail.insert("filter_passes".into(), json!(report.filter_passes));
+            detail.insert("collapsed_edges".into(), json!(report.collapsed_edges));
             if p.keep_largest {
                 let (largest, shells) = largest_component(&mesh);
                 detail.insert("shells".into(), json!(shells));
