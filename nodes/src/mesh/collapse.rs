@@ -184,13 +184,7 @@ fn link_condition(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::isosurface::{Grid, extract};
-    use crate::mesh::lattice::Lattice;
-
-    fn level_set(grid: &Grid, values: &[f64]) -> TriMesh {
-        let all = Lattice::boxed(grid.dims, [0; 3], grid.dims).unwrap();
-        extract(grid, &all, &all.neighbours(), values, 0.0)
-    }
+    use crate::mesh::isosurface::{Grid, extract_all, noise_fields};
 
     fn euler(m: &TriMesh) -> i64 {
         // A closed surface has 3F/2 edges.
@@ -207,7 +201,7 @@ mod tests {
         let values: Vec<f64> = (0..grid.len())
             .map(|i| 1.0 - grid.position(&grid.coords(i)).norm())
             .collect();
-        let mesh = level_set(&grid, &values);
+        let mesh = extract_all(&grid, &values, 0.0);
         let (out, collapsed) = collapse_short_edges(&mesh, 0.05 * grid.h);
         assert!(collapsed > 20, "{collapsed} edges collapsed");
         assert_eq!(out.faces.len(), mesh.faces.len() - 2 * collapsed);
@@ -244,25 +238,10 @@ mod tests {
 
     #[test]
     fn noise_level_sets_stay_closed_manifolds_under_heavy_collapse() {
-        // Noise gives every configuration next to every other; a length of half a cell
-        // tries a collapse at most edges.
-        let grid = Grid {
-            origin: Vector3::zeros(),
-            h: 1.0,
-            dims: [14, 13, 12],
-        };
-        let mut rng = crate::test_random::Lcg(11);
-        for round in 0..20 {
-            let values: Vec<f64> = (0..grid.len())
-                .map(|i| {
-                    if grid.is_boundary(&grid.coords(i)) {
-                        -1.0
-                    } else {
-                        rng.uniform() - 0.5 + 0.02 * (round as f64 - 10.0)
-                    }
-                })
-                .collect();
-            let mesh = level_set(&grid, &values);
+        // A length of half a cell tries a collapse at most edges.
+        let (grid, fields) = noise_fields(11);
+        for (round, values) in fields.iter().enumerate() {
+            let mesh = extract_all(&grid, values, 0.0);
             let chi = euler(&mesh);
             let (out, collapsed) = collapse_short_edges(&mesh, 0.5);
             let topo = out.topology();

@@ -288,6 +288,40 @@ pub fn extract(
     TriMesh { vertices, faces }
 }
 
+/// The level set over every node of the grid (for tests).
+#[cfg(test)]
+pub(crate) fn extract_all(grid: &Grid, values: &[f64], level: f64) -> TriMesh {
+    let all = Lattice::boxed(grid.dims, [0; 3], grid.dims).expect("a grid's own box");
+    extract(grid, &all, &all.neighbours(), values, level)
+}
+
+/// Twenty noise fields on a 14 × 13 × 12 grid of unit cells, below the level 0 on the
+/// border and drifting from mostly below to mostly above it (for tests): the worst case
+/// for the extraction's face rule, every ambiguous configuration next to every other.
+#[cfg(test)]
+pub(crate) fn noise_fields(seed: u64) -> (Grid, Vec<Vec<f64>>) {
+    let grid = Grid {
+        origin: Vector3::zeros(),
+        h: 1.0,
+        dims: [14, 13, 12],
+    };
+    let mut rng = crate::test_random::Lcg(seed);
+    let fields = (0..20)
+        .map(|round| {
+            (0..grid.len())
+                .map(|i| {
+                    if grid.is_boundary(&grid.coords(i)) {
+                        -1.0
+                    } else {
+                        rng.uniform() - 0.5 + 0.02 * (round as f64 - 10.0)
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    (grid, fields)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -296,12 +330,6 @@ mod tests {
         (0..grid.len())
             .map(|i| f(&grid.position(&grid.coords(i))))
             .collect()
-    }
-
-    /// The level set over every node of the grid.
-    fn extract_all(grid: &Grid, values: &[f64], level: f64) -> TriMesh {
-        let all = Lattice::boxed(grid.dims, [0; 3], grid.dims).unwrap();
-        extract(grid, &all, &all.neighbours(), values, level)
     }
 
     #[test]
@@ -346,25 +374,9 @@ mod tests {
 
     #[test]
     fn random_fields_give_closed_manifold_meshes() {
-        // Noise is the worst case for the face rule: every ambiguous configuration
-        // turns up, next to every other.
-        let grid = Grid {
-            origin: Vector3::zeros(),
-            h: 1.0,
-            dims: [14, 13, 12],
-        };
-        let mut rng = crate::test_random::Lcg(7);
-        for round in 0..20 {
-            let values: Vec<f64> = (0..grid.len())
-                .map(|i| {
-                    if grid.is_boundary(&grid.coords(i)) {
-                        -1.0
-                    } else {
-                        rng.uniform() - 0.5 + 0.02 * (round as f64 - 10.0)
-                    }
-                })
-                .collect();
-            let mesh = extract_all(&grid, &values, 0.0);
+        let (grid, fields) = noise_fields(7);
+        for (round, values) in fields.iter().enumerate() {
+            let mesh = extract_all(&grid, values, 0.0);
             let topo = mesh.topology();
             assert!(topo.is_closed(), "round {round}: {topo:?}");
             assert!(!mesh.faces.is_empty());
