@@ -466,7 +466,6 @@ fn silhouettes_seeds() -> Vec<Vec<u8>> {
     use dragflow_nodes::matching::observe::Observed;
     use dragflow_nodes::matching::silhouettes::{FrameSilhouettes, Header, encode};
     use dragflow_nodes::render::Mask;
-    use dragflow_nodes::render::descriptors::Moments;
     let mask = |w: usize, h: usize| {
         let mut m = Mask::new(w, h);
         for j in 0..h {
@@ -477,19 +476,8 @@ fn silhouettes_seeds() -> Vec<Vec<u8>> {
         m
     };
     let observed = || {
-        let (fine, coarse, raw) = (mask(12, 12), mask(3, 3), mask(5, 4));
-        Observed {
-            world_to_ray: nalgebra::Matrix3::identity(),
-            distance_m: 0.9,
-            spacing_m: 1e-4,
-            moments: Moments::of_mask(&fine),
-            mask: fine,
-            coarse_moments: Moments::of_mask(&coarse),
-            coarse,
-            coarse_spacing_m: 4e-4,
-            raw,
-            threshold: 40.0,
-        }
+        let grids = [mask(12, 12), mask(3, 3), mask(5, 4)];
+        Observed::new(nalgebra::Matrix3::identity(), 0.9, 4e-4, 4, grids, 40.0)
     };
     let frame = |frame: i64, sides: usize, error: Option<&str>| FrameSilhouettes {
         frame,

@@ -301,6 +301,7 @@ impl NodeKind for MatchOrientation {
         let vel = track.vec3(["vx_mps", "vy_mps", "vz_mps"])?;
         let rows = track_frames(&frames, &track.valid()?, &pos);
         let (cal, calibration) = read_calibration(ctx)?;
+        let cams = world_cameras(&cal);
         // Observe: the silhouettes of the valid frames, cut here or by match.silhouettes.
         let clock = std::time::Instant::now();
         let cut_frames = match (
@@ -313,7 +314,7 @@ impl NodeKind for MatchOrientation {
                 cut(
                     ctx,
                     &mut source,
-                    &world_cameras(&cal),
+                    &cams,
                     &rows,
                     radius,
                     &p.cut.observe_params(),
@@ -343,17 +344,15 @@ impl NodeKind for MatchOrientation {
                 ));
             }
         };
-        let cams = world_cameras(&cal);
-        let row_of: std::collections::BTreeMap<i64, usize> =
-            rows.iter().map(|w| (w.frame, w.row)).collect();
+        // Both give one entry per track frame, in the same order.
         let seen: Vec<Seen> = cut_frames
             .into_iter()
-            .filter_map(|f| {
-                Some(Seen {
-                    frame: f.frame,
-                    row: *row_of.get(&f.frame)?,
-                    obs: f.into_first(cameras),
-                })
+            .zip(&rows)
+            .filter(|(f, w)| f.frame == w.frame)
+            .map(|(f, w)| Seen {
+                frame: f.frame,
+                row: w.row,
+                obs: f.into_first(cameras),
             })
             .collect();
         let spacing = 193.0 / (bank.info.views as f64).sqrt();

@@ -73,6 +73,33 @@ pub struct Observed {
     pub threshold: f64,
 }
 
+impl Observed {
+    /// A silhouette from its grids: `[fine, coarse, raw]`, the fine grid `supersample`
+    /// times finer than the coarse one of spacing `coarse_spacing_m`; the fine spacing and
+    /// both grids' moments follow from them.
+    pub fn new(
+        world_to_ray: Matrix3<f64>,
+        distance_m: f64,
+        coarse_spacing_m: f64,
+        supersample: usize,
+        [mask, coarse, raw]: [Mask; 3],
+        threshold: f64,
+    ) -> Observed {
+        Observed {
+            world_to_ray,
+            distance_m,
+            spacing_m: coarse_spacing_m / supersample as f64,
+            moments: Moments::of_mask(&mask),
+            mask,
+            coarse_moments: Moments::of_mask(&coarse),
+            coarse,
+            coarse_spacing_m,
+            raw,
+            threshold,
+        }
+    }
+}
+
 /// World → ray frame for a ray `r` (unit, camera frame) of a camera with world →
 /// camera rotation `rc`: x stays close to the camera's x axis.
 fn ray_frame(rc: &Matrix3<f64>, r: &Vector3<f64>) -> Matrix3<f64> {
@@ -201,8 +228,8 @@ pub fn observe(
     let n_coarse = (2.0 * reach).ceil() as usize;
     let coarse = sampler.every_sample(pixel_m, n_coarse);
     let fine = sampler.by_blocks(pixel_m / ss as f64, n_coarse, ss);
-    let (moments, coarse_moments) = (Moments::of_mask(&fine), Moments::of_mask(&coarse));
-    if moments.m00 < params.min_area_px * (ss * ss) as f64 {
+    // The area of a binary mask is its count (its moment m00).
+    if (fine.count() as f64) < params.min_area_px * (ss * ss) as f64 {
         return Err(format!("the silhouette in the {name} image is too small"));
     }
     let mut raw = Mask::new(blob.w as usize + 4, blob.h as usize + 4);
@@ -219,18 +246,14 @@ pub fn observe(
             }
         }
     }
-    Ok(Observed {
+    Ok(Observed::new(
         world_to_ray,
-        distance_m: d,
-        spacing_m: pixel_m / ss as f64,
-        mask: fine,
-        moments,
-        coarse,
-        coarse_moments,
-        coarse_spacing_m: pixel_m,
-        raw,
-        threshold: t,
-    })
+        d,
+        pixel_m,
+        ss,
+        [fine, coarse, raw],
+        t,
+    ))
 }
 
 /// The thresholded image resampled on a square grid across the ray, centred on it:

@@ -24,7 +24,6 @@ use super::observe::{ObserveParams, Observed, WorldCamera, observe};
 use super::silhouettes_kind::CutParams;
 use crate::frames::PairSource;
 use crate::render::Mask;
-use crate::render::descriptors::Moments;
 
 /// Artifact type of the silhouettes cut along a track.
 pub const SILHOUETTES: &str = "Silhouettes";
@@ -120,9 +119,9 @@ pub fn track_frames(frames: &[i64], valid: &[bool], pos: &[Vector3<f64>]) -> Vec
 
 /// Cuts the silhouettes of the particle (circumscribed radius `radius_m`) in the first
 /// `cameras` cameras at the `wanted` frames (sorted, as [`track_frames`] gives them),
-/// decoding the frames chunk by chunk. A frame whose image cannot be read or holds no
-/// silhouette says why; the others are cut. Progress is reported as frames read out
-/// of `progress_total`.
+/// decoding the frames chunk by chunk: one entry per wanted frame, in their order. A
+/// frame whose image cannot be read, holds no silhouette or is not among the frames says
+/// why; the others are cut. Progress is reported as frames read out of `progress_total`.
 #[allow(clippy::too_many_arguments)] // the cut's whole context; a struct would only rename it
 pub fn cut(
     ctx: &NodeContext<'_>,
@@ -406,18 +405,14 @@ fn read_observed(r: &mut Reader<'_>, what: &str, supersample: usize) -> Result<O
             mask.width, mask.height, coarse.width, coarse.height
         ));
     }
-    Ok(Observed {
+    Ok(Observed::new(
         world_to_ray,
         distance_m,
-        spacing_m,
-        moments: Moments::of_mask(&mask),
-        mask,
-        coarse_moments: Moments::of_mask(&coarse),
-        coarse,
         coarse_spacing_m,
-        raw,
+        supersample,
+        [mask, coarse, raw],
         threshold,
-    })
+    ))
 }
 
 /// The header and silhouettes of a file written by [`encode`].
@@ -586,18 +581,14 @@ mod tests {
             rng.uniform() * 6.0,
         );
         let coarse_spacing_m = 1e-4 + rng.uniform() * 4e-4;
-        Observed {
-            world_to_ray: *q.to_rotation_matrix().matrix(),
-            distance_m: 1.0 + rng.uniform(),
-            spacing_m: coarse_spacing_m / 4.0,
-            moments: Moments::of_mask(&mask),
-            mask,
-            coarse_moments: Moments::of_mask(&coarse),
-            coarse,
+        Observed::new(
+            *q.to_rotation_matrix().matrix(),
+            1.0 + rng.uniform(),
             coarse_spacing_m,
-            raw,
-            threshold: 40.0 + rng.uniform(),
-        }
+            4,
+            [mask, coarse, raw],
+            40.0 + rng.uniform(),
+        )
     }
 
     fn header(cameras: usize) -> Header {
