@@ -1,12 +1,12 @@
 //! Screened Poisson surface reconstruction (Kazhdan & Hoppe 2013) on an adaptive
 //! hierarchy of grids refined only near the surface.
 //!
-//! The oriented samples define a vector field V (the smoothed inward normals, one unit
-//! of indicator jump per grid cell across the surface); the indicator χ minimises
-//! Σ_edges (∇χ − V)² + α Σ_i wᵢ (χ(pᵢ) − ½)² with χ = 0 on the grid boundary, wᵢ the
-//! surface area a sample stands for (in grid units). The first term is Poisson's
-//! equation, the second the screening that pins the surface to the samples and keeps
-//! sharp features sharp. The system is symmetric positive definite; it is solved
+//! The oriented points define a vector field V (their inward normals splatted onto the
+//! grid and smoothed, one unit of indicator jump per grid cell across the surface); the
+//! indicator χ minimises Σ_edges (∇χ − V)² + α Σ_i wᵢ (χ(pᵢ) − ½)² with χ = 0 on the
+//! grid boundary, the pᵢ the points of a cell merged into one sample, wᵢ the surface
+//! area it stands for (in grid units). The first term is Poisson's equation, the second
+//! the screening that pins the surface to the samples and keeps sharp features sharp. The system is symmetric positive definite; it is solved
 //! coarse-to-fine (cascadic conjugate gradients with a Jacobi preconditioner, as the
 //! original Poisson reconstruction does), each level's solution prolonged as the start
 //! of the next.
@@ -187,17 +187,24 @@ pub fn reconstruct_with(
     let mut reports = Vec::new();
     let mut peak_bytes = 0usize;
     let mut level: Option<Level> = None;
+    let oriented = Oriented {
+        points,
+        normals: &normals,
+        areas: &areas,
+    };
     for depth in levels.depths() {
         let grid = levels.grid(depth);
-        let samples = aggregate(&grid, points, &normals, &areas);
+        let samples = aggregate(&grid, points, &areas);
         let mut fine = Level::layout(grid, level.as_ref(), &samples, band)?;
-        let system = System::assemble(&fine, &samples, settings.screening, passes);
+        let system = System::assemble(&fine, &oriented, &samples, settings.screening, passes);
         // An upper bound of the level's arrays while it is solved (the level's values
         // and the six vectors of the solve, the neighbours, the flags, and the field
-        // of the assembly as if it were still held), the stencils, and what the
-        // coarser level keeps until this one is laid out.
+        // of the assembly as if it were still held), the stencils (the screening's and a
+        // batch of the splat's), and what the coarser level keeps until this one is
+        // laid out.
         let held = fine.nodes.len() * (7 * 8 + 24 + 1 + 24)
             + system.stencils.len() * (std::mem::size_of::<Stencil>() + 8)
+            + SPLAT_BATCH * std::mem::size_of::<Option<Stencil>>()
             + fine.nodes.bytes()
             + fine.unknowns.bytes()
             + level.as_ref().map_or(0, Level::kept_bytes);
@@ -502,6 +509,7 @@ struct System<'l> {
 impl<'l> System<'l> {
     fn assemble(
         level: &'l Level,
+        oriented: &Oriented,
         samples: &[Sample],
         alpha: f64,
         filter_passes: f64,
@@ -510,17 +518,28 @@ impl<'l> System<'l> {
         let grid = &level.grid;
         let h2 = grid.h * grid.h;
         let nb = &level.neighbours;
-        let (stencils, kept): (Vec<Stencil>, Vec<&Sample>) = samples
-            .iter()
-            .filter_map(|s| level.stencil(&s.p).map(|st| (st, s)))
-            .unzip();
         // Vector field at the nodes: V = −Σ nᵢ (aᵢ/h²) φ(pᵢ) in grid units, so that χ
-        // drops by one across the surface (inside 1, outside 0).
+        // drops by one across the surface (inside 1, outside 0). Splatted from every
+        // point, not from the merged samples of a cell: where the normals turn inside
+        // a cell (edges, corners), one splat at the merged position loses how they are
+        // spread, and the edges come out rounder (the benchmark cube's area −0.49 %
+        // that way, −0.44 % this way; docs/geometry.md).
         let mut field = vec![Vector3::zeros(); n];
-        for (st, s) in stencils.iter().zip(&kept) {
-            let v = s.normal_area * (-1.0 / h2);
-            for c in 0..8 {
-                field[st.corners[c] as usize] += v * st.w[c];
+        // The stencils of a batch in parallel, added in the points' order (the sums do
+        // not depend on the threads).
+        let count = oriented.points.len();
+        for start in (0..count).step_by(SPLAT_BATCH) {
+            let end = (start + SPLAT_BATCH).min(count);
+            let stencils: Vec<Option<Stencil>> = oriented.points[start..end]
+                .par_iter()
+                .map(|p| level.stencil(p))
+                .collect();
+            for (i, st) in (start..end).zip(stencils) {
+                let Some(st) = st else { continue };
+                let v = oriented.normals[i] * (-oriented.areas[i] / h2);
+                for c in 0..8 {
+                    field[st.corners[c] as usize] += v * st.w[c];
+                }
             }
         }
         field = filter(nb, field, filter_passes);
@@ -542,6 +561,10 @@ impl<'l> System<'l> {
             })
             .collect();
         drop(field);
+        let (stencils, kept): (Vec<Stencil>, Vec<&Sample>) = samples
+            .iter()
+            .filter_map(|s| level.stencil(&s.p).map(|st| (st, s)))
+            .unzip();
         let screen: Vec<f64> = kept.iter().map(|s| alpha * s.area / h2).collect();
         let mut diag: Vec<f64> = level
             .active
@@ -670,24 +693,27 @@ impl<'l> System<'l> {
     }
 }
 
-/// One sample of a level: the samples of a grid cell merged (the cell's area, the
-/// area-weighted mean position, the area-weighted normal sum). Coarse levels then
-/// cost as much as their grid, not as much as the cloud.
+/// The oriented points of a reconstruction: positions, unit outward normals, and the
+/// area each stands for.
+struct Oriented<'a> {
+    points: &'a [Vector3<f64>],
+    normals: &'a [Vector3<f64>],
+    areas: &'a [f64],
+}
+
+/// One sample of a level: the points of a grid cell merged (the cell's area and the
+/// area-weighted mean position), for the screening, the band's seeds and the level
+/// of χ. Their screening then costs as much as the level's cells with points, not as
+/// much as the cloud.
 struct Sample {
     /// The cell's index in the level's grid.
     cell: usize,
     p: Vector3<f64>,
     area: f64,
-    normal_area: Vector3<f64>,
 }
 
 /// Merges the points of every cell of `grid` (cells in index order: deterministic).
-fn aggregate(
-    grid: &Grid,
-    points: &[Vector3<f64>],
-    normals: &[Vector3<f64>],
-    areas: &[f64],
-) -> Vec<Sample> {
+fn aggregate(grid: &Grid, points: &[Vector3<f64>], areas: &[f64]) -> Vec<Sample> {
     let mut keyed: Vec<(usize, u32)> = points
         .par_iter()
         .enumerate()
@@ -705,13 +731,11 @@ fn aggregate(
             cell: keyed[start].0,
             p: Vector3::zeros(),
             area: 0.0,
-            normal_area: Vector3::zeros(),
         };
         for &(_, i) in &keyed[start..end] {
             let (i, a) = (i as usize, areas[i as usize]);
             s.p += points[i] * a;
             s.area += a;
-            s.normal_area += normals[i] * a;
         }
         if s.area > 0.0 {
             s.p /= s.area;
@@ -721,6 +745,9 @@ fn aggregate(
     }
     out
 }
+
+/// Points whose splat stencils are found at once (6 MB of stencils).
+const SPLAT_BATCH: usize = 1 << 16;
 
 /// Chunk of the deterministic reductions.
 const CHUNK: usize = 1 << 14;
@@ -1127,5 +1154,33 @@ mod tests {
         // volume are lost, nothing is gained.
         assert!((area / a0 - 1.0).abs() < 0.01, "area {area} vs {a0}");
         assert!((vol / v0 - 1.0).abs() < 0.005, "volume {vol} vs {v0}");
+    }
+
+    #[test]
+    fn denser_points_do_not_round_the_edges_more() {
+        // Each point is splatted on its own, so the two faces' normals stay apart in the
+        // cells along an edge however many points share a cell. (Splatted at their
+        // merged position, both normals sat inside the solid, and the edges rounded
+        // more as the points got denser: 0.964, 0.953, 0.980 cells below.) A cube rounded
+        // with radius r loses the area (2 − π/2) r · 24 a of its 12 edges of length 2a.
+        let a = 10.0;
+        let s = PoissonSettings {
+            depth: 6,
+            filter_passes: 0.0,
+            ..Default::default()
+        };
+        let mut last = f64::INFINITY;
+        // 1.8, 3.6 and 5.4 points per cell along each axis.
+        for m in [96, 192, 288] {
+            let (p, n) = cube(m, a);
+            let (mesh, rep) = reconstruct(&p, &n, &s).unwrap();
+            let lost = 24.0 * a * a - mesh.area();
+            let radius = lost / ((2.0 - std::f64::consts::FRAC_PI_2) * 24.0 * a) / rep.cell;
+            assert!(
+                radius > 0.0 && radius < 1.0 && radius <= last + 0.002,
+                "{m} points along an edge: radius {radius} cells after {last}"
+            );
+            last = radius;
+        }
     }
 }

@@ -60,7 +60,7 @@ impl MeshReconstruct {
                 // 2: depth chosen from the cloud's noise and spacing by default;
                 // 3: the filter over the vector field sized by the same rule;
                 // 4: sliver edges (under a hundredth of a cell) collapsed.
-                version: 4,
+                version: 5,
                 summary: "Surface reconstruction: screened Poisson (solids) or ball pivoting + thickness (foils)".into(),
                 doc: "poisson: screened Poisson reconstruction (Kazhdan & Hoppe 2013) on a grid of 2^depth cells \
                       over the cloud's largest extent, needs outward normals (pointcloud.clean makes them); \
