@@ -6,10 +6,10 @@
 //! indicator χ minimises Σ_edges (∇χ − V)² + α Σ_i wᵢ (χ(pᵢ) − ½)² with χ = 0 on the
 //! grid boundary, the pᵢ the points of a cell merged into one sample, wᵢ the surface
 //! area it stands for (in grid units). The first term is Poisson's equation, the second
-//! the screening that pins the surface to the samples and keeps sharp features sharp. The system is symmetric positive definite; it is solved
-//! coarse-to-fine (cascadic conjugate gradients with a Jacobi preconditioner, as the
-//! original Poisson reconstruction does), each level's solution prolonged as the start
-//! of the next.
+//! the screening that pins the surface to the samples and keeps sharp features sharp.
+//! The system is symmetric positive definite; it is solved coarse-to-fine (cascadic
+//! conjugate gradients with a Jacobi preconditioner, as the original Poisson
+//! reconstruction does), each level's solution prolonged as the start of the next.
 //!
 //! The coarsest level (2^(depth−5) cells) is solved on its whole grid. Each finer level
 //! holds only a band of nodes ([`super::lattice`]): those within a few cells of a cell
