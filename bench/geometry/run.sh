@@ -33,15 +33,7 @@ if [[ -z "${DRAGFLOW:-}" ]]; then
 fi
 DF=${DRAGFLOW:-$CARGO_TARGET_DIR/release/dragflow}
 
-if [[ -z "${O3D_PY:-}" ]]; then
-  VENV=$ROOT/bench/.venv-open3d
-  if ! "$VENV/bin/python" -c "import open3d" 2>/dev/null; then
-    log "installing open3d into bench/.venv-open3d"
-    python3 -m venv "$VENV"
-    "$VENV/bin/pip" install -q open3d numpy
-  fi
-  O3D_PY=$VENV/bin/python
-fi
+source "$ROOT/bench/open3d.sh"
 
 rm -rf "$WORK"
 mkdir -p "$WORK"

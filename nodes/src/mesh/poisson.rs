@@ -746,7 +746,7 @@ fn aggregate(grid: &Grid, points: &[Vector3<f64>], areas: &[f64]) -> Vec<Sample>
     out
 }
 
-/// Points whose splat stencils are found at once (6 MB of stencils).
+/// Points whose splat stencils are found at once (7 MB of stencils).
 const SPLAT_BATCH: usize = 1 << 16;
 
 /// Chunk of the deterministic reductions.
