@@ -8,6 +8,7 @@ Every summary figure is the median of its repetitions.
 """
 
 import json
+import os
 import statistics
 import sys
 
@@ -242,9 +243,14 @@ def main():
     text = "\n".join(head + md + env)
     with open(out_md, "w") as f:
         f.write(text + "\n")
-    with open(out_json, "w") as f:
-        json.dump({"meta": extra, "goals": goals, "summary": summary, "raw": raw}, f, indent=1)
-        f.write("\n")
+    # The committed result (bench/meta.py adds the run's date, commit and machine).
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(out_json))))
+    sys.path.insert(0, os.path.join(root, "bench"))
+    from meta import write_results
+
+    suite = os.path.basename(out_json)[: -len(".json")]
+    data = {"meta": extra, "goals": goals, "summary": summary, "raw": raw, "table_md": text + "\n"}
+    write_results(root, suite, data)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,8 @@
 # Workloads (see bench/README.md): S start-up (`--version` of each tool), A chain (200
 # dependent steps), B fan-in (200 independent steps + 1 gathering step), C hashing (1 GiB
 # through blake3), D planning 10,000 items.
-# Results: bench/results/latest.json (machine-readable), bench/results/latest.md (tables).
+# Results: bench/results/engine.json (committed; bench/README.md's tables are made from it)
+# and bench/results/engine.md (the same tables, not committed).
 #
 # Environment knobs (defaults are what the README reports):
 #   BENCH_N=200              steps per chain / fan-in
@@ -433,5 +434,5 @@ extra kernel "$(uname -sr)"
 extra filesystem "$(df -T "$WORK" | awk 'NR == 2 { print $2 }')"
 extra date "$(date -u +%Y-%m-%dT%H:%M:%SZ)"
 
-"$PY" "$BENCH/report.py" "$TIMES" "$EXTRA" "$RESULTS/latest.json" "$RESULTS/latest.md"
-cat "$RESULTS/latest.md"
+"$PY" "$BENCH/report.py" "$TIMES" "$EXTRA" "$RESULTS/engine.json" "$RESULTS/engine.md"
+cat "$RESULTS/engine.md"

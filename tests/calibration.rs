@@ -15,12 +15,51 @@ use dragflow_nodes::camera::Rig;
 use nalgebra::{Matrix3, Rotation3};
 use opencv::prelude::*;
 
-/// Relative error bound on fx, fy, cx, cy and |T| (the 0.3 %).
-const REL: f64 = 0.003;
-/// Bound on the rotation between the cameras, degrees.
-const ROTATION_DEG: f64 = 0.05;
-/// Bound on the stereo RMS reprojection error, px.
-const RMS_PX: f64 = 0.3;
+/// Bounds of one case against the simulator's rig: at most 1.5 times what the case
+/// achieves (2026-12-24; tests/baselines/figures/calibration_*.json holds the figures the
+/// docs print), but no relative bound under 1e-5, ten times the 1e-6 by which the
+/// calibration may differ between machines (the kinds declare it).
+struct Bounds {
+    /// Relative error of fx, fy, cx, cy, the worst of both cameras.
+    intrinsics: f64,
+    /// Relative error of |T|.
+    baseline: f64,
+    /// The rotation between the cameras, degrees.
+    rotation_deg: f64,
+    /// The stereo RMS reprojection error, px (with noise, the noise's level).
+    rms_px: f64,
+}
+
+/// 0.2 px-equivalent noise: cy right 0.123 %, |T| 0.0015 %, 0.0226°, RMS 0.199 px.
+const NOISY: Bounds = Bounds {
+    intrinsics: 0.00184,
+    baseline: 2.2e-5,
+    rotation_deg: 0.034,
+    rms_px: 0.298,
+};
+/// Strongly distorted lenses: 0.018 %, |T| 0.0001 % (floor), 0.0015°, RMS 0.034 px.
+const DISTORTED: Bounds = Bounds {
+    intrinsics: 0.00027,
+    baseline: 1e-5,
+    rotation_deg: 0.0022,
+    rms_px: 0.05,
+};
+/// The second rig: 0.0315 %, |T| 0.0046 %, 0.0060°, RMS 0.029 px.
+const SECOND_RIG: Bounds = Bounds {
+    intrinsics: 0.00047,
+    baseline: 6.9e-5,
+    rotation_deg: 0.009,
+    rms_px: 0.0435,
+};
+/// Pairs out of sync, dropped: 0.0287 %, |T| 0.0018 %, 0.0105°, RMS 0.036 px.
+const OUT_OF_SYNC: Bounds = Bounds {
+    intrinsics: 0.00043,
+    baseline: 2.7e-5,
+    rotation_deg: 0.0157,
+    rms_px: 0.053,
+};
+/// `calibrate.mono`, 10 views: cx 0.0887 %.
+const MONO_REL: f64 = 0.00133;
 
 fn pipeline(synth: &str, board: &str, calib: &str) -> String {
     format!(
@@ -75,13 +114,15 @@ fn angle_between(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
         .to_degrees()
 }
 
-/// Checks the bounds and prints the errors (they go into the closing note).
-fn assert_recovers(label: &str, cal: &StereoCalibration, truth: &Rig) {
+/// Checks a case's bounds, prints its errors and records them as figures `name`
+/// (common::figures; docs/calibration.md prints them).
+fn assert_recovers(label: &str, name: &str, cal: &StereoCalibration, truth: &Rig, bounds: &Bounds) {
     let est = cal.rig();
     let cams = [
         ("left", &est.left, &truth.left),
         ("right", &est.right, &truth.right),
     ];
+    let mut figures = serde_json::Map::new();
     for (side, e, t) in cams {
         let errs = [
             ("fx", rel(e.fx, t.fx)),
@@ -98,8 +139,13 @@ fn assert_recovers(label: &str, cal: &StereoCalibration, truth: &Rig) {
             e.dist[0],
             t.dist[0]
         );
-        for (name, v) in errs {
-            assert!(v < REL, "{label}: {side} {name} off by {:.4} %", v * 100.0);
+        for (param, v) in errs {
+            assert!(
+                v < bounds.intrinsics,
+                "{label}: {side} {param} off by {:.4} %",
+                v * 100.0
+            );
+            figures.insert(format!("{side}_{param}_rel"), serde_json::json!(v));
         }
     }
     let t_err = rel(cal.baseline_m(), truth.baseline_m());
@@ -116,12 +162,25 @@ fn assert_recovers(label: &str, cal: &StereoCalibration, truth: &Rig) {
         cal.rejected.len()
     );
     assert!(
-        t_err < REL,
+        t_err < bounds.baseline,
         "{label}: baseline off by {:.4} %",
         t_err * 100.0
     );
-    assert!(r_err < ROTATION_DEG, "{label}: rotation off by {r_err}°");
-    assert!(rms < RMS_PX, "{label}: stereo RMS {rms} px");
+    assert!(
+        r_err < bounds.rotation_deg,
+        "{label}: rotation off by {r_err}°"
+    );
+    assert!(rms < bounds.rms_px, "{label}: stereo RMS {rms} px");
+    for (k, v) in [
+        ("baseline_rel", serde_json::json!(t_err)),
+        ("rotation_deg", serde_json::json!(r_err)),
+        ("rms_stereo_px", serde_json::json!(rms)),
+        ("views", serde_json::json!(cal.views.len())),
+        ("rejected", serde_json::json!(cal.rejected.len())),
+    ] {
+        figures.insert(k.to_string(), v);
+    }
+    common::figures::record(name, &serde_json::Value::Object(figures));
 }
 
 #[test]
@@ -131,7 +190,13 @@ fn default_rig_is_recovered_under_0_2_px_equivalent_noise() {
     // stereo RMS below says so), far more than a good real setup.
     let synth = "blur_px = 1.5\nread_noise_dn = 10.0\ngain_dn_per_e = 0.5";
     let (cal, truth) = calibrate(&p, &pipeline(synth, BOARD_9X6, ""));
-    assert_recovers("default rig, 0.2 px noise", &cal, &truth);
+    assert_recovers(
+        "default rig, 0.2 px noise",
+        "calibration_noisy",
+        &cal,
+        &truth,
+        &NOISY,
+    );
     let rms = cal.rms_stereo_px.unwrap();
     assert!(
         rms > 0.15,
@@ -163,7 +228,13 @@ fn strongly_distorted_lens_is_recovered() {
     let p = Project::new();
     let synth = "dist = [-0.22, 0.06, 0.0004, -0.0003, 0.0]\nright_dist = [-0.20, 0.05, -0.0002, 0.0003, 0.0]";
     let (cal, truth) = calibrate(&p, &pipeline(synth, BOARD_9X6, ""));
-    assert_recovers("distorted lens", &cal, &truth);
+    assert_recovers(
+        "distorted lens",
+        "calibration_distorted",
+        &cal,
+        &truth,
+        &DISTORTED,
+    );
     // The distortion itself: the estimated and the true model must map the same rays to
     // the same pixels wherever the boards were seen (the coefficients trade off against
     // each other; the positions do not).
@@ -191,10 +262,12 @@ fn strongly_distorted_lens_is_recovered() {
         "distorted lens: worst model difference where boards were seen: left {:.3} px, right {:.3} px",
         worst[0], worst[1]
     );
-    assert!(worst[0] < 0.25 && worst[1] < 0.25, "{worst:?}");
+    // 1.5 times today's 0.128 px (left) and 0.102 px (right); k1 within 0.082 % and
+    // 0.050 % of the truth.
+    assert!(worst[0] < 0.19 && worst[1] < 0.15, "{worst:?}");
     for (e, t) in [(&est.left, &truth.left), (&est.right, &truth.right)] {
         assert!(
-            rel(e.dist[0], t.dist[0]) < 0.02,
+            rel(e.dist[0], t.dist[0]) < 0.0012,
             "k1 {} vs {}",
             e.dist[0],
             t.dist[0]
@@ -212,7 +285,13 @@ fn second_rig_with_other_focal_length_resolution_and_baseline() {
     let board = "board_cols = 7\nboard_rows = 5\nsquare_mm = 40";
     let (cal, truth) = calibrate(&p, &pipeline(synth, board, ""));
     assert_eq!((cal.image_width, cal.image_height), (1280, 1024));
-    assert_recovers("second rig", &cal, &truth);
+    assert_recovers(
+        "second rig",
+        "calibration_second_rig",
+        &cal,
+        &truth,
+        &SECOND_RIG,
+    );
 }
 
 /// Runs `code` with a Python that has cv2, if there is one.
@@ -465,8 +544,17 @@ fn mono_calibration_and_byte_identical_renders() {
         ("cy", cam.cy, rig.left.cy),
     ] {
         eprintln!("mono: {name} {e:.3} vs {t:.3} ({:.4} %)", rel(e, t) * 100.0);
-        assert!(rel(e, t) < REL, "{name}");
+        assert!(rel(e, t) < MONO_REL, "{name}");
     }
+    common::figures::record(
+        "calibration_mono",
+        &serde_json::json!({
+            "fx_rel": rel(cam.fx, rig.left.fx),
+            "fy_rel": rel(cam.fy, rig.left.fy),
+            "cx_rel": rel(cam.cx, rig.left.cx),
+            "cy_rel": rel(cam.cy, rig.left.cy),
+        }),
+    );
     assert!(cal.rms_px.unwrap() < 0.1);
     assert_eq!(cal.std_intrinsics.len(), 9);
     // OpenCV's sample names, for tools that read them.
@@ -678,7 +766,13 @@ fn pairs_out_of_sync_are_found_and_dropped_and_a_reprojection_limit_works() {
     }
     assert_eq!(clean.views.len(), 10);
     assert!(clean.rms_stereo_px.unwrap() < 0.1);
-    assert_recovers("out of sync, cleaned", &clean, &truth);
+    assert_recovers(
+        "out of sync, cleaned",
+        "calibration_out_of_sync",
+        &clean,
+        &truth,
+        &OUT_OF_SYNC,
+    );
 
     // A reprojection limit drops the views above it and calibrates again: a limit
     // between the third and fourth largest per-view errors drops three views.

@@ -69,11 +69,18 @@ fn pipeline(shape: &str, mass_kg: f64, seed: u64) -> String {
         .replace("SEED", &format!("seed = {seed}"))
 }
 
+// The bounds below are at most 1.5 times what each drop achieves (measured 2026-12-24;
+// tests/baselines/figures/coefficients_*.json holds the figures, which the docs print):
+// cube: full c_D 0.0417 of 0.903 (4.6 %), paper 0.0424 (4.7 %), full c_L 0.0196; cylinder:
+// full c_D 0.0357 of 0.962 (3.7 %), paper 0.334 (9.4 times the full balance's), full
+// c_L 0.0432 (paper 0.116); the σ covers 62 % and 84 % of the frames at 2σ.
+
 #[test]
 fn coefficients_of_a_tumbling_cube_against_the_truth() {
     // d_v of a 20 mm cube: (6/π)^(1/3) · 20 mm.
     let d_v = (6.0f64 / std::f64::consts::PI).cbrt() * 0.02;
     let f = check(
+        "coefficients_cube",
         "shape = \"cube\"\nedge_mm = 20\nmass_g = 0.245",
         41,
         0.245e-3,
@@ -81,21 +88,29 @@ fn coefficients_of_a_tumbling_cube_against_the_truth() {
     );
     // Near its terminal velocity the cube's balance is almost the paper's.
     assert!(
-        f.full_cd < 0.05 * f.truth_cd && f.paper_cd < 0.08 * f.truth_cd,
+        f.full_cd < 0.065 * f.truth_cd && f.paper_cd < 0.07 * f.truth_cd,
         "{f:?}"
     );
-    assert!(f.full_cl < 0.05, "{f:?}");
+    assert!(f.full_cl < 0.029, "{f:?}");
+    assert!(f.covered > 0.6, "{f:?}");
 }
 
 #[test]
 fn coefficients_of_a_tumbling_cylinder_against_the_truth() {
     // The default cylinder (a polygon prism: d_v from its geometry).
-    let f = check("shape = \"cylinder\"\nmass_g = 0.3", 42, 0.3e-3, None);
+    let f = check(
+        "coefficients_cylinder",
+        "shape = \"cylinder\"\nmass_g = 0.3",
+        42,
+        0.3e-3,
+        None,
+    );
     // Its drag and lift swing with its orientation (±4 m/s²): the paper's constant-
     // velocity balance is far off, the full balance follows.
-    assert!(f.full_cd < 0.08 * f.truth_cd, "{f:?}");
-    assert!(f.paper_cd > 3.0 * f.full_cd, "{f:?}");
-    assert!(f.full_cl < f.paper_cl, "{f:?}");
+    assert!(f.full_cd < 0.055 * f.truth_cd, "{f:?}");
+    assert!(f.paper_cd > 6.0 * f.full_cd, "{f:?}");
+    assert!(f.full_cl < 0.065 && f.full_cl < f.paper_cl, "{f:?}");
+    assert!(f.covered > 0.75, "{f:?}");
 }
 
 /// Median errors of one drop.
@@ -106,11 +121,14 @@ struct Figures {
     full_cl: f64,
     paper_cd: f64,
     paper_cl: f64,
+    /// Share of the frames whose |Δc_D| is under 2σ (the node's σ).
+    covered: f64,
 }
 
-/// Runs the pipeline for a shape, checks the arithmetic and the σ, returns the errors.
-/// `d_v`: the closed form where there is one, else the geometry's.
-fn check(shape: &str, seed: u64, mass: f64, d_v: Option<f64>) -> Figures {
+/// Runs the pipeline for a shape, checks the arithmetic and the σ, records the figures
+/// under `name` (common::figures) and returns them. `d_v`: the closed form where there is
+/// one, else the geometry's.
+fn check(name: &str, shape: &str, seed: u64, mass: f64, d_v: Option<f64>) -> Figures {
     let p = Project::new();
     p.write("p.toml", &pipeline(shape, mass, seed));
     p.run_ok("p.toml", &["-q"]);
@@ -193,13 +211,26 @@ fn check(shape: &str, seed: u64, mass: f64, d_v: Option<f64>) -> Figures {
          |c_L − truth|: full {full_cl:.4}, paper {paper_cl:.4}; |Δc_D| < 2σ on {:.0} % of frames",
         covered * 100.0
     );
-    assert!(covered > 0.6, "σ covers {covered}");
+    common::figures::record(
+        name,
+        &serde_json::json!({
+            "seed": seed,
+            "frames": checked,
+            "truth_cd_median": truth_cd,
+            "full_cd_median_abs_err": full_cd,
+            "full_cl_median_abs_err": full_cl,
+            "paper_cd_median_abs_err": paper_cd,
+            "paper_cl_median_abs_err": paper_cl,
+            "full_cd_within_2sigma": covered,
+        }),
+    );
     Figures {
         truth_cd,
         full_cd,
         full_cl,
         paper_cd,
         paper_cl,
+        covered,
     }
 }
 

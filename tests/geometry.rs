@@ -490,8 +490,9 @@ fn geometry_does_not_depend_on_the_sfm_scale_and_reruns_are_identical() {
             }
         }
     }
-    // Two scales, two seeds: the same cube within the noise.
-    assert!((areas[0] - areas[1]).abs() < 0.01 * 2400.0);
+    // Two scales, two seeds: the same cube within the noise (2386.51 and 2384.40 mm² on
+    // 2026-12-24, 0.088 % apart; the bound is 1.5 times that).
+    assert!((areas[0] - areas[1]).abs() < 0.0013 * 2400.0, "{areas:?}");
 }
 
 #[test]

@@ -15,8 +15,15 @@ use common::{CALIBRATION, Project, sorted};
 use serde_json::Value;
 
 /// The issue's bounds.
-const ORIENTATION_MEDIAN_DEG: f64 = 5.0;
-const FLOW_AREA_MEDIAN_PCT: f64 = 3.0;
+// Bounds at most 1.5 times what the drops below achieve (2026-12-24, match.orientation v5;
+// tests/baselines/figures/matching_seeds_41_42.json holds the figures the docs print):
+// orientation cube 1.80°, cylinder 1.54°; flow area cube 0.97 %, cylinder 1.63 %; the
+// paper's method 38.9° on the cube (21 times the refined error); 11 of 239 frames flagged
+// ambiguous.
+const CUBE_ORIENTATION_MEDIAN_DEG: f64 = 2.7;
+const CYLINDER_ORIENTATION_MEDIAN_DEG: f64 = 2.3;
+const CUBE_FLOW_AREA_MEDIAN_PCT: f64 = 1.45;
+const CYLINDER_FLOW_AREA_MEDIAN_PCT: f64 = 2.4;
 
 const PIPELINE: &str = r#"
 
@@ -141,8 +148,10 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
         "refined: cube {cube_err:.2}° ({cube_n} frames), cylinder axis {cyl_err:.2}° ({cyl_n} frames); paper (cube) {paper_err:.2}°; \
          flow area cube {cube_flow:.2} %, cylinder {cyl_flow:.2} %, paper (cube, eq. 8) {paper_flow:.2} %"
     );
-    assert!(cube_err < ORIENTATION_MEDIAN_DEG && cyl_err < ORIENTATION_MEDIAN_DEG);
-    assert!(cube_flow < FLOW_AREA_MEDIAN_PCT && cyl_flow < FLOW_AREA_MEDIAN_PCT);
+    assert!(cube_err < CUBE_ORIENTATION_MEDIAN_DEG, "{cube_err}°");
+    assert!(cyl_err < CYLINDER_ORIENTATION_MEDIAN_DEG, "{cyl_err}°");
+    assert!(cube_flow < CUBE_FLOW_AREA_MEDIAN_PCT, "{cube_flow} %");
+    assert!(cyl_flow < CYLINDER_FLOW_AREA_MEDIAN_PCT, "{cyl_flow} %");
     // Silhouettes cut by match.silhouettes give the orientations the matcher's own cut
     // gives, to the bit, for both methods (the paper's reads the left camera's only).
     for (own, shared) in [
@@ -190,10 +199,28 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
         median(clear.clone())
     );
     assert!(
-        flagged.len() * 5 <= flagged.len() + clear.len(),
+        flagged.len() * 100 <= 7 * (flagged.len() + clear.len()),
         "{} of {} frames ambiguous",
         flagged.len(),
         flagged.len() + clear.len()
+    );
+    common::figures::record(
+        "matching_seeds_41_42",
+        &serde_json::json!({
+            "cube_seed": 41,
+            "cylinder_seed": 42,
+            "calibration_views": 14,
+            "cube_orientation_median_deg": cube_err,
+            "cube_frames": cube_n,
+            "cylinder_orientation_median_deg": cyl_err,
+            "cylinder_frames": cyl_n,
+            "cube_orientation_median_deg_paper": paper_err,
+            "cube_flow_area_median_pct": cube_flow,
+            "cylinder_flow_area_median_pct": cyl_flow,
+            "cube_flow_area_eq8_median_pct_paper": paper_flow,
+            "ambiguous_frames": flagged.len(),
+            "frames": flagged.len() + clear.len(),
+        }),
     );
     // The report says the same: worst shape, and the paper's figure beside it.
     let close = |key: &str, want: f64| {
@@ -210,7 +237,7 @@ fn tumbling_cube_and_cylinder_meet_the_orientation_and_flow_area_targets() {
     assert_eq!(v["matched_frames"].as_u64(), Some((cube_n + cyl_n) as u64));
     // The refined matcher finds what the paper's does not.
     assert!(
-        paper_err > 3.0 * cube_err,
+        paper_err > 14.0 * cube_err,
         "paper {paper_err}° vs refined {cube_err}°"
     );
     assert!(
@@ -461,15 +488,17 @@ fn a_sheets_centre_track_follows_its_centre_where_the_silhouette_centroids_do_no
             rms * 1e3,
             speed * 100.0
         );
-        // Most matched frames keep a centre; the centre is within a millimetre of the
-        // true one, several times closer than the centroids' triangulation.
+        // Most matched frames keep a centre; the centre is within 0.65 mm of the true one
+        // (1.5 times the foil's 0.43 mm, 2026-12-24; the textile's 0.11 mm), several times
+        // closer than the centroids' triangulation.
         assert!(n * 10 >= c_n * 8, "{name}: {n} of {c_n} frames");
-        assert!(rms < 1.0e-3, "{name}: centre RMS {rms}");
+        assert!(rms < 0.65e-3, "{name}: centre RMS {rms}");
         assert!(
             rms * 3.0 < c_rms,
             "{name}: centre {rms} vs centroid {c_rms}"
         );
-        assert!(speed.abs() < 0.01, "{name}: speed {speed}");
+        // −0.13 % (foil) and +0.04 % (textile) today.
+        assert!(speed.abs() < 0.002, "{name}: speed {speed}");
         // The centroids stay in the table; frames without a centre say why.
         for r in &centre {
             assert!(r.contains_key("x_centroid_m"));

@@ -218,6 +218,7 @@ fn the_photogrammetry_defaults_hold_on_stations_they_were_not_chosen_for() {
     p.write("p.toml", &pipeline());
     p.run_ok("p.toml", &["-q"]);
     let mut failures = Vec::new();
+    let mut figures = Vec::new();
     eprintln!(
         "station | area dev | volume dev | scale dev | dark threshold | depth, cell/√(σs), filter passes"
     );
@@ -378,9 +379,26 @@ fn the_photogrammetry_defaults_hold_on_stations_they_were_not_chosen_for() {
         eprintln!(
             "{n} | {da:+.2} % | {dv:+.3} % | {ds:+.4} % | {threshold} | {rule}, {passes:.2} passes"
         );
+        figures.push(serde_json::json!({
+            "station": n,
+            "area_dev_pct": da,
+            "volume_dev_pct": dv,
+            "scale_dev_pct": ds,
+            "dark_threshold": threshold,
+            "depth": d["depth"],
+            "depth_rule": d["depth_rule"],
+            "cell_over_rule": if d["depth_rule"] == "auto" {
+                serde_json::json!(cell / (rule_cell / 2.5))
+            } else {
+                Value::Null
+            },
+            "filter_passes": passes,
+        }));
 
-        assert!(ds.abs() < 0.1, "{n}: scale {ds} % off");
-        let within = da.abs() < 2.0 && dv.abs() < 1.0;
+        // Bounds at most 1.5 times the worst station's figure (2026-12-24, mesh.reconstruct
+        // v5): area 0.76 % (the noisy sphere), volume 0.040 %, scale 0.0097 %.
+        assert!(ds.abs() < 0.0145, "{n}: scale {ds} % off");
+        let within = da.abs() < 1.14 && dv.abs() < 0.06;
         if s.recon.is_empty() && !within {
             failures.push(format!("{n}: area {da:+.2} %, volume {dv:+.3} %"));
         }
@@ -394,6 +412,7 @@ fn the_photogrammetry_defaults_hold_on_stations_they_were_not_chosen_for() {
     }
     assert!(
         failures.is_empty(),
-        "beyond area 2 % / volume 1 %: {failures:#?}"
+        "beyond area 1.14 % / volume 0.06 %: {failures:#?}"
     );
+    common::figures::record("stations", &Value::Array(figures));
 }

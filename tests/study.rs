@@ -10,13 +10,12 @@
 mod common;
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
-use std::process::Command;
+use std::path::{Path, PathBuf};
 
-use common::Project;
 use common::validation::{
-    assert_geometry, assert_orientation, assert_sphere_drag, assert_targets, report,
+    TrackingBounds, assert_geometry, assert_orientation, assert_sphere_drag, assert_targets, report,
 };
+use common::{Project, copy_dir};
 
 type Row = BTreeMap<String, String>;
 
@@ -80,15 +79,41 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
             truth.insert((d["particle"].clone(), t["frame"].clone()), t);
         }
     }
-    // Bounds per fraction on |mean − true mean| (%), c_D and c_L: the issue's targets,
-    // 5 and 10 for every fraction (full balance, the centre-of-volume track). The model
-    // fraction's c_L is left out: the sphere's and the cube's true lift is ~0.
-    let bounds: BTreeMap<&str, (f64, Option<f64>)> = [
-        ("model", (3.0, None)),
-        ("plastics", (5.0, Some(10.0))),
-        ("cardboard", (5.0, Some(10.0))),
-        ("foils", (5.0, Some(10.0))),
-        ("textiles", (5.0, Some(10.0))),
+    // Bounds per fraction on |mean − true mean| (%), c_D and c_L, and the least kept
+    // frames. Measured on 2026-12-24 (mesh.reconstruct v5, match.orientation v5; the
+    // golden outputs in tests/baselines/study hold the figures to the bit):
+    //   c_D: model 0.01, plastics 2.77, cardboard 1.28, foils 1.12, textiles 0.16 %;
+    //   c_L: plastics 1.76, cardboard 3.01, foils 0.81, textiles 4.83 %;
+    //   kept frames: model 283, plastics 214, cardboard 170, foils 99, textiles 169.
+    // A bound is 1.5 times its figure, or the figure plus half a point where that is
+    // more: these means move by about half a point whenever the meshes change
+    // (mesh.reconstruct v3, v4, v5 gave textiles' c_L 4.72, 4.32, 4.83 %), so a tighter
+    // bound would fail on a change that is no regression of the method. The frames are
+    // today's less 10 %. The model fraction's c_L is left out: the sphere's and the
+    // cube's true lift is ~0.
+    let bounds: BTreeMap<&str, (f64, Option<f64>, usize)> = [
+        ("model", (0.5, None, 255)),
+        ("plastics", (4.1, Some(2.6), 193)),
+        ("cardboard", (1.9, Some(4.5), 153)),
+        ("foils", (1.65, Some(1.3), 89)),
+        ("textiles", (0.66, Some(7.2), 152)),
+    ]
+    .into();
+    // Kept frames per particle, today's less 10 % (one kept frame would do otherwise):
+    // c01 76, c02 94, f01 34, f02 65, cube 95, cylinder 83, sphere 105, p01 106, p02 108,
+    // t01 80, t02 89.
+    let min_frames: BTreeMap<&str, usize> = [
+        ("c01", 68),
+        ("c02", 85),
+        ("f01", 31),
+        ("f02", 59),
+        ("cube", 86),
+        ("cylinder", 75),
+        ("sphere", 95),
+        ("p01", 95),
+        ("p02", 97),
+        ("t01", 72),
+        ("t02", 80),
     ]
     .into();
     let mut worst_cd: f64 = 0.0;
@@ -102,11 +127,15 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
             .filter(|r| &r["fraction"] == name && r["outlier"] == "false")
             .collect();
         assert!(!kept.is_empty(), "{name}");
-        // Every particle of the fraction contributes.
-        let members: BTreeSet<&String> = kept.iter().map(|r| &r["particle"]).collect();
+        // Every particle of the fraction contributes, with about today's frames.
         for (pa, fr) in &fraction_of {
             if fr == name {
-                assert!(members.contains(pa), "{pa} has no kept frame");
+                let n = kept.iter().filter(|r| &r["particle"] == pa).count();
+                let least = min_frames[pa.as_str()];
+                assert!(
+                    n >= least,
+                    "{pa}: {n} kept frames, today's less 10 % is {least}"
+                );
             }
         }
         let cd: Vec<f64> = kept.iter().map(|r| num(r, "cd")).collect();
@@ -133,7 +162,12 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
             name.clone(),
             [kept.len() as f64, mean(&cd), tcd, mean(&cl), tcl, vy],
         );
-        let (bcd, bcl) = bounds[name.as_str()];
+        let (bcd, bcl, least) = bounds[name.as_str()];
+        assert!(
+            kept.len() >= least,
+            "{name}: {} kept frames, today's less 10 % is {least}",
+            kept.len()
+        );
         assert!(dcd < bcd, "{name}: c_D mean off by {dcd:.2} %");
         if let Some(b) = bcl {
             assert!(dcl < b, "{name}: c_L mean off by {dcl:.2} %");
@@ -200,7 +234,7 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         html.contains(&format!("study {hash}")),
         "the provenance lacks the pipeline's hash"
     );
-    check_in_chromium(&p.path().join("out/report/report.html"), names.len());
+    common::browser::check_in_chromium(&p.path().join("out/report/report.html"), names.len(), 3);
 
     // ---- the validation: the study included and compared with its truth -----------------
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
@@ -229,6 +263,13 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         &v,
         0.3e-3,
         closed_form,
+        // 1.5 times today's figures (2026-12-24): position 0.086 %, terminal velocity
+        // 0.013 % against both, eq. 7's error 11.8 times the fit's.
+        &TrackingBounds {
+            position_pct: 0.128,
+            terminal_pct: 0.02,
+            fit_gain: 7.9,
+        },
     );
     // Eight depths as in Table 2.
     assert_eq!(v["position_table"].as_array().unwrap().len(), 8);
@@ -236,8 +277,9 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     assert_orientation(&p, "validation.toml", &v);
     assert_sphere_drag(&p, "validation.toml", &v);
     assert_eq!(v["sphere_cd"], v["sphere_cd_mean"]);
+    // 0.033 % today (assert_sphere_drag says why the bound is 0.13 %).
     assert!(
-        v["sphere_cd_dev_pct"].as_f64().unwrap() < 1.0,
+        v["sphere_cd_dev_pct"].as_f64().unwrap() < 0.13,
         "{}",
         v["sphere_cd_dev_pct"]
     );
@@ -288,9 +330,9 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         v["fraction_cd_mean_dev_pct_max_paper"].as_f64().unwrap(),
         v["fraction_cl_mean_dev_pct_max_paper"].as_f64().unwrap()
     );
-    // The issue's targets, from the report.
+    // The worst fractions' bounds above (plastics' c_D, textiles' c_L), from the report.
     assert!(
-        worst_cd < 5.0 && worst_cl < 10.0,
+        worst_cd < 4.1 && worst_cl < 7.2,
         "{worst_cd} %, {worst_cl} %"
     );
     // The cube and the cylinder of the study inside their literature ranges, the sphere
@@ -301,7 +343,8 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
             m["particle"], m["cd_mean"], m["literature_lo"], m["literature_hi"]
         );
         match m["particle"].as_str().unwrap() {
-            "sphere" => assert!(m["literature_dev_pct"].as_f64().unwrap() < 3.0, "{m}"),
+            // 0.11 % from 0.47 today; the fraction means' half-point rule.
+            "sphere" => assert!(m["literature_dev_pct"].as_f64().unwrap() < 0.6, "{m}"),
             _ => assert_eq!(m["within_literature"], serde_json::json!(true), "{m}"),
         }
     }
@@ -313,6 +356,9 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     assert!(figures.len() >= 18, "{md}");
     assert!(figures.iter().all(|l| l.ends_with("(simulated) |")), "{md}");
     eprintln!("{md}");
+
+    // ---- the golden outputs that CI checks (scripts/regression.sh) -----------------------
+    check_golden_outputs(&p);
 
     // ---- reruns ---------------------------------------------------------------------------
     // A matching parameter: matching and what follows rerun, nothing before it.
@@ -381,63 +427,103 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     assert!(again.contains("distributions"));
 }
 
-/// Opens `page` in headless Chromium inside a frame of a test page that, once everything
-/// has loaded, writes how many of the report's images decoded to a non-empty size.
-fn check_in_chromium(page: &Path, images: usize) {
-    let chromium = ["chromium", "chromium-browser", "google-chrome"]
-        .into_iter()
-        .find(|c| Command::new(c).arg("--version").output().is_ok_and(|o| o.status.success()))
-        .expect("Chromium is needed for this test (Debian: apt-get install chromium; scripts/test.sh installs it)");
-    let dir = page.parent().unwrap();
-    let probe = dir.join("probe.html");
-    std::fs::write(
-        &probe,
-        r#"<!DOCTYPE html><html><body><iframe id="f" src="report.html" width="1200" height="900"></iframe>
-<pre id="out">pending</pre>
-<script>
-document.getElementById('f').addEventListener('load', () => {
-  const d = document.getElementById('f').contentDocument;
-  const imgs = Array.from(d.images);
-  const ok = imgs.filter(i => i.complete && i.naturalWidth > 0 && i.naturalHeight > 0).length;
-  const tables = d.querySelectorAll('table').length;
-  document.getElementById('out').textContent = `images ${ok}/${imgs.length} tables ${tables} title ${d.title}`;
-});
-</script></body></html>"#,
-    )
-    .unwrap();
-    let out = Command::new(chromium)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--allow-file-access-from-files",
-            "--virtual-time-budget=10000",
-            "--dump-dom",
-        ])
-        .arg(format!("file://{}", probe.display()))
-        .output()
-        .unwrap();
-    let dom = String::from_utf8_lossy(&out.stdout);
-    let line = dom
-        .lines()
-        .find(|l| l.contains("<pre id=\"out\">"))
-        .unwrap_or_else(|| {
-            panic!(
-                "no result in Chromium's DOM: {dom}\n{}",
-                String::from_utf8_lossy(&out.stderr)
-            )
-        });
-    eprintln!("chromium: {line}");
-    assert!(
-        line.contains(&format!("images {images}/{images}")),
-        "{line}"
+/// The study's golden outputs (tests/baselines/study), which `scripts/regression.sh`
+/// checks in CI against a run from nothing.
+fn golden_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/baselines/study")
+}
+
+/// The per-fraction table in the golden outputs.
+const GOLDEN_FRACTIONS: &str = "distributions/distributions/fractions.csv";
+
+/// This run's outputs agree with the committed golden files; the check fails, naming the
+/// file and column, when any fraction's mean c_D or c_L is 10 % off in them, and when the
+/// force balance's acceleration window is changed (a plausible regression: every
+/// coefficient moves a little).
+fn check_golden_outputs(p: &Project) {
+    let golden = golden_dir();
+    let golden_arg = golden.to_str().unwrap();
+    let r = p.dragflow(&["baseline", "check", "validation.toml", golden_arg]);
+    assert_eq!(
+        r.code, 0,
+        "the study's outputs differ from tests/baselines/study; after a change that is meant \
+         to move them, run `bash scripts/regression.sh --save` and `python3 scripts/figures.py`:\n{}{}",
+        r.stdout, r.stderr
     );
-    assert!(line.contains("tables "), "{line}");
-    let tables: usize = line
-        .split("tables ")
-        .nth(1)
-        .and_then(|s| s.split(' ').next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(0);
-    assert!(tables >= 3, "{line}");
+    assert!(r.stdout.contains("within tolerance"), "{}", r.stdout);
+
+    // Every fraction's mean c_D and c_L, 10 % off in a copy of the golden files.
+    let text = std::fs::read_to_string(golden.join(GOLDEN_FRACTIONS)).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    let fraction = header.iter().position(|h| *h == "fraction").unwrap();
+    let edited = p.path().join("golden-edited");
+    let mut failed = 0;
+    for column in ["cd_mean", "cl_mean"] {
+        let c = header.iter().position(|h| *h == column).unwrap();
+        for row in 1..lines.len() {
+            let _ = std::fs::remove_dir_all(&edited);
+            copy_dir(&golden, &edited);
+            let mut cells: Vec<String> = lines[row].split(',').map(str::to_string).collect();
+            let x: f64 = cells[c].parse().unwrap();
+            cells[c] = format!("{:?}", x * 1.1);
+            let mut out: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+            out[row] = cells.join(",");
+            std::fs::write(edited.join(GOLDEN_FRACTIONS), out.join("\n") + "\n").unwrap();
+            let r = p.dragflow(&[
+                "baseline",
+                "check",
+                "validation.toml",
+                edited.to_str().unwrap(),
+            ]);
+            let name = lines[row].split(',').nth(fraction).unwrap();
+            assert_eq!(r.code, 1, "{name} {column} 10 % off passed: {}", r.stdout);
+            let line = format!("{GOLDEN_FRACTIONS}: {column}: ");
+            assert!(
+                r.stdout.contains(&line) && r.stdout.contains("1 of 5 beyond"),
+                "{name} {column}: {}",
+                r.stdout
+            );
+            failed += 1;
+        }
+    }
+    assert_eq!(failed, 10, "five fractions, two columns");
+
+    // A changed acceleration window (0.02 s -> 0.03 s): the coefficients and everything
+    // computed from them drift, and the check says which columns.
+    let window = ["--set", "coeffs.accel_half_window_s=0.03"];
+    p.run_ok("validation.toml", &["-q", window[0], window[1]]);
+    let r = p.dragflow(&[
+        "baseline",
+        "check",
+        "validation.toml",
+        golden_arg,
+        window[0],
+        window[1],
+    ]);
+    assert_eq!(r.code, 1, "{}", r.stdout);
+    for drift in [
+        format!("{GOLDEN_FRACTIONS}: cd_mean: "),
+        format!("{GOLDEN_FRACTIONS}: cl_mean: "),
+        // A wider window leaves the frames at the ends of each track without a fitted
+        // acceleration: fewer rows.
+        "distributions/distributions/rows.csv: ".to_string(),
+        "validation/report/validation.json: fraction_cd_mean_dev_pct_max: ".to_string(),
+    ] {
+        assert!(
+            r.stdout.contains(&drift),
+            "no drift `{drift}` in {}",
+            r.stdout
+        );
+    }
+    // The paper's balance does not use the window: its columns hold.
+    assert!(
+        !r.stdout.contains("fraction_cd_mean_dev_pct_max_paper:"),
+        "{}",
+        r.stdout
+    );
+    eprintln!(
+        "golden outputs: the acceleration window 0.03 s: {} drifting columns",
+        r.stdout.lines().filter(|l| l.starts_with("  ")).count()
+    );
 }

@@ -10,7 +10,9 @@ use std::path::Path;
 
 use common::Project;
 use common::images::{read_gray, write_ffv1, write_gray};
-use common::validation::{POSITION_DEV_PCT, assert_targets, position_from_tables, validation};
+use common::validation::{
+    POSITION_DEV_PCT, TrackingBounds, assert_targets, position_from_tables, validation,
+};
 use opencv::core::{Mat, Point, Scalar};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -48,14 +50,22 @@ fn second_rig_and_particle_meet_the_same_targets() {
     let v = validation(&p, &second_pipeline(rig));
     // √(2 · 0.15 g · g / (ρ · π (10 mm)² · 0.47)).
     let reference = (2.0 * 0.15e-3 * 9.81 / (1.204 * std::f64::consts::PI * 1e-4 * 0.47)).sqrt();
-    assert_targets(
+    let figures = assert_targets(
         "second rig (1280×1024, 8 mm, b 0.35 m, 250 fps), 20 mm 0.15 g sphere",
         &p,
         "p.toml",
         &v,
         0.15e-3,
         reference,
+        // 1.5 times today's figures (2026-12-24): position 0.072 %, terminal velocity
+        // 0.035 % against both, eq. 7's error 13.5 times the fit's.
+        &TrackingBounds {
+            position_pct: 0.108,
+            terminal_pct: 0.053,
+            fit_gain: 9.0,
+        },
     );
+    common::figures::record("tracking_second_rig", &figures);
 }
 
 /// Scenes the tracking defaults were not chosen for: (name, `synth.shape` lines of the
@@ -109,6 +119,7 @@ fn perturbed_scenes_hold_the_position_bound_with_the_auto_threshold() {
     // The fixed threshold may fail outright in a bright scene: keep going past it.
     p.dragflow(&["run", "p.toml", "-q", "--keep-going"]);
     let mut failures = Vec::new();
+    let mut figures = Vec::new();
     for (k, (name, _, _)) in PERTURBED.iter().enumerate() {
         for method in ["fixed", "otsu", "auto"] {
             let track = format!("track{k}_{method}");
@@ -126,6 +137,13 @@ fn perturbed_scenes_hold_the_position_bound_with_the_auto_threshold() {
                 "perturbed | {name} | {method} | position mean deviation {dev:.3} % | {} of {depths} depths",
                 depths - missing
             );
+            figures.push(serde_json::json!({
+                "scene": name,
+                "method": method,
+                "position_mean_dev_pct": if dev.is_finite() { serde_json::json!(dev) } else { serde_json::Value::Null },
+                "depths": depths,
+                "depths_found": depths - missing,
+            }));
             if missing > 0 || dev.is_nan() || dev >= POSITION_DEV_PCT {
                 failures.push(format!(
                     "{name}, {method}: {dev:.3} %, {missing} depths missing"
@@ -133,15 +151,32 @@ fn perturbed_scenes_hold_the_position_bound_with_the_auto_threshold() {
             }
         }
     }
-    // `auto` holds in every scene that changes one thing. All three at once (a dark
-    // particle on a bright, noisy background) is beyond it at the nearest depth, where
-    // the sphere's shaded half is 4σ above the background and its silhouette splits in
-    // two: the depth is reported missing, the others must hold (docs/tracking.md).
-    let auto_failures: Vec<&String> = failures
-        .iter()
-        .filter(|f| f.contains(", auto:") && !f.starts_with("all three"))
-        .collect();
-    assert!(auto_failures.is_empty(), "{auto_failures:?}");
+    common::figures::record(
+        "tracking_perturbed",
+        &serde_json::Value::Array(figures.clone()),
+    );
+    let dev_of = |scene: &str, method: &str| -> (f64, u64) {
+        let f = figures
+            .iter()
+            .find(|f| f["scene"] == scene && f["method"] == method)
+            .unwrap();
+        (
+            f["position_mean_dev_pct"].as_f64().unwrap_or(f64::NAN),
+            f["depths"].as_u64().unwrap() - f["depths_found"].as_u64().unwrap(),
+        )
+    };
+    // `auto` holds in every scene that changes one thing, within 1.5 times its worst
+    // figure there today (0.078 %, 2026-12-24). All three at once (a dark particle on a
+    // bright, noisy background) is beyond it at the nearest depth, where the sphere's
+    // shaded half is 4σ above the background and its silhouette splits in two: the
+    // depth is reported missing, the others must hold (docs/tracking.md).
+    for (name, _, _) in &PERTURBED[..PERTURBED.len() - 1] {
+        let (dev, missing) = dev_of(name, "auto");
+        assert!(
+            missing == 0 && dev < 0.117,
+            "{name}, auto: {dev} %, {missing} depths missing"
+        );
+    }
     let k = PERTURBED.len() - 1;
     let (dev, depths, missing) = position_from_tables(
         &p,
@@ -149,14 +184,18 @@ fn perturbed_scenes_hold_the_position_bound_with_the_auto_threshold() {
         &format!("track{k}_auto"),
         &format!("hanging{k}.truth"),
     );
+    // 0.172 % with one depth missing today.
     assert!(
-        missing <= 1 && depths == 5 && dev < POSITION_DEV_PCT,
+        missing <= 1 && depths == 5 && dev < 0.26,
         "{dev} % with {missing} missing"
     );
-    // The fixed default holds in the scene it was chosen for.
+    // The fixed default and Otsu's hold in the scene the default was chosen for (0.082 %
+    // and 0.174 % today).
+    let (fixed, missing_fixed) = dev_of("default scene", "fixed");
+    let (otsu, missing_otsu) = dev_of("default scene", "otsu");
     assert!(
-        !failures.iter().any(|f| f.starts_with("default scene")),
-        "{failures:?}"
+        missing_fixed == 0 && fixed < 0.123 && missing_otsu == 0 && otsu < 0.26,
+        "default scene: fixed {fixed} %, otsu {otsu} %; {failures:?}"
     );
 }
 
@@ -254,7 +293,8 @@ fn frames_from_disk_with_bad_frames_are_marked_and_the_rest_measured() {
     // Otsu's threshold measures the same depths as the fixed one. Grey-weighted
     // centroids lean towards the lit side of the particle, which the two cameras see
     // from opposite sides: a small depth bias the binary centroid (the default) avoids.
-    for (node, bound) in [("track_otsu", 0.003), ("track_intensity", 0.01)] {
+    // Bounds: 1.5 times today's worst depth errors (0.227 % and 0.392 %, 2026-12-24).
+    for (node, bound) in [("track_otsu", 0.0034), ("track_intensity", 0.0058)] {
         export(&p, node, &format!("out/{node}"));
         let mut worst = 0.0f64;
         for (k, r) in p
@@ -492,7 +532,9 @@ fn tumbling_cube_obeys_its_force_balance_and_is_tracked() {
         "cube: {valid} valid frames, worst position error {:.3} % of depth",
         worst * 100.0
     );
-    assert!(valid > 80 && worst < 0.005);
+    // 179 valid frames and 0.292 % today (2026-12-24): the frames within 10 %, the error
+    // within 1.5 times.
+    assert!(valid >= 161 && worst < 0.0044, "{valid} frames, {worst}");
 }
 
 #[test]

@@ -1,14 +1,16 @@
 """Checks that dragflow's and pandas' statistics agree (every statistic of every group,
-relative 1e-9, counts exactly) and writes the benchmark's table.
+relative 1e-9, counts exactly) and writes bench/results/aggregate.json (with the run's
+date, commit and machine; scripts/figures.py makes the README's table from it).
 
-    python compare.py OUT_DIR TIMES_JSONL RESULTS_PREFIX
+    python compare.py OUT_DIR TIMES_JSONL
 """
 import json
+import os
 import sys
 
 import pandas as pd
 
-out, times, prefix = sys.argv[1:4]
+out, times = sys.argv[1:3]
 ours = pd.read_csv(f"{out}/fractions.csv").set_index("fraction")
 theirs = pd.read_csv(f"{out}/pandas_fractions.csv").set_index("fraction")
 worst = 0.0
@@ -42,12 +44,12 @@ result = {
     "worst_relative_difference": worst,
     "kept_rows": int(ours["n"].sum()),
 }
-json.dump(result, open(f"{prefix}.json", "w"), indent=2)
-with open(f"{prefix}.md", "w") as f:
-    f.write("| rows | dragflow (Polars) | pandas | pandas / dragflow | statistics agree to |\n")
-    f.write("|---|---|---|---|---|\n")
-    f.write(
-        f"| {rows:,} | {med['dragflow']:.3f} s | {med['pandas']:.3f} s | "
-        f"{med['pandas'] / med['dragflow']:.1f}× | {worst:.1e} |\n"
-    )
-print(open(f"{prefix}.md").read())
+result["raw"] = runs
+result["pandas_version"] = pd.__version__
+root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.join(root, "bench"))
+from meta import write_results  # noqa: E402
+
+print(f"dragflow {med['dragflow']:.3f} s, pandas {med['pandas']:.3f} s "
+      f"({med['pandas'] / med['dragflow']:.2f}x), worst relative difference {worst:.1e}")
+print("wrote", write_results(root, "aggregate", result))

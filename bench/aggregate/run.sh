@@ -10,7 +10,7 @@
 #
 # Knobs: BENCH_ROWS=1000000, BENCH_REPS=5 (medians reported), PROFILE=dev|release (dev,
 # the profile of the tests and the study script, optimises dependencies at level 3).
-# Results: bench/results/aggregate.json and .md.
+# Results: bench/results/aggregate.json (committed; the README tables are made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -56,4 +56,4 @@ for rep in $(seq "$REPS"); do
     log "$tool rep $rep: $s s"
   done
 done
-"$PY" bench/aggregate/compare.py "$WORK" "$WORK/times.jsonl" "$RESULTS/aggregate"
+"$PY" bench/aggregate/compare.py "$WORK" "$WORK/times.jsonl"

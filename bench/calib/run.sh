@@ -5,7 +5,7 @@
 #   bash bench/calib/run.sh        (from the repository root; ~2 minutes plus the build)
 #
 # Knobs: BENCH_REPS=5 (repetitions, medians reported), DRAGFLOW=/path/to/bin.
-# Results: bench/results/calib.json and bench/results/calib.md.
+# Results: bench/results/calib.json (committed; bench/README.md's table is made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -51,8 +51,10 @@ log "rendering 20 pairs"
 : >"$WORK/samples.txt"
 for rep in $(seq "$REPS"); do
   for j in 1 2; do
-    line=$("$DF" run "$WORK/calib.toml" --force calib -j "$j" -v 2>&1 | grep "corner detection")
-    total=$("$DF" run "$WORK/calib.toml" --force calib -j "$j" --json -q | "$PY" -c \
+    # -j says how many nodes run at once; the node detects on rayon's pool, whose size
+    # RAYON_NUM_THREADS sets.
+    line=$(RAYON_NUM_THREADS=$j "$DF" run "$WORK/calib.toml" --force calib -j "$j" -v 2>&1 | grep "corner detection")
+    total=$(RAYON_NUM_THREADS=$j "$DF" run "$WORK/calib.toml" --force calib -j "$j" --json -q | "$PY" -c \
       "import json,sys; print([n for n in json.load(sys.stdin)['nodes'] if n['id']=='calib'][0]['seconds'])")
     detect=$(sed -E 's/.*corner detection ([0-9.]+) s.*/\1/' <<<"$line")
     echo "dragflow j$j $detect $total" >>"$WORK/samples.txt"
@@ -111,7 +113,6 @@ out["noisy"] = {
     "dragflow_fx_left_err_pct": abs(noisy_cal["K1"][0][0] - fx_true) / fx_true * 100,
     "python_fx_left_err_pct": abs(noisy_py["fx_left"] - fx_true) / fx_true * 100,
 }
-json.dump(out, open(os.path.join(results, "calib.json"), "w"), indent=2, sort_keys=True)
 d1, d2, p = out["dragflow_j1"], out["dragflow_j2"], out["python_opencv"]
 a = out["accuracy"]
 md = f"""| 20 pairs, 1920×1080 | corner detection (40 images) | whole calibration |
@@ -132,6 +133,10 @@ Noisy images (blur 1.5 px, read noise 10 DN, gain 0.5 DN/e⁻; one run): corner 
 stereo RMS {out['noisy']['dragflow_rms_stereo_px']:.3f} and {out['noisy']['python_rms_stereo_px']:.3f} px;
 fx off by {out['noisy']['dragflow_fx_left_err_pct']:.3f} % and {out['noisy']['python_fx_left_err_pct']:.3f} %.
 """
-open(os.path.join(results, "calib.md"), "w").write(md)
+out["table_md"] = md
 print(md)
+root = os.path.dirname(os.path.dirname(os.path.abspath(results)))
+sys.path.insert(0, os.path.join(root, "bench"))
+from meta import write_results  # noqa: E402
+print("wrote", write_results(root, "calib", out))
 PYEOF

@@ -15,7 +15,7 @@
 # pointcloud.clean → mesh.reconstruct → mesh.scale → mesh.properties, defaults).
 #
 # Knobs: BENCH_REPS=3 (repetitions, medians reported), DRAGFLOW=/path/to/bin,
-# O3D_PY=/path/to/python-with-open3d. Results: bench/results/geometry.json and .md.
+# O3D_PY=/path/to/python-with-open3d. Results: bench/results/geometry.json (committed; bench/README.md's table is made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -218,7 +218,6 @@ out = {
     "chain_s": chain,
     "repetitions": len(runs),
 }
-json.dump(out, open(f"{results}/geometry.json", "w"), indent=2)
 md = f"""| step (1 M-point cube cloud, 2 cores) | dragflow | Open3D {out['open3d_version']} | ratio |
 |---|---|---|---|
 | read + cleanup (dark, cluster, outliers, voxel, normals) | {df_clean:.2f} s | {o3_clean:.2f} s | Open3D / dragflow {o3_clean / df_clean:.2f}× |
@@ -230,6 +229,11 @@ md = f"""| step (1 M-point cube cloud, 2 cores) | dragflow | Open3D {out['open3d
 | Poisson depth 10 | {t10:.1f} s, {rss10_mb:.0f} MB, {out['depth_10']['faces']} faces | | |
 | geometry chain of one particle (sfm → clean → Poisson → scale → properties) | {chain['total']:.2f} s | | |
 """
-open(f"{results}/geometry.md", "w").write(md)
+out["table_md"] = md
 print(md)
+import os  # noqa: E402
+root = os.path.dirname(os.path.dirname(os.path.abspath(results)))
+sys.path.insert(0, os.path.join(root, "bench"))
+from meta import write_results  # noqa: E402
+print("wrote", write_results(root, "geometry", out))
 PY

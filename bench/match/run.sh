@@ -2,8 +2,8 @@
 # Matching benchmark: how long match.orientation takes per frame against how long
 # track.stereo takes for the same drop (the issue's goal: matching a whole track takes
 # less time than tracking it), for banks of N = 2000 and 10000 views, on the simulated
-# cube and cylinder and on the cube reconstructed by the photogrammetry chain (~800 k
-# faces, matched through its bank's simplified copy).
+# cube and cylinder and on the cube reconstructed by the photogrammetry chain (matched
+# through its bank's simplified copy).
 #
 #   bash bench/match/run.sh          (from the repository root; ~5 minutes on 2 cores)
 #
@@ -11,7 +11,7 @@
 # (the nodes use rayon's pool, all cores, whatever -j): track.stereo decodes the frames
 # and tracks them; match.orientation decodes them again, cuts both silhouettes and
 # matches them. Medians of BENCH_REPS=3 runs. DRAGFLOW=/path/to/bin skips the build.
-# Results: bench/results/match.json and .md.
+# Results: bench/results/match.json (committed; bench/README.md's table is made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -75,13 +75,15 @@ for ((r = 0; r < REPS; r++)); do
     echo "$node $s" >>"$WORK/times.txt"
   done
 done
-for t in track_cube_tumble track_cylinder_tumble; do
+for t in track_cube_tumble track_cylinder_tumble views_recon_2000; do
   "$DF" show "$WORK/p.toml" "$t" --out "$WORK/$t" >/dev/null
 done
 
-python3 - "$WORK" "$RESULTS" "$(python3 -c "print($EPOCHREALTIME - $T_START)")" "$LOAD_START" <<'PY'
-import csv, datetime, json, os, statistics, subprocess, sys
-work, results, total_s, load = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
+python3 - "$WORK" "$ROOT" "$(python3 -c "print($EPOCHREALTIME - $T_START)")" "$LOAD_START" <<'PY'
+import csv, json, os, statistics, sys
+work, root, total_s, load = sys.argv[1], sys.argv[2], float(sys.argv[3]), sys.argv[4]
+sys.path.insert(0, f"{root}/bench")
+from meta import write_results
 times = {}
 for line in open(f"{work}/times.txt"):
     k, s = line.split()
@@ -90,7 +92,10 @@ med = {k: statistics.median(v) for k, v in times.items()}
 frames = {t: sum(1 for r in csv.DictReader(open(f"{work}/{t}/table.csv")) if r["valid"] == "true")
           for t in ("track_cube_tumble", "track_cylinder_tumble")}
 track_of = {"cube": "track_cube_tumble", "cylinder": "track_cylinder_tumble", "recon": "track_cube_tumble"}
-names = {"cube": "cube (12 faces)", "cylinder": "cylinder", "recon": "reconstructed cube (~844 k faces, simplified copy)"}
+faces = json.load(open(f"{work}/views_recon_2000/bank.json"))["simplification"]
+names = {"cube": "cube (12 faces)", "cylinder": "cylinder",
+         "recon": "reconstructed cube ({} faces, drawn from {})".format(
+             *(f"{n:,}".replace(",", " ") for n in (faces["faces_full"], faces["faces"])))}
 rows, cases = [], {}
 for tag in ("cube", "cylinder", "recon"):
     t = track_of[tag]
@@ -99,15 +104,10 @@ for tag in ("cube", "cylinder", "recon"):
         cases[f"{tag}_{n}"] = {"mesh": names[tag], "views": n, "valid_frames": frames[t],
                                "match_s": m, "track_s": med[t], "match_ms_per_frame": 1e3 * m / frames[t],
                                "match_over_track": m / med[t]}
-try:
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-except OSError:
-    commit = ""
-out = {"date": datetime.date.today().isoformat(), "commit": commit, "cpus": os.cpu_count(), "cases": cases,
+out = {"cpus": os.cpu_count(), "cases": cases,
        "seconds": times, "script_seconds": total_s, "load_average_start": load,
        "goal": {"what": "match.orientation takes less time than track.stereo for the same drop",
                 "met": all(c["match_over_track"] < 1.0 for c in cases.values())}}
-json.dump(out, open(f"{results}/match.json", "w"), indent=2)
 md = [f"| {os.cpu_count()} cores, -j 1, medians of {len(next(iter(times.values())))} | bank N | valid frames | "
       "match.orientation | per frame | track.stereo (same drop) | match / track |", "|---|---|---|---|---|---|---|"]
 for c in cases.values():
@@ -115,7 +115,8 @@ for c in cases.values():
               f"{c['match_ms_per_frame']:.0f} ms | {c['track_s']:.2f} s | **{c['match_over_track']:.1f}×** |")
 g = out["goal"]
 text = "\n".join(md) + f"\n\nGoal (matching a track takes less time than tracking it): **{'met' if g['met'] else 'not met'}**.\n"
-text += f"\n{out['date']}, commit {commit}, {os.cpu_count()} cores, load {load} at the start; script {total_s:.0f} s.\n"
-open(f"{results}/match.md", "w").write(text)
+text += f"\nThe script took {total_s:.0f} s; load {load} at the start.\n"
+out["table_md"] = text
 print(text)
+print("wrote", write_results(root, "match", out, float(load.split()[0])))
 PY

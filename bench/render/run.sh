@@ -25,7 +25,7 @@
 # ~17 s a run on each side), BENCH_ONLY="sphere torus cube", BENCH_PERF=0 (no perf profile),
 # BENCH_WAIT_IDLE=SECONDS (first wait until the 1-minute load average drops below 0.5),
 # DRAGFLOW=/path/to/bin, O3D_PY=/path/to/python-with-open3d.
-# Results: bench/results/render.json and .md.
+# Results: bench/results/render.json (committed; bench/README.md's table is made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -306,7 +306,6 @@ out = {
     "script_seconds": total_s,
     "load_average": load,
 }
-json.dump(out, open(f"{results}/render.json", "w"), indent=2)
 
 cores = out["machine"]["cpus"]
 v = lambda x: f"{x:,.0f}"
@@ -348,8 +347,11 @@ if goal and "cast_rays_views_per_s" in goal["open3d_detail"]:
     od = goal["open3d_detail"]
     md += (f"Open3D cast_rays instead of test_occlusions (sphere): {v(od['cast_rays_views_per_s'])} views/s, "
            f"masks identical to test_occlusions' but for {od['cast_rays_vs_occlusions_pixels']} pixels.\n")
-md += (f"\n{out['date']}, commit {commit}, {out['machine']['cpu']}, {cores} cores, load {load['start']} at the start; "
-       f"script {total_s:.0f} s.\n")
-open(f"{results}/render.md", "w").write(md)
+md += f"\nThe script took {total_s:.0f} s; load {load['start']} at the start.\n"
+out["table_md"] = md
 print(md)
+root = os.path.dirname(os.path.dirname(os.path.abspath(results)))
+sys.path.insert(0, os.path.join(root, "bench"))
+from meta import write_results  # noqa: E402
+print("wrote", write_results(root, "render", out, float(load["start"].split()[0])))
 PY

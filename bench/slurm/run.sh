@@ -13,7 +13,7 @@
 #   sudo bash bench/slurm/run.sh            (from the repository root; a few minutes)
 #
 # N=500 sets the fan-out width; DRAGFLOW_SLURM_CPUS=16 the node's job slots. DRAGFLOW=/path/to/bin skips the build. Results:
-# bench/results/slurm.json and slurm.md.
+# bench/results/slurm.json (committed; bench/README.md's table is made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -160,21 +160,22 @@ else
   record "snakemake-slurm-$SM_N" "nan" "$sm_note"
 fi
 
-python3 - "$TIMES" "$RESULTS" "$N" "$SM_N" <<'PY'
+python3 - "$TIMES" "$ROOT" "$N" "$SM_N" <<'PY'
 import json, sys
-times, results, n, sm_n = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+times, root, n, sm_n = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+sys.path.insert(0, f"{root}/bench")
+from meta import write_results
 rows = [l.rstrip("\n").split("\t") for l in open(times) if l.strip()]
 t = {r[0]: (float(r[1]), r[2]) for r in rows}
-json.dump({"n": n, "sm_n": sm_n, "runs": {k: {"seconds": v[0], "note": v[1]} for k, v in t.items()}},
-          open(f"{results}/slurm.json", "w"), indent=2, sort_keys=True)
-with open(f"{results}/slurm.md", "w") as f:
-    f.write("| run | seconds | note |\n|---|---|---|\n")
-    for k, (s, note) in t.items():
-        f.write(f"| {k} | {s:.2f} | {note} |\n")
-    if "local" in t and "slurm-cold" in t:
-        f.write(f"\nslurm cold / local cold ({n} items) = {t['slurm-cold'][0] / t['local'][0]:.1f}x\n")
-    a, b = t.get(f"snakemake-slurm-{sm_n}"), t.get(f"slurm-cold-{sm_n}")
-    if a and b and a[0] == a[0]:
-        f.write(f"snakemake slurm / dragflow slurm ({sm_n} items) = {a[0] / b[0]:.1f}x\n")
-print(open(f"{results}/slurm.md").read())
+md = "| run | seconds | note |\n|---|---|---|\n"
+for k, (s, note) in t.items():
+    md += f"| {k} | {s:.2f} | {note} |\n"
+if "local" in t and "slurm-cold" in t:
+    md += f"\nslurm cold / local cold ({n} items) = {t['slurm-cold'][0] / t['local'][0]:.1f}x\n"
+a, b = t.get(f"snakemake-slurm-{sm_n}"), t.get(f"slurm-cold-{sm_n}")
+if a and b and a[0] == a[0]:
+    md += f"snakemake slurm / dragflow slurm ({sm_n} items) = {a[0] / b[0]:.1f}x\n"
+print(md)
+out = {"n": n, "sm_n": sm_n, "runs": {k: {"seconds": v[0], "note": v[1]} for k, v in t.items()}, "table_md": md}
+print("wrote", write_results(root, "slurm", out))
 PY

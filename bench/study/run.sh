@@ -8,7 +8,8 @@
 #   bash bench/study/run.sh          (from the repository root; ~15 minutes on 2 cores)
 #
 # DRAGFLOW=/path/to/bin skips the build (default: the dev-profile binary the study script
-# uses). Results: bench/results/study.json and .md.
+# uses). Results: bench/results/study.json (committed; scripts/figures.py makes the
+# README's table from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -45,19 +46,20 @@ PY
   log "$name: $(tail -1 "$WORK/steps.jsonl")"
 }
 
+LOAD0=$(cut -d" " -f1 /proc/loadavg)
 : > "$WORK/steps.jsonl"
 step cold
 step noop
 step threshold --set track.threshold=45
 step views --set track.threshold=45 --set params.views=1000
 
-python3 - "$WORK/steps.jsonl" "$RESULTS" <<'PY'
+python3 - "$WORK/steps.jsonl" "$ROOT" "$LOAD0" <<'PY'
 import json, sys
+sys.path.insert(0, f"{sys.argv[2]}/bench")
+from meta import write_results
 steps = [json.loads(l) for l in open(sys.argv[1])]
-json.dump(steps, open(f"{sys.argv[2]}/study.json", "w"), indent=1)
-with open(f"{sys.argv[2]}/study.md", "w") as f:
-    f.write("| run | wall time (s) | instances rerun |\n|---|---|---|\n")
-    for s in steps:
-        f.write(f"| {s['step']} | {s['seconds']:.1f} | {s['ran']} of {s['instances']} ({100 * s['ran'] / s['instances']:.0f} %) |\n")
-print(open(f"{sys.argv[2]}/study.md").read())
+path = write_results(sys.argv[2], "study", {"steps": steps}, float(sys.argv[3]))
+for s in steps:
+    print(f"{s['step']:>10}: {s['seconds']:8.1f} s, {s['ran']} of {s['instances']} instances ran")
+print(f"wrote {path}")
 PY

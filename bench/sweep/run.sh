@@ -12,7 +12,7 @@
 #   bash bench/sweep/run.sh          (from the repository root; ~15 minutes on 2 cores)
 #
 # DRAGFLOW=/path/to/bin skips the build (default: the dev-profile binary, as the study
-# benchmark). Results: bench/results/sweep.json and sweep.md.
+# benchmark). Results: bench/results/sweep.json (committed; the README tables are made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -227,8 +227,10 @@ done_n=$(grep -c Success <<<"$st" || true)
 record trivial_dvc "$(elapsed "$t0" "$t1")" "9 experiments"
 fi
 
-python3 - "$TIMES" "$WORK/facts.txt" "$RESULTS" <<'PY'
+python3 - "$TIMES" "$WORK/facts.txt" "$ROOT" <<'PY'
 import json, sys
+sys.path.insert(0, f"{sys.argv[3]}/bench")
+from meta import write_results
 times = {}
 notes = {}
 for line in open(sys.argv[1]):
@@ -237,19 +239,14 @@ for line in open(sys.argv[1]):
     notes[name] = note
 facts = dict(l.split() for l in open(sys.argv[2]))
 out = {"times_s": times, "notes": notes}
-with open(f"{sys.argv[3]}/sweep.md", "w") as f:
-    f.write("| measurement | wall time | per point | note |\n|---|---|---|---|\n")
-    if "study_sweep" in times:
-        cold = sum(v for k, v in times.items() if k.startswith("study_cold_"))
-        sweep = times["study_sweep"]
-        out.update({"study_nine_cold_s": cold, "study_sweep_over_nine_cold": sweep / cold,
-                    "study_independent_instances": int(facts["independent_instances"])})
-        f.write(f"| study, 3 × 3 sweep, cold | {sweep:.1f} s | {sweep/9:.1f} s | {notes['study_sweep']} |\n")
-        f.write(f"| study, nine independent cold runs | {cold:.1f} s | {cold/9:.1f} s | {facts['independent_instances']} instances ran |\n")
-        f.write(f"| ratio | {100*sweep/cold:.0f} % (goal ≤ 40 %) | | |\n")
-    for tool in [t for t in ["dragflow", "snakemake", "dvc"] if f"trivial_{t}" in times]:
-        t = times[f"trivial_{tool}"]
-        f.write(f"| trivial 3 × 3, {tool} | {t:.2f} s | {1000*t/9:.0f} ms | {notes[f'trivial_{tool}']} |\n")
-json.dump(out, open(f"{sys.argv[3]}/sweep.json", "w"), indent=1)
-print(open(f"{sys.argv[3]}/sweep.md").read())
+if "study_sweep" in times:
+    cold = sum(v for k, v in times.items() if k.startswith("study_cold_"))
+    sweep = times["study_sweep"]
+    out.update({"study_nine_cold_s": cold, "study_sweep_over_nine_cold": sweep / cold,
+                "study_independent_instances": int(facts["independent_instances"])})
+    print(f"study: 3 x 3 sweep {sweep:.1f} s, nine cold runs {cold:.1f} s ({100 * sweep / cold:.0f} %)")
+for name in sorted(times):
+    if name.startswith("trivial_"):
+        print(f"{name}: {times[name]:.2f} s ({notes[name]})")
+print("wrote", write_results(sys.argv[3], "sweep", out))
 PY

@@ -7,7 +7,7 @@
 #   bash bench/track/run.sh        (from the repository root; ~3 minutes plus the build)
 #
 # Knobs: BENCH_REPS=5 (repetitions, medians reported), DRAGFLOW=/path/to/bin,
-# DECODE_FLOOR=/path/to/decode_floor. Results: bench/results/track.json and track.md.
+# DECODE_FLOOR=/path/to/decode_floor. Results: bench/results/track.json (committed; bench/README.md's table is made from it).
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
@@ -120,7 +120,6 @@ out = {
     "frames_with_a_position": {"dragflow": df_valid, "python": py_valid},
     "samples": {"synth_drop_s": sim, "track_s": track, "decode_floor_s": floor, "python_s": python},
 }
-json.dump(out, open(f"{res}/track.json", "w"), indent=2)
 md = f"""| what (500 pairs, 1920×1080 PNG, {frame_bytes/1e6:.0f} MB) | time | pairs/s |
 |---|---|---|
 | synth.drop (render + write) | {m['sim']:.2f} s | {pairs/m['sim']:.0f} |
@@ -130,6 +129,11 @@ md = f"""| what (500 pairs, 1920×1080 PNG, {frame_bytes/1e6:.0f} MB) | time | p
 
 track.stereo is {m['track']/m['floor']:.2f}× the decode floor and {m['python']/m['track']:.2f}× faster than the Python script.
 """
-open(f"{res}/track.md", "w").write(md)
+out["table_md"] = md
 print(md)
+import os  # noqa: E402
+root = os.path.dirname(os.path.dirname(os.path.abspath(res)))
+sys.path.insert(0, os.path.join(root, "bench"))
+from meta import write_results  # noqa: E402
+print("wrote", write_results(root, "track", out))
 PY

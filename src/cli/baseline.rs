@@ -1,7 +1,7 @@
 //! `dragflow baseline save|check PIPELINE DIR`: golden outputs for regression tests.
 //!
-//! `save` copies the small outputs of the computed pipeline (tables as CSV, JSON, CSV
-//! and text files up to `--max-file-kb`) into `DIR/INSTANCE/PORT/FILE`, with `baseline.json`
+//! `save` copies the small outputs of the computed pipeline (tables as CSV, JSON, CSV,
+//! text and Markdown files up to `--max-file-kb`) into `DIR/INSTANCE/PORT/FILE`, with `baseline.json`
 //! listing them and a `tolerances.toml` to edit. `check` compares the computed outputs
 //! with them value by value and exits 1 with one line per drift beyond tolerance.
 //! Both read the cache: run the pipeline first (`dragflow run P && dragflow baseline
@@ -76,8 +76,10 @@ fn selected(l: &Loaded, nodes: &[String]) -> Result<Vec<usize>, CliError> {
     Ok(v)
 }
 
+/// The files a baseline keeps: tables, JSON and text (Markdown reports too), all of which
+/// `check` compares value by value.
 fn golden_ext(file: &str) -> bool {
-    [".parquet", ".json", ".csv", ".txt"]
+    [".parquet", ".json", ".csv", ".txt", ".md"]
         .iter()
         .any(|e| file.ends_with(e))
 }

@@ -99,17 +99,46 @@ impl Tolerances {
         Ok(t)
     }
 
-    /// The tolerance of `column` in table `table` of node `node`.
+    /// The tolerance of `column` in table `table` of node `node`. In a JSON file the
+    /// "column" is the value's path (`fraction_table[2].cd_mean`); an entry may name it
+    /// whole, without its indices (`fraction_table.cd_mean`, every row) or by its last key
+    /// (`cd_mean`, as a table's column), each of those most specific first.
     pub fn of(&self, node: &str, table: &str, column: &str) -> Tolerance {
-        [
-            format!("{node}.{table}.{column}"),
-            format!("{node}.{column}"),
-            column.to_string(),
-        ]
-        .iter()
-        .find_map(|k| self.columns.get(k).copied())
-        .unwrap_or(self.default)
+        let mut names = vec![column.to_string()];
+        let without_indices = strip_indices(column);
+        if without_indices != column {
+            names.push(without_indices.clone());
+        }
+        if let Some((_, leaf)) = without_indices.rsplit_once('.') {
+            names.push(leaf.to_string());
+        }
+        names
+            .iter()
+            .flat_map(|c| {
+                [
+                    format!("{node}.{table}.{c}"),
+                    format!("{node}.{c}"),
+                    c.clone(),
+                ]
+            })
+            .find_map(|k| self.columns.get(&k).copied())
+            .unwrap_or(self.default)
     }
+}
+
+/// `a[3].b[0]` -> `a.b`.
+fn strip_indices(path: &str) -> String {
+    let mut out = String::with_capacity(path.len());
+    let mut depth = 0usize;
+    for c in path.chars() {
+        match c {
+            '[' => depth += 1,
+            ']' => depth = depth.saturating_sub(1),
+            _ if depth == 0 => out.push(c),
+            _ => {}
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -129,6 +158,27 @@ mod tests {
         assert_eq!(t.of("distributions", "fractions", "cd_mean").rtol, 1e-3);
         assert_eq!(t.of("distributions", "particles", "cd_mean").rtol, 1e-6);
         assert_eq!(t.of("x", "table", "v").rtol, 1e-9);
+        // JSON paths: whole, without indices, or by the last key.
+        assert_eq!(
+            t.of("v", "validation", "fraction_table[2].cd_mean").rtol,
+            1e-6
+        );
+        assert_eq!(
+            t.of("distributions", "fractions", "table[0].cd_mean").rtol,
+            1e-3,
+            "the node's and table's entry for the leaf"
+        );
+        std::fs::write(
+            &p,
+            "rtol = 1e-9\n[columns]\n\"fraction_table.frames\" = { rtol = 0.0 }\nframes = { rtol = 0.5 }\n",
+        )
+        .unwrap();
+        let t = Tolerances::read(&p).unwrap();
+        assert_eq!(t.of("v", "v", "fraction_table[1].frames").rtol, 0.0);
+        assert_eq!(t.of("v", "v", "model_table[1].frames").rtol, 0.5);
+        assert_eq!(t.of("v", "v", "frames").rtol, 0.5);
+        assert_eq!(t.of("v", "v", "fraction_table[1].cd").rtol, 1e-9);
+        assert_eq!(strip_indices("a[3].b[10].c"), "a.b.c");
         std::fs::write(&p, "rtl = 1\n").unwrap();
         assert!(
             Tolerances::read(&p)

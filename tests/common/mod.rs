@@ -2,6 +2,8 @@
 //! a temporary directory and read its `--json` reports.
 #![allow(dead_code)]
 
+pub mod browser;
+pub mod figures;
 pub mod images;
 pub mod orientation;
 pub mod validation;
@@ -177,4 +179,19 @@ pub fn sorted(v: &[&str]) -> Vec<String> {
     let mut v: Vec<String> = v.iter().map(|s| s.to_string()).collect();
     v.sort();
     v
+}
+
+/// Copies the folder `from` to `to`, recursively (the test's own copies of committed
+/// folders, e.g. golden outputs to edit).
+pub fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let (src, dst) = (e.path(), to.join(e.file_name()));
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&src, &dst);
+        } else {
+            std::fs::copy(&src, &dst).unwrap();
+        }
+    }
 }

@@ -22,10 +22,20 @@ pub fn report(p: &Project, pipeline: &str, node: &str) -> Value {
     serde_json::from_str(&p.read(&format!("{dir}/validation.json"))).unwrap()
 }
 
-/// The issue's bounds.
+/// The tracking issue's bound on the position deviation, for scenes the defaults were not
+/// chosen on (tests/tracking.rs's perturbed scenes, whose figures reach 0.25 %).
 pub const POSITION_DEV_PCT: f64 = 0.3;
-pub const TERMINAL_DEV_PCT: f64 = 0.5;
-pub const FIT_GAIN: f64 = 5.0;
+
+/// Bounds of `assert_targets` for one rig: each at most 1.5 times what the rig achieves
+/// (its caller says the figures and their date).
+pub struct TrackingBounds {
+    /// Mean position deviation over the depths, %.
+    pub position_pct: f64,
+    /// Terminal velocity against the reference and against the simulated velocity, %.
+    pub terminal_pct: f64,
+    /// The least ratio of eq. 7's RMS velocity error to the fit's.
+    pub fit_gain: f64,
+}
 
 /// `report.validation`'s defaults, which both validation pipelines use: the part of
 /// the drop used, air density and gravity (the simulator's too).
@@ -159,7 +169,7 @@ fn velocity_from_tables(p: &Project, pipeline: &str, mass_kg: f64) -> VelocityFi
 /// recomputed from the exported track and truth tables, independently of the report's
 /// code, and compared with the report's keys; `mass_kg` is the falling sphere's true
 /// mass and `closed_form_mps` √(2mg/(ρ·π r²·c_D)) from its nominal size. Prints the
-/// figures for the closing note.
+/// figures and returns them (for common::figures).
 pub fn assert_targets(
     label: &str,
     p: &Project,
@@ -167,7 +177,8 @@ pub fn assert_targets(
     v: &Value,
     mass_kg: f64,
     closed_form_mps: f64,
-) {
+    bounds: &TrackingBounds,
+) -> Value {
     let (pos, depths, missing) =
         position_from_tables(p, pipeline, "track_hanging", "hanging.truth");
     let f = velocity_from_tables(p, pipeline, mass_kg);
@@ -228,19 +239,19 @@ pub fn assert_targets(
         "{label}: a depth without a valid frame fails the check"
     );
     assert!(
-        pos < POSITION_DEV_PCT,
+        pos < bounds.position_pct,
         "{label}: position deviation {pos} %"
     );
     assert!(
-        term < TERMINAL_DEV_PCT,
+        term < bounds.terminal_pct,
         "{label}: terminal velocity deviation {term} %"
     );
     assert!(
-        term_truth < TERMINAL_DEV_PCT,
+        term_truth < bounds.terminal_pct,
         "{label}: terminal velocity against the simulated {term_truth} %"
     );
     assert!(
-        f.rms_ptv / f.rms_fit >= FIT_GAIN,
+        f.rms_ptv / f.rms_fit >= bounds.fit_gain,
         "{label}: fit {} vs ptv {}",
         f.rms_fit,
         f.rms_ptv
@@ -252,6 +263,16 @@ pub fn assert_targets(
         "{label}: reference {} vs closed form {closed_form_mps}",
         f.reference
     );
+    serde_json::json!({
+        "position_mean_dev_pct": pos,
+        "depths": depths,
+        "terminal_velocity_mps": f.measured,
+        "terminal_velocity_reference_mps": f.reference,
+        "terminal_velocity_dev_pct": term,
+        "terminal_velocity_truth_dev_pct": term_truth,
+        "velocity_rms_error_ptv_mps": f.rms_ptv,
+        "velocity_rms_error_fit_mps": f.rms_fit,
+    })
 }
 
 /// The falling sphere's c_D (paper §4.1: 0.48 against 0.47) through the reconstructed
@@ -275,8 +296,11 @@ pub fn assert_sphere_drag(p: &Project, pipeline: &str, v: &Value) {
         "sphere c_D {cd:.4} against {cd_true:.4} ({dev:.2} %, {} frames)",
         m.len()
     );
-    assert!(m.len() > 100, "{}", m.len());
-    assert!(dev < 3.0, "sphere c_D {cd} vs {cd_true}");
+    // 194 frames and 0.033 % today. The bound is today's figure plus 0.1 point rather
+    // than 1.5 times it: the flow area comes from the reconstructed ball, whose area
+    // moved by up to 0.1 point between versions of mesh.reconstruct.
+    assert!(m.len() > 175, "{}", m.len());
+    assert!(dev < 0.13, "sphere c_D {cd} vs {cd_true}");
     let close = |key: &str, want: f64| {
         let got = v[key].as_f64().unwrap_or(f64::NAN);
         assert!(
@@ -310,8 +334,13 @@ pub fn assert_orientation(p: &Project, pipeline: &str, v: &Value) {
         "orientation: cube {cube_err:.2}°, cylinder {cyl_err:.2}°; flow area: cube {cube_flow:.2} %, \
          cylinder {cyl_flow:.2} %, cube through the reconstructed mesh {recon:.2} %"
     );
-    assert!(cube_err < 5.0 && cyl_err < 5.0);
-    assert!(cube_flow < 3.0 && cyl_flow < 3.0 && recon < 3.0);
+    // 1.5 times today's figures (2026-12-24): cube 1.89°, cylinder 1.10°; flow area cube
+    // 0.68 %, cylinder 1.61 %, through the reconstructed cube 0.50 %.
+    assert!(cube_err < 2.8 && cyl_err < 1.65, "{cube_err}°, {cyl_err}°");
+    assert!(
+        cube_flow < 1.0 && cyl_flow < 2.4 && recon < 0.75,
+        "{cube_flow} %, {cyl_flow} %, {recon} %"
+    );
     let close = |key: &str, want: f64| {
         let got = v[key].as_f64().unwrap_or(f64::NAN);
         assert!(
@@ -326,8 +355,9 @@ pub fn assert_orientation(p: &Project, pipeline: &str, v: &Value) {
     let sweep = v["orientation_err_vs_views"].as_object().unwrap();
     let sizes: Vec<&str> = sweep.keys().map(String::as_str).collect();
     assert_eq!(sizes, ["100", "10000", "2000", "500"]);
+    // The worst bank size today: N = 100, 2.01°.
     assert!(
-        sweep.values().all(|e| e.as_f64().is_some_and(|e| e < 5.0)),
+        sweep.values().all(|e| e.as_f64().is_some_and(|e| e < 3.0)),
         "{sweep:?}"
     );
     // The reconstructed mesh was drawn from a simplified copy within the 0.2 % bound.
@@ -435,10 +465,15 @@ pub fn assert_geometry(p: &Project, pipeline: &str, v: &Value) {
         v[k].as_f64()
             .unwrap_or_else(|| panic!("validation.json lacks {k}"))
     };
+    // At most 1.5 times today's figures (2026-12-24, mesh.reconstruct v5): cube 0.436,
+    // 0.0041, 0.023 %; sphere 0.273, 0.0090, 0.0070 %; foil 0.779, 0.767, 1.087 %. Where
+    // 1.5 times is within 0.005 points of the figure (the volumes and the sphere's
+    // inertia), the figure plus 0.005 points: versions 3 to 5 of mesh.reconstruct moved
+    // the volumes by up to 0.003 points.
     let bounds = [
-        ("cube", 1.0, 1.0, 1.5),
-        ("sphere", 0.5, 0.1, 0.1),
-        ("foil", 1.5, 1.5, 2.0),
+        ("cube", 0.65, 0.0091, 0.035),
+        ("sphere", 0.41, 0.014, 0.012),
+        ("foil", 1.17, 1.15, 1.63),
     ];
     for (name, area, volume, inertia) in bounds {
         let (a, vol, i) = (
