@@ -120,6 +120,8 @@ enum Command {
         json: bool,
         #[command(flatten)]
         executor: cli::executor::ExecutorArgs,
+        #[command(flatten)]
+        summary: cli::sweep::SummaryArgs,
     },
     /// Run one instance from a ticket file against the cache (what a Slurm task of
     /// `--executor slurm` runs on a compute node).
@@ -372,6 +374,7 @@ fn main() -> ExitCode {
             plan,
             json,
             executor,
+            summary,
         } => cli::sweep::sweep(
             &ctx,
             &p.pipeline,
@@ -386,6 +389,7 @@ fn main() -> ExitCode {
                 json,
                 plan,
                 executor,
+                summary,
             },
         ),
         Command::ExecNode { ticket } => cli::executor::exec_node(&ctx, &ticket),

@@ -248,7 +248,7 @@ fn bad_dimensions_and_metrics_are_refused_before_anything_runs() {
     let p = Project::new();
     p.write("chain.toml", CHAIN);
     p.write("words.txt", "one two three\n");
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 9] = [
         (&["--grid", "dubble.x=1,2"], "sweep: no node `dubble`"),
         (
             &["--grid", "params.factr=1,2"],
@@ -263,6 +263,32 @@ fn bad_dimensions_and_metrics_are_refused_before_anything_runs() {
             "metric `nope.x`: no node `nope`",
         ),
         (&[], "has no [sweep] table and no --grid or --zip"),
+        (
+            &["--grid", "params.factor=1,2", "--resolution", "params.nope"],
+            "--resolution params.nope: `params.nope` is not swept",
+        ),
+        (
+            &[
+                "--grid",
+                "params.factor=1,2",
+                "--resolution",
+                "params.factor:finer",
+            ],
+            "`finer` is not `larger` or `smaller`",
+        ),
+        (
+            &[
+                "--grid",
+                "params.factor=1,2",
+                "--reference",
+                "params.factor=9",
+            ],
+            "`9` is not one of the swept values of `params.factor`",
+        ),
+        (
+            &["--grid", "params.factor=1,2", "--converged-rtol=-1"],
+            "not a relative tolerance",
+        ),
     ];
     for (extra, expected) in cases {
         let mut args = vec!["sweep", "chain.toml"];
@@ -315,4 +341,286 @@ fn a_failing_point_does_not_stop_the_others() {
     // `count` and `label` do not depend on the factor: one each.
     assert_eq!(st["count"], "ran");
     assert_eq!(st["label"], "ran");
+}
+
+/// The (colour, marker) of each series in each panel of a sweep's SVG, read from what is
+/// drawn: every marker inside a series' group must have the group's colour and shape.
+fn panel_styles(svg: &str) -> BTreeMap<String, Vec<(String, String)>> {
+    let attr = |s: &str, name: &str| -> String {
+        let key = format!("{name}=\"");
+        let start = s.find(&key).map(|i| i + key.len()).unwrap_or(0);
+        s[start..].split('"').next().unwrap_or("").to_string()
+    };
+    let mut out = BTreeMap::new();
+    for chunk in svg.split("<g data-panel=\"").skip(1) {
+        let name = chunk.split('"').next().unwrap().to_string();
+        let mut styles = Vec::new();
+        for series in chunk.split("<g data-series=").skip(1) {
+            let body = series.split("</g>").next().unwrap();
+            let (colour, marker) = (attr(body, "data-colour"), attr(body, "data-marker"));
+            let drawn: Vec<&str> = body.split("data-marker=\"").skip(2).collect();
+            assert!(!drawn.is_empty(), "a series without markers in {name}");
+            for d in drawn {
+                assert_eq!(d.split('"').next(), Some(marker.as_str()), "{name}: {body}");
+                assert_eq!(attr(d, "fill"), colour, "{name}: {body}");
+            }
+            assert!(
+                body.contains("<polyline points=")
+                    && attr(body.split("<polyline").nth(1).unwrap(), "stroke") == colour
+            );
+            styles.push((colour, marker));
+        }
+        out.insert(name, styles);
+    }
+    out
+}
+
+/// The largest x coordinate of the paths and lines of the legend's entries.
+fn legend_right_edge(svg: &str) -> f64 {
+    let mut right = f64::NEG_INFINITY;
+    for entry in svg.split("<g data-legend=").skip(1) {
+        let body = entry.split("</g>").next().unwrap();
+        for d in body.split(" d=\"").skip(1) {
+            let d = d.split('"').next().unwrap();
+            let numbers: Vec<f64> = d
+                .split(|c: char| c.is_ascii_alphabetic() || c == ' ')
+                .filter(|t| !t.is_empty())
+                .map(|t| t.parse().unwrap())
+                .collect();
+            for x in numbers.iter().step_by(2) {
+                right = right.max(*x);
+            }
+        }
+    }
+    right
+}
+
+#[test]
+fn the_studys_sweep_reads_as_a_panel_per_fraction_with_a_sensitivity_summary() {
+    // The README's sweep (the study, threshold × bank size) on one particle per fraction
+    // and smaller banks, so that it runs in the test's time.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    let p = Project::new();
+    common::copy_dir(&root.join("study"), &p.path().join("study"));
+    std::fs::copy(root.join("study.toml"), p.path().join("study.toml")).unwrap();
+    let keep = ["sphere", "p01", "c01", "f01", "t01"];
+    let filter = |file: &str, col: usize| {
+        let text = std::fs::read_to_string(root.join("study").join(file)).unwrap();
+        let mut lines = text.lines();
+        let mut out = format!("{}\n", lines.next().unwrap());
+        for l in lines.filter(|l| keep.contains(&l.split(',').nth(col).unwrap())) {
+            out.push_str(l);
+            out.push('\n');
+        }
+        p.write(&format!("study/{file}"), &out);
+    };
+    filter("particles.csv", 0);
+    filter("drops.csv", 1);
+    let metrics = [
+        "distributions.fractions.cd_mean",
+        "distributions.fractions.cl_mean",
+        "distributions.fractions.n",
+    ];
+    let mut args = vec![
+        "sweep",
+        "study.toml",
+        "--out",
+        "out",
+        "--grid",
+        "track.threshold=30,40,50",
+        "--grid",
+        "views.views=250,500,1000",
+        "--reference",
+        "views.views=1000",
+        "--converged-rtol",
+        "0.02",
+        "--relative",
+    ];
+    for m in metrics {
+        args.extend(["--metric", m]);
+    }
+    let r = p.dragflow(&args);
+    assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
+    let rows = p.csv_rows("out/sweep.csv");
+    let fractions: std::collections::BTreeSet<&str> =
+        rows.iter().map(|r| r["fraction"].as_str()).collect();
+    assert_eq!(
+        fractions.iter().copied().collect::<Vec<_>>(),
+        ["cardboard", "foils", "model", "plastics", "textiles"]
+    );
+    assert_eq!(rows.len(), 9 * 5);
+
+    // Plots: a panel per fraction, three series (the bank sizes) per panel, no two alike
+    // in colour or marker, and the legend inside the picture.
+    for m in metrics {
+        for suffix in ["", "_relative"] {
+            let file = format!("out/{}{suffix}.svg", m.replace('.', "_"));
+            let svg = p.read(&file);
+            let panels = panel_styles(&svg);
+            assert_eq!(panels.len(), 5, "{file}");
+            for (name, styles) in &panels {
+                assert_eq!(styles.len(), 3, "{file}: {name}");
+                for (k, s) in styles.iter().enumerate() {
+                    assert!(
+                        styles[..k].iter().all(|t| t.0 != s.0 && t.1 != s.1),
+                        "{file}: {name}: {styles:?}"
+                    );
+                }
+            }
+            let width: f64 = svg
+                .split("width=\"")
+                .nth(1)
+                .and_then(|w| w.split('"').next())
+                .and_then(|w| w.parse().ok())
+                .unwrap();
+            let right = legend_right_edge(&svg);
+            assert!(
+                right.is_finite() && right < width,
+                "{file}: legend to {right} of {width}"
+            );
+            assert_eq!(svg.matches("data-legend=").count(), 3, "{file}");
+        }
+    }
+
+    // The summary, recomputed from the table: per metric and fraction, the range, each
+    // parameter's largest change with the other held, the bank's last step.
+    let summary = p.csv_rows("out/sensitivity.csv");
+    let get = |m: &str, f: &str, measure: &str, param: &str| {
+        summary
+            .iter()
+            .find(|s| {
+                s["metric"] == m
+                    && s["fraction"] == f
+                    && s["measure"] == measure
+                    && s["parameter"] == param
+            })
+            .unwrap_or_else(|| panic!("{m} {f} {measure} {param}: {summary:?}"))
+    };
+    let close = |a: f64, b: f64, what: &str| {
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs().max(1e-12),
+            "{what}: {a} vs {b}"
+        )
+    };
+    for m in &metrics[..2] {
+        for fr in &fractions {
+            let mine: Vec<&BTreeMap<String, String>> =
+                rows.iter().filter(|r| r["fraction"] == *fr).collect();
+            let v = |t: &str, n: &str| {
+                let row = mine
+                    .iter()
+                    .find(|r| r["track.threshold"] == t && r["views.views"] == n)
+                    .unwrap();
+                f(row, m)
+            };
+            let all: Vec<f64> = mine.iter().map(|r| f(r, m)).collect();
+            let (lo, hi) = all
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                    (a.min(*x), b.max(*x))
+                });
+            // The reference point: the pipeline's threshold (40) and --reference's bank.
+            let reference = v("40", "1000");
+            let range = get(m, fr, "range", "");
+            close(f(range, "low"), lo, "low");
+            close(f(range, "high"), hi, "high");
+            close(f(range, "reference"), reference, "reference");
+            close(
+                f(range, "change_pct"),
+                100.0 * (hi - lo) / reference.abs(),
+                "range %",
+            );
+            let (ts, ns) = (["30", "40", "50"], ["250", "500", "1000"]);
+            let span = |vals: Vec<f64>| {
+                vals.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+                    - vals.iter().cloned().fold(f64::INFINITY, f64::min)
+            };
+            let t_alone = ns
+                .iter()
+                .map(|n| span(ts.iter().map(|t| v(t, n)).collect()))
+                .fold(0.0, f64::max);
+            close(
+                f(get(m, fr, "alone", "track.threshold"), "change"),
+                t_alone,
+                "threshold alone",
+            );
+            let n_alone = ts
+                .iter()
+                .map(|t| span(ns.iter().map(|n| v(t, n)).collect()))
+                .fold(0.0, f64::max);
+            close(
+                f(get(m, fr, "alone", "views.views"), "change"),
+                n_alone,
+                "views alone",
+            );
+            let step = ts
+                .iter()
+                .map(|t| 100.0 * (v(t, "1000") - v(t, "500")).abs() / v(t, "1000").abs())
+                .fold(0.0, f64::max);
+            let finest = get(m, fr, "finest", "views.views");
+            close(f(finest, "change_pct"), step, "finest %");
+            assert_eq!(
+                finest["converged"],
+                if step <= 2.0 { "true" } else { "false" }
+            );
+            assert!(
+                finest["at"].starts_with("views.views=500→1000 at track.threshold="),
+                "{finest:?}"
+            );
+            assert!(
+                r.stdout.contains(&format!("    {fr:<12} at reference")),
+                "{}",
+                r.stdout
+            );
+        }
+    }
+    assert!(
+        r.stdout
+            .contains("sensitivity (reference point track.threshold=40, views.views=1000):"),
+        "{}",
+        r.stdout
+    );
+
+    // The page: summary tables (one per metric), the table of points, every plot shown.
+    let page = p.read("out/report.html");
+    assert!(page.contains("track.threshold</code>: grey value above which a pixel is particle (DN); values 30, 40, 50"), "{page}");
+    common::browser::check_in_chromium(
+        &p.path().join("out/report.html"),
+        2 * metrics.len(),
+        metrics.len() + 1,
+    );
+}
+
+/// The README's sweep and the script that measures it (bench/sweep/readme.sh, whose
+/// results make the README's sensitivity table) run the same command.
+#[test]
+fn the_readme_prints_the_sweep_that_its_figures_come_from() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let joined = |text: &str, start: &str| -> Vec<String> {
+        let at = text
+            .find(start)
+            .unwrap_or_else(|| panic!("`{start}` not found"));
+        let mut cmd = String::new();
+        for line in text[at + start.len()..].lines() {
+            let line = line.trim_end();
+            cmd.push(' ');
+            cmd.push_str(line.trim_end_matches('\\'));
+            if !line.ends_with('\\') {
+                break;
+            }
+        }
+        cmd.split_whitespace()
+            .take_while(|t| !t.starts_with('>'))
+            .map(str::to_string)
+            .collect()
+    };
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let script = std::fs::read_to_string(root.join("bench/sweep/readme.sh")).unwrap();
+    let printed = joined(&readme, "dragflow sweep pipelines/study.toml --grid");
+    let measured = joined(&script, "\"$DRAGFLOW\" sweep study.toml --grid");
+    assert_eq!(printed, measured);
+    assert!(
+        printed.contains(&"views.views=500,2000,10000".to_string()),
+        "{printed:?}"
+    );
 }

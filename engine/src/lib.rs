@@ -29,6 +29,6 @@ pub use artifact::{Artifact, InputItem};
 pub use context::{NodeContext, ScanContext};
 pub use diag::Diagnostic;
 pub use spec::{
-    KindSpec, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec, Registry,
-    ScratchLayout, Tolerance,
+    Finer, KindSpec, NodeError, NodeKind, ParamIssue, ParamSpec, ParamType, Params, PortSpec,
+    Registry, ScratchLayout, Tolerance,
 };

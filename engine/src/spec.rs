@@ -73,6 +73,21 @@ pub struct ParamSpec {
     pub max: Option<f64>,
     /// What it does.
     pub doc: String,
+    /// For a resolution-like parameter (a bank size, a grid spacing): which way of it the
+    /// computation gets finer, so that a sweep can check convergence between its two
+    /// finest values. `None` for every other parameter.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resolution: Option<Finer>,
+}
+
+/// Which values of a resolution-like parameter are the finer ones.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Finer {
+    /// Larger values resolve more (a number of views, of points).
+    Larger,
+    /// Smaller values resolve more (a spacing, a tolerance).
+    Smaller,
 }
 
 impl ParamSpec {
@@ -86,6 +101,7 @@ impl ParamSpec {
             min: None,
             max: None,
             doc: doc.into(),
+            resolution: None,
         }
     }
 
@@ -100,6 +116,12 @@ impl ParamSpec {
     /// Sets the unit.
     pub fn unit(mut self, unit: &str) -> ParamSpec {
         self.unit = Some(unit.into());
+        self
+    }
+
+    /// Marks a resolution-like parameter: `finer` says which of its values resolve more.
+    pub fn resolution(mut self, finer: Finer) -> ParamSpec {
+        self.resolution = Some(finer);
         self
     }
 

@@ -169,6 +169,49 @@ fn sweep_points_are_the_cartesian_product_in_order() {
 }
 
 #[test]
+fn the_sweeps_summary_settings_are_read_and_bad_ones_named_at_their_line() {
+    let d = tempfile::tempdir().unwrap();
+    let head = "[nodes.c]\nkind = \"calib.make\"\n\n[nodes.track]\nkind = \"track.stereo\"\ninputs = { calibration = \"c\" }\n\n[sweep]\n\"track.threshold\" = [40, 45]\n";
+    let p = write(
+        d.path(),
+        "p.toml",
+        &format!(
+            "{head}reference = [\"track.threshold=45\"]\nresolution = [\"track.threshold:smaller\"]\nconverged_rtol = 0.02\nrelative = true\n"
+        ),
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    let s = &pipeline.sweep_settings;
+    assert_eq!(s.reference, ["track.threshold=45"]);
+    assert_eq!(s.resolution, ["track.threshold:smaller"]);
+    assert_eq!((s.converged_rtol, s.relative), (Some(0.02), true));
+    // The settings are not dimensions.
+    assert_eq!(pipeline.sweep.len(), 1);
+    let bad = write(
+        d.path(),
+        "bad.toml",
+        &format!(
+            "{head}converged_rtol = -1\nrelative = \"yes\"\nresolution = \"track.threshold\"\n"
+        ),
+    );
+    let errors = match load(&bad, &[], &reg) {
+        Err(e) => e,
+        Ok(_) => panic!("bad settings were accepted"),
+    };
+    let text: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
+    let all = text.join("\n");
+    assert_eq!(errors.len(), 3, "{all}");
+    for (msg, line) in [
+        ("sweep `converged_rtol` must be a number ≥ 0", 10),
+        ("sweep `relative` must be true or false", 11),
+        ("sweep `resolution` must be a list of strings", 12),
+    ] {
+        assert!(all.contains(msg), "{all}");
+        assert!(all.contains(&format!("bad.toml:{line}:")), "{line}: {all}");
+    }
+}
+
+#[test]
 fn merged_sweep_points_share_identical_instances_and_name_the_variants() {
     use dragflow_engine::sweep::{PointGraph, merge};
     let d = tempfile::tempdir().unwrap();

@@ -71,8 +71,13 @@ pub fn nodes(kind: Option<&str>, json: bool) -> CmdResult {
             (None, Some(b)) => format!(", ≤ {b}"),
             _ => String::new(),
         };
+        let resolution = match p.resolution {
+            Some(dragflow_engine::Finer::Larger) => ", resolution-like: larger is finer",
+            Some(dragflow_engine::Finer::Smaller) => ", resolution-like: smaller is finer",
+            None => "",
+        };
         println!(
-            "  {:<14} {}{unit} ({default}{range})\n                 {}",
+            "  {:<14} {}{unit} ({default}{range}{resolution})\n                 {}",
             p.name, p.ty, p.doc
         );
     }

@@ -8,11 +8,19 @@ use std::time::Instant;
 
 use dragflow_cache::Store;
 use dragflow_engine::Artifact;
+use dragflow_engine::Finer;
 use dragflow_engine::pipeline::{self, SweepDim, sweep_points_of};
 use dragflow_engine::record::{self, NodeRecord, RunCommand, Status};
 use dragflow_engine::run::{RunOptions, execute};
 use dragflow_engine::sweep::{PointGraph, SweepGraph, merge};
-use dragflow_nodes::sweep::{Metric, NamedTable, PointRow, plot::metric_plot, sweep_table};
+use dragflow_nodes::sweep::labels::param_label;
+use dragflow_nodes::sweep::plot::metric_plot;
+use dragflow_nodes::sweep::report::{PagePlot, sweep_page};
+use dragflow_nodes::sweep::results::{find_point, same_value};
+use dragflow_nodes::sweep::sensitivity::{
+    SensitivityRow, sensitivity, sensitivity_table, summary_text,
+};
+use dragflow_nodes::sweep::{Dimension, Metric, NamedTable, PointRow, SweepResults, sweep_table};
 use dragflow_nodes::table::{read_table, write_csv, write_table};
 use serde::Serialize;
 
@@ -40,14 +48,93 @@ pub struct SweepArgs {
     pub plan: bool,
     /// `--executor`, `--executor-config`, `--retries`.
     pub executor: super::executor::ExecutorArgs,
+    /// How the results are summarised and drawn.
+    pub summary: SummaryArgs,
 }
 
-/// A sweep ready to run: its dimensions, metrics and merged graph.
+/// How a sweep's results are summarised and drawn (`sweep` only).
+#[derive(clap::Args, Clone, Default)]
+pub struct SummaryArgs {
+    /// The point that relative figures refer to: NODE.PARAM=VALUE for any swept parameter
+    /// (repeatable); the others take the pipeline's own value where the sweep has it, else
+    /// their first value.
+    #[arg(long = "reference", value_name = "NODE.PARAM=VALUE")]
+    pub reference: Vec<String>,
+    /// A resolution-like swept parameter whose two finest values are checked for
+    /// convergence: NODE.PARAM (larger is finer) or NODE.PARAM:smaller. Kinds declare
+    /// their own (render.views' `views`); this adds to them. Repeatable.
+    #[arg(long = "resolution", value_name = "NODE.PARAM[:smaller]")]
+    pub resolution: Vec<String>,
+    /// Relative tolerance of the convergence check (0.01, the default: the metric changes
+    /// by at most 1 % between the two finest values).
+    #[arg(long, value_name = "RTOL")]
+    pub converged_rtol: Option<f64>,
+    /// Also draw each metric as its change, in %, from the reference point
+    /// (`METRIC_relative.svg`).
+    #[arg(long)]
+    pub relative: bool,
+}
+
+/// The summary's settings in effect: the command line's where given, else the file's
+/// `[sweep]` ones, else the defaults; each with where it came from, for messages.
+struct Summary {
+    reference: Vec<String>,
+    resolution: Vec<String>,
+    converged_rtol: f64,
+    relative: bool,
+    /// `--reference` or `[sweep] reference in FILE`.
+    reference_origin: String,
+    /// `--resolution` or `[sweep] resolution in FILE`.
+    resolution_origin: String,
+}
+
+impl Summary {
+    fn of(base: &Loaded, args: &SummaryArgs) -> Result<Summary, CliError> {
+        let file = &base.pipeline.sweep_settings;
+        let origin = |cli: bool, flag: &str, key: &str| {
+            if cli {
+                flag.to_string()
+            } else {
+                format!("[sweep] {key} in {}", base.pipeline.path.display())
+            }
+        };
+        let pick = |cli: &Vec<String>, file: &Vec<String>| {
+            if cli.is_empty() {
+                file.clone()
+            } else {
+                cli.clone()
+            }
+        };
+        let converged_rtol = args.converged_rtol.or(file.converged_rtol).unwrap_or(0.01);
+        if !(converged_rtol.is_finite() && converged_rtol >= 0.0) {
+            return Err(CliError::bad_input(format!(
+                "error: --converged-rtol {converged_rtol}: not a relative tolerance (0.01 is 1 %)"
+            )));
+        }
+        Ok(Summary {
+            reference: pick(&args.reference, &file.reference),
+            resolution: pick(&args.resolution, &file.resolution),
+            converged_rtol,
+            relative: args.relative || file.relative,
+            reference_origin: origin(!args.reference.is_empty(), "--reference", "reference"),
+            resolution_origin: origin(!args.resolution.is_empty(), "--resolution", "resolution"),
+        })
+    }
+}
+
+/// A sweep ready to run: its dimensions, metrics and merged graph, and how its results
+/// will be summarised.
 struct Prepared {
     base: Loaded,
     dims: Vec<SweepDim>,
     metrics: Vec<Metric>,
     sweep: SweepGraph,
+    /// The dimensions as the plots and the summary describe them.
+    described: Vec<Dimension>,
+    /// The point relative figures refer to (an index into the sweep's points).
+    reference: usize,
+    /// The summary's settings.
+    summary: Summary,
 }
 
 fn dims_of(base: &Loaded, args: &SweepArgs) -> Result<(Vec<SweepDim>, Vec<SweepDim>), CliError> {
@@ -159,11 +246,23 @@ fn prepare(path: &Path, sets: &[String], args: &SweepArgs) -> Result<Prepared, C
             )));
         }
     }
+    let sweep = merge(graphs);
+    let summary = Summary::of(&base, &args.summary)?;
+    let described = dimensions(&base, &dims, &summary)?;
+    let values: Vec<Vec<serde_json::Value>> = sweep
+        .points
+        .iter()
+        .map(|p| p.values.iter().map(|(_, v)| v.clone()).collect())
+        .collect();
+    let reference = reference_point(&base, &dims, &summary, &values)?;
     Ok(Prepared {
         base,
         dims,
         metrics,
-        sweep: merge(graphs),
+        sweep,
+        described,
+        reference,
+        summary,
     })
 }
 
@@ -289,6 +388,136 @@ fn out_dir(path: &Path, args: &SweepArgs) -> PathBuf {
     })
 }
 
+/// The kind's spec of parameter `param` of node `target`, if the node exists.
+fn param_spec(
+    registry: &dragflow_engine::Registry,
+    base: &Loaded,
+    target: &str,
+    param: &str,
+) -> Option<dragflow_engine::ParamSpec> {
+    let decl = base.pipeline.nodes.get(target)?;
+    let kind = registry.get(&decl.kind)?;
+    kind.spec().params.iter().find(|p| p.name == param).cloned()
+}
+
+/// The swept parameters with their axis titles and, for resolution-like ones, which way
+/// is finer (the kind's declaration, or `--resolution`).
+fn dimensions(
+    base: &Loaded,
+    dims: &[SweepDim],
+    args: &Summary,
+) -> Result<Vec<Dimension>, CliError> {
+    let names: Vec<String> = dims.iter().map(SweepDim::name).collect();
+    let mut declared: BTreeMap<String, Finer> = BTreeMap::new();
+    for r in &args.resolution {
+        let (name, finer) = match r.rsplit_once(':') {
+            Some((n, "smaller")) => (n, Finer::Smaller),
+            Some((n, "larger")) => (n, Finer::Larger),
+            Some((_, other)) => {
+                return Err(CliError::bad_input(format!(
+                    "error: {} {r}: `{other}` is not `larger` or `smaller`",
+                    args.resolution_origin
+                )));
+            }
+            None => (r.as_str(), Finer::Larger),
+        };
+        if !names.iter().any(|n| n == name) {
+            return Err(CliError::bad_input(format!(
+                "error: {} {r}: `{name}` is not swept (swept: {})",
+                args.resolution_origin,
+                names.join(", ")
+            )));
+        }
+        declared.insert(name.to_string(), finer);
+    }
+    let registry = dragflow_nodes::registry();
+    Ok(dims
+        .iter()
+        .map(|d| {
+            let name = d.name();
+            let spec = param_spec(&registry, base, &d.target, &d.param);
+            Dimension {
+                label: param_label(&name, spec.as_ref(), 72),
+                resolution: declared
+                    .get(&name)
+                    .copied()
+                    .or(spec.and_then(|s| s.resolution)),
+                name,
+            }
+        })
+        .collect())
+}
+
+/// The pipeline's own value of a swept parameter (without the sweep's overrides).
+fn base_value(base: &Loaded, dim: &SweepDim) -> Option<serde_json::Value> {
+    if dim.target == "params" {
+        return base.pipeline.params.get(&dim.param).cloned();
+    }
+    let first = *base.graph.by_node.get(&dim.target)?.first()?;
+    base.graph.instances[first].params.get(&dim.param).cloned()
+}
+
+/// The reference point among the points (`values`: each one's swept values): the first
+/// with the `--reference` values and the pipeline's own values where the sweep has them;
+/// where those do not occur together (a zipped sweep), the first with the given ones;
+/// else the first point. Checked before anything runs.
+fn reference_point(
+    base: &Loaded,
+    dims: &[SweepDim],
+    args: &Summary,
+    values: &[Vec<serde_json::Value>],
+) -> Result<usize, CliError> {
+    let mut wanted: Vec<Option<serde_json::Value>> = vec![None; dims.len()];
+    for r in &args.reference {
+        let bad = |why: String| {
+            CliError::bad_input(format!("error: {} {r}: {why}", args.reference_origin))
+        };
+        let (name, text) = r
+            .split_once('=')
+            .ok_or_else(|| bad("not NODE.PARAM=VALUE".into()))?;
+        let d = dims
+            .iter()
+            .position(|d| d.name() == name.trim())
+            .ok_or_else(|| bad(format!("`{name}` is not swept")))?;
+        let text = text.trim();
+        let value = values
+            .iter()
+            .map(|p| &p[d])
+            .find(|v| {
+                dragflow_engine::sweep::value_text(v) == text
+                    || text
+                        .parse::<f64>()
+                        .ok()
+                        .zip(v.as_f64())
+                        .is_some_and(|(a, b)| a == b)
+            })
+            .cloned()
+            .ok_or_else(|| {
+                bad(format!(
+                    "`{text}` is not one of the swept values of `{name}`"
+                ))
+            })?;
+        wanted[d] = Some(value);
+    }
+    let given = find_point(values, &wanted);
+    if !args.reference.is_empty() && given.is_none() {
+        return Err(CliError::bad_input(format!(
+            "error: {} {}: no point of the sweep has these values together",
+            args.reference_origin,
+            args.reference.join(", ")
+        )));
+    }
+    for (d, dim) in dims.iter().enumerate() {
+        if wanted[d].is_none()
+            && let Some(v) = base_value(base, dim)
+            && values.iter().any(|p| same_value(&p[d], &v))
+        {
+            wanted[d] = Some(v);
+        }
+    }
+    Ok(find_point(values, &wanted).or(given).unwrap_or(0))
+}
+
 /// One point in `points.json`.
 #[derive(Serialize)]
 struct PointJson<'a> {
@@ -299,11 +528,13 @@ struct PointJson<'a> {
     instances: BTreeMap<&'a str, &'a str>,
 }
 
+/// Writes the table, the plots, the sensitivity summary, the page and `points.json`;
+/// returns the table and the summary.
 fn write_results(
     prep: &Prepared,
     dir: &Path,
     rows: &[PointRow],
-) -> Result<polars::prelude::DataFrame, CliError> {
+) -> Result<(polars::prelude::DataFrame, String), CliError> {
     let dims: Vec<String> = prep.dims.iter().map(SweepDim::name).collect();
     let metric_names: Vec<String> = prep.metrics.iter().map(|m| m.name.clone()).collect();
     let mut df = sweep_table(&dims, &metric_names, rows).map_err(CliError::failed)?;
@@ -316,12 +547,45 @@ fn write_results(
     std::fs::create_dir_all(dir).map_err(|e| io(e.to_string()))?;
     write_table(&mut df, &dir.join("sweep.parquet")).map_err(|e| io(e.message))?;
     write_csv(&mut df, &dir.join("sweep.csv")).map_err(|e| io(e.message))?;
+    let args = &prep.summary;
+    let results = SweepResults {
+        dims: &prep.described,
+        metrics: &prep.metrics,
+        points: rows,
+        reference: prep.reference,
+    };
+    let mut plots = Vec::new();
     for (k, m) in prep.metrics.iter().enumerate() {
-        if let Some(svg) = metric_plot(&dims, &m.name, k, rows) {
-            std::fs::write(dir.join(format!("{}.svg", file_name_of(&m.name))), svg)
-                .map_err(|e| io(e.to_string()))?;
+        for relative in [false, true] {
+            if relative && !args.relative {
+                continue;
+            }
+            let Some(svg) = metric_plot(&results, k, relative) else {
+                continue;
+            };
+            let file = format!(
+                "{}{}.svg",
+                file_name_of(&m.name),
+                if relative { "_relative" } else { "" }
+            );
+            std::fs::write(dir.join(&file), &svg).map_err(|e| io(e.to_string()))?;
+            plots.push(PagePlot {
+                caption: if relative {
+                    format!("{}: change from the reference point ({file})", m.name)
+                } else {
+                    format!("{} ({file})", m.name)
+                },
+                svg,
+            });
         }
     }
+    let summary: Vec<SensitivityRow> = sensitivity(&results, args.converged_rtol);
+    let mut table = sensitivity_table(&summary).map_err(CliError::failed)?;
+    write_csv(&mut table, &dir.join("sensitivity.csv")).map_err(|e| io(e.message))?;
+    let title = format!("Sweep of {}", prep.base.pipeline.path.display());
+    let page = sweep_page(&title, &results, &summary, args.converged_rtol, &plots);
+    std::fs::write(dir.join("report.html"), page).map_err(|e| io(e.to_string()))?;
+    let text = summary_text(&results, &summary);
     let sweep = &prep.sweep;
     let points: Vec<PointJson> = sweep
         .points
@@ -340,7 +604,7 @@ fn write_results(
         })
         .collect();
     super::write_json(&dir.join("points.json"), &points)?;
-    Ok(df)
+    Ok((df, text))
 }
 
 /// The `--json` of a sweep: the instances (as for `run`) and the points.
@@ -430,7 +694,7 @@ pub fn sweep(ctx: &Ctx, path: &Path, sets: &[String], args: SweepArgs) -> CmdRes
         &mut metric_errors,
     );
     let dir = out_dir(path, &args);
-    let df = write_results(&prep, &dir, &rows)?;
+    let (df, summary) = write_results(&prep, &dir, &rows)?;
     for e in &metric_errors {
         eprintln!("error: {e}");
     }
@@ -448,6 +712,7 @@ pub fn sweep(ctx: &Ctx, path: &Path, sets: &[String], args: SweepArgs) -> CmdRes
         println!("{}", serde_json::to_string(&report).unwrap_or_default());
     } else if !ctx.quiet {
         println!("{df}");
+        print!("{summary}");
         let shared = prep.sweep.users.iter().filter(|u| u.len() > 1).count();
         eprintln!(
             "{} points ({} failed): {}; {shared} instance(s) shared between points",

@@ -39,10 +39,53 @@ pub struct SweepSettings {
     pub zip: bool,
     /// `metrics = ["NODE.COLUMN", ...]`: what the sweep's table reports per point.
     pub metrics: Vec<String>,
+    /// `reference = ["NODE.PARAM=VALUE", ...]`: the point relative figures refer to.
+    pub reference: Vec<String>,
+    /// `resolution = ["NODE.PARAM", "NODE.PARAM:smaller"]`: resolution-like dimensions
+    /// whose two finest values are checked for convergence.
+    pub resolution: Vec<String>,
+    /// `converged_rtol = 0.01`: the convergence check's relative tolerance.
+    pub converged_rtol: Option<f64>,
+    /// `relative = true`: also draw each metric relative to the reference point.
+    pub relative: bool,
 }
 
 /// The keys of `[sweep]` that are settings, not dimensions.
-const SETTING_KEYS: [&str; 2] = ["mode", "metrics"];
+const SETTING_KEYS: [&str; 6] = [
+    "mode",
+    "metrics",
+    "reference",
+    "resolution",
+    "converged_rtol",
+    "relative",
+];
+
+/// A list of strings, or an error at its span naming the setting and an example.
+fn string_list(
+    src: &Source,
+    raw: &Raw,
+    what: &str,
+    example: &str,
+    errors: &mut Vec<Diagnostic>,
+) -> Vec<String> {
+    let list = match &raw.value {
+        RawValue::List(l) => l.iter().map(|v| v.as_str()).collect::<Option<Vec<_>>>(),
+        _ => None,
+    };
+    match list {
+        Some(l) => l.into_iter().map(str::to_string).collect(),
+        None => {
+            errors.push(
+                src.error(
+                    raw.span,
+                    format!("sweep `{what}` must be a list of strings"),
+                )
+                .with_hint(format!("e.g. `{what} = {example}`")),
+            );
+            Vec::new()
+        }
+    }
+}
 
 pub(crate) fn parse_settings(
     src: &Source,
@@ -61,21 +104,26 @@ pub(crate) fn parse_settings(
                 ),
             },
             "metrics" => {
-                let list = match &raw.value {
-                    RawValue::List(l) => l.iter().map(|v| v.as_str()).collect::<Option<Vec<_>>>(),
-                    _ => None,
-                };
-                match list {
-                    Some(l) => s.metrics = l.into_iter().map(str::to_string).collect(),
-                    None => errors.push(
-                        src.error(
-                            raw.span,
-                            "sweep `metrics` must be a list of \"NODE.COLUMN\" strings",
-                        )
-                        .with_hint("e.g. `metrics = [\"distributions.cd_mean\"]`"),
-                    ),
-                }
+                s.metrics = string_list(src, raw, "metrics", "[\"distributions.cd_mean\"]", errors)
             }
+            "reference" => {
+                s.reference = string_list(src, raw, "reference", "[\"track.threshold=40\"]", errors)
+            }
+            "resolution" => {
+                s.resolution = string_list(src, raw, "resolution", "[\"views.views\"]", errors)
+            }
+            "converged_rtol" => match raw.value {
+                RawValue::Float(v) if v.is_finite() && v >= 0.0 => s.converged_rtol = Some(v),
+                RawValue::Int(v) if v >= 0 => s.converged_rtol = Some(v as f64),
+                _ => errors.push(
+                    src.error(raw.span, "sweep `converged_rtol` must be a number ≥ 0")
+                        .with_hint("e.g. `converged_rtol = 0.01` (1 %)"),
+                ),
+            },
+            "relative" => match &raw.value {
+                RawValue::Bool(b) => s.relative = *b,
+                _ => errors.push(src.error(raw.span, "sweep `relative` must be true or false")),
+            },
             _ => {}
         }
     }

@@ -7,7 +7,9 @@ use rayon::prelude::*;
 use serde::Deserialize;
 use serde_json::json;
 
-use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+use dragflow_engine::{
+    Finer, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
+};
 
 use crate::matching::{ORIENTATIONS, load_bank, load_body};
 use crate::mesh::MESH;
@@ -53,7 +55,8 @@ impl FlowArea {
                 outputs: vec![PortSpec::new("flow", FLOW_AREAS, "one row per frame")],
                 params: vec![
                     ParamSpec::optional("area_grid", ParamType::Int, json!(1024), "samples per side of the exact projected area")
-                        .range(Some(64.0), Some(8192.0)),
+                        .range(Some(64.0), Some(8192.0))
+                        .resolution(Finer::Larger),
                 ],
             },
         }

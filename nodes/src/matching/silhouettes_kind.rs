@@ -4,7 +4,9 @@
 use serde::Deserialize;
 use serde_json::json;
 
-use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+use dragflow_engine::{
+    Finer, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
+};
 
 use super::kind::world_cameras;
 use super::load_extent;
@@ -23,7 +25,8 @@ use crate::track::{TRACK, Threshold, threshold_param_specs};
 pub fn cut_param_specs() -> Vec<ParamSpec> {
     vec![
         ParamSpec::optional("supersample", ParamType::Int, json!(4), "silhouette samples per image pixel and axis")
-            .range(Some(1.0), Some(16.0)),
+            .range(Some(1.0), Some(16.0))
+            .resolution(Finer::Larger),
         ParamSpec::optional("min_area_px", ParamType::Float, json!(3.0), "smallest silhouette")
             .unit("px")
             .range(Some(0.0), None),

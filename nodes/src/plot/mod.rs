@@ -5,6 +5,7 @@
 
 pub mod charts;
 pub mod font;
+pub mod multiples;
 pub mod png;
 
 use std::fmt::Write;
@@ -15,6 +16,54 @@ pub use font::Anchor;
 pub const PALETTE: [&str; 8] = [
     "#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442", "#000000",
 ];
+
+/// The shape that marks a data point, so that series stay apart where colours are alike
+/// (printed in grey, or read by the colour-blind) and where two series share a colour.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Marker {
+    /// A filled circle.
+    Circle,
+    /// A filled square.
+    Square,
+    /// A filled triangle, point up.
+    TriangleUp,
+    /// A filled diamond.
+    Diamond,
+    /// A filled triangle, point down.
+    TriangleDown,
+    /// An upright cross (drawn as a filled plus).
+    Plus,
+}
+
+/// The markers in the order series take them.
+pub const MARKERS: [Marker; 6] = [
+    Marker::Circle,
+    Marker::Square,
+    Marker::TriangleUp,
+    Marker::Diamond,
+    Marker::TriangleDown,
+    Marker::Plus,
+];
+
+impl Marker {
+    /// The name written into the SVG (`data-marker`), for readers and tests.
+    pub fn name(self) -> &'static str {
+        match self {
+            Marker::Circle => "circle",
+            Marker::Square => "square",
+            Marker::TriangleUp => "triangle-up",
+            Marker::Diamond => "diamond",
+            Marker::TriangleDown => "triangle-down",
+            Marker::Plus => "plus",
+        }
+    }
+}
+
+/// Colour and marker of series `k`: colour `k mod 8`, marker `k mod 6`, so that no two of
+/// the first 24 series (the least common multiple) share both.
+pub fn series_style(k: usize) -> (&'static str, Marker) {
+    (PALETTE[k % PALETTE.len()], MARKERS[k % MARKERS.len()])
+}
 
 /// An SVG picture under construction, in pixels, origin top left.
 pub struct Canvas {
@@ -148,6 +197,79 @@ impl Canvas {
             self.body,
             r#"<circle cx="{x:.2}" cy="{y:.2}" r="{r:.2}" fill="{fill}"/>"#
         );
+    }
+
+    /// A data-point marker of radius about `r` centred on (`x`, `y`).
+    pub fn marker(&mut self, m: Marker, x: f64, y: f64, r: f64, fill: &str) {
+        if m == Marker::Circle {
+            let _ = writeln!(
+                self.body,
+                r#"<circle data-marker="circle" cx="{x:.2}" cy="{y:.2}" r="{r:.2}" fill="{fill}"/>"#
+            );
+            return;
+        }
+        // Polygons scaled so that each covers about the circle's area.
+        let pts: Vec<(f64, f64)> = match m {
+            Marker::Square => {
+                let h = 0.9 * r;
+                vec![(-h, -h), (h, -h), (h, h), (-h, h)]
+            }
+            Marker::TriangleUp => vec![(0.0, -1.3 * r), (1.15 * r, 0.8 * r), (-1.15 * r, 0.8 * r)],
+            Marker::TriangleDown => {
+                vec![(0.0, 1.3 * r), (1.15 * r, -0.8 * r), (-1.15 * r, -0.8 * r)]
+            }
+            Marker::Diamond => vec![
+                (0.0, -1.3 * r),
+                (1.3 * r, 0.0),
+                (0.0, 1.3 * r),
+                (-1.3 * r, 0.0),
+            ],
+            Marker::Plus | Marker::Circle => {
+                let (a, b) = (0.4 * r, 1.25 * r);
+                vec![
+                    (-a, -b),
+                    (a, -b),
+                    (a, -a),
+                    (b, -a),
+                    (b, a),
+                    (a, a),
+                    (a, b),
+                    (-a, b),
+                    (-a, a),
+                    (-b, a),
+                    (-b, -a),
+                    (-a, -a),
+                ]
+            }
+        };
+        let moved: Vec<(f64, f64)> = pts.iter().map(|(dx, dy)| (x + dx, y + dy)).collect();
+        let _ = writeln!(
+            self.body,
+            r#"<polygon data-marker="{}" points="{}" fill="{fill}"/>"#,
+            m.name(),
+            points_attr(&moved)
+        );
+    }
+
+    /// Opens a group (`<g>`) whose `data-` attributes name what it holds (`panel`,
+    /// `series`), so that a reader or a test can find a panel's series in the SVG. Values
+    /// are escaped.
+    pub fn begin_group(&mut self, data: &[(&str, &str)]) {
+        let mut attrs = String::new();
+        for (k, v) in data {
+            let v = v
+                .replace('&', "&amp;")
+                .replace('"', "&quot;")
+                .replace('<', "&lt;")
+                .replace('>', "&gt;");
+            let _ = write!(attrs, r#" data-{k}="{v}""#);
+        }
+        let _ = writeln!(self.body, "<g{attrs}>");
+    }
+
+    /// Closes the group opened last.
+    pub fn end_group(&mut self) {
+        self.body.push_str("</g>\n");
     }
 
     /// Text with its baseline at `y`, as outlines of the bundled font.

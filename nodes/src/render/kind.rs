@@ -3,7 +3,9 @@
 use serde::Deserialize;
 use serde_json::json;
 
-use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+use dragflow_engine::{
+    Finer, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
+};
 
 use super::bank::{
     BANK_FILE, BankSpec, MASKS_FILE, Projection, VIEW_BANK, VIEWS_FILE, ViewBank, pixel_size,
@@ -59,7 +61,8 @@ impl RenderViews {
                 outputs: vec![PortSpec::new("views", VIEW_BANK, "bank.json, masks.bin, views.parquet")],
                 params: vec![
                     ParamSpec::optional("views", ParamType::Int, json!(2000), "N, directions on the Fibonacci sphere (spacing ≈ 193°/√N)")
-                        .range(Some(20.0), Some(200_000.0)),
+                        .range(Some(20.0), Some(200_000.0))
+                        .resolution(Finer::Larger),
                     ParamSpec::optional(
                         "resolution_px",
                         ParamType::Int,
@@ -67,7 +70,8 @@ impl RenderViews {
                         "width and height of every silhouette (below 32 px Hu moments mean little)",
                     )
                     .unit("px")
-                    .range(Some(32.0), Some(4096.0)),
+                    .range(Some(32.0), Some(4096.0))
+                    .resolution(Finer::Larger),
                     ParamSpec::optional(
                         "projection",
                         ParamType::Choice(vec!["orthographic".into(), "perspective".into()]),

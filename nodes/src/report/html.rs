@@ -54,7 +54,7 @@ pub fn esc(s: &str) -> String {
 }
 
 /// A number for a table cell: significant digits, NaN as a dash.
-fn num(v: f64, digits: usize) -> String {
+pub(crate) fn num(v: f64, digits: usize) -> String {
     if !v.is_finite() {
         return "–".into();
     }
@@ -68,7 +68,7 @@ fn num(v: f64, digits: usize) -> String {
 }
 
 /// An HTML table from a header and rows of cells (cells are escaped).
-fn table(head: &[&str], rows: &[Vec<String>]) -> String {
+pub(crate) fn table(head: &[&str], rows: &[Vec<String>]) -> String {
     let mut s = String::from("<table>\n<thead><tr>");
     for h in head {
         let _ = write!(s, "<th>{}</th>", esc(h));
@@ -135,7 +135,7 @@ const STAT_HEAD: [&str; 9] = [
     "Re median",
 ];
 
-const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#111}\
+pub(crate) const STYLE: &str = "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#111}\
 table{border-collapse:collapse;margin:1em 0;font-size:0.9em}th,td{border:1px solid #ccc;padding:0.25em 0.6em;text-align:right}\
 th{background:#f2f2f2}td:first-child,th:first-child{text-align:left}figure{margin:1.5em 0}\
 img{max-width:100%;border:1px solid #ddd}figcaption{font-size:0.9em;color:#444}code{font-size:0.9em}\

@@ -32,7 +32,7 @@ fn value_column(name: &str, values: Vec<&Value>) -> Column {
             name,
             values
                 .iter()
-                .map(|v| super::plot::value_text(v))
+                .map(|v| super::results::value_text(v))
                 .collect::<Vec<_>>(),
         )
     }
