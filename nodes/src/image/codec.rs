@@ -42,10 +42,93 @@ pub fn encode_gray_png(pixels: &[u8], width: u32, height: u32) -> Result<Vec<u8>
     Ok(out)
 }
 
+/// A decoded grey image at the depth its file stores it: colour already reduced to
+/// grey (at that depth), 16-bit samples not yet scaled to 8 bits.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Samples {
+    /// Width, px.
+    pub width: u32,
+    /// Height, px.
+    pub height: u32,
+    /// Pixels row by row.
+    pub pixels: Pixels,
+}
+
+/// Grey samples at their stored depth.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Pixels {
+    /// 8 bits per sample.
+    Eight(Vec<u8>),
+    /// 16 bits per sample (also cameras' 10-, 12- and 14-bit samples stored in 16 bits).
+    Sixteen(Vec<u16>),
+}
+
+impl Samples {
+    /// Bits per stored sample: 8 or 16.
+    pub fn stored_bits(&self) -> u8 {
+        match self.pixels {
+            Pixels::Eight(_) => 8,
+            Pixels::Sixteen(_) => 16,
+        }
+    }
+
+    /// 8-bit grey; 16-bit samples are read as `sample_bits`-bit values (see
+    /// [`scale_to_8`]). Errors name the first sample above `sample_bits` bits.
+    pub fn into_gray(self, sample_bits: u8) -> Result<Gray, String> {
+        let data = match self.pixels {
+            Pixels::Eight(d) => d,
+            Pixels::Sixteen(d) => scale_to_8(&d, sample_bits).map_err(|(k, v)| {
+                let w = self.width.max(1) as usize;
+                format!(
+                    "the sample at x {}, y {} is {v}, more than {sample_bits} bits hold",
+                    k % w,
+                    k / w
+                )
+            })?,
+        };
+        Ok(Gray {
+            width: self.width,
+            height: self.height,
+            data,
+        })
+    }
+}
+
+/// 16-bit samples that carry `bits` significant bits (10 to 16) to 8-bit grey:
+/// 2^bits − 1 → 255, rounded. For 16 bits that is ×1/257, OpenCV's `convertTo`
+/// arithmetic. A sample above 2^bits − 1 is an error: (its index, its value).
+pub fn scale_to_8(samples: &[u16], bits: u8) -> Result<Vec<u8>, (usize, u16)> {
+    if bits >= 16 {
+        return Ok(samples
+            .iter()
+            .map(|&v| ((u32::from(v) + 128) / 257) as u8)
+            .collect());
+    }
+    let max = (1u32 << bits.max(8)) - 1;
+    samples
+        .iter()
+        .enumerate()
+        .map(|(k, &v)| {
+            let v32 = u32::from(v);
+            if v32 > max {
+                Err((k, v))
+            } else {
+                Ok(((v32 * 255 + max / 2) / max) as u8)
+            }
+        })
+        .collect()
+}
+
 /// Decodes PNG, JPEG, TIFF, BMP or PNM bytes to 8-bit grey. Colour is reduced with
 /// OpenCV's BT.601 weights, alpha dropped, 16-bit samples scaled by 1/257. Errors say
 /// why: empty, corrupt or truncated, unsupported format or pixel type.
 pub fn decode_gray(bytes: &[u8]) -> Result<Gray, String> {
+    decode_samples(bytes)?.into_gray(16)
+}
+
+/// Decodes PNG, JPEG, TIFF, BMP or PNM bytes to grey at the depth the file stores (see
+/// [`decode_gray`] for the conversions and errors).
+pub fn decode_samples(bytes: &[u8]) -> Result<Samples, String> {
     if bytes.is_empty() {
         return Err("the file is empty".into());
     }
@@ -62,7 +145,7 @@ const MAX_DECODED_BYTES: usize = 512 << 20;
 
 /// PNG through the `png` crate: palettes and sub-byte depths expanded, 16 bit kept so
 /// that it is scaled exactly like the other formats.
-fn decode_png(bytes: &[u8]) -> Result<Gray, String> {
+fn decode_png(bytes: &[u8]) -> Result<Samples, String> {
     let mut dec = png::Decoder::new(Cursor::new(bytes));
     dec.set_transformations(png::Transformations::EXPAND);
     let mut reader = dec
@@ -86,26 +169,26 @@ fn decode_png(bytes: &[u8]) -> Result<Gray, String> {
         .map_err(|e| format!("not a readable PNG (corrupt or truncated: {e})"))?;
     buf.truncate(info.buffer_size());
     let channels = info.color_type.samples();
-    let data = match info.bit_depth {
+    let pixels = match info.bit_depth {
         png::BitDepth::Sixteen => {
             let samples: Vec<u16> = buf
                 .chunks_exact(2)
                 .map(|b| u16::from_be_bytes([b[0], b[1]]))
                 .collect();
-            gray16_to_8(&samples, channels)?
+            Pixels::Sixteen(gray16(&samples, channels)?)
         }
-        _ => gray8(buf, channels)?,
+        _ => Pixels::Eight(gray8(buf, channels)?),
     };
-    Ok(Gray {
+    Ok(Samples {
         width: info.width,
         height: info.height,
-        data,
+        pixels,
     })
 }
 
 /// JPEG, TIFF, BMP and PNM through `image`, whose default limits refuse a header that
 /// declares more pixels than fit in 512 MiB before anything is allocated.
-fn decode_other(bytes: &[u8]) -> Result<Gray, String> {
+fn decode_other(bytes: &[u8]) -> Result<Samples, String> {
     let reader = image::ImageReader::new(Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| format!("{UNREADABLE}: {e})"))?;
@@ -129,15 +212,15 @@ fn decode_other(bytes: &[u8]) -> Result<Gray, String> {
     let img = reader.decode().map_err(|e| format!("{UNREADABLE}: {e})"))?;
     let (width, height) = (img.width(), img.height());
     use image::DynamicImage as D;
-    let data = match img {
-        D::ImageLuma8(b) => b.into_raw(),
-        D::ImageLumaA8(b) => gray8(b.into_raw(), 2)?,
-        D::ImageRgb8(b) => gray8(b.into_raw(), 3)?,
-        D::ImageRgba8(b) => gray8(b.into_raw(), 4)?,
-        D::ImageLuma16(b) => gray16_to_8(&b.into_raw(), 1)?,
-        D::ImageLumaA16(b) => gray16_to_8(&b.into_raw(), 2)?,
-        D::ImageRgb16(b) => gray16_to_8(&b.into_raw(), 3)?,
-        D::ImageRgba16(b) => gray16_to_8(&b.into_raw(), 4)?,
+    let pixels = match img {
+        D::ImageLuma8(b) => Pixels::Eight(b.into_raw()),
+        D::ImageLumaA8(b) => Pixels::Eight(gray8(b.into_raw(), 2)?),
+        D::ImageRgb8(b) => Pixels::Eight(gray8(b.into_raw(), 3)?),
+        D::ImageRgba8(b) => Pixels::Eight(gray8(b.into_raw(), 4)?),
+        D::ImageLuma16(b) => Pixels::Sixteen(b.into_raw()),
+        D::ImageLumaA16(b) => Pixels::Sixteen(gray16(&b.into_raw(), 2)?),
+        D::ImageRgb16(b) => Pixels::Sixteen(gray16(&b.into_raw(), 3)?),
+        D::ImageRgba16(b) => Pixels::Sixteen(gray16(&b.into_raw(), 4)?),
         other => {
             return Err(format!(
                 "unsupported pixel type {:?}: 8- and 16-bit images only",
@@ -145,10 +228,10 @@ fn decode_other(bytes: &[u8]) -> Result<Gray, String> {
             ));
         }
     };
-    Ok(Gray {
+    Ok(Samples {
         width,
         height,
-        data,
+        pixels,
     })
 }
 
@@ -171,18 +254,15 @@ fn gray8(samples: Vec<u8>, channels: usize) -> Result<Vec<u8>, String> {
     })
 }
 
-/// 16-bit samples to 8-bit grey: luminance at 16 bit, then ×1/257 rounded (65535 → 255).
-fn gray16_to_8(samples: &[u16], channels: usize) -> Result<Vec<u8>, String> {
-    let scale = |v: u32| ((v + 128) / 257) as u8;
+/// 16-bit samples with `channels` per pixel to 16-bit grey (luminance at 16 bit: the
+/// weights sum to 2¹⁴, so the result fits in 16 bits).
+fn gray16(samples: &[u16], channels: usize) -> Result<Vec<u16>, String> {
     Ok(match channels {
-        1 => samples.iter().map(|&v| scale(v.into())).collect(),
-        2 => samples
-            .chunks_exact(2)
-            .map(|p| scale(p[0].into()))
-            .collect(),
+        1 => samples.to_vec(),
+        2 => samples.chunks_exact(2).map(|p| p[0]).collect(),
         3 | 4 => samples
             .chunks_exact(channels)
-            .map(|p| scale(luminance(p[0].into(), p[1].into(), p[2].into())))
+            .map(|p| luminance(p[0].into(), p[1].into(), p[2].into()) as u16)
             .collect(),
         n => return Err(format!("unsupported image with {n} channels")),
     })
@@ -319,5 +399,61 @@ mod tests {
         let float = image::Rgb32FImage::from_raw(2, 2, vec![0.5; 12]).unwrap();
         let err = decode_gray(&encode(float.into(), image::ImageFormat::Tiff)).unwrap_err();
         assert!(err.contains("unsupported pixel type"), "{err}");
+    }
+
+    #[test]
+    fn sixteen_bit_samples_kept_and_scaled_by_their_significant_bits() {
+        // A 12-bit ramp stored in 16 bits: kept as it is, scaled 4095 → 255 when read as
+        // 12 bits (against floating point), refused above 12 bits.
+        let ramp: Vec<u16> = (0..4096).step_by(13).map(|v| v as u16).collect();
+        let n = ramp.len() as u32;
+        let img = image::ImageBuffer::<image::Luma<u16>, _>::from_raw(n, 1, ramp.clone()).unwrap();
+        for format in [image::ImageFormat::Png, image::ImageFormat::Tiff] {
+            let s = decode_samples(&encode(img.clone().into(), format)).unwrap();
+            assert_eq!(s.stored_bits(), 16);
+            assert_eq!(s.pixels, Pixels::Sixteen(ramp.clone()), "{format:?}");
+            let g = s.clone().into_gray(12).unwrap();
+            let want: Vec<u8> = ramp
+                .iter()
+                .map(|&v| (f64::from(v) * 255.0 / 4095.0).round() as u8)
+                .collect();
+            assert_eq!(g.data, want, "{format:?}");
+            assert_eq!(*g.data.last().unwrap(), 255);
+            // The same file read as 16 bits is dark (4095 → 16).
+            assert_eq!(*s.into_gray(16).unwrap().data.last().unwrap(), 16);
+        }
+        let e = Samples {
+            width: 3,
+            height: 2,
+            pixels: Pixels::Sixteen(vec![0, 0, 0, 0, 4096, 0]),
+        }
+        .into_gray(12)
+        .unwrap_err();
+        assert_eq!(e, "the sample at x 1, y 1 is 4096, more than 12 bits hold");
+        // 16 bits: the same ×1/257 as decode_gray, over every value.
+        let all: Vec<u16> = (0..=u16::MAX).collect();
+        let via_bits = scale_to_8(&all, 16).unwrap();
+        let via_float: Vec<u8> = all
+            .iter()
+            .map(|&v| (f64::from(v) / 257.0).round() as u8)
+            .collect();
+        assert_eq!(via_bits, via_float);
+        // 10 and 14 bits against floating point, every value.
+        for bits in [10u8, 14] {
+            let max = (1u32 << bits) - 1;
+            let vals: Vec<u16> = (0..=max as u16).collect();
+            let got = scale_to_8(&vals, bits).unwrap();
+            for (&v, &g) in vals.iter().zip(&got) {
+                let want = (f64::from(v) * 255.0 / f64::from(max)).round() as u8;
+                assert_eq!(g, want, "{bits} bits, value {v}");
+            }
+        }
+        // 8-bit images are what they are, whatever `sample_bits` says.
+        let eight = Samples {
+            width: 2,
+            height: 1,
+            pixels: Pixels::Eight(vec![3, 250]),
+        };
+        assert_eq!(eight.into_gray(12).unwrap().data, vec![3, 250]);
     }
 }

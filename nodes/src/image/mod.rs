@@ -8,7 +8,7 @@
 
 mod codec;
 
-pub use codec::{Gray, decode_gray, encode_gray_png};
+pub use codec::{Gray, Pixels, Samples, decode_gray, decode_samples, encode_gray_png, scale_to_8};
 
 use dragflow_engine::{Artifact, NodeError};
 use opencv::core::Mat;
