@@ -358,7 +358,10 @@ fn calibration_for_other_images_is_refused() {
     p.write("p.toml", &text);
     run_fails(
         &p,
-        &["the frames are 1280×1024 px but the calibration is for 1920×1080 images"],
+        &[
+            "the frames are 1280×1024 px but the calibration is for 1920×1080 images",
+            "(first frame: left/000000.png)",
+        ],
     );
 }
 
@@ -578,4 +581,294 @@ fn rdf_fractions_fall_like_the_paper() {
         "{stats:?}"
     );
     assert!(stats.values().all(|s| s.2 <= foil.2), "{stats:?}");
+}
+
+/// The simulated frames of `rec/{side}/NNNNNN.png` (60 of them), written again as a lab's
+/// cameras would leave them, `frame` giving the number a file is named by and `write`
+/// the format.
+fn write_sequence(
+    p: &Project,
+    side: &str,
+    dest: &str,
+    frame: impl Fn(usize) -> u64,
+    write: impl Fn(&Path, &image::GrayImage),
+) {
+    let out = p.path().join(dest);
+    std::fs::create_dir_all(&out).unwrap();
+    for k in 0..60 {
+        let img = image::open(p.path().join(format!("rec/{side}/{k:06}.png")))
+            .unwrap()
+            .to_luma8();
+        write(&out.join(format!("shot_{}", frame(k))), &img);
+    }
+}
+
+/// 8-bit grey as 16-bit samples of `bits` significant bits (v · (2^bits − 1) / 255,
+/// rounded; read back as `bits` bits, that is v again).
+fn widen(img: &image::GrayImage, bits: u32) -> image::ImageBuffer<image::Luma<u16>, Vec<u16>> {
+    let max = f64::from((1u32 << bits) - 1);
+    image::ImageBuffer::from_fn(img.width(), img.height(), |x, y| {
+        let v = f64::from(img.get_pixel(x, y)[0]);
+        image::Luma([(v * max / 255.0).round() as u16])
+    })
+}
+
+#[test]
+fn image_sequences_through_frames_track_like_the_simulated_frames() {
+    let p = Project::new();
+    let text = BASE.replace(
+        "mode = \"static\"\ndepths_m = [0.8, 1.6]\nframes_per_depth = 5\n",
+        "duration_s = 0.12\nstart_depth_m = 0.7\n",
+    );
+    p.write("p.toml", &text);
+    p.run_ok("p.toml", &["-q"]);
+    export(&p, "hanging.frames", "rec");
+    export(&p, "track", "out/simulated");
+    let png = |path: &Path, img: &image::GrayImage| img.save(path.with_extension("png")).unwrap();
+    // 8-bit PNG, numbered from 95 without zero padding (so that name order is not frame
+    // order: shot_100 sorts before shot_95), the right camera triggered 3 frames late,
+    // and two left frames before the right camera started (left out as the offset's).
+    write_sequence(&p, "left", "lab/png/left", |k| 95 + k as u64, png);
+    write_sequence(&p, "right", "lab/png/right", |k| 98 + k as u64, png);
+    let first = image::open(p.path().join("rec/left/000000.png"))
+        .unwrap()
+        .to_luma8();
+    for n in [93, 94] {
+        png(&p.path().join(format!("lab/png/left/shot_{n}")), &first);
+    }
+    // 16-bit TIFF of the full 16-bit range, and 12-bit samples in 16-bit PNG.
+    let tiff16 = |path: &Path, img: &image::GrayImage| {
+        widen(img, 16).save(path.with_extension("tif")).unwrap()
+    };
+    let png12 = |path: &Path, img: &image::GrayImage| {
+        widen(img, 12).save(path.with_extension("png")).unwrap()
+    };
+    for side in ["left", "right"] {
+        write_sequence(&p, side, &format!("lab/tif/{side}"), |k| k as u64, tiff16);
+        write_sequence(
+            &p,
+            side,
+            &format!("lab/p12/{side}"),
+            |k| 1 + k as u64,
+            png12,
+        );
+    }
+    // The left camera's timestamps, on its own clock (starting at 12.5 s).
+    let mut stamps = String::from("frame,time_s,exposure_ms\n");
+    for k in 0..60u64 {
+        stamps.push_str(&format!("{},{:.9},1.0\n", 95 + k, 12.5 + k as f64 / 500.0));
+    }
+    p.write("lab/png/left.csv", &stamps);
+
+    let node = |name: &str, glob: &str, extra: &str| {
+        format!(
+            "[nodes.{name}_l]\nkind = \"files\"\nglob = [\"lab/{glob}/left/*\"]\n\n\
+             [nodes.{name}_r]\nkind = \"files\"\nglob = [\"lab/{glob}/right/*\"]\n\n\
+             [nodes.{name}]\nkind = \"frames\"\ninputs = {{ left = \"{name}_l\", right = \"{name}_r\"{} }}\n{extra}\n\
+             [nodes.track_{name}]\nkind = \"track.stereo\"\ninputs = {{ frames = \"{name}\", calibration = \"calib\" }}\n\n",
+            if extra.contains("fps = 0") {
+                ", timestamps_left = \"stamps\""
+            } else {
+                ""
+            }
+        )
+    };
+    let lab = format!(
+        "{text}\n[nodes.stamps]\nkind = \"files\"\npaths = [\"lab/png/left.csv\"]\n\n{}{}{}{}{}",
+        node(
+            "png",
+            "png",
+            "fps = 500\nexposure_ms = 1\nright_offset_frames = 3\n"
+        ),
+        node("stamped", "png", "fps = 0\nright_offset_frames = 3\n"),
+        node("tif", "tif", "fps = 500\nexposure_ms = 1\n"),
+        node(
+            "tifnative",
+            "tif",
+            "fps = 500\nexposure_ms = 1\nstore = \"native\"\n"
+        ),
+        node(
+            "p12",
+            "p12",
+            "fps = 500\nexposure_ms = 1\nsample_bits = 12\n"
+        ),
+    );
+    p.write("p.toml", &lab);
+    p.run_ok("p.toml", &["-q"]);
+    let simulated = p.csv_rows("out/simulated/table.csv");
+    assert_eq!(simulated.len(), 60);
+    let valid = simulated.iter().filter(|r| r["valid"] == "true").count();
+    assert!(valid > 20, "{valid} valid frames");
+    // The same pixels, decoded once by `frames`: the same track to the last digit.
+    for name in ["png", "tif", "tifnative", "p12"] {
+        export(&p, &format!("track_{name}"), &format!("out/{name}"));
+        assert_eq!(
+            p.csv_rows(&format!("out/{name}/table.csv")),
+            simulated,
+            "{name}: the track differs from the simulated frames'"
+        );
+    }
+    // What frames.json records: the rate, the pairing, the depth and where each came from.
+    export(&p, "png", "out/png_frames");
+    export(&p, "stamped", "out/stamped_frames");
+    export(&p, "p12", "out/p12_frames");
+    export(&p, "tifnative", "out/tifnative_frames");
+    let manifest = |dir: &str| -> serde_json::Value {
+        serde_json::from_str(&p.read(&format!("out/{dir}/frames.json"))).unwrap()
+    };
+    let m = manifest("png_frames");
+    assert_eq!(
+        (m["count"].as_u64(), m["format"].as_str()),
+        (Some(60), Some("raw"))
+    );
+    assert_eq!(m["origin"]["first_frame"], 95);
+    assert!(
+        m["origin"]["left_files"][0]
+            .as_str()
+            .unwrap()
+            .ends_with("shot_95.png"),
+        "{m}"
+    );
+    assert!(
+        m["origin"]["right_files"][0]
+            .as_str()
+            .unwrap()
+            .ends_with("shot_98.png"),
+        "{m}"
+    );
+    assert!(
+        m["origin"]["left_files"][5]
+            .as_str()
+            .unwrap()
+            .ends_with("shot_100.png"),
+        "{m}"
+    );
+    assert_eq!(m["origin"]["fps_from"], "parameter");
+    let s = manifest("stamped_frames");
+    let fps = s["fps"].as_f64().unwrap();
+    assert!((fps - 500.0).abs() < 1e-6, "{fps}");
+    assert_eq!(s["exposure_ms"].as_f64(), Some(1.0));
+    assert_eq!(s["origin"]["fps_from"], "timestamps");
+    let t = manifest("p12_frames");
+    assert_eq!(
+        (
+            t["stored_bits"].as_u64(),
+            t["origin"]["file_bits"].as_u64(),
+            t["origin"]["sample_bits"].as_u64()
+        ),
+        (Some(8), Some(16), Some(12))
+    );
+    assert_eq!(t["origin"]["sample_bits_stated"], true);
+    let n = manifest("tifnative_frames");
+    assert_eq!(
+        (n["stored_bits"].as_u64(), n["sample_bits"].as_u64()),
+        (Some(16), Some(16))
+    );
+    assert_eq!(n["origin"]["sample_bits_stated"], false);
+    // The rate from timestamps differs from 500 in the last digits only: positions are
+    // the same, times and velocities agree to 1e-9.
+    export(&p, "track_stamped", "out/stamped");
+    let stamped = p.csv_rows("out/stamped/table.csv");
+    for (a, b) in stamped.iter().zip(&simulated) {
+        for (col, va) in a {
+            let vb = &b[col];
+            if va == vb {
+                continue;
+            }
+            match (va.parse::<f64>(), vb.parse::<f64>()) {
+                (Ok(x), Ok(y)) => assert!(
+                    (x - y).abs() <= 1e-9 * y.abs().max(1.0),
+                    "{col}: {x} vs {y}"
+                ),
+                _ => assert_eq!(va, vb, "{col}"),
+            }
+        }
+    }
+
+    // Bad recordings, each refused naming the camera, the frame and the file.
+    let fails = |edit: &dyn Fn(&str) -> String, needles: &[&str]| {
+        p.write("p.toml", &edit(&lab));
+        run_fails(&p, needles);
+    };
+    // 12-bit samples without the depth stated.
+    fails(
+        &|t| t.replace("sample_bits = 12\n", ""),
+        &[
+            "the 16-bit frames never exceed",
+            "look like a 12-bit camera's samples",
+            "Set `sample_bits`",
+        ],
+    );
+    // The wrong trigger offset: frames without partners.
+    fails(
+        &|t| t.replacen("right_offset_frames = 3\n", "right_offset_frames = 1\n", 1),
+        &[
+            "the left camera has 62 frames, the right 60: 4 left frames have no partner (first: frame 93",
+            "shot_93.png",
+            "with right_offset_frames = 1",
+        ],
+    );
+    // A frame missing inside one camera, a duplicate number, a size that differs.
+    std::fs::rename(
+        p.path().join("lab/tif/right/shot_17.tif"),
+        p.path().join("lab/shot_17.tif"),
+    )
+    .unwrap();
+    fails(
+        &|t| t.to_string(),
+        &[
+            "right camera: 1 frame is missing between 0 and 59",
+            "shot_16.tif): 17",
+        ],
+    );
+    std::fs::copy(
+        p.path().join("lab/shot_17.tif"),
+        p.path().join("lab/tif/right/shot_17.tif"),
+    )
+    .unwrap();
+    std::fs::copy(
+        p.path().join("lab/shot_17.tif"),
+        p.path().join("lab/tif/right/shot_017.tif"),
+    )
+    .unwrap();
+    fails(
+        &|t| t.to_string(),
+        &[
+            "right camera:",
+            "shot_017.tif",
+            "shot_17.tif",
+            "are both frame 17",
+        ],
+    );
+    std::fs::remove_file(p.path().join("lab/tif/right/shot_017.tif")).unwrap();
+    widen(&image::GrayImage::new(64, 48), 16)
+        .save(p.path().join("lab/tif/left/shot_30.tif"))
+        .unwrap();
+    fails(
+        &|t| t.to_string(),
+        &[
+            "left camera, frame 30",
+            "shot_30.tif) is 64×48 px, but left camera, frame 0",
+            "is 1920×1080",
+        ],
+    );
+    png(&p.path().join("lab/tif/left/shot_30"), &first);
+    std::fs::remove_file(p.path().join("lab/tif/left/shot_30.tif")).unwrap();
+    fails(
+        &|t| t.to_string(),
+        &[
+            "left camera, frame 30",
+            "has 8-bit samples, but left camera, frame 0",
+            "16-bit ones",
+        ],
+    );
+    // Uneven timestamps: frame 120's trigger came 1 ms late.
+    p.write(
+        "lab/png/left.csv",
+        &stamps.replace("120,12.550000000", "120,12.551000000"),
+    );
+    fails(
+        &|t| t.to_string(),
+        &["left.csv: line 27: frame 120 comes 3.000000 ms after frame 119"],
+    );
 }

@@ -47,6 +47,7 @@ pub fn registry() -> Registry {
     r.register(mesh::SynthShape::new());
     r.register(synth::SynthDrop::new());
     r.register(frames::Video::new());
+    r.register(frames::ImageFrames::new());
     r.register(track::TrackStereo::new());
     r.register(track::TrackCentre::new());
     r.register(synth::SynthPhotogrammetry::new());

@@ -3,7 +3,7 @@
 
 The files are committed; this script is how they were made, so that a case can be read
 and remade. It uses only the standard library, and `ffmpeg` (5.1 or later) for the few
-real videos. Run it from anywhere: `python3 tests/bad-inputs/make-binary.py`. It writes
+real videos and the JPEG frames. Run it from anywhere: `python3 tests/bad-inputs/make-binary.py`. It writes
 only the files listed below and leaves everything else alone.
 """
 
@@ -188,6 +188,65 @@ def frame_images():
     write("frames-json/15-not-a-png/rec/right/0001.png", frame)
 
 
+# --- image sequences (`frames`) -------------------------------------------------------
+
+def png16(width, height, samples):
+    """A 16-bit grey PNG; `samples` row by row."""
+    raw = b"".join(b"\0" + struct.pack(">%dH" % width, *samples[y * width:(y + 1) * width])
+                   for y in range(height))
+    return (b"\x89PNG\r\n\x1a\n"
+            + png_chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 16, 0, 0, 0, 0))
+            + png_chunk(b"IDAT", zlib.compress(raw, 9))
+            + png_chunk(b"IEND", b""))
+
+
+def ffmpeg_jpeg(width, height):
+    with tempfile.TemporaryDirectory() as d:
+        out = os.path.join(d, "f.jpg")
+        subprocess.run(
+            ["ffmpeg", "-v", "error", "-y", "-f", "lavfi",
+             "-i", "color=c=gray:s=%dx%d" % (width, height), "-frames:v", "1",
+             "-pix_fmt", "gray", "-fflags", "+bitexact", "-flags", "+bitexact", out],
+            check=True)
+        with open(out, "rb") as f:
+            return f.read()
+
+
+def sequences():
+    """The image sequences of the `frames` cases: 8 × 6 px, five frames a camera."""
+    frame = png(8, 6, bytes(range(48)))
+
+    def both(case, n=5, left=None, right=None):
+        for side, files in (("left", left), ("right", right)):
+            if files is None:
+                files = {"f%d.png" % k: frame for k in range(1, n + 1)}
+            for name, data in files.items():
+                write("frames/%s/in/%s/%s" % (case, side, name), data)
+
+    five = {"f%d.png" % k: frame for k in range(1, 6)}
+    write("frames/01-no-images/in/left/readme.txt", b"the frames are on the other disk\n")
+    both("01-no-images", left={})
+    both("02-frame-missing", right={k: v for k, v in five.items() if k != "f3.png"})
+    both("03-unpaired-end", right={k: v for k, v in five.items() if k != "f5.png"})
+    both("04-duplicate-number", left=dict(five, **{"f01.png": frame}))
+    both("05-no-number", left=dict(five, **{"left.png": frame}))
+    # 12-bit samples (at most 4095) stored in 16 bits; the brightest in left f2.
+    twelve = {"f%d.png" % k: png16(8, 6, [40 * i + (900 if k == 2 else 0) for i in range(48)])
+              for k in range(1, 6)}
+    both("06-twelve-bits-unstated", left=twelve, right=twelve)
+    jpeg = ffmpeg_jpeg(8, 6)
+    jpegs = {"f%d.jpg" % k: jpeg for k in range(1, 6)}
+    both("07-jpeg", left=jpegs, right=jpegs)
+    both("08-sizes-differ", right=dict(five, **{"f2.png": png(10, 6)}))
+    both("09-depths-differ", right=dict(five, **{"f2.png": png16(8, 6, [0] * 48)}))
+    both("10-timestamps-uneven")
+    both("11-timestamps-bad-cell")
+    over = dict(twelve, **{"f2.png": png16(8, 6, [5000] + [0] * 47)})
+    both("12-sample-over-bits", left=over, right=twelve)
+    both("13-corrupt-frame", left=dict(five, **{"f2.png": frame[:40]}))
+    both("14-right-folder-empty-of-images", right={"notes.txt": b"x\n"})
+
+
 # --- COLMAP binary ------------------------------------------------------------------
 
 def cameras_bin(cameras):
@@ -334,6 +393,7 @@ def main():
     images()
     videos()
     frame_images()
+    sequences()
     colmap_binary()
     plys()
     point_clouds()

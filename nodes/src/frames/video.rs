@@ -161,6 +161,7 @@ impl NodeKind for Video {
                 left: name(&left),
                 right: name(&right),
             },
+            origin: None,
         };
         let json = serde_json::to_vec_pretty(&manifest)
             .map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;

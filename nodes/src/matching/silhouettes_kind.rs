@@ -110,8 +110,12 @@ pub fn frame_source<'a>(
         && size != (cal.image_width, cal.image_height)
     {
         return Err(NodeError::new(format!(
-            "the frames are {}×{} px but the calibration is for {}×{} images",
-            size.0, size.1, cal.image_width, cal.image_height
+            "the frames are {}×{} px but the calibration is for {}×{} images (first frame: {})",
+            size.0,
+            size.1,
+            cal.image_width,
+            cal.image_height,
+            source.origin(0, 0)
         )));
     }
     Ok(source)

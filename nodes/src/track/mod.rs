@@ -439,8 +439,13 @@ impl NodeKind for TrackStereo {
             && size != cal_size
         {
             return Err(NodeError::new(format!(
-                "the frames are {}×{} px but the calibration is for {}×{} images: use the calibration of this camera setup",
-                size.0, size.1, cal_size.0, cal_size.1
+                "the frames are {}×{} px but the calibration is for {}×{} images (first frame: {}): use the \
+                 calibration of this camera setup",
+                size.0,
+                size.1,
+                cal_size.0,
+                cal_size.1,
+                source.origin(0, 0)
             )));
         }
         let rects = [

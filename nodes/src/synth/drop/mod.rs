@@ -452,6 +452,7 @@ impl NodeKind for SynthDrop {
                 left: names.clone(),
                 right: names,
             },
+            origin: None,
         };
         let json = serde_json::to_vec_pretty(&manifest)
             .map_err(|e| NodeError::new(format!("{FRAMES_FILE}: {e}")))?;
