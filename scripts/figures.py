@@ -953,6 +953,7 @@ SUITES = [
     ("engine", "bench/run.sh"),
     ("calib", "bench/calib/run.sh"),
     ("track", "bench/track/run.sh"),
+    ("frames", "bench/frames/run.sh"),
     ("geometry", "bench/geometry/run.sh"),
     ("render", "bench/render/run.sh"),
     ("match", "bench/match/run.sh"),
@@ -998,6 +999,7 @@ def demote(md):
 
 
 for _suite, _script in [("engine", "bench/run.sh"), ("calib", "bench/calib/run.sh"), ("track", "bench/track/run.sh"),
+                       ("frames", "bench/frames/run.sh"),
                        ("geometry", "bench/geometry/run.sh"), ("render", "bench/render/run.sh"),
                        ("match", "bench/match/run.sh"), ("slurm", "bench/slurm/run.sh")]:
     FIGURES[f"bench.table.{_suite}"] = (

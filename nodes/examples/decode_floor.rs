@@ -1,5 +1,6 @@
-//! The floor of frame tracking: only decoding the PNG frames of a stereo sequence, with
-//! the decoder `track.stereo` uses and the same parallelism, nothing else.
+//! The floor of frame tracking: only decoding the PNG (or TIFF) frames of a stereo
+//! sequence, with the decoder `track.stereo` and `frames` use and the same parallelism,
+//! nothing else.
 //!
 //!   cargo run --release --example decode_floor -- LEFT_DIR RIGHT_DIR
 //!
@@ -14,7 +15,10 @@ fn names(dir: &Path) -> Vec<std::path::PathBuf> {
     let mut v: Vec<_> = std::fs::read_dir(dir)
         .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
         .unwrap_or_default();
-    v.retain(|p| p.extension().is_some_and(|e| e == "png"));
+    v.retain(|p| {
+        p.extension()
+            .is_some_and(|e| e == "png" || e == "tif" || e == "tiff")
+    });
     v.sort();
     v
 }
