@@ -189,11 +189,20 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
 
     let mut instances: Vec<Instance> = Vec::new();
     let mut by_node: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    let conditional = conditional_nodes(p, &order);
+    // Nodes whose parameters failed: their dependents are not expanded, so that one bad
+    // manifest cell gives one error, not one per node downstream.
+    let mut failed: BTreeSet<String> = BTreeSet::new();
     for id in &order {
         let n = &p.nodes[id];
         let Some(kind) = registry.get(&n.kind).cloned() else {
             continue;
         };
+        if n.inputs.values().any(|r| failed.contains(&r.node)) {
+            failed.insert(id.clone());
+            by_node.insert(id.clone(), Vec::new());
+            continue;
+        }
         let items: Vec<Option<(String, Item)>> = match &n.foreach {
             Some((axis, _)) => p.axes[axis]
                 .items
@@ -206,6 +215,35 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
         let mut reported: BTreeSet<String> = BTreeSet::new();
         let mut first = Vec::new();
         for item in items {
+            match enabled(p, &info, n, item.as_ref()) {
+                Ok(true) => {}
+                Ok(false) => continue,
+                Err((why, d)) => {
+                    if reported.insert(format!("when:{why}")) {
+                        errors.push(d);
+                    }
+                    node_failed = true;
+                    continue;
+                }
+            }
+            if kind.chooses_one_input() {
+                if let Err(d) = one_branch(p, &conditional, n, item.as_ref(), &instances, &by_node)
+                {
+                    errors.push(d);
+                    node_failed = true;
+                    continue;
+                }
+            } else if lacks_required_input(
+                p,
+                &conditional,
+                n,
+                kind.as_ref(),
+                item.as_ref(),
+                &instances,
+                &by_node,
+            ) {
+                continue;
+            }
             let Some(params) = resolve_all(
                 p,
                 &info,
@@ -243,9 +281,18 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
         }
         by_node.insert(id.clone(), first);
         if node_failed {
+            failed.insert(id.clone());
             continue;
         }
-        wire_inputs(p, n, kind.as_ref(), &mut instances, &by_node, &mut errors);
+        wire_inputs(
+            p,
+            &conditional,
+            n,
+            kind.as_ref(),
+            &mut instances,
+            &by_node,
+            &mut errors,
+        );
     }
     if !errors.is_empty() {
         return Err(errors);
@@ -268,6 +315,192 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
         dependents,
         edges,
     })
+}
+
+/// Whether node `n` has an instance for `item`: its `when` (interpolated like a
+/// parameter) is true. A condition is `A == B` or `A != B` (sides trimmed, compared as
+/// text) or a single value, true unless empty, `false`, `no`, `off` or `0`, so
+/// `when = "${particle.mesh}"` means "where this row names a mesh".
+fn enabled(
+    p: &Pipeline,
+    info: &BTreeMap<String, serde_json::Value>,
+    n: &NodeDecl,
+    item: Option<&(String, Item)>,
+) -> Result<bool, (String, Diagnostic)> {
+    let Some(raw) = &n.when else {
+        return Ok(true);
+    };
+    let env = Env {
+        params: &p.params,
+        item: item.map(|(a, i)| (a.as_str(), i)),
+        axes: Some(&p.axes),
+        pipeline: Some(info),
+    };
+    let spec = crate::spec::ParamSpec::required("when", crate::spec::ParamType::Str, "condition");
+    // The error is reported once per node (keyed by the message without the item).
+    let value = resolve_param(raw, &spec, &env).map_err(|e| {
+        let mut msg = format!("`when` of node `{}`: {}", n.id, e.message);
+        if let Some((axis, it)) = item {
+            msg = format!("{msg} (item `{}` of axis `{axis}`)", it.key);
+        }
+        (e.message, p.source.error(e.span, msg).with_hint_opt(e.hint))
+    })?;
+    Ok(condition_holds(value.as_str().unwrap_or_default()))
+}
+
+/// The truth of an interpolated `when` (see [`enabled`]).
+fn condition_holds(text: &str) -> bool {
+    if let Some((a, b)) = text.split_once("!=") {
+        return a.trim() != b.trim();
+    }
+    if let Some((a, b)) = text.split_once("==") {
+        return a.trim() == b.trim();
+    }
+    let t = text.trim().to_ascii_lowercase();
+    !matches!(t.as_str(), "" | "false" | "no" | "off" | "0")
+}
+
+/// Whether a required input of `n` for `item` (or every input it has) would come from a
+/// producer that has no instance for it (its own `when` false, or its inputs missing):
+/// then `n` has no instance for that item either. A producer that does not exist for
+/// other reasons (an item the producer's axis lacks, a parameter that failed) is left to
+/// the wiring, which names it.
+fn lacks_required_input(
+    p: &Pipeline,
+    conditional: &BTreeSet<String>,
+    n: &NodeDecl,
+    kind: &dyn NodeKind,
+    item: Option<&(String, Item)>,
+    instances: &[Instance],
+    by_node: &BTreeMap<String, Vec<usize>>,
+) -> bool {
+    let spec = kind.spec();
+    let exists = |r: &crate::pipeline::InputRef| {
+        producer_exists(p, conditional, r.node.as_str(), item, instances, by_node)
+    };
+    let required_missing = n
+        .inputs
+        .iter()
+        .any(|(port, r)| spec.input(port).is_some_and(|ps| !ps.optional) && !exists(r));
+    // A node whose ports are all optional (one of several is enough, as with
+    // `mesh.scale`'s mesh or cloud) lacks its input when none of them exists.
+    let all_missing = !n.inputs.is_empty() && n.inputs.values().all(|r| !exists(r));
+    required_missing || all_missing
+}
+
+/// For a node that reads one of its inputs (`choose`): exactly one of them must exist for
+/// `item`; none or several is an error naming the branches.
+fn one_branch(
+    p: &Pipeline,
+    conditional: &BTreeSet<String>,
+    n: &NodeDecl,
+    item: Option<&(String, Item)>,
+    instances: &[Instance],
+    by_node: &BTreeMap<String, Vec<usize>>,
+) -> Result<(), Diagnostic> {
+    let present: Vec<&str> = n
+        .inputs
+        .values()
+        .filter(|r| producer_exists(p, conditional, r.node.as_str(), item, instances, by_node))
+        .map(|r| r.node.as_str())
+        .collect();
+    if present.len() == 1 {
+        return Ok(());
+    }
+    let which = match item {
+        Some((axis, it)) => {
+            let row = p
+                .axes
+                .get(axis)
+                .and_then(|a| a.manifest.as_ref())
+                .filter(|_| it.line > 0)
+                .map(|m| format!(" ({}, line {})", m.display(), it.line))
+                .unwrap_or_default();
+            format!("{axis} `{}`{row}", it.key)
+        }
+        None => "the pipeline".to_string(),
+    };
+    let branches: Vec<&str> = n.inputs.values().map(|r| r.node.as_str()).collect();
+    let (message, hint) = if present.is_empty() {
+        (
+            format!(
+                "`{}` has no branch for {which}: none of {} exists for it",
+                n.id,
+                branches.join(", ")
+            ),
+            "exactly one branch's `when` must hold for each item: check that row's cells",
+        )
+    } else {
+        (
+            format!(
+                "`{}` has several branches for {which}: {} all exist for it",
+                n.id,
+                present.join(", ")
+            ),
+            "the branches' `when` conditions overlap for that row (both a COLMAP workspace and a mesh file, say): keep one",
+        )
+    };
+    Err(p.source.error(n.id_span, message).with_hint(hint))
+}
+
+/// Whether node `producer` has the instance an input of a node at `item` reads, as far
+/// as conditions decide it: `false` only when the producer has a `when` somewhere up its
+/// chain that left that instance out.
+fn producer_exists(
+    p: &Pipeline,
+    conditional: &BTreeSet<String>,
+    producer: &str,
+    item: Option<&(String, Item)>,
+    instances: &[Instance],
+    by_node: &BTreeMap<String, Vec<usize>>,
+) -> bool {
+    let Some(decl) = p.nodes.get(producer) else {
+        return true;
+    };
+    if !conditional.contains(producer) {
+        return true;
+    }
+    let made = by_node.get(producer).map(Vec::as_slice).unwrap_or_default();
+    let Some((pa, _)) = &decl.foreach else {
+        return !made.is_empty();
+    };
+    let Some((ma, it)) = item else {
+        return true; // a gather: whatever instances there are
+    };
+    // The producer item this consumer item reads: the same key on the same axis, or the
+    // one its row names in a column called after the producer's axis.
+    let wanted = if pa == ma {
+        Some(it.key.as_str())
+    } else {
+        it.fields.get(pa.as_str()).map(String::as_str)
+    };
+    let Some(wanted) = wanted else {
+        return true; // grouped or gathered: wiring decides
+    };
+    let axis_has = p
+        .axes
+        .get(pa)
+        .is_some_and(|a| a.items.iter().any(|i| i.key == wanted));
+    !axis_has
+        || made.iter().any(|&i| {
+            instances[i]
+                .item
+                .as_ref()
+                .is_some_and(|(_, pi)| pi.key == wanted)
+        })
+}
+
+/// The nodes that have a `when` or read one that is conditional, so that some of their
+/// instances may be missing on purpose (`order` is topological).
+fn conditional_nodes(p: &Pipeline, order: &[String]) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    for id in order {
+        let n = &p.nodes[id];
+        if n.when.is_some() || n.inputs.values().any(|r| out.contains(&r.node)) {
+            out.insert(id.clone());
+        }
+    }
+    out
 }
 
 /// A simple cycle through `start` inside one strongly connected component.
@@ -333,17 +566,18 @@ fn resolve_all(
                 Err(e) => {
                     ok = false;
                     if reported.insert(format!("{}:{}", spec.name, e.message)) {
+                        let at = p.source_for(&n.id, &spec.name);
+                        if let Some(d) = cell_error(p, &at, n, &spec.name, &e) {
+                            errors.push(d);
+                            continue;
+                        }
                         let mut msg = e.message;
                         if let Some((axis, it)) = item
                             && raw.as_str().is_some_and(|s| s.contains("${"))
                         {
                             msg = format!("{msg} (item `{}` of axis `{axis}`)", it.key);
                         }
-                        errors.push(
-                            p.source_for(&n.id, &spec.name)
-                                .error(e.span, msg)
-                                .with_hint_opt(e.hint),
-                        );
+                        errors.push(at.error(e.span, msg).with_hint_opt(e.hint));
                     }
                 }
             },
@@ -381,8 +615,53 @@ fn resolve_all(
     ok.then_some(params)
 }
 
+/// A bad value read whole from a manifest cell, reported at that cell (file, line,
+/// column), with where the pipeline reads it in the hint.
+fn cell_error(
+    p: &Pipeline,
+    at: &crate::diag::Source,
+    n: &NodeDecl,
+    param: &str,
+    e: &crate::pipeline::resolve::ResolveError,
+) -> Option<Diagnostic> {
+    let cell = e.cell.as_ref()?;
+    let axis = p.axes.get(&cell.axis)?;
+    let file = axis.manifest.clone()?;
+    if cell.line == 0 {
+        return None;
+    }
+    let (excerpt, col) = match axis.cell_at(cell.line, &cell.field) {
+        Some((text, col, width)) => (Some(crate::diag::Excerpt { text, col, width }), col),
+        None => (None, 1),
+    };
+    let reader = at.error(e.span, "");
+    let reads = format!(
+        "`{param}` of node `{}` reads it ({}:{}:{})",
+        n.id,
+        reader.file.display(),
+        reader.line,
+        reader.col
+    );
+    let hint = match &e.hint {
+        Some(h) => format!("{h}; {reads}"),
+        None => reads,
+    };
+    Some(Diagnostic {
+        file,
+        line: cell.line,
+        col,
+        message: format!(
+            "{} (column `{}` of {} `{}`)",
+            e.message, cell.field, cell.axis, cell.item
+        ),
+        hint: Some(hint),
+        excerpt,
+    })
+}
+
 fn wire_inputs(
     p: &Pipeline,
+    conditional: &BTreeSet<String>,
     n: &NodeDecl,
     kind: &dyn NodeKind,
     instances: &mut [Instance],
@@ -539,6 +818,12 @@ fn wire_inputs(
                         .unwrap_or_default();
                     match by_match.get(&named) {
                         Some(found) => found.clone(),
+                        // An optional input whose producer left this item out.
+                        None if conditional.contains(&r.node)
+                            && p.axes[pa].items.iter().any(|i| i.key == named) =>
+                        {
+                            continue;
+                        }
                         None => {
                             errors.push(
                                 src.error(
@@ -575,6 +860,11 @@ fn wire_inputs(
             let gathers = prod_axis.is_some()
                 && my_axis.as_ref() != prod_axis.as_ref()
                 && lookup_field.is_none();
+            // An optional input whose producer has no instance for this item stays
+            // unconnected (required ones removed the instance before wiring).
+            if sources.is_empty() && !gathers && conditional.contains(&r.node) {
+                continue;
+            }
             if gathers && !port.many {
                 errors.push(
                     src.error(

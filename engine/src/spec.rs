@@ -272,6 +272,13 @@ pub trait NodeKind: Send + Sync {
             .collect()
     }
 
+    /// Whether each instance reads exactly one of its wired inputs, the others' producers
+    /// having no instance for its item (`choose`): the graph then refuses an item for
+    /// which none or several exist, naming them, instead of leaving the item out.
+    fn chooses_one_input(&self) -> bool {
+        false
+    }
+
     /// Checks beyond parameter types, given the names of the wired input ports.
     fn check(&self, _params: &Params, _wired_inputs: &[String]) -> Vec<ParamIssue> {
         Vec::new()

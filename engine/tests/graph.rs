@@ -455,13 +455,18 @@ inputs = {{ tracks = "fall" }}
 
     write(d.path(), "bad.csv", "drop,particle\nd1,p1\nd2,p3\n");
     let p = write(d.path(), "bad.toml", &text("bad.csv"));
-    let pipeline = load(&p, &[], &reg).unwrap();
-    let errors = build(&pipeline, &reg).err().unwrap();
-    assert_eq!(errors.len(), 2, "the input and the parameter: {errors:?}");
-    let shown = format!("{}", errors[0]);
+    // One error, at the cell, before any node reads it (not one per node that does).
+    let errors = load(&p, &[], &reg).err().unwrap();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(errors[0].file.ends_with("bad.csv"), "{}", errors[0]);
+    assert_eq!((errors[0].line, errors[0].col), (3, 4), "{}", errors[0]);
     assert!(
-        shown.contains("`drop` item `d2` names particle `p3`"),
-        "{shown}"
+        errors[0]
+            .message
+            .contains("drop `d2` names particle `p3`, which")
+            && errors[0].message.ends_with("particles.csv does not list"),
+        "{}",
+        errors[0]
     );
 }
 
@@ -666,4 +671,325 @@ fn a_node_may_name_the_pipelines_hash_which_covers_its_files_and_overrides() {
         "{:?}",
         errs[0].hint
     );
+}
+
+/// The stand-ins of a branching particle chain: a COLMAP-like cloud, a surface made from
+/// it, and a node that takes whichever of two meshes exists.
+fn branching_registry() -> Registry {
+    let mut r = registry();
+    r.register(kind(
+        "cloud.make",
+        vec![],
+        vec![PortSpec::new("cloud", "PointCloud", "")],
+        vec![ParamSpec::optional("path", ParamType::Str, json!(""), "")],
+    ));
+    r.register(kind(
+        "surface.make",
+        vec![PortSpec::new("cloud", "PointCloud", "")],
+        vec![PortSpec::new("mesh", "Mesh", "")],
+        vec![],
+    ));
+    r.register(kind(
+        "pick",
+        vec![
+            PortSpec::new("a", "Mesh", "").optional(),
+            PortSpec::new("b", "Mesh", "").optional(),
+        ],
+        vec![PortSpec::new("mesh", "Mesh", "")],
+        vec![],
+    ));
+    r
+}
+
+const BRANCHES: &str = r#"
+[params]
+calibration = "boards"
+
+[items.particle]
+csv = "particles.csv"
+
+[items.drop]
+csv = "drops.csv"
+
+[nodes.cloud]
+kind = "cloud.make"
+foreach = "particle"
+when = "${particle.colmap}"
+path = "${particle.colmap}"
+
+[nodes.surface]
+kind = "surface.make"
+foreach = "particle"
+inputs = { cloud = "cloud" }
+
+[nodes.imported]
+kind = "mesh.make"
+foreach = "particle"
+when = "${particle.mesh} != "
+
+[nodes.geometry]
+kind = "pick"
+foreach = "particle"
+inputs = { a = "surface", b = "imported" }
+
+[nodes.fall]
+kind = "drop.make"
+foreach = "drop"
+inputs = { particle = "geometry" }
+
+[nodes.surfaces]
+kind = "gather"
+inputs = { tracks = "fall" }
+
+[nodes.calib_boards]
+kind = "calib.make"
+when = "${params.calibration} == boards"
+
+[nodes.calib_file]
+kind = "calib.make"
+when = "${params.calibration} == file"
+
+[nodes.track_boards]
+kind = "track.stereo"
+inputs = { calibration = "calib_boards" }
+"#;
+
+#[test]
+fn when_leaves_out_instances_and_their_required_dependents_and_unconnects_optional_inputs() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "particles.csv",
+        "particle,colmap,mesh\np1,colmap/p1,\np2,,p2.ply\np3,colmap/p3,\n",
+    );
+    write(
+        d.path(),
+        "drops.csv",
+        "drop,particle\nd1,p1\nd2,p2\nd3,p3\n",
+    );
+    let p = write(d.path(), "p.toml", BRANCHES);
+    let reg = branching_registry();
+    let g = build(&load(&p, &[], &reg).unwrap(), &reg).unwrap();
+    let ids: Vec<&str> = g.instances.iter().map(|i| i.id.as_str()).collect();
+    for present in [
+        "cloud[particle=p1]",
+        "cloud[particle=p3]",
+        "surface[particle=p1]",
+        "surface[particle=p3]",
+        "imported[particle=p2]",
+        "geometry[particle=p1]",
+        "geometry[particle=p2]",
+        "geometry[particle=p3]",
+        "calib_boards",
+        "track_boards",
+    ] {
+        assert!(ids.contains(&present), "{present} missing from {ids:?}");
+    }
+    // p2 has no COLMAP workspace: no cloud, and so no surface (its required input).
+    for absent in [
+        "cloud[particle=p2]",
+        "surface[particle=p2]",
+        "imported[particle=p1]",
+        "imported[particle=p3]",
+        "calib_file",
+    ] {
+        assert!(!ids.contains(&absent), "{absent} in {ids:?}");
+    }
+    assert_eq!(g.by_node["calib_file"].len(), 0);
+    // Each geometry instance reads the branch that exists for it, on its own port.
+    let wired = |id: &str| -> Vec<(String, String)> {
+        let inst = &g.instances[g.find(id).unwrap()];
+        inst.inputs
+            .iter()
+            .flat_map(|i| {
+                i.sources
+                    .iter()
+                    .map(|s| (i.port.clone(), g.instances[s.instance].id.clone()))
+            })
+            .collect()
+    };
+    assert_eq!(
+        wired("geometry[particle=p1]"),
+        [("a".to_string(), "surface[particle=p1]".to_string())]
+    );
+    assert_eq!(
+        wired("geometry[particle=p2]"),
+        [("b".to_string(), "imported[particle=p2]".to_string())]
+    );
+    assert_eq!(
+        wired("fall[drop=d2]"),
+        [("particle".to_string(), "geometry[particle=p2]".to_string())]
+    );
+    assert_eq!(wired("surfaces").len(), 3);
+    // Parameters of a left-out item are not resolved (p2's empty path is never read).
+    let cloud = &g.instances[g.find("cloud[particle=p3]").unwrap()];
+    assert_eq!(cloud.params["path"], json!("colmap/p3"));
+
+    // A pipeline parameter flips a branch without a manifest.
+    let flipped = load(
+        &p,
+        &[parse_override("params.calibration=file").unwrap()],
+        &reg,
+    )
+    .unwrap();
+    let g = build(&flipped, &reg).unwrap();
+    assert_eq!(g.by_node["calib_boards"].len(), 0);
+    assert_eq!(
+        g.by_node["track_boards"].len(),
+        0,
+        "its required input is gone"
+    );
+    assert_eq!(g.by_node["calib_file"].len(), 1);
+
+    // A condition naming a column the manifest lacks is an error at the `when`.
+    let bad = write(
+        d.path(),
+        "bad.toml",
+        &BRANCHES.replace("${particle.mesh} != ", "${particle.meshfile}"),
+    );
+    let errors = build(&load(&bad, &[], &reg).unwrap(), &reg).err().unwrap();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(
+        errors[0].message.starts_with("`when` of node `imported`"),
+        "{}",
+        errors[0]
+    );
+    assert_eq!(errors[0].line, 25, "{}", errors[0]);
+    // A `when` that is not a string is refused where it is written.
+    let typed = write(
+        d.path(),
+        "typed.toml",
+        &BRANCHES.replace("when = \"${particle.mesh} != \"", "when = true"),
+    );
+    let errors = load(&typed, &[], &reg).err().unwrap();
+    assert_eq!(errors[0].message, "`when` must be a string");
+}
+
+#[test]
+fn conditions_are_text_comparisons_or_a_truthy_value() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "rows.csv",
+        "row,v\nempty,\nzero,0\nno,No\nfalse,false\noff,OFF\nyes,yes\nname,colmap/p1\none,1\n",
+    );
+    let reg = registry();
+    let case = |when: &str| -> Vec<String> {
+        let p = write(
+            d.path(),
+            "c.toml",
+            &format!(
+                "[items.row]\ncsv = \"rows.csv\"\n\n[nodes.m]\nkind = \"mesh.make\"\nforeach = \"row\"\nwhen = \"{when}\"\n"
+            ),
+        );
+        let g = build(&load(&p, &[], &reg).unwrap(), &reg).unwrap();
+        g.instances
+            .iter()
+            .map(|i| i.item.as_ref().unwrap().1.key.clone())
+            .collect()
+    };
+    assert_eq!(case("${row.v}"), ["yes", "name", "one"]);
+    assert_eq!(case("${row.v} == 0"), ["zero"]);
+    assert_eq!(
+        case(" ${row.v} != "),
+        ["zero", "no", "false", "off", "yes", "name", "one"]
+    );
+    assert_eq!(case("${row.row} == ${row.v}"), ["false", "yes"]);
+}
+
+#[test]
+fn one_bad_manifest_cell_gives_one_error_not_one_per_dependent() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "particles.csv",
+        "particle,edge\np1,20\np2,twenty\n",
+    );
+    write(d.path(), "drops.csv", "drop,particle\nd1,p1\nd2,p2\n");
+    let p = write(
+        d.path(),
+        "p.toml",
+        r#"
+[items.particle]
+csv = "particles.csv"
+
+[items.drop]
+csv = "drops.csv"
+
+[nodes.mesh]
+kind = "mesh.make"
+foreach = "particle"
+edge_mm = "${particle.edge}"
+
+[nodes.fall]
+kind = "drop.make"
+foreach = "drop"
+inputs = { particle = "mesh" }
+
+[nodes.all]
+kind = "gather"
+inputs = { tracks = "fall" }
+"#,
+    );
+    let reg = registry();
+    let errors = build(&load(&p, &[], &reg).unwrap(), &reg).err().unwrap();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(errors[0].message.contains("p2"), "{}", errors[0]);
+}
+
+#[test]
+fn includes_nest_each_file_is_read_once_and_a_cycle_is_named() {
+    let d = tempfile::tempdir().unwrap();
+    write(
+        d.path(),
+        "measure.toml",
+        "[params]\nedge = 20.0\n\n[nodes.calib]\nkind = \"calib.make\"\n\n[nodes.track]\nkind = \"track.stereo\"\ninputs = { calibration = \"calib\" }\n",
+    );
+    write(
+        d.path(),
+        "study.toml",
+        "[pipeline]\ninclude = [\"measure.toml\"]\n\n[params]\nedge = 25.0\n\n[nodes.mesh]\nkind = \"mesh.make\"\nedge_mm = \"${params.edge}\"\n",
+    );
+    // validation → study → measure, and validation names measure again: read once.
+    let p = write(
+        d.path(),
+        "validation.toml",
+        "[pipeline]\ninclude = [\"study.toml\", \"measure.toml\"]\n\n[nodes.check]\nkind = \"mesh.make\"\n",
+    );
+    let reg = registry();
+    let pipeline = load(&p, &[], &reg).unwrap();
+    assert_eq!(
+        pipeline.params["edge"],
+        json!(25.0),
+        "the includer overrides"
+    );
+    let files: Vec<_> = pipeline
+        .source
+        .texts()
+        .map(|(p, _)| p.file_name().unwrap().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(files, ["validation.toml", "measure.toml", "study.toml"]);
+    let g = build(&pipeline, &reg).unwrap();
+    let mut ids: Vec<&str> = g.instances.iter().map(|i| i.id.as_str()).collect();
+    ids.sort();
+    assert_eq!(ids, ["calib", "check", "mesh", "track"]);
+    assert_eq!(
+        g.instances[g.find("mesh").unwrap()].params["edge_mm"],
+        json!(25.0)
+    );
+
+    // measure → study → measure is a cycle, named at the include that closes it.
+    write(
+        d.path(),
+        "measure.toml",
+        "[pipeline]\ninclude = [\"study.toml\"]\n\n[nodes.calib]\nkind = \"calib.make\"\n",
+    );
+    let errors = load(&p, &[], &reg).err().unwrap();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert_eq!(
+        errors[0].message,
+        "study.toml includes itself (through the files it includes)"
+    );
+    assert!(errors[0].file.ends_with("measure.toml"), "{}", errors[0]);
+    assert_eq!(errors[0].line, 2);
 }

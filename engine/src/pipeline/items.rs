@@ -15,6 +15,9 @@ pub struct Item {
     pub key: String,
     /// Fields, available as `${axis.field}` (`key` is always one of them).
     pub fields: BTreeMap<String, String>,
+    /// The item's line in its CSV manifest (1-based; 0 for literal and grouped axes), so
+    /// that a bad cell is reported where it is written.
+    pub line: usize,
 }
 
 /// An axis: an ordered list of items.
@@ -33,6 +36,22 @@ pub struct Axis {
 }
 
 impl Axis {
+    /// Where cell `field` of the item on manifest line `line` is: the line's text, the
+    /// cell's 1-based column in characters and its width, found again in the file (only
+    /// on the error path, so items need not carry every cell's position). `None` where
+    /// the axis has no manifest.
+    pub fn cell_at(&self, line: usize, field: &str) -> Option<(String, usize, usize)> {
+        let path = self.manifest.as_ref()?;
+        let text = std::fs::read_to_string(path).ok()?;
+        let header = text.lines().next()?;
+        let index = split_cells(header)
+            .iter()
+            .position(|(_, h)| h.trim() == field)?;
+        let row = text.lines().nth(line.checked_sub(1)?)?;
+        let (col, cell) = split_cells(row).get(index)?.clone();
+        Some((row.to_string(), col, cell.chars().count().max(1)))
+    }
+
     /// Field names every item has.
     pub fn field_names(&self) -> BTreeSet<String> {
         self.items
@@ -172,6 +191,7 @@ pub fn parse_axes(
             .map(|k| Item {
                 fields: [("key".to_string(), k.clone())].into(),
                 key: k,
+                line: 0,
             })
             .collect();
         axes.insert(
@@ -185,7 +205,62 @@ pub fn parse_axes(
             },
         );
     }
+    check_references(&axes, errors);
     axes
+}
+
+/// A manifest column named after another axis names that axis's items (`drops.csv`'s
+/// `particle`): each cell must be one of them. Checked here, once per bad cell and at
+/// the cell, before any node reads it (which would report it once per node that does).
+fn check_references(axes: &BTreeMap<String, Axis>, errors: &mut Vec<Diagnostic>) {
+    for axis in axes.values() {
+        let Some(path) = &axis.manifest else {
+            continue;
+        };
+        for (other, target) in axes {
+            if other == &axis.name || !axis.field_names().contains(other) {
+                continue;
+            }
+            let keys: BTreeSet<&str> = target.items.iter().map(|i| i.key.as_str()).collect();
+            for item in &axis.items {
+                let named = item
+                    .fields
+                    .get(other)
+                    .map(String::as_str)
+                    .unwrap_or_default();
+                if keys.contains(named) {
+                    continue;
+                }
+                let (excerpt, col) = match axis.cell_at(item.line, other) {
+                    Some((text, col, width)) => {
+                        (Some(crate::diag::Excerpt { text, col, width }), col)
+                    }
+                    None => (None, 1),
+                };
+                let listed = target
+                    .manifest
+                    .as_ref()
+                    .map_or_else(|| format!("axis `{other}`"), |m| m.display().to_string());
+                let hint = did_you_mean(named, target.items.iter().map(|i| i.key.as_str()))
+                    .unwrap_or_else(|| {
+                        format!("add a row for `{named}` to {listed}, or correct this cell")
+                    });
+                errors.push(Diagnostic {
+                    line: item.line,
+                    col,
+                    excerpt,
+                    hint: Some(hint),
+                    ..Diagnostic::at_file(
+                        path,
+                        format!(
+                            "{} `{}` names {other} `{named}`, which {listed} does not list",
+                            axis.name, item.key
+                        ),
+                    )
+                });
+            }
+        }
+    }
 }
 
 /// `text` with every `${params.NAME}` replaced by the parameter's value (strings as they
@@ -245,6 +320,7 @@ fn literal_items(src: &Source, values: &Raw, errors: &mut Vec<Diagnostic>) -> Op
         items.push(Item {
             fields: [("key".to_string(), key.clone())].into(),
             key,
+            line: 0,
         });
     }
     Some(items)
@@ -325,7 +401,11 @@ fn csv_items(
             .map(|(h, v)| (h.clone(), v.to_string()))
             .collect();
         fields.insert("key".into(), key.clone());
-        items.push(Item { key, fields });
+        items.push(Item {
+            key,
+            fields,
+            line: line as usize,
+        });
     }
     if items.is_empty() {
         return Err(src.error(span, format!("manifest {} has no rows", path.display())));
@@ -339,4 +419,23 @@ fn at_line(path: &Path, line: usize, message: String) -> Diagnostic {
         col: 1,
         ..Diagnostic::at_file(path, message)
     }
+}
+
+/// The cells of one CSV line with the 1-based character column where each starts
+/// (commas inside double quotes do not split).
+fn split_cells(line: &str) -> Vec<(usize, String)> {
+    let mut out = Vec::new();
+    let (mut start, mut cur, mut quoted) = (1, String::new(), false);
+    for (i, c) in line.chars().enumerate() {
+        match c {
+            '"' => quoted = !quoted,
+            ',' if !quoted => {
+                out.push((start, std::mem::take(&mut cur)));
+                start = i + 2;
+            }
+            c => cur.push(c),
+        }
+    }
+    out.push((start, cur));
+    out
 }

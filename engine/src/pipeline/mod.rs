@@ -19,7 +19,7 @@ use raw::{Entries, Raw, RawValue, table_from_de};
 pub use sweep::{SweepDim, SweepPoint, SweepSettings, sweep_points_of};
 
 /// The reserved keys of a node table; every other key is a parameter of its kind.
-pub const RESERVED_NODE_KEYS: [&str; 3] = ["kind", "inputs", "foreach"];
+pub const RESERVED_NODE_KEYS: [&str; 4] = ["kind", "inputs", "foreach", "when"];
 const TOP_LEVEL_KEYS: [&str; 6] = ["pipeline", "params", "items", "nodes", "sweep", "executor"];
 
 /// A reference from an input port to another node's output.
@@ -50,6 +50,9 @@ pub struct NodeDecl {
     pub inputs: BTreeMap<String, InputRef>,
     /// Parameter -> (key span, raw value), after `--set` overrides.
     pub params: BTreeMap<String, (Span, Raw)>,
+    /// `when = "..."`: the condition (interpolated per item) under which an instance
+    /// exists (see `graph::enabled`); `None` means always.
+    pub when: Option<Raw>,
 }
 
 /// A `--set ID.PARAM=VALUE` override (or `params.NAME=VALUE`).
@@ -211,23 +214,19 @@ pub fn load(
     let top = table_from_de(doc.get_ref()).map_err(|(s, m)| vec![source.error(s, m)])?;
     let mut errors = Vec::new();
     let mut source = source;
-    // Included files' tables come first, so this file's parameters override theirs.
+    // Included files' tables come first (an included file's own includes before it), so
+    // a file's parameters override those of the files it includes.
     let mut top_all = Vec::new();
-    for (path, span) in include_list(&top, &source, &mut errors) {
-        match read_included(&base_dir, &path, &source, span) {
-            Ok((part, entries)) => {
-                let offset = source.include(part);
-                for (key, kspan, mut value) in entries {
-                    if key == "pipeline" {
-                        continue;
-                    }
-                    offset_spans(&mut value, offset);
-                    top_all.push((key, offset_span(kspan, offset), value));
-                }
-            }
-            Err(d) => errors.push(d),
-        }
-    }
+    let list = include_list(&top, &source, &mut errors);
+    let mut includes = Includes {
+        base_dir: &base_dir,
+        stack: vec![path.canonicalize().unwrap_or_else(|_| path.to_path_buf())],
+        done: BTreeSet::new(),
+        tables: &mut top_all,
+        errors: &mut errors,
+    };
+    let includer = source.clone();
+    includes.load(&includer, list, &mut source);
     top_all.extend(top);
     let top = top_all;
     let mut p = Pipeline {
@@ -397,9 +396,63 @@ fn include_list(
     out
 }
 
+/// The walk over `[pipeline] include` lists: depth first, each file once (a file two
+/// others include is read once), a file that includes itself through others refused.
+struct Includes<'a> {
+    base_dir: &'a Path,
+    /// The files being included, outermost first (the top-level pipeline at the bottom).
+    stack: Vec<PathBuf>,
+    /// Files already read.
+    done: BTreeSet<PathBuf>,
+    /// Top-level tables read so far, spans moved into the combined source.
+    tables: &'a mut Entries,
+    errors: &'a mut Vec<Diagnostic>,
+}
+
+impl Includes<'_> {
+    /// Reads the files `includer` lists (and theirs) into `source` and `tables`.
+    fn load(&mut self, includer: &Source, list: Vec<(String, Span)>, source: &mut Source) {
+        for (name, span) in list {
+            let path = self.base_dir.join(&name);
+            let canon = path.canonicalize().unwrap_or_else(|_| path.clone());
+            if self.stack.contains(&canon) {
+                self.errors.push(
+                    includer
+                        .error(
+                            span,
+                            format!("{name} includes itself (through the files it includes)"),
+                        )
+                        .with_hint("an include chain must not come back to a file in it"),
+                );
+                continue;
+            }
+            if self.done.contains(&canon) {
+                continue;
+            }
+            match read_included(self.base_dir, &name, includer, span) {
+                Ok((part, entries)) => {
+                    let nested = include_list(&entries, &part, self.errors);
+                    self.stack.push(canon.clone());
+                    self.load(&part, nested, source);
+                    self.stack.pop();
+                    self.done.insert(canon);
+                    let offset = source.include(part);
+                    for (key, kspan, mut value) in entries {
+                        if key == "pipeline" {
+                            continue;
+                        }
+                        offset_spans(&mut value, offset);
+                        self.tables.push((key, offset_span(kspan, offset), value));
+                    }
+                }
+                Err(d) => self.errors.push(d),
+            }
+        }
+    }
+}
+
 /// Reads an included pipeline file: its source and top-level tables. It must lie in the
-/// including file's directory (so relative paths mean the same in both) and include
-/// nothing itself.
+/// including file's directory (so relative paths mean the same in both).
 fn read_included(
     base_dir: &Path,
     name: &str,
@@ -438,14 +491,6 @@ fn read_included(
             .with_hint("this is not valid TOML")
     })?;
     let entries = table_from_de(doc.get_ref()).map_err(|(s, m)| part.error(s, m))?;
-    if let Some((_, ks, _)) = include_list(&entries, &part, &mut Vec::new())
-        .first()
-        .map(|(n, s)| (n, *s, ()))
-    {
-        return Err(part
-            .error(ks, "an included file may not include others")
-            .with_hint("include every file from the top-level pipeline"));
-    }
     Ok((part, entries))
 }
 
@@ -539,10 +584,18 @@ fn parse_node(
         foreach: None,
         inputs: BTreeMap::new(),
         params: BTreeMap::new(),
+        when: None,
     };
     for (key, kspan, val) in entries {
         match key.as_str() {
             "kind" => {}
+            "when" => match val.as_str() {
+                Some(_) => node.when = Some(val.clone()),
+                None => errors.push(
+                    src.error(val.span, "`when` must be a string")
+                        .with_hint("e.g. `when = \"${particle.colmap}\"` (a non-empty cell) or `when = \"${params.calibration} == file\"`"),
+                ),
+            },
             "foreach" => match val.as_str() {
                 Some(a) => node.foreach = Some((a.to_string(), val.span)),
                 None => errors.push(

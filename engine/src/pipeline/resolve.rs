@@ -37,6 +37,22 @@ pub struct ResolveError {
     pub message: String,
     /// How to fix it.
     pub hint: Option<String>,
+    /// The manifest cell the offending value came from, when it is one cell read whole
+    /// (`mass_g = "${particle.mass_g}"`): the error belongs at that cell.
+    pub cell: Option<Cell>,
+}
+
+/// One cell of a manifest: the axis, the item (row) and the field (column).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Cell {
+    /// The axis whose manifest holds it.
+    pub axis: String,
+    /// The item's key.
+    pub item: String,
+    /// The column.
+    pub field: String,
+    /// The item's line in the manifest (0 if unknown).
+    pub line: usize,
 }
 
 fn err(span: Span, message: impl Into<String>, hint: Option<String>) -> ResolveError {
@@ -44,6 +60,7 @@ fn err(span: Span, message: impl Into<String>, hint: Option<String>) -> ResolveE
         span,
         message: message.into(),
         hint,
+        cell: None,
     }
 }
 
@@ -205,9 +222,42 @@ fn display(v: &Value) -> String {
 
 /// Resolves references in a raw value and checks it against `spec`.
 pub fn resolve_param(raw: &Raw, spec: &ParamSpec, env: &Env<'_>) -> Result<Value, ResolveError> {
-    let v = resolve_typed(raw, &spec.ty, env)?;
-    check_range(&v, spec, raw.span)?;
+    let at_cell = |mut e: ResolveError| {
+        if e.cell.is_none() {
+            e.cell = manifest_cell(raw, env);
+        }
+        e
+    };
+    let v = resolve_typed(raw, &spec.ty, env).map_err(at_cell)?;
+    check_range(&v, spec, raw.span).map_err(at_cell)?;
     Ok(v)
+}
+
+/// The manifest cell a value written as one whole reference (`"${particle.mass_g}"`)
+/// reads, if it reads one that exists (through a lookup too: `${particle.fraction}` in a
+/// node over drops).
+fn manifest_cell(raw: &Raw, env: &Env<'_>) -> Option<Cell> {
+    let RawValue::Str(s) = &raw.value else {
+        return None;
+    };
+    let ps = pieces(s, raw.span).ok()?;
+    let [Piece::Ref(r)] = ps.as_slice() else {
+        return None;
+    };
+    let (scope, name) = r.split_once('.')?;
+    let (axis, item) = env.item?;
+    let item = if axis == scope {
+        item
+    } else {
+        let key = item.fields.get(scope)?;
+        env.axes?.get(scope)?.items.iter().find(|i| &i.key == key)?
+    };
+    item.fields.contains_key(name).then(|| Cell {
+        axis: scope.to_string(),
+        item: item.key.clone(),
+        field: name.to_string(),
+        line: item.line,
+    })
 }
 
 fn resolve_typed(raw: &Raw, ty: &ParamType, env: &Env<'_>) -> Result<Value, ResolveError> {
@@ -436,6 +486,7 @@ mod tests {
     fn whole_reference_keeps_type_and_partial_interpolates() {
         let params: BTreeMap<String, Value> = [("t".to_string(), json!(40))].into();
         let item = Item {
+            line: 0,
             key: "p1".into(),
             fields: [
                 ("key".into(), "p1".into()),
