@@ -9,6 +9,7 @@
 pub mod artifacts;
 pub mod calib;
 pub mod camera;
+pub mod choose;
 pub mod coeffs;
 pub mod compare;
 pub mod exec;
@@ -38,6 +39,7 @@ pub fn registry() -> Registry {
     let mut r = Registry::new();
     r.register(source::Files::new());
     r.register(exec::Exec::new());
+    r.register(choose::Choose::new());
     r.register(table::TableCsv::new());
     r.register(table::TableConcat::new());
     r.register(synth::SynthCheckerboard::new());
