@@ -42,10 +42,9 @@ fn run(dir: &Path, cache: &str, jobs: &str, rayon: Option<&str>) -> serde_json::
 fn every_artifact_is_the_same_with_one_thread_and_with_two() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
     let p = common::Project::new();
-    p.write(
-        "study.toml",
-        &std::fs::read_to_string(root.join("study.toml")).unwrap(),
-    );
+    for f in ["study.toml", "measure.toml"] {
+        p.write(f, &std::fs::read_to_string(root.join(f)).unwrap());
+    }
     let keep = |file: &str, prefixes: &[&str]| {
         let text = std::fs::read_to_string(root.join("study").join(file)).unwrap();
         let mut lines = text.lines();

@@ -33,10 +33,9 @@ fn mean(v: &[f64]) -> f64 {
 fn study_project() -> Project {
     let p = Project::new();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
-    p.write(
-        "study.toml",
-        &std::fs::read_to_string(root.join("study.toml")).unwrap(),
-    );
+    for f in ["study.toml", "measure.toml"] {
+        p.write(f, &std::fs::read_to_string(root.join(f)).unwrap());
+    }
     for f in ["particles.csv", "drops.csv"] {
         p.write(
             &format!("study/{f}"),
@@ -228,8 +227,10 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     let html = p.read("out/report/report.html");
     assert_eq!(html.matches("<img ").count(), names.len());
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"));
-    // The provenance names the pipeline as run: its name and the hash of its file.
-    let hash = dragflow_cache::hash_bytes(p.read("study.toml").as_bytes()).to_hex();
+    // The provenance names the pipeline as run: its name and the hash of its files (the
+    // study's, then the measurement it includes, separated by a zero byte).
+    let files = format!("{}\0{}", p.read("study.toml"), p.read("measure.toml"));
+    let hash = dragflow_cache::hash_bytes(files.as_bytes()).to_hex();
     assert!(
         html.contains(&format!("study {hash}")),
         "the provenance lacks the pipeline's hash"

@@ -402,7 +402,9 @@ fn the_studys_sweep_reads_as_a_panel_per_fraction_with_a_sensitivity_summary() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
     let p = Project::new();
     common::copy_dir(&root.join("study"), &p.path().join("study"));
-    std::fs::copy(root.join("study.toml"), p.path().join("study.toml")).unwrap();
+    for f in ["study.toml", "measure.toml"] {
+        std::fs::copy(root.join(f), p.path().join(f)).unwrap();
+    }
     let keep = ["sphere", "p01", "c01", "f01", "t01"];
     let filter = |file: &str, col: usize| {
         let text = std::fs::read_to_string(root.join("study").join(file)).unwrap();

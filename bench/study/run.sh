@@ -27,7 +27,7 @@ if [[ -z "${DRAGFLOW:-}" ]]; then
 fi
 rm -rf "$WORK"
 mkdir -p "$WORK/study"
-cp pipelines/study.toml "$WORK/"
+cp pipelines/study.toml pipelines/measure.toml "$WORK/"
 cp pipelines/study/particles.csv pipelines/study/drops.csv "$WORK/study/"
 
 step() { # name, then dragflow run arguments

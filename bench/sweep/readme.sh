@@ -23,7 +23,7 @@ fi
 
 rm -rf "$WORK"
 mkdir -p "$WORK"
-cp -r pipelines/study pipelines/study.toml "$WORK/"
+cp -r pipelines/study pipelines/study.toml pipelines/measure.toml "$WORK/"
 LOAD=$(cut -d' ' -f1 /proc/loadavg)
 log "the README's sweep, cold"
 START=$EPOCHREALTIME

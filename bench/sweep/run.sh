@@ -63,7 +63,7 @@ PARTS=${BENCH_SWEEP_PARTS:-study trivial}
 if [[ " $PARTS " == *" study "* ]]; then
 S=$WORK/study
 mkdir -p "$S/study"
-cp pipelines/study.toml "$S/"
+cp pipelines/study.toml pipelines/measure.toml "$S/"
 if [[ "${BENCH_SWEEP_STUDY:-small}" == full ]]; then
   cp pipelines/study/particles.csv pipelines/study/drops.csv "$S/study/"
 else
