@@ -159,6 +159,14 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Make a new project folder from a template: `dragflow init lab DIR` (a
+    /// laboratory's manifests, calibration folders and pipelines).
+    Init {
+        /// What to make.
+        template: cli::init::Template,
+        /// The folder (new, or empty).
+        dir: PathBuf,
+    },
     /// List node kinds, or describe one.
     Nodes {
         /// A kind name.
@@ -476,6 +484,7 @@ fn main() -> ExitCode {
             },
         ),
         Command::Nodes { kind, json } => cli::nodes::nodes(kind.as_deref(), json),
+        Command::Init { template, dir } => cli::init::init(template, &dir),
         Command::Cache { command } => match command {
             CacheCommand::Verify { pipeline } => cli::cache::verify(&ctx, pipeline.as_deref()),
             CacheCommand::Gc {

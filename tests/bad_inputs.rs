@@ -4,7 +4,8 @@
 //!
 //! Layout: `tests/bad-inputs/READER/NN-case/` holds `expect.toml` and the case's files;
 //! the files of `READER/` itself (`pipeline.toml`, a valid calibration, …) are shared by
-//! its cases, and a case overrides one by holding a file of the same name. `expect.toml`:
+//! its cases, and a case overrides one by holding a file of the same name; a reader's
+//! `from-pipelines` lists files of `pipelines/` to copy in as well. `expect.toml`:
 //!
 //! ```toml
 //! message = "..."          # must appear in stderr
@@ -179,6 +180,16 @@ fn set_up(case: &Case, root: &Path) -> PathBuf {
     for entry in std::fs::read_dir(reader_dir).unwrap().flatten() {
         if entry.path().is_file() {
             std::fs::copy(entry.path(), run_dir.join(entry.file_name())).unwrap();
+        }
+    }
+    // A reader that tests a shipped pipeline names its files (one per line) in
+    // `from-pipelines`: they are copied from pipelines/, so the corpus tests the very
+    // files users get.
+    if let Ok(list) = std::fs::read_to_string(reader_dir.join("from-pipelines")) {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+        for name in list.lines().map(str::trim).filter(|l| !l.is_empty()) {
+            std::fs::copy(shipped.join(name), run_dir.join(name))
+                .unwrap_or_else(|e| panic!("{}: pipelines/{name}: {e}", case.reader));
         }
     }
     copy_tree(&case.dir, &run_dir);

@@ -6,6 +6,7 @@ pub mod dag;
 pub mod diff;
 pub mod executor;
 pub mod export;
+pub mod init;
 pub mod lock;
 pub mod log;
 pub mod nodes;
