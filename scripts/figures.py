@@ -161,6 +161,10 @@ REPORT_PERCENTAGES = [
      "fraction_cd_mean_dev_pct_max_paper", 1),
     ("study.cl_dev_max_paper", "worst fraction's c_L deviation with the paper's balance",
      "fraction_cl_mean_dev_pct_max_paper", 0),
+    ("study.cd_dev_max_fixed", "worst fraction's c_D deviation with the paper's fixed 40 DN threshold",
+     "fraction_cd_mean_dev_pct_max_fixed", 2),
+    ("study.cl_dev_max_fixed", "worst fraction's c_L deviation with the paper's fixed threshold",
+     "fraction_cl_mean_dev_pct_max_fixed", 2),
     ("sphere.cd_dev", "the validation's falling sphere: |mean c_D − truth| / truth", "sphere_cd_dev_pct", 3),
     ("tracking.position_dev", "static sphere 0.6–4.0 m: mean position deviation", "position_mean_dev_pct", 3),
     ("tracking.terminal_dev", "falling sphere: terminal velocity against √(2mg/(ρAc_D))",
@@ -193,6 +197,7 @@ def _(s):
                 pct(r["cl_dev_pct"]),
                 f"{fixed(r['vy_mean'], 2)} ({fixed(r['vy_true_mean'], 2)})",
                 f"{pct(r['cd_dev_pct_paper'], 1)}, {pct(r['cl_dev_pct_paper'], 0)}",
+                f"{r['frames_fixed']} frames: {pct(r['cd_dev_pct_fixed'], 2)}, {pct(r['cl_dev_pct_fixed'], 2)}",
             ]
         )
     return md_table(
@@ -205,6 +210,7 @@ def _(s):
             "deviation",
             "v_y (truth), m/s",
             "paper's balance: c_D, c_L deviation",
+            "paper's fixed 40 DN threshold: frames, c_D, c_L deviation",
         ],
         rows,
     )

@@ -69,11 +69,14 @@ fn pipeline(shape: &str, mass_kg: f64, seed: u64) -> String {
         .replace("SEED", &format!("seed = {seed}"))
 }
 
-// The bounds below are at most 1.5 times what each drop achieves (measured 2026-12-24;
-// tests/baselines/figures/coefficients_*.json holds the figures, which the docs print):
-// cube: full c_D 0.0417 of 0.903 (4.6 %), paper 0.0424 (4.7 %), full c_L 0.0196; cylinder:
-// full c_D 0.0357 of 0.962 (3.7 %), paper 0.334 (9.4 times the full balance's), full
-// c_L 0.0432 (paper 0.116); the σ covers 62 % and 84 % of the frames at 2σ.
+// The bounds below are at most 1.5 times what each drop achieves (measured 2026-12-25
+// with threshold_method = "auto", the default; tests/baselines/figures/coefficients_*.json
+// holds the figures, which the docs print): cube: full c_D 0.0447 of 0.903 (4.95 %), paper
+// 0.0437 (4.8 %), full c_L 0.0212; cylinder: full c_D 0.0399 of 0.962 (4.2 %), paper 0.334
+// (8.4 times the full balance's), full c_L 0.0454 (paper 0.115); the σ covers 56 % and
+// 86 % of the frames at 2σ. (With the paper's fixed 40 DN, 2026-12-24: cube 4.6 %, 4.7 %,
+// 0.0196, 62 %; cylinder 3.7 %, 0.0432, 84 %: the cut that follows each region's levels
+// moves a little from frame to frame, which the per-frame acceleration sees.)
 
 #[test]
 fn coefficients_of_a_tumbling_cube_against_the_truth() {
@@ -88,11 +91,11 @@ fn coefficients_of_a_tumbling_cube_against_the_truth() {
     );
     // Near its terminal velocity the cube's balance is almost the paper's.
     assert!(
-        f.full_cd < 0.065 * f.truth_cd && f.paper_cd < 0.07 * f.truth_cd,
+        f.full_cd < 0.074 * f.truth_cd && f.paper_cd < 0.073 * f.truth_cd,
         "{f:?}"
     );
-    assert!(f.full_cl < 0.029, "{f:?}");
-    assert!(f.covered > 0.6, "{f:?}");
+    assert!(f.full_cl < 0.032, "{f:?}");
+    assert!(f.covered > 0.5, "{f:?}");
 }
 
 #[test]
@@ -107,9 +110,9 @@ fn coefficients_of_a_tumbling_cylinder_against_the_truth() {
     );
     // Its drag and lift swing with its orientation (±4 m/s²): the paper's constant-
     // velocity balance is far off, the full balance follows.
-    assert!(f.full_cd < 0.055 * f.truth_cd, "{f:?}");
-    assert!(f.paper_cd > 6.0 * f.full_cd, "{f:?}");
-    assert!(f.full_cl < 0.065 && f.full_cl < f.paper_cl, "{f:?}");
+    assert!(f.full_cd < 0.063 * f.truth_cd, "{f:?}");
+    assert!(f.paper_cd > 5.6 * f.full_cd, "{f:?}");
+    assert!(f.full_cl < 0.068 && f.full_cl < f.paper_cl, "{f:?}");
     assert!(f.covered > 0.75, "{f:?}");
 }
 

@@ -79,11 +79,14 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         }
     }
     // Bounds per fraction on |mean − true mean| (%), c_D and c_L, and the least kept
-    // frames. Measured on 2026-12-24 (mesh.reconstruct v5, match.orientation v5; the
-    // golden outputs in tests/baselines/study hold the figures to the bit):
-    //   c_D: model 0.01, plastics 2.77, cardboard 1.28, foils 1.12, textiles 0.16 %;
-    //   c_L: plastics 1.76, cardboard 3.01, foils 0.81, textiles 4.83 %;
-    //   kept frames: model 283, plastics 214, cardboard 170, foils 99, textiles 169.
+    // frames. Measured on 2026-12-25 (threshold_method = "auto", the default since then;
+    // mesh.reconstruct v5, match.orientation v5; the golden outputs in tests/baselines/study
+    // hold the figures to the bit):
+    //   c_D: plastics 2.74, cardboard 1.26, foils 1.08, textiles 0.21 %;
+    //   c_L: plastics 1.78, cardboard 2.97, foils 0.53, textiles 2.98 %;
+    //   kept frames: model 287, plastics 214, cardboard 170, foils 95, textiles 169.
+    // (With the paper's fixed 40 DN, the validation's `_fixed` twins: c_D 2.77, 1.28, 1.12,
+    // 0.16 %, c_L 1.76, 3.01, 0.81, 4.83 %, foils 99 frames.)
     // A bound is 1.5 times its figure, or the figure plus half a point where that is
     // more: these means move by about half a point whenever the meshes change
     // (mesh.reconstruct v3, v4, v5 gave textiles' c_L 4.72, 4.32, 4.83 %), so a tighter
@@ -91,23 +94,23 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     // today's less 10 %. The model fraction's c_L is left out: the sphere's and the
     // cube's true lift is ~0.
     let bounds: BTreeMap<&str, (f64, Option<f64>, usize)> = [
-        ("model", (0.5, None, 255)),
-        ("plastics", (4.1, Some(2.6), 193)),
+        ("model", (0.5, None, 258)),
+        ("plastics", (4.1, Some(2.7), 193)),
         ("cardboard", (1.9, Some(4.5), 153)),
-        ("foils", (1.65, Some(1.3), 89)),
-        ("textiles", (0.66, Some(7.2), 152)),
+        ("foils", (1.6, Some(1.1), 85)),
+        ("textiles", (0.71, Some(4.5), 152)),
     ]
     .into();
     // Kept frames per particle, today's less 10 % (one kept frame would do otherwise):
-    // c01 76, c02 94, f01 34, f02 65, cube 95, cylinder 83, sphere 105, p01 106, p02 108,
+    // c01 76, c02 94, f01 34, f02 61, cube 95, cylinder 87, sphere 105, p01 106, p02 108,
     // t01 80, t02 89.
     let min_frames: BTreeMap<&str, usize> = [
         ("c01", 68),
         ("c02", 85),
         ("f01", 31),
-        ("f02", 59),
+        ("f02", 55),
         ("cube", 86),
-        ("cylinder", 75),
+        ("cylinder", 78),
         ("sphere", 95),
         ("p01", 95),
         ("p02", 97),
@@ -264,12 +267,15 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         &v,
         0.3e-3,
         closed_form,
-        // 1.5 times today's figures (2026-12-24): position 0.086 %, terminal velocity
-        // 0.013 % against both, eq. 7's error 11.8 times the fit's.
+        // 1.5 times today's figures (2026-12-25, threshold_method = "auto"): position
+        // 0.081 %, terminal velocity 0.065 % against both, eq. 7's error 9.8 times the
+        // fit's (the gain: today's over 1.5). With the paper's fixed 40 DN they were
+        // 0.086 %, 0.013 % and 11.8: the threshold that follows each region's levels
+        // moves a little from frame to frame, which the velocity sees.
         &TrackingBounds {
-            position_pct: 0.128,
-            terminal_pct: 0.02,
-            fit_gain: 7.9,
+            position_pct: 0.122,
+            terminal_pct: 0.097,
+            fit_gain: 6.5,
         },
     );
     // Eight depths as in Table 2.
@@ -314,11 +320,11 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
         }
         worst_cd = worst_cd.max(100.0 * (want[1] - want[2]).abs() / want[2]);
         worst_cl = worst_cl.max(100.0 * (want[3] - want[4]).abs() / want[4]);
-        // The paper's balance beside the full one.
-        assert!(
-            row["cd_mean_paper"].as_f64().is_some_and(f64::is_finite),
-            "{row}"
-        );
+        // The paper's balance and the paper's fixed threshold beside the defaults.
+        for k in ["cd_mean_paper", "cd_mean_fixed", "cl_mean_fixed"] {
+            assert!(row[k].as_f64().is_some_and(f64::is_finite), "{k}: {row}");
+        }
+        assert!(row["frames_fixed"].as_i64().is_some_and(|n| n > 0), "{row}");
     }
     let close = |k: &str, x: f64| {
         let y = v[k].as_f64().unwrap();
@@ -333,7 +339,7 @@ fn the_study_measures_every_fraction_and_reruns_only_what_changed() {
     );
     // The worst fractions' bounds above (plastics' c_D, textiles' c_L), from the report.
     assert!(
-        worst_cd < 4.1 && worst_cl < 7.2,
+        worst_cd < 4.1 && worst_cl < 4.5,
         "{worst_cd} %, {worst_cl} %"
     );
     // The cube and the cylinder of the study inside their literature ranges, the sphere

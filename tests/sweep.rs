@@ -428,6 +428,8 @@ fn the_studys_sweep_reads_as_a_panel_per_fraction_with_a_sensitivity_summary() {
         "study.toml",
         "--out",
         "out",
+        "--set",
+        "track.threshold_method=fixed",
         "--grid",
         "track.threshold=30,40,50",
         "--grid",
@@ -618,8 +620,8 @@ fn the_readme_prints_the_sweep_that_its_figures_come_from() {
     };
     let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
     let script = std::fs::read_to_string(root.join("bench/sweep/readme.sh")).unwrap();
-    let printed = joined(&readme, "dragflow sweep pipelines/study.toml --grid");
-    let measured = joined(&script, "\"$DRAGFLOW\" sweep study.toml --grid");
+    let printed = joined(&readme, "dragflow sweep pipelines/study.toml --set");
+    let measured = joined(&script, "\"$DRAGFLOW\" sweep study.toml --set");
     assert_eq!(printed, measured);
     assert!(
         printed.contains(&"views.views=500,2000,10000".to_string()),

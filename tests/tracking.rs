@@ -57,12 +57,15 @@ fn second_rig_and_particle_meet_the_same_targets() {
         &v,
         0.15e-3,
         reference,
-        // 1.5 times today's figures (2026-12-24): position 0.072 %, terminal velocity
-        // 0.035 % against both, eq. 7's error 13.5 times the fit's.
+        // 1.5 times today's figures (2026-12-25, threshold_method = "auto"): position
+        // 0.064 %, eq. 7's error 11.9 times the fit's. The terminal velocity, 0.0026 %
+        // against both today (0.035 % with the paper's fixed threshold), keeps the fixed
+        // threshold's bound: on the default rig the same change went the other way (0.013 →
+        // 0.065 %), so a figure this small says little about the next change.
         &TrackingBounds {
-            position_pct: 0.108,
+            position_pct: 0.096,
             terminal_pct: 0.053,
-            fit_gain: 9.0,
+            fit_gain: 7.9,
         },
     );
     common::figures::record("tracking_second_rig", &figures);
@@ -872,3 +875,71 @@ fn image_sequences_through_frames_track_like_the_simulated_frames() {
         &["left.csv: line 27: frame 120 comes 3.000000 ms after frame 119"],
     );
 }
+
+/// A grey, noisy shaft (black level 45 DN, read noise 2.5 DN) and a darker particle
+/// (albedo 0.5): the default threshold (`auto`) tracks every frame of the fall, at the
+/// position accuracy of the black shaft; the paper's fixed 40 DN, below the background
+/// itself, finds no particle in any frame. Counts and errors recomputed from the exported
+/// track and truth.
+#[test]
+fn a_grey_noisy_shaft_is_tracked_by_the_default_threshold_and_not_by_the_fixed_one() {
+    let p = Project::new();
+    let text = BASE
+        .replace("shape = \"sphere\"\n", "shape = \"sphere\"\nalbedo = 0.5\n")
+        .replace(
+            "mode = \"static\"\ndepths_m = [0.8, 1.6]\nframes_per_depth = 5\n",
+            "duration_s = 0.15\nstart_depth_m = 0.7\nblack_level_dn = 45\nread_noise_dn = 2.5\n",
+        );
+    let text = format!(
+        "{text}\n[nodes.track_fixed]\nkind = \"track.stereo\"\n\
+         inputs = {{ frames = \"hanging.frames\", calibration = \"calib\" }}\nthreshold_method = \"fixed\"\n"
+    );
+    p.write("p.toml", &text);
+    // The fixed threshold's track may fail outright (no frame): keep going past it.
+    p.dragflow(&["run", "p.toml", "-q", "--keep-going"]);
+    let truth = common::orientation::rows(&p, "hanging.truth");
+    let by_frame: std::collections::BTreeMap<&str, &std::collections::BTreeMap<String, String>> =
+        truth.iter().map(|r| (r["frame"].as_str(), r)).collect();
+    let track = common::orientation::rows(&p, "track");
+    assert_eq!(track.len(), truth.len());
+    let valid: Vec<_> = track.iter().filter(|r| r["valid"] == "true").collect();
+    assert_eq!(valid.len(), truth.len(), "auto tracks every frame");
+    let num = common::orientation::num;
+    let errors: Vec<f64> = valid
+        .iter()
+        .map(|r| {
+            let t = by_frame[r["frame"].as_str()];
+            let d = ["x_m", "y_m", "z_m"]
+                .iter()
+                .map(|c| (num(r, c) - num(t, c)).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            d / num(t, "y_m") * 100.0
+        })
+        .collect();
+    let mean_err = errors.iter().sum::<f64>() / errors.len() as f64;
+    eprintln!(
+        "grey shaft: auto {} of {} frames, mean position error {mean_err:.3} % of the depth",
+        valid.len(),
+        truth.len()
+    );
+    // 1.5 times today's figure (0.192 %, 2026-12-25).
+    assert!(mean_err < GREY_SHAFT_POSITION_PCT, "{mean_err} %");
+    // The fixed 40 DN: no frame with the particle found (or no track at all).
+    let r = p.dragflow(&["show", "p.toml", "track_fixed", "--out", "out/track_fixed"]);
+    let fixed_valid = if r.code == 0 {
+        p.csv_rows("out/track_fixed/table.csv")
+            .iter()
+            .filter(|r| r["valid"] == "true")
+            .count()
+    } else {
+        0
+    };
+    assert_eq!(
+        fixed_valid, 0,
+        "the fixed threshold lies under the background"
+    );
+}
+
+/// The grey shaft's position bound (see the test above).
+const GREY_SHAFT_POSITION_PCT: f64 = 0.29;

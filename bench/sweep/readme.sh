@@ -29,7 +29,7 @@ log "the README's sweep, cold"
 START=$EPOCHREALTIME
 # The command of README.md, "Sweeping parameters" (tests/sweep.rs checks that the README
 # prints this one).
-(cd "$WORK" && DRAGFLOW_CACHE="$WORK/cache" "$DRAGFLOW" sweep study.toml --grid track.threshold=30,40,50 --grid views.views=500,2000,10000 \
+(cd "$WORK" && DRAGFLOW_CACHE="$WORK/cache" "$DRAGFLOW" sweep study.toml --set track.threshold_method=fixed --grid track.threshold=30,40,50 --grid views.views=500,2000,10000 \
     --metric distributions.fractions.cd_mean --metric distributions.fractions.cl_mean \
     >"$WORK/stdout.txt" 2>"$WORK/stderr.txt")
 END=$EPOCHREALTIME
@@ -53,7 +53,7 @@ with open(f"{work}/study.toml.sweep/sweep.csv", encoding="utf-8") as f:
 summary = open(f"{work}/stdout.txt", encoding="utf-8").read()
 reference = [l for l in summary.splitlines() if l.startswith("sensitivity (reference point ")]
 write_results(root, "sweep_readme", {
-    "command": "dragflow sweep pipelines/study.toml --grid track.threshold=30,40,50 --grid views.views=500,2000,10000 --metric distributions.fractions.cd_mean --metric distributions.fractions.cl_mean",
+    "command": "dragflow sweep pipelines/study.toml --set track.threshold_method=fixed --grid track.threshold=30,40,50 --grid views.views=500,2000,10000 --metric distributions.fractions.cd_mean --metric distributions.fractions.cl_mean",
     "seconds": round(end - start, 1),
     "points": len({p["point"] for p in points}),
     "failed_points": len({p["point"] for p in points if p["status"] != "ok"}),

@@ -75,7 +75,7 @@ VIEWS=(500 1000 2000)
 log "study: 3 x 3 sweep, cold"
 t0=$(now)
 "$DRAGFLOW" --cache "$S/sweep-cache" sweep "$S/study.toml" -j "$JOBS" --json --out "$S/sweep-out" \
-  --grid "track.threshold=$(IFS=,; echo "${THRESHOLDS[*]}")" \
+  --set track.threshold_method=fixed --grid "track.threshold=$(IFS=,; echo "${THRESHOLDS[*]}")" \
   --grid "params.views=$(IFS=,; echo "${VIEWS[*]}")" \
   --metric distributions.fractions.cd_mean --metric distributions.fractions.cl_mean >"$S/sweep.json"
 t1=$(now)
@@ -87,7 +87,7 @@ for th in "${THRESHOLDS[@]}"; do
     log "study: independent cold run threshold=$th views=$v"
     t0=$(now)
     "$DRAGFLOW" --cache "$S/cold-$th-$v" run "$S/study.toml" -j "$JOBS" -q --json \
-      --set "track.threshold=$th" --set "params.views=$v" >"$S/cold-$th-$v.json"
+      --set track.threshold_method=fixed --set "track.threshold=$th" --set "params.views=$v" >"$S/cold-$th-$v.json"
     t1=$(now)
     n=$(python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sum(n['status']=='ran' for n in d['nodes']))" "$S/cold-$th-$v.json")
     independent=$((independent + n))

@@ -144,28 +144,29 @@ fn finite_or_null(x: f64) -> Value {
 }
 
 /// `fraction_table`, `fraction_cd_mean_dev_pct_max`, `fraction_cl_mean_dev_pct_max`
-/// (and `_paper` of both when the paper's balance is given), `model_table` and
+/// (and `_SUFFIX` twins of the table's deviations and of both maxima for every variant
+/// given: the same drops measured another way, e.g. `paper` for the paper's balance,
+/// `fixed` for the paper's fixed threshold), `model_table` and
 /// `model_cd_within_literature` (every literature range holds its particle's mean; a
-/// single literature value gets `literature_dev_pct` instead) from the drops of the full balance (`full`) and,
-/// optionally, the same drops through the paper's balance (`paper`). The fraction
-/// `model_fraction` is left out of the fraction figures and compared per particle with
-/// `literature` instead.
+/// single literature value gets `literature_dev_pct` instead) from the drops of the full
+/// balance (`full`). The fraction `model_fraction` is left out of the fraction figures
+/// and compared per particle with `literature` instead.
 pub fn keys(
     full: &[Drop],
-    paper: Option<&[Drop]>,
+    variants: &[(&str, &[Drop])],
     rule: &OutlierRule,
     model_fraction: &str,
     literature: &Literature,
 ) -> Result<BTreeMap<String, Value>, NodeError> {
     let full_rows = rows(full, rule)?;
     let by_fraction = mean_rows(&means(&full_rows, "fraction")?, "fraction")?;
-    let paper_by_fraction = match paper {
-        Some(p) => Some(mean_rows(&means(&rows(p, rule)?, "fraction")?, "fraction")?),
-        None => None,
-    };
+    let mut variant_means = Vec::new();
+    for (suffix, drops) in variants {
+        let m = mean_rows(&means(&rows(drops, rule)?, "fraction")?, "fraction")?;
+        variant_means.push((*suffix, m, 0.0f64, 0.0f64));
+    }
     let mut table = Vec::new();
     let (mut worst_cd, mut worst_cl) = (0.0f64, 0.0f64);
-    let (mut worst_cd_paper, mut worst_cl_paper) = (0.0f64, 0.0f64);
     for (fraction, m) in &by_fraction {
         if fraction == model_fraction {
             continue;
@@ -189,22 +190,25 @@ pub fn keys(
             "vy_mean": finite_or_null(m["vy_mean"]),
             "vy_true_mean": finite_or_null(m["vy_true_mean"]),
         });
-        if let Some(pm) = paper_by_fraction.as_ref().and_then(|p| p.get(fraction)) {
+        for (suffix, means, worst_vcd, worst_vcl) in &mut variant_means {
+            let Some(pm) = means.get(fraction) else {
+                continue;
+            };
             let (pcd, pcl) = (
                 dev_pct(pm["cd_mean"], pm["cd_true_mean"]),
                 dev_pct(pm["cl_mean"], pm["cl_true_mean"]),
             );
-            worst_cd_paper = worst_cd_paper.max(pcd);
-            worst_cl_paper = worst_cl_paper.max(pcl);
+            *worst_vcd = worst_vcd.max(pcd);
+            *worst_vcl = worst_vcl.max(pcl);
             for (k, v) in [
-                ("cd_mean_paper", pm["cd_mean"]),
-                ("cd_dev_pct_paper", pcd),
-                ("cl_mean_paper", pm["cl_mean"]),
-                ("cl_dev_pct_paper", pcl),
+                ("cd_mean", pm["cd_mean"]),
+                ("cd_dev_pct", pcd),
+                ("cl_mean", pm["cl_mean"]),
+                ("cl_dev_pct", pcl),
             ] {
-                row[k] = finite_or_null(v);
+                row[format!("{k}_{suffix}")] = finite_or_null(v);
             }
-            row["frames_paper"] = json!(pm["n"] as i64);
+            row[format!("frames_{suffix}")] = json!(pm["n"] as i64);
         }
         table.push(row);
     }
@@ -218,14 +222,14 @@ pub fn keys(
             "fraction_cl_mean_dev_pct_max".into(),
             finite_or_null(worst_cl),
         );
-        if paper_by_fraction.is_some() {
+        for (suffix, _, worst_vcd, worst_vcl) in &variant_means {
             out.insert(
-                "fraction_cd_mean_dev_pct_max_paper".into(),
-                finite_or_null(worst_cd_paper),
+                format!("fraction_cd_mean_dev_pct_max_{suffix}"),
+                finite_or_null(*worst_vcd),
             );
             out.insert(
-                "fraction_cl_mean_dev_pct_max_paper".into(),
-                finite_or_null(worst_cl_paper),
+                format!("fraction_cl_mean_dev_pct_max_{suffix}"),
+                finite_or_null(*worst_vcl),
             );
         }
         out.insert("fraction_table".into(), Value::Array(table));
@@ -352,7 +356,7 @@ mod tests {
             ("sphere".into(), (0.47, 0.47)),
             ("cube".into(), (0.8, 1.05)),
         ];
-        let k = keys(&[f1, f2, s, p1, c], None, &rule(), "model", &lit).unwrap();
+        let k = keys(&[f1, f2, s, p1, c], &[], &rule(), "model", &lit).unwrap();
         let t = k["fraction_table"].as_array().unwrap();
         assert_eq!(t.len(), 2);
         let foils = &t[0];
@@ -386,7 +390,7 @@ mod tests {
         assert_eq!(k["model_cd_within_literature"], json!(false));
         // With the cube inside its range, every range holds.
         let c = drop("cube", "model", &[0.9; 3], &[0.9; 3], &[0.0; 3], &[0.0; 3]);
-        let k = keys(&[c], None, &rule(), "model", &lit).unwrap();
+        let k = keys(&[c], &[], &rule(), "model", &lit).unwrap();
         assert_eq!(k["model_cd_within_literature"], json!(true));
         assert!(!k.contains_key("fraction_cd_mean_dev_pct_max_paper"));
     }
@@ -399,11 +403,20 @@ mod tests {
         let paper = [drop(
             "p1", "plastics", &[1.65; 3], &[1.5; 3], &[0.3; 3], &[0.2; 3],
         )];
-        let k = keys(&full, Some(&paper), &rule(), "model", &Vec::new()).unwrap();
+        // And a second variant (another threshold, say) beside both.
+        let fixed = [drop(
+            "p1", "plastics", &[1.2; 3], &[1.5; 3], &[0.25; 3], &[0.2; 3],
+        )];
+        let variants: [(&str, &[Drop]); 2] = [("paper", &paper), ("fixed", &fixed)];
+        let k = keys(&full, &variants, &rule(), "model", &Vec::new()).unwrap();
         let row = &k["fraction_table"][0];
         assert!((row["cd_dev_pct_paper"].as_f64().unwrap() - 10.0).abs() < 1e-9);
         assert!((row["cl_dev_pct_paper"].as_f64().unwrap() - 50.0).abs() < 1e-9);
         assert!((k["fraction_cd_mean_dev_pct_max_paper"].as_f64().unwrap() - 10.0).abs() < 1e-9);
+        assert!((row["cd_dev_pct_fixed"].as_f64().unwrap() - 20.0).abs() < 1e-9);
+        assert!((row["cl_dev_pct_fixed"].as_f64().unwrap() - 25.0).abs() < 1e-9);
+        assert_eq!(row["frames_fixed"], json!(3));
+        assert!((k["fraction_cl_mean_dev_pct_max_fixed"].as_f64().unwrap() - 25.0).abs() < 1e-9);
         assert!(k["fraction_cd_mean_dev_pct_max"].as_f64().unwrap() < 1e-9);
         assert!(!k.contains_key("model_table"));
     }

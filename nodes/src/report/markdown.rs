@@ -163,10 +163,13 @@ fn figures(r: &BTreeMap<String, Value>) -> Vec<Figure> {
                 row[format!("{m}_true_mean").as_str()].as_f64()?,
                 row[format!("{m}_dev_pct").as_str()].as_f64()?,
             );
-            let paper = row[format!("{m}_dev_pct_paper").as_str()]
+            let mut paper = row[format!("{m}_dev_pct_paper").as_str()]
                 .as_f64()
                 .map(|p| format!("; paper's balance {} %", f(p, 1)))
                 .unwrap_or_default();
+            if let Some(p) = row[format!("{m}_dev_pct_fixed").as_str()].as_f64() {
+                paper.push_str(&format!("; paper's fixed threshold {} %", f(p, 1)));
+            }
             Some(format!(
                 "{} vs true {}, {} %{paper}",
                 f(v, 3),

@@ -58,7 +58,7 @@ impl ReportValidation {
         ReportValidation {
             spec: KindSpec {
                 name: "report.validation".into(),
-                version: 4,
+                version: 5,
                 summary: "The paper's accuracy checks against simulator truth, as validation.json".into(),
                 doc: "Position (static sphere at several depths, Table 2): position_table and \
                       position_mean_dev_pct = mean over depths of |mean measured y − true y| / true y, beside \
@@ -79,7 +79,8 @@ impl ReportValidation {
                       rule of outliers, iqr_factor, outlier_scope), per fraction measured and true mean c_D, \
                       c_L and v_y over the same frames (fraction_table), the worst deviations \
                       fraction_cd_mean_dev_pct_max and fraction_cl_mean_dev_pct_max, their _paper twins from \
-                      fraction_coefficients_paper, and the particles of model_fraction one by one against \
+                      fraction_coefficients_paper and _fixed twins from fraction_coefficients_fixed (the \
+                      paper's fixed threshold), and the particles of model_fraction one by one against \
                       literature_cd (model_table, model_cd_within_literature). paper_vs_dragflow (also \
                       validation.md): a Markdown table of every figure beside the paper's."
                     .into(),
@@ -92,6 +93,7 @@ impl ReportValidation {
                     PortSpec::new("sphere_coefficients", COEFFICIENTS, "coefficients of the falling sphere (with drop_truth)").optional(),
                     PortSpec::new("fraction_coefficients", COEFFICIENTS, "the study's coefficients, every drop").many().optional(),
                     PortSpec::new("fraction_coefficients_paper", COEFFICIENTS, "the same drops through the paper's balance").many().optional(),
+                    PortSpec::new("fraction_coefficients_fixed", COEFFICIENTS, "the same drops measured with the paper's fixed threshold").many().optional(),
                     PortSpec::new("fraction_truth", "Table", "the truth of every drop (synth.drop)").many().optional(),
                     PortSpec::new("cube_geometry", GEOMETRY, "reconstructed cube (Table 1)").optional(),
                     PortSpec::new("cube_truth", MESH, "the cube it was photographed from").optional(),
@@ -187,6 +189,12 @@ impl NodeKind for ReportValidation {
         let full = study_drops(ctx, "fraction_coefficients")?;
         if !full.is_empty() {
             let paper = study_drops(ctx, "fraction_coefficients_paper")?;
+            let fixed = study_drops(ctx, "fraction_coefficients_fixed")?;
+            let variants: Vec<(&str, &[fractions::Drop])> =
+                [("paper", paper.as_slice()), ("fixed", fixed.as_slice())]
+                    .into_iter()
+                    .filter(|(_, d)| !d.is_empty())
+                    .collect();
             let rule = fractions::OutlierRule {
                 k: p.iqr_factor,
                 scope: p.outlier_scope.clone(),
@@ -195,7 +203,7 @@ impl NodeKind for ReportValidation {
             let literature = plots::parse_literature(&p.literature_cd)?;
             report.extend(fractions::keys(
                 &full,
-                (!paper.is_empty()).then_some(paper.as_slice()),
+                &variants,
                 &rule,
                 &p.model_fraction,
                 &literature,

@@ -53,17 +53,17 @@ pub fn threshold_param_specs() -> Vec<dragflow_engine::ParamSpec> {
             "threshold",
             ParamType::Float,
             json!(40.0),
-            "grey value above which a pixel is particle",
+            "grey value above which a pixel is particle (with threshold_method fixed)",
         )
         .unit("DN")
         .range(Some(0.0), Some(65535.0)),
         ParamSpec::optional(
             "threshold_method",
             ParamType::Choice(vec!["fixed".into(), "otsu".into(), "auto".into()]),
-            json!("fixed"),
-            "fixed: `threshold` (the paper); otsu: Otsu's threshold of each searched region; auto: from \
-             each searched region's background, noise and particle levels (scenes with a bright \
-             background, a dark particle or strong noise)",
+            json!("auto"),
+            "auto: from each searched region's background, noise and particle levels, whatever the \
+             shaft's grey level, the particle's brightness or the sensor's noise; fixed: `threshold` \
+             (the paper's 40 DN, for a black background); otsu: Otsu's threshold of each searched region",
         ),
     ]
 }
