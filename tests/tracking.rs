@@ -656,6 +656,10 @@ fn image_sequences_through_frames_track_like_the_simulated_frames() {
             png12,
         );
     }
+    // One camera's PNGs with the other's BMPs (8 bits both): stored one way, packed.
+    let bmp = |path: &Path, img: &image::GrayImage| img.save(path.with_extension("bmp")).unwrap();
+    write_sequence(&p, "left", "lab/mixed/left", |k| k as u64, png);
+    write_sequence(&p, "right", "lab/mixed/right", |k| k as u64, bmp);
     // The left camera's timestamps, on its own clock (starting at 12.5 s).
     let mut stamps = String::from("frame,time_s,exposure_ms\n");
     for k in 0..60u64 {
@@ -677,7 +681,7 @@ fn image_sequences_through_frames_track_like_the_simulated_frames() {
         )
     };
     let lab = format!(
-        "{text}\n[nodes.stamps]\nkind = \"files\"\npaths = [\"lab/png/left.csv\"]\n\n{}{}{}{}{}",
+        "{text}\n[nodes.stamps]\nkind = \"files\"\npaths = [\"lab/png/left.csv\"]\n\n{}{}{}{}{}{}",
         node(
             "png",
             "png",
@@ -695,6 +699,7 @@ fn image_sequences_through_frames_track_like_the_simulated_frames() {
             "p12",
             "fps = 500\nexposure_ms = 1\nsample_bits = 12\n"
         ),
+        node("mixed", "mixed", "fps = 500\nexposure_ms = 1\n"),
     );
     p.write("p.toml", &lab);
     p.run_ok("p.toml", &["-q"]);
@@ -703,7 +708,7 @@ fn image_sequences_through_frames_track_like_the_simulated_frames() {
     let valid = simulated.iter().filter(|r| r["valid"] == "true").count();
     assert!(valid > 20, "{valid} valid frames");
     // The same pixels, decoded once by `frames`: the same track to the last digit.
-    for name in ["png", "tif", "tifnative", "p12"] {
+    for name in ["png", "tif", "tifnative", "p12", "mixed"] {
         export(&p, &format!("track_{name}"), &format!("out/{name}"));
         assert_eq!(
             p.csv_rows(&format!("out/{name}/table.csv")),
@@ -716,13 +721,20 @@ fn image_sequences_through_frames_track_like_the_simulated_frames() {
     export(&p, "stamped", "out/stamped_frames");
     export(&p, "p12", "out/p12_frames");
     export(&p, "tifnative", "out/tifnative_frames");
+    export(&p, "mixed", "out/mixed_frames");
     let manifest = |dir: &str| -> serde_json::Value {
         serde_json::from_str(&p.read(&format!("out/{dir}/frames.json"))).unwrap()
     };
     let m = manifest("png_frames");
+    // 8-bit grey PNGs are kept as they are; the 16-bit files are decoded once and packed.
     assert_eq!(
         (m["count"].as_u64(), m["format"].as_str()),
-        (Some(60), Some("raw"))
+        (Some(60), Some("images"))
+    );
+    assert_eq!(
+        m["left"][0].as_str().map(|n| n.ends_with(".png")),
+        Some(true),
+        "{m}"
     );
     assert_eq!(m["origin"]["first_frame"], 95);
     assert!(
@@ -762,6 +774,12 @@ fn image_sequences_through_frames_track_like_the_simulated_frames() {
         (Some(8), Some(16), Some(12))
     );
     assert_eq!(t["origin"]["sample_bits_stated"], true);
+    assert_eq!(t["format"], "raw");
+    let mixed = manifest("mixed_frames");
+    assert_eq!(
+        (mixed["format"].as_str(), mixed["stored_bits"].as_u64()),
+        (Some("raw"), Some(8))
+    );
     let n = manifest("tifnative_frames");
     assert_eq!(
         (n["stored_bits"].as_u64(), n["sample_bits"].as_u64()),

@@ -3,10 +3,17 @@
 //!
 //! The frames are ordered by the number in their file names and paired between the
 //! cameras ([`super::sequence`]); the rate comes from `fps` or from the cameras'
-//! timestamp files ([`super::timestamps`]). Every image is decoded here, once, in
-//! parallel, and stored as raw grey samples, zstd-packed ([`FrameStorage::Raw`]), so that
-//! `track.stereo`, `match.silhouettes` and every later reader unpack the pixels instead
-//! of decoding the same files again.
+//! timestamp files ([`super::timestamps`]). Every file is taken in once, in parallel:
+//! - an 8-bit grey PNG (what most high-speed cameras export, and what the simulator
+//!   writes) has its structure checked (chunks and CRCs, [`crate::image::check_png`]) and
+//!   is kept as it is ([`FrameStorage::Images`]): decoding it costs its readers no more
+//!   than unpacking stored samples would (bench/frames measured both), so decoding it
+//!   here as well would only add a decode and a pack per frame;
+//! - anything else (TIFF, BMP, JPEG, colour or 16-bit PNG: slower to decode, or not yet
+//!   the grey samples the measurement reads) is decoded here, once, and stored as raw
+//!   grey samples, zstd-packed ([`FrameStorage::Raw`]), so that `track.stereo`,
+//!   `match.silhouettes` and every later reader unpack the pixels instead of decoding the
+//!   same files again. A recording that mixes both is stored the second way.
 //!
 //! 16-bit files: cameras with 10-, 12- or 14-bit sensors store their samples in 16
 //! bits, and reading a 12-bit sample as a 16-bit one makes the frame 16× too dark (and
@@ -28,7 +35,10 @@ use super::timestamps::{self, RATE_RTOL};
 use super::{
     FRAMES_FILE, FrameStorage, FramesManifest, FramesOrigin, RawCompression, STEREO_FRAMES,
 };
-use crate::image::{Pixels, Samples, decode_samples, image_names, origin, scale_to_8};
+use crate::image::{
+    Pixels, Samples, check_png, decode_gray, decode_samples, image_names, is_png, origin,
+    png_header, scale_to_8,
+};
 
 /// The largest sample value of a 16-bit recording read as 16 bits without being told:
 /// anything at or below it could be a 14-bit (or narrower) sensor's sample.
@@ -54,7 +64,7 @@ impl ImageFrames {
         ImageFrames {
             spec: KindSpec {
                 name: "frames".into(),
-                version: 1,
+                version: 2,
                 summary: "Two image sequences (left and right camera) as stereo frames".into(),
                 doc: "Inputs `left` and `right` each hold one camera's frames (from `files`: PNG, TIFF, BMP, \
                       JPEG or PGM; 8 or 16 bits; colour is reduced to grey). Frames are ordered by the last \
@@ -65,9 +75,10 @@ impl ImageFrames {
                       it is 0, from the timestamp CSVs `timestamps_left`/`timestamps_right` (columns `frame`, \
                       `time_s`, optional `exposure_ms`; uneven intervals are refused). 16-bit samples are read \
                       as `sample_bits`-bit values (0: 16 bits, but only if the samples use more than 14 bits; \
-                      a narrower recording must state its depth). Every frame is decoded once here and stored \
-                      raw: 8-bit grey (`store = \"8bit\"`), or the 16-bit samples as they are (`\"native\"`), \
-                      scaled when read. JPEG is lossy: it warns."
+                      a narrower recording must state its depth). 8-bit grey PNG frames are checked (chunks and \
+                      CRCs) and kept as they are; every other frame is decoded once here and stored raw: 8-bit \
+                      grey (`store = \"8bit\"`), or the 16-bit samples as they are (`\"native\"`), scaled \
+                      when read. JPEG is lossy: it warns."
                     .into(),
                 inputs: vec![
                     PortSpec::new("left", "FileSet", "the left camera's image files"),
@@ -173,47 +184,75 @@ impl NodeKind for ImageFrames {
             std::fs::create_dir_all(dir.join(side))
                 .map_err(|e| NodeError::new(format!("creating {side}/: {e}")))?;
         }
-        // Decode every frame once, in parallel; store its samples at the file's depth.
+        // Every frame once, in parallel: an 8-bit grey PNG is checked and kept as it is,
+        // anything else is decoded and its samples packed (scaled to 8 bits unless
+        // `store = "native"`). The scale of 16-bit samples is known before the largest
+        // sample is: the stated depth, or 16 (any other outcome is an error below).
+        let native = p.store == "native";
+        let scale_bits = if p.sample_bits != 0 {
+            p.sample_bits
+        } else {
+            16
+        };
         let total = 2 * n;
         let done = std::sync::atomic::AtomicU64::new(0);
         let jobs: Vec<(usize, usize)> = (0..n).flat_map(|k| [(0, k), (1, k)]).collect();
-        let decoded: Vec<Result<Decoded, NodeError>> = jobs
+        let taken: Vec<Result<(Decoded, Stored), NodeError>> = jobs
             .par_iter()
             .map(|&(side, k)| {
                 let cam = &cameras[side];
                 let (num, name) = &paired[side][k];
-                let shown = origin(cam.artifact, name);
                 let bytes = ctx.read_file(cam.artifact, name)?;
-                let s = decode_samples(&bytes).map_err(|e| {
-                    NodeError::new(format!("{} camera, frame {num} ({shown}): {e}", cam.name))
-                })?;
-                let d = describe(&s);
-                let raw = match s.pixels {
-                    Pixels::Eight(px) => px,
-                    Pixels::Sixteen(px) => px.iter().flat_map(|v| v.to_le_bytes()).collect(),
+                let at = || {
+                    format!(
+                        "{} camera, frame {num} ({})",
+                        cam.name,
+                        origin(cam.artifact, name)
+                    )
                 };
-                store(&dir.join(raw_name(cam.name, k)), &raw)?;
+                let (d, stored) = take(&bytes, native, scale_bits)
+                    .map_err(|e| NodeError::new(format!("{}: {e}", at())))?;
+                match &stored {
+                    Stored::Kept => write(&dir.join(kept_name(cam.name, k)), &bytes)?,
+                    Stored::Packed(samples) => store(&dir.join(raw_name(cam.name, k)), samples)?,
+                    Stored::Refused => {}
+                }
                 let c = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 if c.is_multiple_of(64) || c as usize == total {
-                    ctx.progress(c, total as u64, "frames decoded");
+                    ctx.progress(c, total as u64, "frames taken in");
                 }
-                Ok(d)
+                Ok((d, stored.without_samples()))
             })
             .collect();
         let mut described: [Vec<Decoded>; 2] = [Vec::with_capacity(n), Vec::with_capacity(n)];
-        for (&(side, _), d) in jobs.iter().zip(decoded) {
-            described[side].push(d?);
+        let mut kept = 0usize;
+        for (&(side, _), t) in jobs.iter().zip(taken) {
+            let (d, stored) = t?;
+            kept += usize::from(matches!(stored, Stored::Kept));
+            described[side].push(d);
         }
         let (width, height, file_bits) = check_alike(&cameras, &paired, &described)?;
         let sample_bits = sample_bits(&p, file_bits, &cameras, &paired, &described)?;
-        let stored_bits = if file_bits == 16 && p.store == "native" {
-            16
-        } else {
-            8
-        };
-        if file_bits == 16 && stored_bits == 8 {
-            to_eight_bits(&dir, n, u64::from(width) * u64::from(height), sample_bits)?;
+        let stored_bits = if file_bits == 16 && native { 16 } else { 8 };
+        // A recording of 8-bit grey PNGs mixed with other 8-bit files is stored one way:
+        // the kept PNGs are decoded and packed too.
+        if kept > 0 && kept < total {
+            pack_kept(&dir, n)?;
         }
+        let storage = if kept == total {
+            FrameStorage::Images {
+                left: (0..n).map(kept_file).collect(),
+                right: (0..n).map(kept_file).collect(),
+            }
+        } else {
+            FrameStorage::Raw {
+                compression: RawCompression::Zstd,
+                left: (0..n).map(raw_file).collect(),
+                right: (0..n).map(raw_file).collect(),
+                stored_bits,
+                sample_bits: if stored_bits == 16 { sample_bits } else { 8 },
+            }
+        };
         if file_bits == 8 && p.sample_bits != 0 && p.sample_bits != 8 {
             tracing::warn!(
                 "sample_bits = {} applies to 16-bit files; these frames are 8-bit and are read as \
@@ -246,13 +285,7 @@ impl NodeKind for ImageFrames {
             width,
             height,
             count: n,
-            storage: FrameStorage::Raw {
-                compression: RawCompression::Zstd,
-                left: (0..n).map(raw_file).collect(),
-                right: (0..n).map(raw_file).collect(),
-                stored_bits,
-                sample_bits: if stored_bits == 16 { sample_bits } else { 8 },
-            },
+            storage,
             origin: Some(FramesOrigin {
                 left_files: paired[0].iter().map(|(_, s)| s.clone()).collect(),
                 right_files: paired[1].iter().map(|(_, s)| s.clone()).collect(),
@@ -460,36 +493,79 @@ fn sample_bits(
     Ok(16)
 }
 
-/// Rewrites the 16-bit frame files of both cameras as 8-bit ones, `sample_bits`
-/// significant bits scaled to 255.
-fn to_eight_bits(
-    dir: &std::path::Path,
-    n: usize,
-    pixels: u64,
-    sample_bits: u8,
-) -> Result<(), NodeError> {
-    // Two bytes a sample; `check_alike` made sure every frame has `pixels` of them.
-    let capacity = usize::try_from(2 * pixels)
-        .map_err(|_| NodeError::new("the frames are too large for this machine"))?;
+/// What became of one frame's file.
+enum Stored {
+    /// An 8-bit grey PNG whose structure holds: kept as it is.
+    Kept,
+    /// Decoded; these samples are stored (8 bits, or 16 little endian).
+    Packed(Vec<u8>),
+    /// Decoded, but a sample exceeds the stated depth: nothing stored (the check of
+    /// the depth across the recording names the frame).
+    Refused,
+}
+
+impl Stored {
+    /// The same outcome, its samples dropped (they are on disk).
+    fn without_samples(self) -> Stored {
+        match self {
+            Stored::Packed(_) => Stored::Packed(Vec::new()),
+            other => other,
+        }
+    }
+}
+
+/// Takes in one frame file: 8-bit grey PNGs are kept (their readers decode them as fast
+/// as they would unpack stored samples, bench/frames), after a check of their structure
+/// that costs a hundredth of a decode; everything else is decoded once.
+fn take(bytes: &[u8], native: bool, scale_bits: u8) -> Result<(Decoded, Stored), String> {
+    if is_png(bytes) {
+        let head = png_header(bytes)?;
+        if head.is_gray8() {
+            check_png(bytes)?;
+            let d = Decoded {
+                width: head.width,
+                height: head.height,
+                file_bits: 8,
+                max: 0,
+            };
+            return Ok((d, Stored::Kept));
+        }
+    }
+    let s = decode_samples(bytes)?;
+    let d = describe(&s);
+    let stored = match s.pixels {
+        Pixels::Eight(px) => Stored::Packed(px),
+        Pixels::Sixteen(px) if native => {
+            let mut le = Vec::with_capacity(2 * px.len());
+            for v in px {
+                le.extend_from_slice(&v.to_le_bytes());
+            }
+            Stored::Packed(le)
+        }
+        Pixels::Sixteen(px) => match scale_to_8(&px, scale_bits) {
+            Ok(eight) => Stored::Packed(eight),
+            Err(_) => Stored::Refused,
+        },
+    };
+    Ok((d, stored))
+}
+
+/// Decodes the kept PNG frames of both cameras and stores them packed instead.
+fn pack_kept(dir: &std::path::Path, n: usize) -> Result<(), NodeError> {
     let jobs: Vec<(&str, usize)> = (0..n).flat_map(|k| [("left", k), ("right", k)]).collect();
     jobs.par_iter().try_for_each(|&(side, k)| {
-        let path = dir.join(raw_name(side, k));
-        let packed = std::fs::read(&path)
+        let path = dir.join(kept_name(side, k));
+        if !path.is_file() {
+            return Ok(());
+        }
+        let bytes = std::fs::read(&path)
             .map_err(|e| NodeError::new(format!("reading {}: {e}", path.display())))?;
-        // Written by `store` just before.
-        let bytes = zstd::bulk::decompress(&packed, capacity)
-            .map_err(|e| NodeError::new(format!("unpacking {}: {e}", path.display())))?;
-        let samples: Vec<u16> = bytes
-            .chunks_exact(2)
-            .map(|b| u16::from_le_bytes([b[0], b[1]]))
-            .collect();
-        // Checked against the largest sample already: cannot fail here.
-        let eight = scale_to_8(&samples, sample_bits).map_err(|(i, v)| {
-            NodeError::new(format!(
-                "{side} frame {k}: sample {i} is {v}, over {sample_bits} bits"
-            ))
-        })?;
-        store(&path, &eight)
+        // Checked when it was kept.
+        let gray =
+            decode_gray(&bytes).map_err(|e| NodeError::new(format!("{side} frame {k}: {e}")))?;
+        store(&dir.join(raw_name(side, k)), &gray.data)?;
+        std::fs::remove_file(&path)
+            .map_err(|e| NodeError::new(format!("removing {}: {e}", path.display())))
     })
 }
 
@@ -497,12 +573,44 @@ fn to_eight_bits(
 /// close to its PNG's size.
 const ZSTD_LEVEL: i32 = 1;
 
+thread_local! {
+    /// One zstd context per worker thread: a new one per frame costs as much again as
+    /// packing a dark frame.
+    static PACKER: std::cell::RefCell<Option<zstd::bulk::Compressor<'static>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
 /// Writes one frame's samples, zstd-packed, to `path`.
 fn store(path: &std::path::Path, samples: &[u8]) -> Result<(), NodeError> {
-    let packed = zstd::bulk::compress(samples, ZSTD_LEVEL)
+    let packed = PACKER
+        .with(|cell| {
+            let mut cell = cell.borrow_mut();
+            if cell.is_none() {
+                *cell = Some(zstd::bulk::Compressor::new(ZSTD_LEVEL)?);
+            }
+            match cell.as_mut() {
+                Some(c) => c.compress(samples),
+                None => Err(std::io::Error::other("no zstd context")),
+            }
+        })
         .map_err(|e| NodeError::new(format!("packing {}: {e}", path.display())))?;
-    std::fs::write(path, packed)
+    write(path, &packed)
+}
+
+/// Writes a file of the artifact.
+fn write(path: &std::path::Path, bytes: &[u8]) -> Result<(), NodeError> {
+    std::fs::write(path, bytes)
         .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))
+}
+
+/// The kept file of pair `k`: `000042.png`.
+fn kept_file(k: usize) -> String {
+    format!("{k:06}.png")
+}
+
+/// The kept file of pair `k` of camera `side`, inside the artifact.
+fn kept_name(side: &str, k: usize) -> String {
+    format!("{side}/{}", kept_file(k))
 }
 
 /// The stored file of pair `k`: `000042.zst`.

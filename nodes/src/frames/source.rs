@@ -100,6 +100,22 @@ impl RawFormat {
     }
 }
 
+/// What to call frame `k` of camera `side` in messages: the file the recording came
+/// from, as `frames` recorded it (`None` when the manifest has no origin, or one that
+/// does not list every frame).
+fn shown_as(m: &FramesManifest, side: &str, k: usize) -> Option<String> {
+    let o = m
+        .origin
+        .as_ref()
+        .filter(|o| o.left_files.len() == m.count && o.right_files.len() == m.count)?;
+    let files = if side == "left" {
+        &o.left_files
+    } else {
+        &o.right_files
+    };
+    files.get(k).map(|f| format!("the {side} camera's {f}"))
+}
+
 /// A frame-pair source with its frame rate and image size.
 pub struct PairSource<'a> {
     /// The frames.
@@ -154,7 +170,12 @@ impl<'a> PairSource<'a> {
                 let list = |side: &str, names: &[String]| {
                     names
                         .iter()
-                        .map(|n| (frames, format!("{side}/{n}"), format!("{side}/{n}")))
+                        .enumerate()
+                        .map(|(k, n)| {
+                            let path = format!("{side}/{n}");
+                            let shown = shown_as(&m, side, k).unwrap_or_else(|| path.clone());
+                            (frames, path, shown)
+                        })
                         .collect()
                 };
                 FrameSource::Images {
@@ -191,12 +212,6 @@ impl<'a> PairSource<'a> {
                         right.len()
                     )));
                 }
-                // The files the recording came from, for messages (as `frames` wrote
-                // them), else the raw files' names.
-                let from = m
-                    .origin
-                    .as_ref()
-                    .filter(|o| o.left_files.len() == m.count && o.right_files.len() == m.count);
                 let mut sides = Vec::with_capacity(2);
                 for (side, names) in [("left", left), ("right", right)] {
                     let mut list = Vec::with_capacity(names.len());
@@ -219,16 +234,7 @@ impl<'a> PairSource<'a> {
                                 format.frame_bytes()
                             )));
                         }
-                        let shown = from
-                            .map(|o| {
-                                let files = if side == "left" {
-                                    &o.left_files
-                                } else {
-                                    &o.right_files
-                                };
-                                format!("the {side} camera's {}", files[k])
-                            })
-                            .unwrap_or_else(|| path.clone());
+                        let shown = shown_as(&m, side, k).unwrap_or_else(|| path.clone());
                         list.push((frames, path, shown));
                     }
                     sides.push(list);

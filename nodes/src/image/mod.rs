@@ -7,8 +7,10 @@
 //! the same path.
 
 mod codec;
+mod png_check;
 
 pub use codec::{Gray, Pixels, Samples, decode_gray, decode_samples, encode_gray_png, scale_to_8};
+pub use png_check::{PngHeader, check_png, is_png, png_header};
 
 use dragflow_engine::{Artifact, NodeError};
 use opencv::core::Mat;
