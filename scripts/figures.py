@@ -875,6 +875,20 @@ def track_line(s):
     )
 
 
+def frames_line(s):
+    f = s.bench("frames")
+    w = f["drop_decode_work"]
+    return (
+        f"**Frames** (`bench/frames/run.sh`, dev profile): `frames` takes in a 1 s drop's 8-bit PNG sequences "
+        f"({f['pairs']} pairs at 1920×1080) at {100 * f['frames_png_share_of_floor']:.0f} % of the rate of decoding "
+        f"them alone, its 16-bit TIFF copies at {100 * f['frames_tif_share_of_floor']:.0f} % of theirs (goal 90 %); "
+        f"a drop read by two kinds costs {100 * w['tif']['with_frames_s'] / w['tif']['without_frames_s']:.0f} % of "
+        f"the decode work through it of each kind decoding the TIFFs itself, and "
+        f"{100 * w['png']['with_frames_s'] / w['png']['without_frames_s']:.0f} % with the PNGs (kept as they are: "
+        f"`frames` adds its check and copy)."
+    )
+
+
 def geometry_line(s):
     g = s.bench("geometry")
     d, o = g["mesh"]["dragflow"], g["mesh"]["open3d"]
@@ -931,6 +945,7 @@ HEADLINES = {
     "engine": engine_line,
     "calib": calib_line,
     "track": track_line,
+    "frames": frames_line,
     "geometry": geometry_line,
     "render": render_line,
     "match": match_line,
@@ -970,7 +985,7 @@ SUITES = [
 ]
 
 
-for _suite in ["engine", "calib", "track", "geometry", "render", "match", "study", "sweep", "slurm", "aggregate"]:
+for _suite in ["engine", "calib", "track", "frames", "geometry", "render", "match", "study", "sweep", "slurm", "aggregate"]:
     FIGURES[f"bench.line.{_suite}"] = (
         f"the README's line for the {_suite} benchmark",
         (lambda su: lambda s: HEADLINES[su](s))(_suite),

@@ -1,6 +1,8 @@
 //! The floor of frame tracking: only decoding the PNG (or TIFF) frames of a stereo
 //! sequence, with the decoder `track.stereo` and `frames` use and the same parallelism,
-//! nothing else.
+//! nothing else. Files ending in `.zst` are 8-bit frames as `frames` stores the ones it
+//! decoded (zstd-packed samples): for them it times what a reader does instead, the
+//! unpacking.
 //!
 //!   cargo run --release --example decode_floor -- LEFT_DIR RIGHT_DIR
 //!
@@ -17,7 +19,7 @@ fn names(dir: &Path) -> Vec<std::path::PathBuf> {
         .unwrap_or_default();
     v.retain(|p| {
         p.extension()
-            .is_some_and(|e| e == "png" || e == "tif" || e == "tiff")
+            .is_some_and(|e| e == "png" || e == "tif" || e == "tiff" || e == "zst")
     });
     v.sort();
     v
@@ -41,8 +43,21 @@ fn main() {
                     let dec = |p: &Path| {
                         std::fs::read(p)
                             .map_err(|e| e.to_string())
-                            .and_then(|bytes| dragflow_nodes::image::decode_gray(&bytes))
-                            .map(|g| g.data.len())
+                            .and_then(|bytes| {
+                                if p.extension().is_some_and(|e| e == "zst") {
+                                    // The frame's size, as the readers know it from
+                                    // frames.json.
+                                    let size = zstd::zstd_safe::get_frame_content_size(&bytes)
+                                        .ok()
+                                        .flatten()
+                                        .unwrap_or(0);
+                                    zstd::bulk::decompress(&bytes, size as usize)
+                                        .map(|v| v.len())
+                                        .map_err(|e| e.to_string())
+                                } else {
+                                    dragflow_nodes::image::decode_gray(&bytes).map(|g| g.data.len())
+                                }
+                            })
                             .unwrap_or(0)
                     };
                     let (x, y) = rayon::join(|| dec(a), || dec(b));
