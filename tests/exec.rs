@@ -50,9 +50,7 @@ outputs = ["pwd.txt", "d/"]
     assert!(!p.path().join("o/undeclared.txt").exists());
     assert_eq!(p.read("o/d/one.txt"), "1\n");
     // Scratch space is removed afterwards.
-    let tmp: Vec<_> = std::fs::read_dir(p.path().join(".dragflow/tmp"))
-        .unwrap()
-        .collect();
+    let tmp = scratch_left(&p);
     assert!(tmp.is_empty(), "{tmp:?}");
 }
 
@@ -216,10 +214,27 @@ fn each_command_starts_from_a_clean_scratch_though_scratch_space_is_reused() {
     // The scratch was reused (that is what makes quick steps cheap), and it is gone
     // after the run.
     assert_eq!(pwds[1], pwds[2]);
-    let tmp: Vec<_> = std::fs::read_dir(p.path().join(".dragflow/tmp"))
-        .unwrap()
-        .collect();
+    let tmp = scratch_left(&p);
     assert!(tmp.is_empty(), "{tmp:?}");
+}
+
+/// What is left in the cache's temporary space: in `tmp/` beside the users' private
+/// directories (`u<uid>`, mode 0700), and in those.
+fn scratch_left(p: &Project) -> Vec<std::path::PathBuf> {
+    use std::os::unix::fs::PermissionsExt;
+    let mut left = Vec::new();
+    for e in std::fs::read_dir(p.path().join(".dragflow/tmp")).unwrap() {
+        let path = e.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if name.starts_with('u') && path.is_dir() {
+            let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o700, "{name} is not private");
+            left.extend(std::fs::read_dir(&path).unwrap().map(|e| e.unwrap().path()));
+        } else {
+            left.push(path);
+        }
+    }
+    left
 }
 
 /// Runs `dragflow ARGS` in the project with extra environment variables.

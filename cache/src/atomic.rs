@@ -54,7 +54,12 @@ pub fn fsync_dir(dir: &Path) -> Result<()> {
 pub fn write_atomic(tmp_dir: &Path, dest: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = tmp_dir.join(unique_name("w"));
     let result = (|| {
-        let mut f = File::create(&tmp).map_err(CacheError::io("creating", &tmp))?;
+        // Exclusive: never through a link or over a file someone put there.
+        let mut f = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(CacheError::io("creating", &tmp))?;
         f.write_all(bytes)
             .map_err(CacheError::io("writing", &tmp))?;
         f.sync_all().map_err(CacheError::io("syncing", &tmp))?;

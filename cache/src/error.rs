@@ -42,6 +42,14 @@ pub enum CacheError {
     /// A string is not a valid 64-digit hex hash.
     #[error("not a blake3 hash: {0:?}")]
     BadHash(String),
+    /// A directory of the store is not what it must be (a link, someone else's, …).
+    #[error("{path} {why}")]
+    Unsafe {
+        /// The directory.
+        path: PathBuf,
+        /// What is wrong with it.
+        why: String,
+    },
     /// A tree entry name is not a safe relative path.
     #[error("unsafe path in tree: {0:?}")]
     UnsafePath(String),

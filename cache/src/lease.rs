@@ -198,7 +198,12 @@ fn touch(file: &File) {
 /// `dir` (local and server clocks may differ by more than a lease).
 fn server_now(dir: &Path) -> Result<SystemTime> {
     let probe = dir.join(unique_name(".now"));
-    let f = File::create(&probe).map_err(CacheError::io("creating", &probe))?;
+    // Exclusive (the lease directory is shared): never through a planted link.
+    let f = fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&probe)
+        .map_err(CacheError::io("creating", &probe))?;
     touch(&f);
     let t = f
         .metadata()

@@ -9,11 +9,13 @@
 //! stat/ab/cdef…      stat cache: (device, inode, size, mtime, ctime) -> content hash
 //! runs/              run records written by the engine
 //! roots/             registered lockfiles that garbage collection must keep alive
-//! tmp/               scratch space (reused between jobs); everything is created here and renamed into place
+//! tmp/u<uid>/        this user's scratch space (mode 0700; reused between jobs); everything is created here and renamed into place
 //! store.lock         shared by runs, exclusive for gc
 //! ```
 //!
-//! Every write goes to a temporary file under `tmp/` and is renamed into place, so readers
+//! None of these directories may be a symbolic link, and temporary space is private to
+//! each user (`private`), so a colleague sharing the cache cannot plant a link where a
+//! run writes. Every write goes to a temporary file under `tmp/u<uid>/` and is renamed into place, so readers
 //! see a whole file or none. Durability comes in one of two ways: `put_*` fsyncs the file
 //! and its directory; `stage_*` leaves that to [`Store::sync`] (one `syncfs` for a whole
 //! batch: group commit). Either way an action entry is written only after every object it
@@ -28,6 +30,7 @@ mod hash;
 pub mod lease;
 mod lock;
 mod maintenance;
+mod private;
 mod scratch;
 mod stat;
 mod store;

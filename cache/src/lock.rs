@@ -28,7 +28,7 @@ impl Locking {
     /// (recorded in `root/locking`, so that a `cache gc` on the file server itself, where
     /// the file system is local, still sees the runs of the cluster), else
     /// `DRAGFLOW_LOCKS`, else by file system type.
-    pub fn for_store(root: &Path) -> Locking {
+    pub fn for_store(root: &Path, tmp: &Path) -> Locking {
         let record = root.join("locking");
         if std::fs::read_to_string(&record).is_ok_and(|t| t.trim() == "lease") {
             return Locking::Lease;
@@ -42,7 +42,7 @@ impl Locking {
         if chosen == Locking::Lease {
             // Best effort: without the record, each process still decides the same way
             // on the same mount.
-            let _ = crate::write_atomic(&root.join("tmp"), &record, b"lease\n");
+            let _ = crate::write_atomic(tmp, &record, b"lease\n");
         }
         chosen
     }
@@ -201,10 +201,13 @@ fn leases_dir(lock: &Path) -> PathBuf {
 
 fn open_lock_file(path: &Path) -> Result<File> {
     let open = || {
+        use std::os::unix::fs::OpenOptionsExt;
+        // `locks/` is shared: a link planted at a lock's name is refused, not opened.
         OpenOptions::new()
             .create(true)
             .truncate(false)
             .write(true)
+            .custom_flags(libc::O_NOFOLLOW)
             .open(path)
     };
     match open() {

@@ -183,22 +183,41 @@ impl Store {
         }
         if !dry_run {
             // No run holds the store now, so scratch space and lock files are unused.
-            let tmp = self.tmp_root();
-            if let Ok(rd) = fs::read_dir(&tmp) {
-                for e in rd.flatten() {
-                    let p = e.path();
-                    let _ = if p.is_dir() {
-                        fs::remove_dir_all(&p)
-                    } else {
-                        fs::remove_file(&p)
-                    };
-                }
-            }
+            // Only this user's private space: links in it are removed, never followed.
+            crate::private::empty_dir(&self.tmp_root());
+            self.remove_old_layout_tmp();
             let _ = fs::remove_dir_all(self.root().join("locks"));
             let _ = fs::create_dir_all(self.root().join("locks"));
             self.prune_stat_cache();
         }
         Ok(report)
+    }
+
+    /// Removes what this user left directly in `tmp/` under the layout before private
+    /// temporary directories (`s-…`, `a-…`, `w-…`, scratch folders): entries of this
+    /// user's only, links as links. Other users' entries and private directories are
+    /// theirs to clean.
+    fn remove_old_layout_tmp(&self) {
+        use std::os::unix::fs::MetadataExt;
+        let Ok(rd) = fs::read_dir(self.root().join("tmp")) else {
+            return;
+        };
+        let uid = crate::private::euid();
+        for e in rd.flatten() {
+            let p = e.path();
+            let Ok(meta) = fs::symlink_metadata(&p) else {
+                continue;
+            };
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            let private = meta.is_dir()
+                && name
+                    .strip_prefix('u')
+                    .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()));
+            if meta.uid() == uid && !private {
+                crate::private::remove_entry(&p);
+            }
+        }
     }
 
     /// Removes stat-cache entries of files that no longer exist.

@@ -198,7 +198,16 @@ pub(crate) fn layout_of(dirs: &[PathBuf], files: &[PathBuf]) -> Result<Layout> {
 /// their mode.
 fn reset(root: &Path, layout: &Layout) -> Result<()> {
     let io = |e: std::io::Error| CacheError::io("emptying scratch directory", root)(e);
-    if fs::symlink_metadata(root).map_err(io)?.permissions().mode() & 0o7777 != DIR_MODE {
+    let meta = fs::symlink_metadata(root).map_err(io)?;
+    if !meta.is_dir() {
+        // Replaced by a link (or a file): never emptied through it; the caller removes
+        // the link itself.
+        return Err(CacheError::Unsafe {
+            path: root.to_path_buf(),
+            why: "is no longer a directory (a link?): not emptied through it".into(),
+        });
+    }
+    if meta.permissions().mode() & 0o7777 != DIR_MODE {
         set_mode(root)?;
     }
     let mut found = BTreeSet::new();
@@ -351,6 +360,25 @@ mod tests {
             assert!(meta.is_dir());
             assert_eq!(meta.permissions().mode() & 0o7777, DIR_MODE, "{rel}");
         }
+    }
+
+    #[test]
+    fn a_scratch_replaced_by_a_link_is_not_emptied_through_it() {
+        let d = tempfile::tempdir().unwrap();
+        let store = Store::open(d.path().join("cache")).unwrap();
+        let outside = d.path().join("outside");
+        fs::create_dir_all(outside.join("out")).unwrap();
+        fs::write(outside.join("out/precious"), b"keep").unwrap();
+        let s = store.scratch_with("job", &dirs(&["out"]), &[]).unwrap();
+        let root = s.path().to_path_buf();
+        fs::remove_dir_all(&root).unwrap();
+        std::os::unix::fs::symlink(&outside, &root).unwrap();
+        drop(s);
+        assert_eq!(fs::read(outside.join("out/precious")).unwrap(), b"keep");
+        assert!(fs::symlink_metadata(&root).is_err(), "the link stays");
+        // The next scratch is a real directory again.
+        let next = store.scratch_with("job", &dirs(&["out"]), &[]).unwrap();
+        assert!(fs::symlink_metadata(next.path()).unwrap().is_dir());
     }
 
     #[test]

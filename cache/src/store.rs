@@ -79,6 +79,8 @@ pub struct ActionEntry {
 #[derive(Clone, Debug)]
 pub struct Store {
     root: PathBuf,
+    /// This user's private temporary directory, `tmp/u<uid>` (see `private`).
+    tmp: PathBuf,
     locking: Locking,
     scratch_pool: Arc<ScratchPool>,
     /// Small objects this process found good, with their stamp then (see
@@ -94,16 +96,19 @@ impl Store {
     /// Opens (creating if needed) the store at `root`.
     pub fn open(root: impl Into<PathBuf>) -> Result<Store> {
         let root = root.into();
-        for d in SUBDIRS {
-            let p = root.join(d);
-            fs::create_dir_all(&p).map_err(CacheError::io("creating directory", &p))?;
-        }
+        fs::create_dir_all(&root).map_err(CacheError::io("creating directory", &root))?;
+        // The root may be a link (the user's choice); what is inside may not.
         let root = root
             .canonicalize()
             .map_err(CacheError::io("resolving", &root))?;
-        let locking = Locking::for_store(&root);
+        for d in SUBDIRS {
+            crate::private::own_dir(&root.join(d), 0o777)?;
+        }
+        let tmp = crate::private::private_dir(&root.join("tmp"))?;
+        let locking = Locking::for_store(&root, &tmp);
         Ok(Store {
             root,
+            tmp,
             locking,
             scratch_pool: Arc::default(),
             checked_objects: Arc::default(),
@@ -120,9 +125,10 @@ impl Store {
         &self.root
     }
 
-    /// The temporary directory (same file system as the objects, so renames are atomic).
+    /// This user's private temporary directory, `tmp/u<uid>` (same file system as the
+    /// objects, so renames are atomic; mode 0700, so nobody else can plant a link in it).
     pub fn tmp_root(&self) -> PathBuf {
-        self.root.join("tmp")
+        self.tmp.clone()
     }
 
     /// Directory of run records.

@@ -1,0 +1,210 @@
+//! The store's own directories, checked: none may be a symbolic link, and temporary and
+//! scratch space is a directory private to the user (`tmp/u<uid>/`, mode 0700).
+//!
+//! A cache shared by a group (`chmod g+ws`, umask 002) is writable by every member. If
+//! `tmp/` were shared, a colleague could plant a link under a name a run is about to
+//! write, or swap `tmp/` itself for a link, and the run (or `gc`, emptying it) would
+//! write or delete through it wherever the victim may. In a directory only its owner can
+//! enter, nobody else can plant anything, so every name in it is safe to create, reuse
+//! and remove; and a directory that is a link, or belongs to someone else, or lets others
+//! in, is refused by name before anything is written into it.
+
+use std::fs;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+
+use crate::{CacheError, Result};
+
+/// The real directory at `path` (created if missing, with `mode`): refused when it is a
+/// symbolic link or not a directory.
+pub(crate) fn own_dir(path: &Path, mode: u32) -> Result<()> {
+    match fs::DirBuilder::new()
+        .recursive(true)
+        .mode(mode)
+        .create(path)
+    {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(CacheError::io("creating directory", path)(e)),
+    }
+    let meta = fs::symlink_metadata(path).map_err(CacheError::io("reading metadata of", path))?;
+    if meta.file_type().is_symlink() {
+        let to = fs::read_link(path)
+            .map(|t| format!(" (to {})", t.display()))
+            .unwrap_or_default();
+        return Err(CacheError::Unsafe {
+            path: path.to_path_buf(),
+            why: format!(
+                "is a symbolic link{to}: a cache's own directories must not be links (someone may \
+                 have replaced it); remove the link and run again"
+            ),
+        });
+    }
+    if !meta.is_dir() {
+        return Err(CacheError::Unsafe {
+            path: path.to_path_buf(),
+            why: "is not a directory".into(),
+        });
+    }
+    Ok(())
+}
+
+/// The effective user id of this process.
+pub(crate) fn euid() -> u32 {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// This user's private directory inside `parent` (`parent/u<uid>`, mode 0700): created
+/// if missing; refused when it is a link, belongs to another user, or cannot be made
+/// private.
+pub(crate) fn private_dir(parent: &Path) -> Result<PathBuf> {
+    own_dir(parent, 0o777)?;
+    let uid = euid();
+    // Sticky, where it is ours to set: in a group-writable directory anyone may otherwise
+    // rename another member's private directory away and put a link in its place
+    // between the checks here and a later write.
+    if let Ok(meta) = fs::symlink_metadata(parent)
+        && meta.uid() == uid
+        && meta.mode() & 0o1000 == 0
+    {
+        let _ = fs::set_permissions(
+            parent,
+            fs::Permissions::from_mode((meta.mode() & 0o7777) | 0o1000),
+        );
+    }
+    let path = parent.join(format!("u{uid}"));
+    own_dir(&path, 0o700)?;
+    let meta = fs::symlink_metadata(&path).map_err(CacheError::io("reading metadata of", &path))?;
+    if meta.uid() != uid {
+        return Err(CacheError::Unsafe {
+            path,
+            why: format!(
+                "belongs to user {} but is this user's ({uid}) private temporary directory: \
+                 someone made it first; remove it and run again",
+                meta.uid()
+            ),
+        });
+    }
+    if meta.mode() & 0o077 != 0 {
+        // Ours, but others may enter (an older layout, or a umask-less copy): close it,
+        // then empty it, since anything in it may have been planted.
+        fs::set_permissions(&path, fs::Permissions::from_mode(0o700))
+            .map_err(CacheError::io("making private", &path))?;
+        empty_dir(&path);
+    }
+    Ok(path)
+}
+
+/// Removes what `dir` holds without following links: a link is removed, not what it
+/// points to (`remove_dir_all` removes a link to a directory as a link).
+pub(crate) fn empty_dir(dir: &Path) {
+    if let Ok(rd) = fs::read_dir(dir) {
+        for e in rd.flatten() {
+            remove_entry(&e.path());
+        }
+    }
+}
+
+/// Removes one entry without following it if it is a link.
+pub(crate) fn remove_entry(p: &Path) {
+    let is_real_dir = fs::symlink_metadata(p).is_ok_and(|m| m.is_dir());
+    let _ = if is_real_dir {
+        fs::remove_dir_all(p)
+    } else {
+        fs::remove_file(p)
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::symlink;
+
+    #[test]
+    fn a_private_directory_is_made_once_and_closed() {
+        let d = tempfile::tempdir().unwrap();
+        let p = private_dir(&d.path().join("tmp")).unwrap();
+        assert_eq!(p, d.path().join("tmp").join(format!("u{}", euid())));
+        let mode = fs::symlink_metadata(&p).unwrap().mode() & 0o777;
+        assert_eq!(mode, 0o700);
+        // Opened to the group, with something planted: closed and emptied.
+        fs::write(p.join("planted"), b"x").unwrap();
+        fs::set_permissions(&p, fs::Permissions::from_mode(0o770)).unwrap();
+        let again = private_dir(&d.path().join("tmp")).unwrap();
+        assert_eq!(again, p);
+        assert_eq!(fs::symlink_metadata(&p).unwrap().mode() & 0o777, 0o700);
+        assert!(!p.join("planted").exists());
+    }
+
+    #[test]
+    fn links_in_place_of_the_directories_are_refused_and_left_alone() {
+        let d = tempfile::tempdir().unwrap();
+        let elsewhere = d.path().join("elsewhere");
+        fs::create_dir(&elsewhere).unwrap();
+        fs::write(elsewhere.join("precious"), b"keep").unwrap();
+        // tmp/ itself a link.
+        symlink(&elsewhere, d.path().join("tmp")).unwrap();
+        let e = private_dir(&d.path().join("tmp")).unwrap_err().to_string();
+        assert!(
+            e.contains("is a symbolic link (to ") && e.contains("tmp"),
+            "{e}"
+        );
+        // The private directory a link.
+        let t2 = d.path().join("tmp2");
+        fs::create_dir(&t2).unwrap();
+        symlink(&elsewhere, t2.join(format!("u{}", euid()))).unwrap();
+        let e = private_dir(&t2).unwrap_err().to_string();
+        assert!(e.contains("is a symbolic link"), "{e}");
+        assert_eq!(fs::read(elsewhere.join("precious")).unwrap(), b"keep");
+    }
+
+    #[test]
+    fn a_store_whose_tmp_is_a_link_does_not_open_and_gc_follows_no_link() {
+        let d = tempfile::tempdir().unwrap();
+        let victim = d.path().join("victim");
+        fs::create_dir(&victim).unwrap();
+        fs::write(victim.join("thesis.tex"), b"keep").unwrap();
+        let root = d.path().join("cache");
+        crate::Store::open(&root).unwrap();
+        // A colleague swaps tmp/ for a link to the victim's folder.
+        fs::rename(root.join("tmp"), d.path().join("old-tmp")).unwrap();
+        symlink(&victim, root.join("tmp")).unwrap();
+        let e = crate::Store::open(&root).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("{}", root.join("tmp").display())) && e.contains("symbolic link"),
+            "{e}"
+        );
+        assert_eq!(fs::read(victim.join("thesis.tex")).unwrap(), b"keep");
+        // Put back; then links planted in the private directory and in the old shared
+        // layout: gc removes the links, never what they point to.
+        fs::remove_file(root.join("tmp")).unwrap();
+        fs::rename(d.path().join("old-tmp"), root.join("tmp")).unwrap();
+        let store = crate::Store::open(&root).unwrap();
+        symlink(&victim, store.tmp_root().join("s-1-2-3")).unwrap();
+        symlink(&victim, root.join("tmp").join("a-4-5-6")).unwrap();
+        let guard = store.gc_guard(&mut || {}).unwrap();
+        store.gc(&guard, &Default::default(), false).unwrap();
+        assert_eq!(fs::read(victim.join("thesis.tex")).unwrap(), b"keep");
+        assert!(fs::symlink_metadata(store.tmp_root().join("s-1-2-3")).is_err());
+        assert!(fs::symlink_metadata(root.join("tmp").join("a-4-5-6")).is_err());
+        assert!(store.tmp_root().is_dir());
+    }
+
+    #[test]
+    fn emptying_removes_links_not_their_targets() {
+        let d = tempfile::tempdir().unwrap();
+        let outside = d.path().join("outside");
+        fs::create_dir(&outside).unwrap();
+        fs::write(outside.join("precious"), b"keep").unwrap();
+        let dir = d.path().join("scratch");
+        fs::create_dir_all(dir.join("real/deep")).unwrap();
+        fs::write(dir.join("real/deep/f"), b"x").unwrap();
+        symlink(&outside, dir.join("link-to-dir")).unwrap();
+        symlink(outside.join("precious"), dir.join("link-to-file")).unwrap();
+        symlink(&outside, dir.join("real/inner-link")).unwrap();
+        empty_dir(&dir);
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 0);
+        assert_eq!(fs::read(outside.join("precious")).unwrap(), b"keep");
+    }
+}
