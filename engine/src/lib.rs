@@ -12,7 +12,9 @@
 #![allow(clippy::result_large_err)]
 
 pub mod artifact;
+pub mod bounded;
 pub mod commit;
+pub mod confine;
 pub mod context;
 pub mod diag;
 pub mod graph;

@@ -42,7 +42,7 @@ impl Axis {
     /// the axis has no manifest.
     pub fn cell_at(&self, line: usize, field: &str) -> Option<(String, usize, usize)> {
         let path = self.manifest.as_ref()?;
-        let text = std::fs::read_to_string(path).ok()?;
+        let text = crate::bounded::read_text(path, crate::bounded::MANIFEST_LIMIT).ok()?;
         let header = text.lines().next()?;
         let index = split_cells(header)
             .iter()
@@ -349,7 +349,7 @@ fn csv_items(
     key_col: Option<&str>,
     key_span: Option<Span>,
 ) -> Result<Vec<Item>, Diagnostic> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
+    let text = crate::bounded::read_text(path, crate::bounded::MANIFEST_LIMIT).map_err(|e| {
         src.error(
             span,
             format!("cannot read manifest {}: {e}", path.display()),

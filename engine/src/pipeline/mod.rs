@@ -165,7 +165,7 @@ pub fn load(
     overrides: &[Override],
     registry: &Registry,
 ) -> Result<Pipeline, Vec<Diagnostic>> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
+    let text = crate::bounded::read_text(path, crate::bounded::PIPELINE_LIMIT).map_err(|e| {
         vec![Diagnostic::at_file(
             path,
             format!("cannot read pipeline: {e}"),
@@ -460,7 +460,7 @@ fn read_included(
     span: Span,
 ) -> Result<(Source, Entries), Diagnostic> {
     let path = base_dir.join(name);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
+    let text = crate::bounded::read_text(&path, crate::bounded::PIPELINE_LIMIT).map_err(|e| {
         includer.error(
             span,
             format!("cannot read included file {}: {e}", path.display()),

@@ -158,6 +158,70 @@ fn non_utf8_name(dir: &Path, comps: &[&str], opts: glob::MatchOptions) -> Option
     None
 }
 
+/// The paths below `start` that the pattern `full` (absolute, with `**`) matches, sorted.
+///
+/// Written here instead of taken from the `glob` crate, whose `**` follows links to
+/// directories without remembering where it has been: a link back up the tree (`a/loop
+/// -> ..`) made it walk until the path grew too long, and two such links doubled the
+/// work at every level. This walk follows links to directories too (a recording folder
+/// linked into a project is common) but never enters a directory twice: a link back to a
+/// directory on its own way down is a cycle and an error naming the link; a directory
+/// reached a second way is walked once. Like `glob`, it does not descend into hidden
+/// directories (their names must be matched literally).
+fn recursive_matches(
+    start: &Path,
+    full: &str,
+    opts: glob::MatchOptions,
+) -> Result<Vec<PathBuf>, String> {
+    use std::os::unix::fs::MetadataExt;
+    let pattern = glob::Pattern::new(full).map_err(|e| format!("bad glob pattern: {e}"))?;
+    let mut out = Vec::new();
+    let Ok(meta) = std::fs::metadata(start) else {
+        return Ok(out);
+    };
+    let mut seen = std::collections::BTreeSet::new();
+    seen.insert((meta.dev(), meta.ino()));
+    // (directory, the (device, inode) of every directory on its way down).
+    let mut stack = vec![(start.to_path_buf(), vec![(meta.dev(), meta.ino())])];
+    while let Some((dir, above)) = stack.pop() {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        // Sorted, so that which way a directory reached twice is walked does not depend
+        // on the file system's listing order.
+        let mut entries: Vec<_> = entries.flatten().collect();
+        entries.sort_by_key(|e| e.file_name());
+        for e in entries {
+            let path = e.path();
+            let Ok(meta) = std::fs::metadata(&path) else {
+                continue; // a dangling link
+            };
+            if meta.is_dir() {
+                if e.file_name().to_string_lossy().starts_with('.') {
+                    continue;
+                }
+                let id = (meta.dev(), meta.ino());
+                if above.contains(&id) {
+                    return Err(format!(
+                        "{} leads back to a directory above it (a cycle of symbolic links);                          remove the link or list the files in `paths`",
+                        path.display()
+                    ));
+                }
+                if seen.insert(id) {
+                    let mut down = above.clone();
+                    down.push(id);
+                    stack.push((path.clone(), down));
+                }
+            }
+            if pattern.matches_path_with(&path, opts) {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
 fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeError> {
     let p: FilesParams = ctx.params_as()?;
     // name -> absolute path
@@ -207,12 +271,18 @@ fn scan_files(ctx: &ScanContext<'_>) -> Result<BTreeMap<String, Artifact>, NodeE
             ))
             .with_details("rename the file, or list it in `paths`"));
         }
-        let matches = glob::glob_with(&full.to_string_lossy(), opts)
-            .map_err(|e| NodeError::new(format!("bad glob pattern `{pattern}`: {e}")))?;
+        let matched: Vec<PathBuf> = if comps.contains(&"**") {
+            recursive_matches(&start, &full.to_string_lossy(), opts)
+                .map_err(|e| NodeError::new(format!("glob `{pattern}`: {e}")))?
+        } else {
+            glob::glob_with(&full.to_string_lossy(), opts)
+                .map_err(|e| NodeError::new(format!("bad glob pattern `{pattern}`: {e}")))?
+                .collect::<Result<_, _>>()
+                .map_err(|e| NodeError::new(format!("glob `{pattern}`: {e}")))?
+        };
         let mut n = 0;
         let mut dirs = Vec::new();
-        for m in matches {
-            let path = m.map_err(|e| NodeError::new(format!("glob `{pattern}`: {e}")))?;
+        for path in matched {
             if !path.is_file() {
                 if path.is_dir() {
                     dirs.push(path.display().to_string());
@@ -335,5 +405,66 @@ mod tests {
             non_utf8_name(d.path(), &["rec", "right", "*.png"], opts),
             None
         );
+    }
+
+    fn opts() -> glob::MatchOptions {
+        glob::MatchOptions {
+            case_sensitive: true,
+            require_literal_separator: true,
+            require_literal_leading_dot: true,
+        }
+    }
+
+    #[test]
+    fn double_star_matches_what_the_glob_crate_matches_without_links() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        for f in [
+            "a/x.png",
+            "a/b/y.png",
+            "a/b/c/z.png",
+            "a/b/n.txt",
+            "a/.hidden/h.png",
+            "top.png",
+        ] {
+            std::fs::create_dir_all(r.join(f).parent().unwrap()).unwrap();
+            std::fs::write(r.join(f), b"").unwrap();
+        }
+        for pat in ["a/**/*.png", "**/*.png", "a/**/c/*.png", "a/b/**/*"] {
+            let full = r.join(pat).to_string_lossy().to_string();
+            let start = r.join(literal_prefix(pat));
+            let ours = recursive_matches(&start, &full, opts()).unwrap();
+            let mut theirs: Vec<PathBuf> = glob::glob_with(&full, opts())
+                .unwrap()
+                .map(Result::unwrap)
+                .collect();
+            theirs.sort();
+            assert_eq!(ours, theirs, "{pat}");
+        }
+    }
+
+    #[test]
+    fn a_link_cycle_is_named_and_a_second_way_in_is_walked_once() {
+        let d = tempfile::tempdir().unwrap();
+        let r = d.path();
+        std::fs::create_dir_all(r.join("rec/left")).unwrap();
+        std::fs::write(r.join("rec/left/0001.png"), b"").unwrap();
+        // Two links back up: the glob crate walked 2^depth paths until they grew too long.
+        std::os::unix::fs::symlink("..", r.join("rec/left/up")).unwrap();
+        std::os::unix::fs::symlink("../..", r.join("rec/left/upup")).unwrap();
+        let full = r.join("rec/**/*.png").to_string_lossy().to_string();
+        let e = recursive_matches(&r.join("rec"), &full, opts()).unwrap_err();
+        assert!(e.contains("rec/left/up") && e.contains("cycle"), "{e}");
+        // A data folder linked in twice (no cycle): its files once, under the first name.
+        let d2 = tempfile::tempdir().unwrap();
+        let data = d2.path().join("data");
+        std::fs::create_dir_all(&data).unwrap();
+        std::fs::write(data.join("f.png"), b"").unwrap();
+        std::fs::create_dir_all(r.join("p")).unwrap();
+        std::os::unix::fs::symlink(&data, r.join("p/one")).unwrap();
+        std::os::unix::fs::symlink(&data, r.join("p/two")).unwrap();
+        let full = r.join("p/**/*.png").to_string_lossy().to_string();
+        let got = recursive_matches(&r.join("p"), &full, opts()).unwrap();
+        assert_eq!(got, vec![r.join("p/one/f.png")]);
     }
 }
