@@ -4,6 +4,8 @@
 //! text and Markdown files up to `--max-file-kb`) into `DIR/INSTANCE/PORT/FILE`, with `baseline.json`
 //! listing them and a `tolerances.toml` to edit. `check` compares the computed outputs
 //! with them value by value and exits 1 with one line per drift beyond tolerance.
+//! The paths a `baseline.json` names are confined to DIR (`dragflow_engine::confine`):
+//! one edited to name `../keep.txt` or an absolute path is refused, never followed.
 //! Both read the cache: run the pipeline first (`dragflow run P && dragflow baseline
 //! check P DIR` in CI).
 
@@ -11,6 +13,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use dragflow_engine::Artifact;
+use dragflow_engine::confine::confined;
 use dragflow_engine::record::NodeRecord;
 use dragflow_nodes::compare::{FileComparison, compare_tables};
 use dragflow_nodes::table::{read_csv, read_table, write_csv};
@@ -120,7 +123,7 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
                     super::export::instance_dir(id),
                     stored_name(file)
                 );
-                let dest = tmp.join(&rel);
+                let dest = confined(&tmp, &rel).map_err(err)?;
                 if let Some(p) = dest.parent() {
                     std::fs::create_dir_all(p).map_err(err)?;
                 }
@@ -167,17 +170,27 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
         files,
     };
     super::write_json(&tmp.join(BASELINE_FILE), &b)?;
-    // Replace the previous baseline's files, keep an edited tolerances file.
+    // Replace the previous baseline's files, keep an edited tolerances file. The old
+    // baseline.json is someone's input (edited in pull requests): only the files it
+    // names inside DIR, not through a link, are removed.
     std::fs::create_dir_all(dir).map_err(err)?;
     if let Ok(old) = std::fs::read_to_string(dir.join(BASELINE_FILE))
         && let Ok(old) = serde_json::from_str::<Baseline>(&old)
     {
         for rel in old.files.keys() {
-            let _ = std::fs::remove_file(dir.join(rel));
+            match confined(dir, rel) {
+                Ok(p) => {
+                    let _ = std::fs::remove_file(p);
+                }
+                Err(e) => eprintln!(
+                    "warning: {}: {e}; left alone",
+                    dir.join(BASELINE_FILE).display()
+                ),
+            }
         }
     }
     for rel in b.files.keys().map(String::as_str).chain([BASELINE_FILE]) {
-        let dest = dir.join(rel);
+        let dest = confined(dir, rel).map_err(err)?;
         if let Some(p) = dest.parent() {
             std::fs::create_dir_all(p).map_err(err)?;
         }
@@ -265,8 +278,11 @@ pub fn check(
             ));
             continue;
         };
-        let golden = std::fs::read(dir.join(rel))
-            .map_err(|e| CliError::failed(format!("error: {}: {e}", dir.join(rel).display())))?;
+        let golden_path = confined(dir, rel).map_err(|e| {
+            CliError::bad_input(format!("error: {}: {e}", dir.join(BASELINE_FILE).display()))
+        })?;
+        let golden = std::fs::read(&golden_path)
+            .map_err(|e| CliError::failed(format!("error: {}: {e}", golden_path.display())))?;
         let node = f.instance.split(['[', '@']).next().unwrap_or(&f.instance);
         let table = f.file.rsplit('/').next().unwrap_or(&f.file);
         let table = table.rsplit_once('.').map_or(table, |(s, _)| s);

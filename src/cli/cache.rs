@@ -42,14 +42,20 @@ fn lockfile_keys(store: &dragflow_cache::Store) -> BTreeSet<Hash> {
     let Ok(rd) = std::fs::read_dir(store.roots_dir()) else {
         return keys;
     };
-    for e in rd.flatten() {
-        let Ok(target) = std::fs::read_to_string(e.path()) else {
+    for root in rd.flatten() {
+        // Roots are written by anyone who shares the cache: read with a limit.
+        let limit = dragflow_engine::bounded::RECORD_LIMIT;
+        let Ok(target) = dragflow_engine::bounded::read_text(&root.path(), 64 << 10) else {
             continue;
         };
-        let Ok(text) = std::fs::read_to_string(target.trim()) else {
-            // The lockfile is gone: it no longer holds anything alive.
-            let _ = std::fs::remove_file(e.path());
-            continue;
+        let text = match dragflow_engine::bounded::read_text(Path::new(target.trim()), limit) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                // The lockfile is gone: it no longer holds anything alive.
+                let _ = std::fs::remove_file(root.path());
+                continue;
+            }
+            Err(_) => continue,
         };
         let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
             continue;

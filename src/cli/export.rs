@@ -18,6 +18,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use dragflow_engine::Artifact;
+use dragflow_engine::confine::confined;
 use serde::{Deserialize, Serialize};
 
 use super::lock::{FileHash, Lockfile, relative_to};
@@ -147,21 +148,22 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
     let pdir = dir.join(PIPELINE_DIR);
     let mut not_copied: Vec<String> = Vec::new();
     // The pipeline's files and manifests, as the lockfile lists them.
+    // A file outside the pipeline's folder (absolute, or `../…`) has no place in the
+    // bundle that the bundle's pipeline would find, and copying it to its relative
+    // path would write outside DIR: it is listed in the README as not copied.
     for rel in lock.sources.keys() {
-        if Path::new(rel).is_absolute() {
-            not_copied.push(format!("{rel} (outside the pipeline's folder)"));
-            continue;
+        match confined(&pdir, rel) {
+            Ok(dest) => copy_into(&base.join(rel), &dest)?,
+            Err(_) => not_copied.push(format!("{rel} (outside the pipeline's folder)")),
         }
-        copy_into(&base.join(rel), &pdir.join(rel))?;
     }
     // Input files at the same paths, so the bundle's pipeline finds them.
     for files in lock.inputs.values() {
         for f in files.values() {
-            if Path::new(&f.path).is_absolute() {
-                not_copied.push(format!("{} (outside the pipeline's folder)", f.path));
-                continue;
+            match confined(&pdir, &f.path) {
+                Ok(dest) => copy_into(&base.join(&f.path), &dest)?,
+                Err(_) => not_copied.push(format!("{} (outside the pipeline's folder)", f.path)),
             }
-            copy_into(&base.join(&f.path), &pdir.join(&f.path))?;
         }
     }
     let lock_name = format!("{}.lock.json", lock.file);

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use dragflow_cache::{Hash, Store};
+use dragflow_engine::confine::confined;
 use dragflow_engine::record::NodeRecord;
 use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
 use dragflow_engine::{Artifact, Tolerance};
@@ -55,9 +56,14 @@ pub fn resolve(target: &Path) -> Result<Target, CliError> {
         })?;
         let b: super::export::BundleInfo = serde_json::from_str(&text)
             .map_err(|e| CliError::bad_input(format!("error: {}: {e}", info.display())))?;
+        // A bundle is someone else's: the files it names must be inside it.
+        let inside = |rel: &str| {
+            confined(target, rel)
+                .map_err(|e| CliError::bad_input(format!("error: {}: {e}", info.display())))
+        };
         return Ok(Target {
-            pipeline: target.join(&b.pipeline),
-            lockfile: target.join(&b.lockfile),
+            pipeline: inside(&b.pipeline)?,
+            lockfile: inside(&b.lockfile)?,
             bundle: Some(target.to_path_buf()),
         });
     }
@@ -83,12 +89,27 @@ pub fn resolve(target: &Path) -> Result<Target, CliError> {
 }
 
 /// Checks the pipeline's files and every input file against the lockfile; one line per
-/// difference.
-pub fn check_inputs(lock: &Lockfile, base: &Path) -> Vec<String> {
+/// difference. With `confine` (a bundle's lockfile, someone else's) every path must lie
+/// inside `base`; one that does not is refused, not read.
+pub fn check_inputs(lock: &Lockfile, base: &Path, confine: bool) -> Vec<String> {
     let mut problems = Vec::new();
     let hash_file = |p: &Path| std::fs::read(p).map(|b| dragflow_cache::hash_bytes(&b));
+    let path_of = |rel: &str| -> Result<PathBuf, String> {
+        if confine {
+            confined(base, rel)
+        } else {
+            Ok(base.join(rel))
+        }
+    };
     for (rel, want) in &lock.sources {
-        match hash_file(&base.join(rel)) {
+        let path = match path_of(rel) {
+            Ok(p) => p,
+            Err(e) => {
+                problems.push(format!("pipeline file {e}"));
+                continue;
+            }
+        };
+        match hash_file(&path) {
             Ok(h) if h == want.hash => {}
             Ok(h) => problems.push(format!(
                 "pipeline file {rel} changed since the lockfile ({} then, {} now)",
@@ -100,7 +121,13 @@ pub fn check_inputs(lock: &Lockfile, base: &Path) -> Vec<String> {
     }
     for (node, files) in &lock.inputs {
         for (name, f) in files {
-            let path = base.join(&f.path);
+            let path = match path_of(&f.path) {
+                Ok(p) => p,
+                Err(e) => {
+                    problems.push(format!("input of `{node}`: {e}"));
+                    continue;
+                }
+            };
             match hash_file(&path) {
                 Ok(h) if h == f.hash => {}
                 Ok(h) => problems.push(format!(
@@ -167,12 +194,11 @@ impl Originals {
     /// The original bytes of `rel` in output `port` of `instance`, tree `tree`.
     pub fn file(&self, instance: &str, port: &str, tree: &Hash, rel: &str) -> Option<Vec<u8>> {
         if let Some(b) = &self.bundle {
-            let p = b
-                .join(super::export::RESULTS_DIR)
-                .join(super::export::instance_dir(instance))
-                .join(port)
-                .join(rel);
-            if let Ok(bytes) = std::fs::read(p) {
+            // Names from the bundle's own files: inside its results, or not read.
+            let inside = format!("{}/{port}/{rel}", super::export::instance_dir(instance));
+            if let Ok(p) = confined(&b.join(super::export::RESULTS_DIR), &inside)
+                && let Ok(bytes) = std::fs::read(p)
+            {
                 return Some(bytes);
             }
         }
@@ -284,17 +310,6 @@ fn max_rel(c: &[FileComparison]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Removes a folder when dropped.
-struct RemoveOnDrop(Option<PathBuf>);
-
-impl Drop for RemoveOnDrop {
-    fn drop(&mut self) {
-        if let Some(d) = &self.0 {
-            let _ = std::fs::remove_dir_all(d);
-        }
-    }
-}
-
 /// `dragflow verify`.
 pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
     let t = resolve(target)?;
@@ -317,7 +332,7 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
         lock.pipeline,
         lock.program.describe()
     ));
-    let problems = check_inputs(&lock, &base);
+    let problems = check_inputs(&lock, &base, t.bundle.is_some());
     if !problems.is_empty() {
         return Err(CliError::failed(format!(
             "error: the inputs differ from the lockfile; nothing was recomputed:\n  {}",
@@ -330,7 +345,7 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
         lock.sources.len()
     ));
     let l = super::load(&t.pipeline, &lock.overrides)?;
-    let scratch = match &args.keep_cache {
+    let (scratch, _private) = match &args.keep_cache {
         // A cache with results in it would turn the recomputation into lookups.
         Some(d) if std::fs::read_dir(d).is_ok_and(|mut e| e.next().is_some()) => {
             return Err(CliError::bad_input(format!(
@@ -338,15 +353,23 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
                 d.display()
             )));
         }
-        Some(d) => d.clone(),
-        None => std::env::temp_dir().join(format!(
-            "dragflow-verify-{}-{}",
-            std::process::id(),
-            super::run::now_unix()
-        )),
+        Some(d) => (d.clone(), None),
+        // A private directory (0700) under a random name made exclusively: a cache
+        // someone prepared at a predictable name in /tmp would be opened as it is and
+        // its entries trusted. Removed on every way out.
+        None => {
+            let private = tempfile::Builder::new()
+                .prefix("dragflow-verify-")
+                .tempdir()
+                .map_err(|e| {
+                    CliError::failed(format!(
+                        "error: cannot create a private temporary cache in {}: {e}",
+                        std::env::temp_dir().display()
+                    ))
+                })?;
+            (private.path().to_path_buf(), Some(private))
+        }
     };
-    // Removed on every way out unless it is to be kept.
-    let _cleanup = RemoveOnDrop((args.keep_cache.is_none()).then(|| scratch.clone()));
     let store = Store::open(&scratch).map_err(|e| {
         CliError::failed(format!("error: cannot create {}: {e}", scratch.display()))
     })?;
