@@ -6,27 +6,9 @@ mod common;
 
 use std::path::Path;
 
-use common::Project;
+use common::{Project, example, ok};
 
 const CHAIN: &str = include_str!("pipelines/chain.toml");
-
-fn example() -> Project {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
-    let p = Project::new();
-    p.write(
-        "example.toml",
-        &std::fs::read_to_string(dir.join("example.toml")).unwrap(),
-    );
-    p.write(
-        "data/particles.csv",
-        &std::fs::read_to_string(dir.join("data/particles.csv")).unwrap(),
-    );
-    p
-}
-
-fn ok(r: &common::Run, what: &str) {
-    assert_eq!(r.code, 0, "{what}:\n{}\n{}", r.stdout, r.stderr);
-}
 
 #[test]
 fn verify_recomputes_from_nothing_and_names_an_altered_input() {

@@ -11,25 +11,7 @@ mod common;
 use std::os::unix::fs::{PermissionsExt, symlink};
 use std::path::Path;
 
-use common::Project;
-
-fn example() -> Project {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
-    let p = Project::new();
-    p.write(
-        "example.toml",
-        &std::fs::read_to_string(dir.join("example.toml")).unwrap(),
-    );
-    p.write(
-        "data/particles.csv",
-        &std::fs::read_to_string(dir.join("data/particles.csv")).unwrap(),
-    );
-    p
-}
-
-fn ok(r: &common::Run, what: &str) {
-    assert_eq!(r.code, 0, "{what}:\n{}\n{}", r.stdout, r.stderr);
-}
+use common::{Project, example, ok};
 
 #[test]
 fn a_cache_whose_tmp_is_swapped_for_a_link_is_refused_and_nothing_is_deleted_through_it() {

@@ -92,6 +92,26 @@ impl Run {
     }
 }
 
+/// A project holding `pipelines/example.toml` and its manifest (`data/particles.csv`).
+pub fn example() -> Project {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    let p = Project::new();
+    p.write(
+        "example.toml",
+        &std::fs::read_to_string(dir.join("example.toml")).unwrap(),
+    );
+    p.write(
+        "data/particles.csv",
+        &std::fs::read_to_string(dir.join("data/particles.csv")).unwrap(),
+    );
+    p
+}
+
+/// Asserts that a command exited 0, showing its output otherwise.
+pub fn ok(r: &Run, what: &str) {
+    assert_eq!(r.code, 0, "{what}:\n{}\n{}", r.stdout, r.stderr);
+}
+
 pub fn bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_dragflow"))
 }

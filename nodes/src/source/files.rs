@@ -179,17 +179,22 @@ fn recursive_matches(
     let Ok(meta) = std::fs::metadata(start) else {
         return Ok(out);
     };
+    if !meta.is_dir() {
+        return Ok(out);
+    }
     let mut seen = std::collections::BTreeSet::new();
     seen.insert((meta.dev(), meta.ino()));
     // (directory, the (device, inode) of every directory on its way down).
     let mut stack = vec![(start.to_path_buf(), vec![(meta.dev(), meta.ino())])];
     while let Some((dir, above)) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
+        // An unreadable directory is an error, as with `glob`: skipping it would drop
+        // frames without a word.
+        let entries = std::fs::read_dir(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         // Sorted, so that which way a directory reached twice is walked does not depend
         // on the file system's listing order.
-        let mut entries: Vec<_> = entries.flatten().collect();
+        let mut entries = entries
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| format!("{}: {e}", dir.display()))?;
         entries.sort_by_key(|e| e.file_name());
         for e in entries {
             let path = e.path();
