@@ -4,8 +4,6 @@
 
 mod common;
 
-use std::path::Path;
-
 use common::{Project, example, ok};
 
 const CHAIN: &str = include_str!("pipelines/chain.toml");
