@@ -323,11 +323,20 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // A Slurm worker's key (from its controller, through sbatch): kept here and taken out
+    // of the environment, so that no program a node starts (ffmpeg, an `exec` command)
+    // can read it and forge outcomes.
+    let run_key = std::env::var_os(dragflow_engine::seal::KEY_ENV);
+    // SAFETY: no other thread has started yet, so none reads the environment meanwhile.
+    unsafe {
+        std::env::remove_var(dragflow_engine::seal::KEY_ENV);
+    }
     let cli = Cli::parse();
     cli::init_logging(cli.verbose, cli.quiet);
     let ctx = cli::Ctx {
         cache: cli.cache.clone(),
         quiet: cli.quiet,
+        run_key,
     };
     let result = match cli.command {
         Command::Run {

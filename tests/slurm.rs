@@ -105,6 +105,8 @@ outputs = ["sum.txt"]
 
 [executor]
 poll_seconds = 0.2
+# A list without ALL: the run's key must still reach the jobs (the executor adds it).
+sbatch_args = ["--export=PATH,HOME,DRAGFLOW_LOCKS"]
 
 [executor.resources]
 cpus = 1

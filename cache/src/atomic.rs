@@ -52,12 +52,25 @@ pub fn fsync_dir(dir: &Path) -> Result<()> {
 /// Writes `bytes` to `dest` atomically: readers see the old file or the whole new one.
 /// `tmp_dir` must be on the same file system as `dest`.
 pub fn write_atomic(tmp_dir: &Path, dest: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_mode(tmp_dir, dest, bytes, 0o666)
+}
+
+/// [`write_atomic`] of a file only its owner may read or write (mode 0600 whatever the
+/// umask): the tickets and outcomes a Slurm run leaves on a shared file system.
+pub fn write_private(tmp_dir: &Path, dest: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic_mode(tmp_dir, dest, bytes, 0o600)
+}
+
+/// [`write_atomic`] with the new file's mode (less the umask).
+fn write_atomic_mode(tmp_dir: &Path, dest: &Path, bytes: &[u8], mode: u32) -> Result<()> {
+    use std::os::unix::fs::OpenOptionsExt;
     let tmp = tmp_dir.join(unique_name("w"));
     let result = (|| {
         // Exclusive: never through a link or over a file someone put there.
         let mut f = fs::OpenOptions::new()
             .write(true)
             .create_new(true)
+            .mode(mode)
             .open(&tmp)
             .map_err(CacheError::io("creating", &tmp))?;
         f.write_all(bytes)

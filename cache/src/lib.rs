@@ -37,11 +37,12 @@ mod store;
 mod stripe;
 mod tree;
 
-pub use atomic::{fsync_dir, write_atomic};
+pub use atomic::{fsync_dir, write_atomic, write_private};
 pub use error::{CacheError, Result};
 pub use hash::{Hash, hash_bytes, hash_file};
 pub use lock::{KeyLock, Locking, StoreGuard};
 pub use maintenance::{DuReport, GcReport, VerifyReport};
+pub use private::{create_private_dir, read_no_follow};
 pub use scratch::Scratch;
 pub use stat::FileSignature;
 pub use store::{ActionEntry, ObjectStamp, Store};

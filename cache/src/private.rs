@@ -116,6 +116,41 @@ pub(crate) fn remove_entry(p: &Path) {
     };
 }
 
+/// The bytes of the file at `path`, opened without following a link (a link planted
+/// there is an error, not a way to make the reader read elsewhere), refused past `limit`
+/// bytes.
+pub fn read_no_follow(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let f = fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
+        .open(path)?;
+    if !f.metadata()?.is_file() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            "is not a regular file",
+        ));
+    }
+    let mut bytes = Vec::new();
+    f.take(limit + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > limit {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("holds more than {limit} bytes"),
+        ));
+    }
+    Ok(bytes)
+}
+
+/// A directory only its owner may enter (mode 0700 whatever the umask), made anew: an
+/// existing file or link at `path` is an error, never used.
+pub fn create_private_dir(path: &Path) -> std::io::Result<()> {
+    fs::DirBuilder::new().mode(0o700).create(path)?;
+    // The umask may have taken bits away, never added any; set it exactly all the same.
+    fs::set_permissions(path, fs::Permissions::from_mode(0o700))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -206,5 +241,31 @@ mod tests {
         empty_dir(&dir);
         assert_eq!(fs::read_dir(&dir).unwrap().count(), 0);
         assert_eq!(fs::read(outside.join("precious")).unwrap(), b"keep");
+    }
+
+    #[test]
+    fn private_files_and_directories_let_no_one_else_in_and_no_link_through() {
+        let d = tempfile::tempdir().unwrap();
+        let wave = d.path().join("w00000");
+        create_private_dir(&wave).unwrap();
+        assert_eq!(fs::symlink_metadata(&wave).unwrap().mode() & 0o777, 0o700);
+        // Made anew: a directory (or a link) already there is an error.
+        assert!(create_private_dir(&wave).is_err());
+        symlink(d.path(), d.path().join("w00001")).unwrap();
+        assert!(create_private_dir(&d.path().join("w00001")).is_err());
+        let f = wave.join("0.json");
+        crate::write_private(&wave, &f, b"ticket").unwrap();
+        assert_eq!(fs::symlink_metadata(&f).unwrap().mode() & 0o777, 0o600);
+        assert_eq!(read_no_follow(&f, 6).unwrap(), b"ticket");
+        let e = read_no_follow(&f, 5).unwrap_err().to_string();
+        assert!(e.contains("more than 5 bytes"), "{e}");
+        // A link planted in a file's place is not read through.
+        fs::write(d.path().join("forged"), b"forged").unwrap();
+        symlink(d.path().join("forged"), wave.join("1.json")).unwrap();
+        assert!(read_no_follow(&wave.join("1.json"), 100).is_err());
+        assert!(
+            read_no_follow(&wave, 100).is_err(),
+            "a directory is not a file"
+        );
     }
 }

@@ -22,6 +22,7 @@ pub mod key;
 pub mod pipeline;
 pub mod record;
 pub mod run;
+pub mod seal;
 pub mod slurm;
 pub mod spec;
 pub mod sweep;

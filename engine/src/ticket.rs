@@ -6,6 +6,10 @@
 //! parameters, and each input as its tree (the files are in the shared cache, or outside
 //! it at the recorded absolute paths). The worker does not load the pipeline, so sweeps,
 //! `verify` and anything else that builds a graph run the same way.
+//!
+//! Tickets, outcomes and worker errors are sealed (see [`crate::seal`]) under the run's
+//! key and written readable by their owner only: a ticket or an outcome that someone
+//! without the key wrote or altered is refused, and named.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -19,10 +23,11 @@ use crate::commit::Committer;
 use crate::key::KeyFields;
 use crate::record::{NodeRecord, Status};
 use crate::run::{Job, JobResult, Silent, run_job};
+use crate::seal::{Purpose, RunKey, place_of};
 use crate::spec::{NodeError, Params, Registry};
 
 /// Format of ticket and outcome files; a worker refuses others.
-pub const TICKET_FORMAT: u32 = 1;
+pub const TICKET_FORMAT: u32 = 2;
 
 /// One input artifact of a ticket.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -218,18 +223,48 @@ impl Outcome {
     }
 }
 
-/// Reads a JSON file of type `T`, naming the file in errors.
-pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, String> {
-    let bytes = std::fs::read(path).map_err(|e| format!("reading {}: {e}", path.display()))?;
-    serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", path.display()))
+/// The largest ticket or outcome read (a fan-in of many big trees still fits).
+const SEALED_LIMIT: u64 = 256 << 20;
+
+/// Reads the sealed JSON file at `path` (see [`crate::seal`]): not through a link, at
+/// most [`SEALED_LIMIT`] bytes, its seal checked under `key` for `purpose` at its place
+/// in the run. Errors name the file.
+pub fn read_sealed<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    key: &RunKey,
+    purpose: Purpose,
+) -> Result<T, String> {
+    let bytes = dragflow_cache::read_no_follow(path, SEALED_LIMIT)
+        .map_err(|e| format!("reading {}: {e}", path.display()))?;
+    let body = key
+        .open(purpose, &place_of(path), &bytes)
+        .map_err(|e| format!("{} {e}", path.display()))?;
+    serde_json::from_slice(body).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-/// Writes `value` as JSON to `path` atomically (a temporary file in the same directory,
-/// then a rename), so a reader never sees half of it.
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), String> {
-    let bytes = serde_json::to_vec(value).map_err(|e| format!("{}: {e}", path.display()))?;
+/// Writes `value` as sealed JSON to `path`, atomically (a temporary file in the same
+/// directory, then a rename: a reader never sees half of it) and readable by its owner
+/// only.
+pub fn write_sealed<T: Serialize>(
+    path: &Path,
+    key: &RunKey,
+    purpose: Purpose,
+    value: &T,
+) -> Result<(), String> {
+    let body = serde_json::to_vec(value).map_err(|e| format!("{}: {e}", path.display()))?;
+    write_sealed_bytes(path, key, purpose, &body)
+}
+
+/// [`write_sealed`] of bytes already serialised.
+pub fn write_sealed_bytes(
+    path: &Path,
+    key: &RunKey,
+    purpose: Purpose,
+    body: &[u8],
+) -> Result<(), String> {
+    let bytes = key.seal(purpose, &place_of(path), body);
     let dir = path.parent().unwrap_or(Path::new("."));
-    dragflow_cache::write_atomic(dir, path, &bytes).map_err(|e| e.to_string())
+    dragflow_cache::write_private(dir, path, &bytes).map_err(|e| e.to_string())
 }
 
 /// Where the outcome of the ticket at `ticket` goes.
@@ -243,12 +278,41 @@ pub fn worker_error_path(ticket: &Path) -> PathBuf {
     ticket.with_extension("error")
 }
 
-/// Runs the ticket at `path` against `store` and writes its outcome beside it. The
+/// Leaves `message` beside the ticket at `ticket` for the controller, sealed.
+pub fn write_worker_error(ticket: &Path, key: &RunKey, message: &str) -> Result<(), String> {
+    write_sealed_bytes(
+        &worker_error_path(ticket),
+        key,
+        Purpose::WorkerError,
+        message.as_bytes(),
+    )
+}
+
+/// The message of the worker's error file beside `ticket`, if its seal holds; otherwise
+/// why not.
+pub fn read_worker_error(ticket: &Path, key: &RunKey) -> Result<String, String> {
+    let path = worker_error_path(ticket);
+    let bytes = dragflow_cache::read_no_follow(&path, SEALED_LIMIT)
+        .map_err(|e| format!("reading {}: {e}", path.display()))?;
+    let body = key
+        .open(Purpose::WorkerError, &place_of(&path), &bytes)
+        .map_err(|e| format!("{} {e}", path.display()))?;
+    Ok(String::from_utf8_lossy(body).trim().to_string())
+}
+
+/// Runs the ticket at `path` against `store` and writes its outcome beside it, sealed
+/// with `key` (the run's, from the job's environment); a ticket whose seal fails is not
+/// run. The
 /// result's cache entry is durable before the outcome appears, so a controller that sees
 /// the outcome can rely on the cache. Errors here are the worker's own (unreadable
 /// ticket, unwritable outcome); a failing node is an outcome like any other.
-pub fn work(store: &Store, registry: &Registry, path: &Path) -> Result<Outcome, String> {
-    let ticket: Ticket = read_json(path)?;
+pub fn work(
+    store: &Store,
+    registry: &Registry,
+    path: &Path,
+    key: &RunKey,
+) -> Result<Outcome, String> {
+    let ticket: Ticket = read_sealed(path, key, Purpose::Ticket)?;
     let expected = ticket.key_fields.clone();
     let job = ticket.into_job(registry)?;
     let (index, id, kind) = (job.index, job.id.clone(), job.kind.spec().name.clone());
@@ -270,7 +334,7 @@ pub fn work(store: &Store, registry: &Registry, path: &Path) -> Result<Outcome, 
             Some(expected),
             e,
         ));
-        write_json(&outcome_path(path), &outcome)?;
+        write_sealed(&outcome_path(path), key, Purpose::Outcome, &outcome)?;
         return Ok(outcome);
     }
     let committer = Committer::start(store.clone());
@@ -303,6 +367,6 @@ pub fn work(store: &Store, registry: &Registry, path: &Path) -> Result<Outcome, 
         result.error = Some(e);
     }
     let outcome = Outcome::of(&result);
-    write_json(&outcome_path(path), &outcome)?;
+    write_sealed(&outcome_path(path), key, Purpose::Outcome, &outcome)?;
     Ok(outcome)
 }

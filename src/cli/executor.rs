@@ -190,21 +190,18 @@ pub fn exec_node(ctx: &Ctx, ticket: &Path) -> CmdResult {
             "error: exec-node needs --cache (the cache the controller uses)",
         ));
     }
+    let key = dragflow_engine::seal::RunKey::from_env_value(ctx.run_key.as_deref())
+        .map_err(|e| CliError::failed(format!("error: exec-node {}: {e}", ticket.display())))?;
     let store = open_store(ctx, None)?;
     // Shared with the controller's runs: `cache gc` waits for this one too.
     let _guard = super::hold_for_run(&store)?;
     let registry = dragflow_nodes::registry();
-    let outcome = match dragflow_engine::ticket::work(&store, &registry, ticket) {
+    let outcome = match dragflow_engine::ticket::work(&store, &registry, ticket, &key) {
         Ok(o) => o,
         Err(e) => {
             let message = format!("exec-node {}: {e}", ticket.display());
             // For the controller, which fails the instance with this instead of retrying.
-            let path = dragflow_engine::ticket::worker_error_path(ticket);
-            let _ = dragflow_cache::write_atomic(
-                path.parent().unwrap_or(Path::new(".")),
-                &path,
-                message.as_bytes(),
-            );
+            let _ = dragflow_engine::ticket::write_worker_error(ticket, &key, &message);
             return Err(CliError::failed(format!("error: {message}")));
         }
     };

@@ -35,6 +35,9 @@ pub struct Ctx {
     pub cache: Option<PathBuf>,
     /// `--quiet`.
     pub quiet: bool,
+    /// The Slurm run's key, taken out of the environment at start (see `exec-node`), so
+    /// that no program a node starts inherits it.
+    pub run_key: Option<std::ffi::OsString>,
 }
 
 /// A command's failure: what to print and the exit code.

@@ -49,8 +49,14 @@ impl TaskState {
 
 /// What the executor needs of Slurm.
 pub trait Scheduler: Send + Sync {
-    /// Submits `script` with `args`; returns the job id.
-    fn sbatch(&self, script: &Path, args: &[String]) -> Result<u64, String>;
+    /// Submits `script` with `args`, with `env` added to sbatch's environment (which
+    /// Slurm hands to the job); returns the job id.
+    fn sbatch(
+        &self,
+        script: &Path,
+        args: &[String],
+        env: &[(String, String)],
+    ) -> Result<u64, String>;
     /// The states of every task of `jobs` that Slurm still knows (one call).
     fn states(&self, jobs: &[u64]) -> Result<BTreeMap<TaskId, TaskState>, String>;
     /// The states of tasks of `jobs` from the accounting database (one call); empty
@@ -90,8 +96,14 @@ fn job_list(jobs: &[u64]) -> String {
 }
 
 impl Scheduler for SlurmCommands {
-    fn sbatch(&self, script: &Path, args: &[String]) -> Result<u64, String> {
+    fn sbatch(
+        &self,
+        script: &Path,
+        args: &[String],
+        env: &[(String, String)],
+    ) -> Result<u64, String> {
         let out = run(Command::new("sbatch")
+            .envs(env.iter().map(|(k, v)| (k, v)))
             .arg("--parsable")
             .args(args)
             .arg(script))?;

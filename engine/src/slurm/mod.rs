@@ -27,8 +27,12 @@ pub use config::{ExecutorConfig, ExecutorKind, ResourceTable, Resources};
 
 use crate::commit::Committer;
 use crate::run::{Executor, Job, JobResult, Observer, failed, settle};
+use crate::seal::{KEY_ENV, Purpose, RunKey};
 use crate::spec::NodeError;
-use crate::ticket::{Outcome, Ticket, outcome_path, read_json, worker_error_path};
+use crate::ticket::{
+    Outcome, Ticket, outcome_path, read_sealed, read_worker_error, worker_error_path,
+    write_sealed_bytes,
+};
 
 /// Counts of what the executor asked of Slurm.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -88,6 +92,8 @@ struct Shared {
     worker: Vec<String>,
     scheduler: Box<dyn Scheduler>,
     dir: PathBuf,
+    /// This run's key: seals the tickets, checks the outcomes (see [`crate::seal`]).
+    key: RunKey,
     state: Mutex<State>,
     wake: Condvar,
     interrupt: Arc<AtomicBool>,
@@ -137,6 +143,7 @@ impl SlurmExecutor {
             worker,
             scheduler,
             dir: dir.path().to_path_buf(),
+            key: RunKey::generate()?,
             state: Mutex::new(State::default()),
             wake: Condvar::new(),
             interrupt,
@@ -280,17 +287,20 @@ impl Shared {
     fn submit_array(&self, st: &mut State, resources: &Resources, chunk: Vec<Waiting>) {
         let wave = self.dir.join(format!("w{:05}", st.waves));
         st.waves += 1;
-        let written = std::fs::create_dir_all(&wave)
+        // A wave's directory and files are the user's alone (0700, 0600), whatever the
+        // umask of a group cache; the seals make a forgery fail even where modes are not
+        // honoured. `sbatch` copies the script when it submits, so it cannot be swapped
+        // afterwards.
+        let written = dragflow_cache::create_private_dir(&wave)
             .map_err(|e| format!("creating {}: {e}", wave.display()))
             .and_then(|()| {
                 for (t, w) in chunk.iter().enumerate() {
                     let p = wave.join(format!("{t}.json"));
-                    std::fs::write(&p, &w.ticket)
-                        .map_err(|e| format!("writing {}: {e}", p.display()))?;
+                    write_sealed_bytes(&p, &self.key, Purpose::Ticket, &w.ticket)?;
                 }
                 let script = wave.join("job.sh");
-                std::fs::write(&script, self.script(&wave))
-                    .map_err(|e| format!("writing {}: {e}", script.display()))?;
+                dragflow_cache::write_private(&wave, &script, self.script(&wave).as_bytes())
+                    .map_err(|e| e.to_string())?;
                 Ok(script)
             });
         let kinds: BTreeSet<&str> = chunk.iter().map(|w| w.kind.as_str()).collect();
@@ -305,8 +315,11 @@ impl Shared {
             format!("--output={}", wave.join("%a.log").display()),
         ];
         args.extend(resources.sbatch_args());
-        args.extend(self.config.sbatch_args.iter().cloned());
-        let submitted = written.and_then(|script| self.scheduler.sbatch(&script, &args));
+        args.extend(exporting_key(&self.config.sbatch_args));
+        // The key travels in sbatch's environment, which Slurm hands to the job; never
+        // on its command line (others may list it) or in a file.
+        let env = [(KEY_ENV.to_string(), self.key.to_hex())];
+        let submitted = written.and_then(|script| self.scheduler.sbatch(&script, &args, &env));
         st.stats.sbatch_calls += 1;
         match submitted {
             Ok(job) => {
@@ -357,6 +370,39 @@ impl Shared {
         ));
         format!("#!/bin/sh\nexec {}\n", cmd.join(" "))
     }
+}
+
+/// The user's `sbatch_args`, with [`KEY_ENV`] added to an `--export` list that would
+/// keep it from the job (`--export=NONE` or a list of names without `ALL`). Without
+/// `--export`, Slurm hands the job all of sbatch's environment.
+fn exporting_key(args: &[String]) -> Vec<String> {
+    let mut out: Vec<String> = Vec::with_capacity(args.len());
+    let mut value_next = false;
+    for a in args {
+        let (prefix, list) = if value_next {
+            ("", Some(a.as_str()))
+        } else if let Some(v) = a.strip_prefix("--export=") {
+            ("--export=", Some(v))
+        } else {
+            ("", None)
+        };
+        value_next = a == "--export";
+        match list {
+            Some(list) => {
+                let names: Vec<&str> = list.split(',').collect();
+                let list = if names.iter().any(|n| *n == "ALL" || *n == KEY_ENV) {
+                    list.to_string()
+                } else if list == "NONE" || list.is_empty() {
+                    KEY_ENV.to_string()
+                } else {
+                    format!("{list},{KEY_ENV}")
+                };
+                out.push(format!("{prefix}{list}"));
+            }
+            None => out.push(a.clone()),
+        }
+    }
+    out
 }
 
 /// `'text'` for sh, with single quotes inside escaped.
@@ -516,17 +562,15 @@ fn cancel_all(shared: &Shared, st: &mut State) {
 /// Slurm for the rest.
 /// What the worker left beside `ticket`, if anything: its outcome, or why it could not
 /// run the ticket. `exists` says whether a file is there.
-fn read_back(ticket: &Path, exists: impl Fn(&Path) -> bool) -> Option<Found> {
+fn read_back(ticket: &Path, key: &RunKey, exists: impl Fn(&Path) -> bool) -> Option<Found> {
     let out = outcome_path(ticket);
     if exists(&out) {
-        let r = read_json::<Outcome>(&out).and_then(Outcome::into_result);
+        let r = read_sealed::<Outcome>(&out, key, Purpose::Outcome).and_then(Outcome::into_result);
         return Some(Found::Outcome(Box::new(r)));
     }
     let err = worker_error_path(ticket);
-    exists(&err).then(|| {
-        let text = std::fs::read_to_string(&err).unwrap_or_default();
-        Found::WorkerError(text.trim().to_string())
-    })
+    // An error file whose seal fails is itself the failure: someone else wrote it.
+    exists(&err).then(|| Found::WorkerError(read_worker_error(ticket, key).unwrap_or_else(|e| e)))
 }
 
 /// The outstanding tasks at the start of a poll: ticket and polls unknown to Slurm.
@@ -545,7 +589,7 @@ fn poll_once(shared: &Shared, tasks: &Snapshot) -> Vec<(TaskId, Found)> {
     let mut found = Vec::new();
     let mut rest = Vec::new();
     for (id, (ticket, _)) in tasks {
-        match read_back(ticket, |p| present.contains(p)) {
+        match read_back(ticket, &shared.key, |p| present.contains(p)) {
             Some(f) => found.push((*id, f)),
             None => rest.push(*id),
         }
@@ -596,7 +640,7 @@ fn poll_once(shared: &Shared, tasks: &Snapshot) -> Vec<(TaskId, Found)> {
     }
     // The outcome (or the worker's error) is written before the task exits: a task that
     // ended since the listing above may have one now.
-    let recheck = |id: &TaskId| read_back(&tasks[id].0, |p| p.exists());
+    let recheck = |id: &TaskId| read_back(&tasks[id].0, &shared.key, |p| p.exists());
     let mut st = shared.lock();
     for id in rest {
         let label = format!("Slurm job {}_{}", id.0, id.1);

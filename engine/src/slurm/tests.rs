@@ -91,6 +91,10 @@ enum Fate {
     /// Runs on a "compute node" whose environment differs from the controller's (the
     /// ticket's key fields name a variable the worker does not see).
     OtherEnvironment,
+    /// Its ticket is edited by someone without the run's key before the worker reads it.
+    AlteredTicket,
+    /// Someone without the run's key writes its outcome.
+    ForgedOutcome,
 }
 
 /// What the stand-in saw: task states, the arguments of each `sbatch`, the last job id.
@@ -110,7 +114,18 @@ struct FakeSlurm {
 }
 
 impl Scheduler for FakeSlurm {
-    fn sbatch(&self, script: &Path, args: &[String]) -> Result<u64, String> {
+    fn sbatch(
+        &self,
+        script: &Path,
+        args: &[String],
+        env: &[(String, String)],
+    ) -> Result<u64, String> {
+        // The compute node's worker gets the key from the job's environment.
+        let key = env
+            .iter()
+            .find(|(k, _)| k == crate::seal::KEY_ENV)
+            .map(|(_, v)| crate::seal::RunKey::from_hex(v).unwrap())
+            .expect("sbatch is given the run's key");
         let mut log = self.log.lock().unwrap();
         log.2 += 1;
         let job = log.2 + 100;
@@ -121,11 +136,26 @@ impl Scheduler for FakeSlurm {
             .and_then(|n| n.parse().ok())
             .unwrap();
         let wave = script.parent().unwrap();
+        // What a co-tenant of a group cache would find: nothing it may enter or read.
+        use std::os::unix::fs::PermissionsExt;
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        if mode(wave) != 0o700 || mode(script) != 0o600 || mode(&wave.join("0.json")) != 0o600 {
+            return Err(format!(
+                "wave {:o}, script {:o}, ticket {:o}: not private",
+                mode(wave),
+                mode(script),
+                mode(&wave.join("0.json"))
+            ));
+        }
         for t in 0..=n {
             let ticket = wave.join(format!("{t}.json"));
-            let id: String = crate::ticket::read_json::<crate::ticket::Ticket>(&ticket)
-                .unwrap()
-                .id;
+            let id: String = crate::ticket::read_sealed::<crate::ticket::Ticket>(
+                &ticket,
+                &key,
+                crate::seal::Purpose::Ticket,
+            )
+            .unwrap()
+            .id;
             let value = id.trim_start_matches("emit[k=k").trim_end_matches(']');
             let fate = value
                 .parse::<u64>()
@@ -141,17 +171,39 @@ impl Scheduler for FakeSlurm {
                 .count();
             self.sent.lock().unwrap().push(id);
             if fate == Fate::OtherEnvironment {
+                // Sealed again with the key: what a compute node with another environment
+                // would see, not a forgery.
                 let mut t: serde_json::Value =
-                    serde_json::from_slice(&std::fs::read(&ticket).unwrap()).unwrap();
+                    crate::ticket::read_sealed(&ticket, &key, crate::seal::Purpose::Ticket)
+                        .unwrap();
                 t["key_fields"]["env"] = json!({ "SCRATCH": "0123" });
-                std::fs::write(&ticket, serde_json::to_vec(&t).unwrap()).unwrap();
+                std::fs::remove_file(&ticket).unwrap();
+                crate::ticket::write_sealed(&ticket, &key, crate::seal::Purpose::Ticket, &t)
+                    .unwrap();
+            }
+            if fate == Fate::AlteredTicket {
+                // A co-tenant edits the ticket's parameters (without the key).
+                let text = String::from_utf8(std::fs::read(&ticket).unwrap()).unwrap();
+                std::fs::remove_file(&ticket).unwrap();
+                std::fs::write(&ticket, text.replace("\"value\":3", "\"value\":30")).unwrap();
             }
             let state = match (fate, tried) {
                 _ if self.unreachable => ("PENDING", "None"),
                 (Fate::AlwaysTimesOut, _) => ("TIMEOUT", "TimeLimit"),
                 (Fate::NodeFailsOnce, 0) => ("NODE_FAIL", "NodeDown"),
+                (Fate::ForgedOutcome, _) => {
+                    // Someone without the key writes the outcome first: a copy of a real
+                    // outcome's body claiming success, with a seal made up.
+                    let forged = format!("dragflow-sealed outcome {}\n{{}}", "0".repeat(64));
+                    std::fs::write(crate::ticket::outcome_path(&ticket), forged).unwrap();
+                    ("COMPLETED", "None")
+                }
                 _ => {
-                    crate::ticket::work(&self.store, &self.registry, &ticket).unwrap();
+                    match crate::ticket::work(&self.store, &self.registry, &ticket, &key) {
+                        Ok(_) => {}
+                        // What exec-node does when it cannot run a ticket.
+                        Err(e) => crate::ticket::write_worker_error(&ticket, &key, &e).unwrap(),
+                    }
                     ("COMPLETED", "None")
                 }
             };
@@ -365,6 +417,71 @@ fn a_worker_that_keys_an_instance_differently_refuses_it_with_the_difference() {
     let rec = again.records.iter().find(|r| r.id == "emit[k=k3]").unwrap();
     assert_eq!(rec.status, Status::Ran);
     assert_eq!(total(d.path(), &again.records), 15);
+}
+
+#[test]
+fn a_forged_outcome_and_an_altered_ticket_are_refused_by_name() {
+    let d = setup();
+    let fate = BTreeMap::from([(2, Fate::ForgedOutcome), (3, Fate::AlteredTicket)]);
+    let r = run(d.path(), fate, 2);
+    let rec = |id: &str| r.records.iter().find(|r| r.id == id).unwrap();
+    let forged = rec("emit[k=k2]");
+    assert_eq!(forged.status, Status::Failed);
+    assert!(
+        forged.reason.contains(".outcome.json fails its seal") && forged.reason.contains("refused"),
+        "{}",
+        forged.reason
+    );
+    let altered = rec("emit[k=k3]");
+    assert_eq!(altered.status, Status::Failed);
+    assert!(
+        altered.reason.contains(".json fails its seal") && !altered.reason.contains("outcome"),
+        "{}",
+        altered.reason
+    );
+    assert_eq!(r.stats.retried, 0, "a forgery is not retried");
+    assert_eq!(rec("total").status, Status::Skipped);
+    for ok in ["emit[k=k1]", "emit[k=k4]", "emit[k=k5]", "cheap"] {
+        assert_eq!(rec(ok).status, Status::Ran, "{ok}");
+    }
+    // Neither forgery reached the cache: a plain run computes both, and the total is
+    // that of the real values.
+    let again = run(d.path(), BTreeMap::new(), 1);
+    assert_eq!(total(d.path(), &again.records), 15);
+    let ran: Vec<&str> = again
+        .records
+        .iter()
+        .filter(|r| r.status == Status::Ran)
+        .map(|r| r.id.as_str())
+        .collect();
+    assert_eq!(ran, ["emit[k=k2]", "emit[k=k3]", "total"]);
+}
+
+#[test]
+fn the_key_is_exported_to_the_job_whatever_sbatch_args_say() {
+    let args = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let k = KEY_ENV;
+    assert_eq!(exporting_key(&args(&["--qos=x"])), args(&["--qos=x"]));
+    assert_eq!(
+        exporting_key(&args(&["--export=ALL"])),
+        args(&["--export=ALL"])
+    );
+    assert_eq!(
+        exporting_key(&args(&["--export=ALL,A=1"])),
+        args(&["--export=ALL,A=1"])
+    );
+    assert_eq!(
+        exporting_key(&args(&["--export=NONE"])),
+        args(&[&format!("--export={k}")])
+    );
+    assert_eq!(
+        exporting_key(&args(&["--export=PATH,HOME"])),
+        args(&[&format!("--export=PATH,HOME,{k}")])
+    );
+    assert_eq!(
+        exporting_key(&args(&["--export", "NONE", "--qos=x"])),
+        args(&["--export", k, "--qos=x"])
+    );
 }
 
 #[test]
