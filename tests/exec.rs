@@ -218,6 +218,81 @@ fn each_command_starts_from_a_clean_scratch_though_scratch_space_is_reused() {
     assert!(tmp.is_empty(), "{tmp:?}");
 }
 
+#[test]
+fn inputs_are_read_only_copies_and_a_file_changed_after_the_scan_is_named() {
+    // The command writes into its inputs (as root it may: the mode does not stop it):
+    // the user's file and the cached object stay as they were.
+    let p = Project::new();
+    p.write("data.txt", "original\n");
+    let data = p.path().join("data.txt");
+    p.write(
+        "w.toml",
+        &format!(
+            r#"
+[nodes.src]
+kind = "files"
+paths = ["data.txt"]
+
+[nodes.scribble]
+kind = "exec"
+inputs = {{ d = "src" }}
+argv = ["sh", "-c", "stat -c %a {{in.d}}/data.txt > {{out}}/mode.txt; test -L {{in.d}}/data.txt && echo link > {{out}}/kind.txt || echo file > {{out}}/kind.txt; echo scribbled >> {{in.d}}/data.txt 2>/dev/null; cat {{in.d}}/data.txt > {{out}}/seen.txt"]
+outputs = ["mode.txt", "kind.txt", "seen.txt"]
+
+[nodes.again]
+kind = "exec"
+inputs = {{ d = "src", after = "scribble" }}
+argv = ["sh", "-c", "cat {{in.d}}/data.txt > {{out}}/seen.txt"]
+outputs = ["seen.txt"]
+
+# Changes the user's file while the run goes on: after the scan, before `late` starts.
+[nodes.meddle]
+kind = "exec"
+inputs = {{ after = "again" }}
+argv = ["sh", "-c", "echo changed > {path}; echo done > {{out}}/done.txt"]
+outputs = ["done.txt"]
+
+[nodes.late]
+kind = "exec"
+inputs = {{ d = "src", after = "meddle" }}
+argv = ["sh", "-c", "cat {{in.d}}/data.txt > {{out}}/seen.txt"]
+outputs = ["seen.txt"]
+"#,
+            path = data.display()
+        ),
+    );
+    let r = p.dragflow(&["run", "w.toml", "-j", "1", "--keep-going", "--json"]);
+    assert_eq!(r.code, 1, "{}\n{}", r.stdout, r.stderr);
+    let show = |node: &str, file: &str| {
+        let dir = format!("o-{node}");
+        let s = p.dragflow(&["show", "w.toml", &format!("{node}.out"), "--out", &dir]);
+        assert_eq!(s.code, 0, "{}", s.stderr);
+        p.read(&format!("{dir}/{file}"))
+    };
+    // The user's file was changed by `meddle` alone, not by the scribbling.
+    assert_eq!(p.read("data.txt"), "changed\n");
+    assert!(
+        r.stderr.contains(&format!(
+            "{} changed since the pipeline scanned it",
+            data.display()
+        )),
+        "{}",
+        r.stderr
+    );
+    assert_eq!(r.with_status("failed"), ["late"], "{:?}", r.statuses());
+    // Put back as it was scanned: the results of the run are current again.
+    p.write("data.txt", "original\n");
+    assert_eq!(show("scribble", "mode.txt"), "444\n", "handed read-only");
+    assert_eq!(show("scribble", "kind.txt"), "file\n", "a copy, not a link");
+    // `again` ran after the scribbling and saw the file as it was scanned.
+    assert_eq!(show("again", "seen.txt"), "original\n");
+    // The next run computes only what failed (`meddle` is cached and leaves the file).
+    let again = p.dragflow(&["run", "w.toml", "-j", "1", "--json"]);
+    assert_eq!(again.code, 0, "{}", again.stderr);
+    assert_eq!(again.with_status("ran"), ["late"], "{:?}", again.statuses());
+    assert_eq!(show("late", "seen.txt"), "original\n");
+}
+
 /// What is left in the cache's temporary space: in `tmp/` beside the users' private
 /// directories (`u<uid>`, mode 0700), and in those.
 fn scratch_left(p: &Project) -> Vec<std::path::PathBuf> {

@@ -102,6 +102,14 @@ impl NodeContext<'_> {
         materialize(self.store, artifact, dest)
     }
 
+    /// Writes read-only copies of the files of `artifact` into `dest` (created), each
+    /// verified against its hash: what a program outside dragflow is handed (`exec`),
+    /// which through a link could change the user's originals. An input file outside the
+    /// cache that changed since the pipeline scanned it is an error naming it.
+    pub fn materialize_copies(&self, artifact: &Artifact, dest: &Path) -> Result<(), NodeError> {
+        materialize_copies(self.store, artifact, dest)
+    }
+
     /// The bytes of one file of an artifact, verified against its hash.
     pub fn read_file(&self, artifact: &Artifact, rel: &str) -> Result<Vec<u8>, NodeError> {
         read_file(self.store, artifact, rel)
@@ -145,6 +153,56 @@ pub fn materialize(store: &Store, artifact: &Artifact, dest: &Path) -> Result<()
             })?,
             None => store.copy_object(&entry.hash, &target)?,
         }
+    }
+    Ok(())
+}
+
+/// See [`NodeContext::materialize_copies`].
+pub fn materialize_copies(
+    store: &Store,
+    artifact: &Artifact,
+    dest: &Path,
+) -> Result<(), NodeError> {
+    use std::os::unix::fs::PermissionsExt;
+    ensure_dir(dest).map_err(|e| NodeError::new(format!("creating {}: {e}", dest.display())))?;
+    for (rel, entry) in &artifact.tree.files {
+        let target = dest.join(rel);
+        if let Some(parent) = target.parent() {
+            ensure_dir(parent)
+                .map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
+        }
+        match artifact.externals.get(rel) {
+            Some(src) => copy_external(src, entry.hash, &target)?,
+            None => store.copy_object(&entry.hash, &target)?,
+        }
+        std::fs::set_permissions(&target, std::fs::Permissions::from_mode(0o444))
+            .map_err(|e| NodeError::new(format!("making {} read-only: {e}", target.display())))?;
+    }
+    Ok(())
+}
+
+/// Copies the user's file `src` to `target` and checks the copy against `hash`, the
+/// hash the pipeline keyed it with when it scanned the file. The kernel copies
+/// (`copy_file_range`: on btrfs or XFS a reflink, no data moved), and the copy is hashed
+/// afterwards, so what is checked is exactly what the command will read.
+fn copy_external(src: &Path, hash: dragflow_cache::Hash, target: &Path) -> Result<(), NodeError> {
+    // A kept scratch file of the same name may be read-only from the job before.
+    let _ = std::fs::remove_file(target);
+    std::fs::copy(src, target).map_err(|e| {
+        NodeError::new(format!(
+            "copying {} to {}: {e}",
+            src.display(),
+            target.display()
+        ))
+    })?;
+    let copied = dragflow_cache::hash_file(target)?;
+    if copied != hash {
+        let _ = std::fs::remove_file(target);
+        return Err(NodeError::new(format!(
+            "{} changed since the pipeline scanned it (its content is no longer what this \
+             instance was keyed with); run again to use the file as it is now",
+            src.display()
+        )));
     }
     Ok(())
 }
