@@ -131,7 +131,7 @@ impl Drop for Lease {
             let _ = h.join();
         }
         use std::os::unix::fs::MetadataExt;
-        if fs::metadata(&self.path).is_ok_and(|m| m.ino() == self.ino) {
+        if fs::symlink_metadata(&self.path).is_ok_and(|m| m.ino() == self.ino) {
             let _ = fs::remove_file(&self.path);
         }
     }
@@ -166,9 +166,12 @@ fn host_name() -> String {
 
 /// Whether the lease at `path` names a process on this machine that no longer exists.
 fn holder_gone(path: &Path) -> bool {
-    let Ok(text) = fs::read_to_string(path) else {
+    // Not through a link, and no more than a holder line: a colleague's link to
+    // /dev/zero in a shared `locks/` must not make us read forever.
+    let Ok(bytes) = crate::private::read_no_follow(path, 1024) else {
         return false;
     };
+    let text = String::from_utf8_lossy(&bytes);
     let mut words = text.split_whitespace();
     let (Some("host"), Some(host), Some("pid"), Some(pid)) =
         (words.next(), words.next(), words.next(), words.next())
@@ -214,8 +217,14 @@ fn server_now(dir: &Path) -> Result<SystemTime> {
     t
 }
 
+/// The time of the lease at `path`; `None` when there is none, or when what is there is
+/// not a regular file (a planted link is no lease: it counts as stale and is removed,
+/// never followed).
 fn modified(path: &Path) -> Option<SystemTime> {
-    fs::metadata(path).and_then(|m| m.modified()).ok()
+    fs::symlink_metadata(path)
+        .ok()
+        .filter(|m| m.is_file())
+        .and_then(|m| m.modified().ok())
 }
 
 /// Whether the lease at `path` was not refreshed for longer than `ttl`, or names a
@@ -395,6 +404,31 @@ mod tests {
         assert!(l.is_some(), "stale: broken and taken");
         let names: Vec<_> = std::fs::read_dir(d.path()).unwrap().flatten().collect();
         assert_eq!(names.len(), 1, "nothing left aside: {names:?}");
+    }
+
+    #[test]
+    fn links_planted_among_the_leases_are_removed_never_followed() {
+        let d = tempfile::tempdir().unwrap();
+        let dir = d.path().join("locks");
+        std::fs::create_dir(&dir).unwrap();
+        let precious = d.path().join("precious");
+        std::fs::write(&precious, "host x pid 1\n").unwrap();
+        std::os::unix::fs::symlink("/dev/zero", dir.join("run-zero")).unwrap();
+        std::os::unix::fs::symlink(&precious, dir.join("run-file")).unwrap();
+        std::os::unix::fs::symlink(&precious, dir.join("key")).unwrap();
+        // Listing does not read /dev/zero forever; both links go, their targets stay.
+        let live = live_leases(&dir, "run-", Duration::from_secs(30)).unwrap();
+        assert!(live.is_empty(), "{live:?}");
+        assert!(std::fs::symlink_metadata(dir.join("run-zero")).is_err());
+        assert!(std::fs::symlink_metadata(dir.join("run-file")).is_err());
+        // A lease wanted where a link was planted is taken, in place of the link.
+        let l = Lease::create(&dir.join("key"), Duration::from_secs(30)).unwrap();
+        assert!(std::fs::symlink_metadata(l.path()).unwrap().is_file());
+        drop(l);
+        assert_eq!(
+            std::fs::read_to_string(&precious).unwrap(),
+            "host x pid 1\n"
+        );
     }
 
     #[test]

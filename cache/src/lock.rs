@@ -30,7 +30,7 @@ impl Locking {
     /// `DRAGFLOW_LOCKS`, else by file system type.
     pub fn for_store(root: &Path, tmp: &Path) -> Locking {
         let record = root.join("locking");
-        if std::fs::read_to_string(&record).is_ok_and(|t| t.trim() == "lease") {
+        if crate::private::read_no_follow(&record, 64).is_ok_and(|t| t.trim_ascii() == b"lease") {
             return Locking::Lease;
         }
         let chosen = match std::env::var("DRAGFLOW_LOCKS").as_deref() {

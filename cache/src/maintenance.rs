@@ -223,7 +223,7 @@ impl Store {
     /// Removes stat-cache entries of files that no longer exist.
     fn prune_stat_cache(&self) {
         for (_, path) in sharded_entries(&self.root().join("stat")) {
-            let target = fs::read(&path)
+            let target = crate::private::read_no_follow(&path, 16 << 20)
                 .ok()
                 .and_then(|b| serde_json::from_slice::<crate::stat::StatEntry>(&b).ok())
                 .map(|e| PathBuf::from(e.path));

@@ -116,24 +116,38 @@ pub(crate) fn remove_entry(p: &Path) {
     };
 }
 
-/// The bytes of the file at `path`, opened without following a link (a link planted
-/// there is an error, not a way to make the reader read elsewhere), refused past `limit`
-/// bytes.
-pub fn read_no_follow(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
-    use std::io::Read;
+/// The regular file at `path`, opened for reading without following a link and without
+/// blocking on a FIFO: in a directory others may write to (a group cache), a planted link
+/// or FIFO is an error, not a way to make the reader read elsewhere or wait forever.
+pub fn open_no_follow(path: &Path) -> std::io::Result<fs::File> {
     use std::os::unix::fs::OpenOptionsExt;
     let f = fs::OpenOptions::new()
         .read(true)
         .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
         .open(path)?;
     if !f.metadata()?.is_file() {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            "is not a regular file",
-        ));
+        return Err(not_a_file());
     }
+    Ok(f)
+}
+
+/// The error of [`open_no_follow`] for a path that is not a regular file.
+fn not_a_file() -> std::io::Error {
+    std::io::Error::new(std::io::ErrorKind::InvalidInput, "is not a regular file")
+}
+
+/// Whether `e`, from [`open_no_follow`], says the path is a link or no regular file
+/// (something planted, to be removed), rather than missing or unreadable.
+pub(crate) fn is_planted(e: &std::io::Error) -> bool {
+    e.raw_os_error() == Some(libc::ELOOP) || e.kind() == std::io::ErrorKind::InvalidInput
+}
+
+/// The bytes of the file at `path` (see [`open_no_follow`]), refused past `limit` bytes.
+pub fn read_no_follow(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let f = open_no_follow(path)?;
     let mut bytes = Vec::new();
-    f.take(limit + 1).read_to_end(&mut bytes)?;
+    f.take(limit.saturating_add(1)).read_to_end(&mut bytes)?;
     if bytes.len() as u64 > limit {
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,
@@ -267,5 +281,34 @@ mod tests {
             read_no_follow(&wave, 100).is_err(),
             "a directory is not a file"
         );
+    }
+
+    #[test]
+    fn links_and_fifos_in_place_of_objects_and_entries_are_removed_not_read() {
+        let d = tempfile::tempdir().unwrap();
+        let store = crate::Store::open(d.path().join("c")).unwrap();
+        let (h, _) = store.put_bytes(b"result").unwrap();
+        let path = store.object_path(&h);
+        // A co-tenant swaps the object for a link to an endless device, then a FIFO.
+        fs::remove_file(&path).unwrap();
+        symlink("/dev/zero", &path).unwrap();
+        assert!(matches!(store.read_object(&h), Err(CacheError::Missing(_))));
+        assert!(fs::symlink_metadata(&path).is_err(), "the link is removed");
+        let fifo = std::ffi::CString::new(path.as_os_str().as_encoded_bytes()).unwrap();
+        // SAFETY: a valid NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(fifo.as_ptr(), 0o666) }, 0);
+        let dest = d.path().join("copy");
+        assert!(matches!(
+            store.copy_object(&h, &dest),
+            Err(CacheError::Missing(_))
+        ));
+        assert!(fs::symlink_metadata(&path).is_err(), "the FIFO is removed");
+        // An action entry that is a link: no entry, and the link goes.
+        let key = crate::hash_bytes(b"key");
+        let entry = store.action_path(&key);
+        fs::create_dir_all(entry.parent().unwrap()).unwrap();
+        symlink("/dev/zero", &entry).unwrap();
+        assert!(store.get_action(&key).unwrap().is_none());
+        assert!(fs::symlink_metadata(&entry).is_err());
     }
 }

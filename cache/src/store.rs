@@ -15,6 +15,9 @@ use crate::scratch::{Scratch, ScratchPool, layout_of};
 use crate::stat::{FileSignature, StatEntry, now_ns};
 use crate::{CacheError, Hash, Result, Tree, hash_bytes, hash_file};
 
+/// The largest action or stat entry read (entries are a few hundred bytes; a file
+/// beyond this in their place was not written by dragflow).
+const ENTRY_LIMIT: u64 = 16 << 20;
 /// What an object file looked like right after it was stored. If `stat` still says the
 /// same on a later cache hit, the object was not touched since and need not be rehashed;
 /// any write to it (even one that restores the mtime) changes its ctime.
@@ -238,7 +241,7 @@ impl Store {
     /// (the same rule as cache hits): a quick job's empty logs and its log tree are the
     /// same objects every time, and reading them again for every job showed in profiles.
     fn existing_good(&self, h: &Hash, dest: &Path) -> Option<fs::Metadata> {
-        let meta = fs::metadata(dest).ok()?;
+        let meta = fs::symlink_metadata(dest).ok().filter(|m| m.is_file())?;
         if meta.len() > SMALL_OBJECT {
             return None;
         }
@@ -247,7 +250,7 @@ impl Store {
         if self.checked_objects.lock().is_ok_and(|k| checked(&k)) {
             return Some(meta);
         }
-        let bytes = fs::read(dest).ok()?;
+        let bytes = crate::private::read_no_follow(dest, SMALL_OBJECT).ok()?;
         if hash_bytes(&bytes) != *h {
             return None;
         }
@@ -313,9 +316,15 @@ impl Store {
     /// Reads an object and verifies its hash. A corrupt object is deleted.
     pub fn read_object(&self, h: &Hash) -> Result<Vec<u8>> {
         let path = self.object_path(h);
-        let bytes = match fs::read(&path) {
+        let bytes = match crate::private::read_no_follow(&path, u64::MAX) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(CacheError::Missing(*h));
+            }
+            Err(e) if crate::private::is_planted(&e) => {
+                // A link or FIFO in an object's place: removed (never followed), and the
+                // object is missing, so it is computed again.
+                self.discard_object(h);
                 return Err(CacheError::Missing(*h));
             }
             Err(e) => return Err(CacheError::io("reading", &path)(e)),
@@ -358,9 +367,13 @@ impl Store {
     /// [`CacheError::Corrupt`] is returned.
     pub fn copy_object(&self, h: &Hash, dest: &Path) -> Result<()> {
         let path = self.object_path(h);
-        let mut src = match File::open(&path) {
+        let mut src = match crate::private::open_no_follow(&path) {
             Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(CacheError::Missing(*h));
+            }
+            Err(e) if crate::private::is_planted(&e) => {
+                self.discard_object(h);
                 return Err(CacheError::Missing(*h));
             }
             Err(e) => return Err(CacheError::io("opening", &path)(e)),
@@ -441,9 +454,14 @@ impl Store {
     /// Reads the action entry for `key`. A damaged entry is deleted and reported.
     pub fn get_action(&self, key: &Hash) -> Result<Option<ActionEntry>> {
         let path = self.action_path(key);
-        let bytes = match fs::read(&path) {
+        let bytes = match crate::private::read_no_follow(&path, ENTRY_LIMIT) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) if crate::private::is_planted(&e) => {
+                // Not an entry (a planted link or FIFO): removed, never followed.
+                let _ = fs::remove_file(&path);
+                return Ok(None);
+            }
             Err(e) => return Err(CacheError::io("reading", &path)(e)),
         };
         match decode_entry(&bytes) {
@@ -503,7 +521,7 @@ impl Store {
         let sig = FileSignature::of(&meta);
         let key_str = abs.to_string_lossy().to_string();
         let entry_path = self.sharded("stat", &hash_bytes(key_str.as_bytes()));
-        if let Ok(bytes) = fs::read(&entry_path)
+        if let Ok(bytes) = crate::private::read_no_follow(&entry_path, ENTRY_LIMIT)
             && let Ok(entry) = serde_json::from_slice::<StatEntry>(&bytes)
             && entry.trusted_for(&key_str, &sig)
         {
