@@ -91,3 +91,76 @@ fn write_atomic_mode(tmp_dir: &Path, dest: &Path, bytes: &[u8], mode: u32) -> Re
     }
     result
 }
+
+/// Writes `bytes` to `dest` through a new file beside it (a random name, created
+/// exclusively) renamed over `dest`: whatever was at `dest`, a file or a link someone
+/// planted, is replaced, never written through. Not synced: for results written out
+/// for people (`show --out`, exports), where a crash loses nothing that cannot be
+/// written again.
+pub fn write_new(dest: &Path, bytes: &[u8]) -> Result<()> {
+    replace_with(dest, |f| f.write_all(bytes))
+}
+
+/// Copies the file `src` to `dest` as [`write_new`] writes: never through a link at
+/// `dest`.
+pub fn copy_new(src: &Path, dest: &Path) -> Result<()> {
+    let mut from = File::open(src).map_err(CacheError::io("opening", src))?;
+    replace_with(dest, |f| std::io::copy(&mut from, f).map(|_| ()))
+}
+
+/// A new file beside `dest` filled by `fill`, then renamed over `dest`.
+pub(crate) fn replace_with(
+    dest: &Path,
+    fill: impl FnOnce(&mut File) -> std::io::Result<()>,
+) -> Result<()> {
+    let dir = match dest.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let tmp = dir.join(unique_name(".new"));
+    let result = (|| {
+        let mut f = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(CacheError::io("creating", &tmp))?;
+        fill(&mut f).map_err(CacheError::io("writing", &tmp))?;
+        drop(f);
+        fs::rename(&tmp, dest).map_err(CacheError::io("renaming into", dest))
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::symlink;
+
+    #[test]
+    fn new_files_replace_planted_links_and_never_write_through_them() {
+        let d = tempfile::tempdir().unwrap();
+        let victim = d.path().join("thesis.tex");
+        fs::write(&victim, b"keep").unwrap();
+        let out = d.path().join("out");
+        fs::create_dir(&out).unwrap();
+        symlink(&victim, out.join("table.csv")).unwrap();
+        symlink(d.path().join("absent"), out.join("dangling.csv")).unwrap();
+        write_new(&out.join("table.csv"), b"a,b\n").unwrap();
+        copy_new(&out.join("table.csv"), &out.join("dangling.csv")).unwrap();
+        assert_eq!(fs::read(&victim).unwrap(), b"keep");
+        assert!(
+            !d.path().join("absent").exists(),
+            "no file made at a link's target"
+        );
+        for f in ["table.csv", "dangling.csv"] {
+            let m = fs::symlink_metadata(out.join(f)).unwrap();
+            assert!(m.is_file(), "{f}");
+            assert_eq!(fs::read(out.join(f)).unwrap(), b"a,b\n");
+        }
+        // Nothing left beside them.
+        assert_eq!(fs::read_dir(&out).unwrap().count(), 2);
+    }
+}

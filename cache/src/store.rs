@@ -425,6 +425,29 @@ impl Store {
         Ok(())
     }
 
+    /// [`Store::copy_object`] into a new file renamed over `dest` (see
+    /// [`crate::write_new`]): for folders people name (`show --out`), where a link
+    /// planted at `dest` must be replaced, not written through.
+    pub fn copy_object_new(&self, h: &Hash, dest: &Path) -> Result<()> {
+        let dir = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let tmp = dir.join(crate::atomic::unique_name(".new"));
+        let made = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(CacheError::io("creating", &tmp));
+        let result = made
+            .and_then(|_| self.copy_object(h, &tmp))
+            .and_then(|()| fs::rename(&tmp, dest).map_err(CacheError::io("renaming into", dest)));
+        if result.is_err() {
+            let _ = fs::remove_file(&tmp);
+        }
+        result
+    }
+
     /// Deletes an object (used for corrupt ones).
     pub fn discard_object(&self, h: &Hash) {
         let _ = fs::remove_file(self.object_path(h));

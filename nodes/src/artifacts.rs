@@ -105,26 +105,18 @@ fn calibration_summary(store: &Store, a: &Artifact) -> Option<String> {
     }
 }
 
-/// Writes an artifact's files into `dir` as ordinary files (copies, never links).
+/// Writes an artifact's files into `dir` as ordinary files (copies, never links). Each
+/// file is a new one renamed into place, and no link is followed on the way into `dir`:
+/// a link someone planted in an output folder is replaced or refused, never written
+/// through.
 pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, NodeError> {
     let mut written = Vec::new();
     for name in a.tree.files.keys() {
-        let dest = dir.join(name);
-        if let Some(parent) = dest.parent() {
-            std::fs::create_dir_all(parent)
-                .map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
-        }
+        let dest = out_path(dir, name)?;
         match a.externals.get(name) {
-            Some(src) => {
-                std::fs::copy(src, &dest).map_err(|e| {
-                    NodeError::new(format!(
-                        "copying {} to {}: {e}",
-                        src.display(),
-                        dest.display()
-                    ))
-                })?;
-            }
-            None => store.copy_object(&a.tree.files[name].hash, &dest)?,
+            Some(src) => dragflow_cache::copy_new(src, &dest)
+                .map_err(|e| NodeError::new(format!("copying {}: {e}", src.display())))?,
+            None => store.copy_object_new(&a.tree.files[name].hash, &dest)?,
         }
         written.push(name.clone());
     }
@@ -142,22 +134,39 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
     Ok(written)
 }
 
+/// Where file `rel` of an artifact goes in `dir`: its folders made, none of them a link
+/// (checked before anything is made; a tree's names are relative and plain, see the
+/// cache's tree checks). A link at the file's own name is replaced by the writer.
+fn out_path(dir: &Path, rel: &str) -> Result<std::path::PathBuf, NodeError> {
+    let rel_path = Path::new(rel);
+    let (Some(parent), Some(name)) = (rel_path.parent(), rel_path.file_name()) else {
+        return Err(NodeError::new(format!("`{rel}` is not a file name")));
+    };
+    if parent.as_os_str().is_empty() {
+        // `dir` itself is the user's choice (it may be a link).
+        std::fs::create_dir_all(dir)
+            .map_err(|e| NodeError::new(format!("creating {}: {e}", dir.display())))?;
+        return Ok(dir.join(name));
+    }
+    let folder = dragflow_engine::confine::confined(dir, &parent.to_string_lossy())
+        .map_err(|e| NodeError::new(format!("{}: {e}", dir.display())))?;
+    std::fs::create_dir_all(&folder)
+        .map_err(|e| NodeError::new(format!("creating {}: {e}", folder.display())))?;
+    Ok(folder.join(name))
+}
+
 /// The masks of a view bank as `masks/NNNNNN.png` and its table as `views.csv`.
 fn export_view_masks(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, NodeError> {
     let info = context::read_file(store, a, render::BANK_FILE)?;
     let masks = context::read_file(store, a, render::MASKS_FILE)?;
     let (_, masks) = render::ViewBank::decode_masks(&info, &masks).map_err(NodeError::new)?;
-    let out = dir.join("masks");
-    std::fs::create_dir_all(&out)
-        .map_err(|e| NodeError::new(format!("creating {}: {e}", out.display())))?;
     let mut written = Vec::new();
     for (k, m) in masks.iter().enumerate() {
         let name = format!("masks/{k:06}.png");
         let png = encode_gray_png(&m.to_gray(), m.width as u32, m.height as u32)
             .map_err(NodeError::new)?;
-        let path = dir.join(&name);
-        std::fs::write(&path, png)
-            .map_err(|e| NodeError::new(format!("writing {}: {e}", path.display())))?;
+        let path = out_path(dir, &name)?;
+        dragflow_cache::write_new(&path, &png).map_err(|e| NodeError::new(e.to_string()))?;
         written.push(name);
     }
     let mut t = read_table(

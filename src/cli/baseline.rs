@@ -105,8 +105,15 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
     let mut files = BTreeMap::new();
     let limit = args.max_file_kb.saturating_mul(1024);
     let mut skipped_large = 0;
-    let tmp = dir.join(".saving");
-    let _ = std::fs::remove_dir_all(&tmp);
+    // Written first into a private folder inside DIR (mode 0700, a random name made
+    // exclusively; DIR is often shared in a repository or group folder), then renamed
+    // into place.
+    std::fs::create_dir_all(dir).map_err(err)?;
+    let saving = tempfile::Builder::new()
+        .prefix(".saving-")
+        .tempdir_in(dir)
+        .map_err(err)?;
+    let tmp = saving.path().to_path_buf();
     for i in selected(&l, &args.nodes)? {
         if super::run::is_source(&l, &store, i) {
             continue;
@@ -173,7 +180,6 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
     // Replace the previous baseline's files, keep an edited tolerances file. The old
     // baseline.json is someone's input (edited in pull requests): only the files it
     // names inside DIR, not through a link, are removed.
-    std::fs::create_dir_all(dir).map_err(err)?;
     if let Ok(old) = std::fs::read_to_string(dir.join(BASELINE_FILE))
         && let Ok(old) = serde_json::from_str::<Baseline>(&old)
     {
@@ -197,8 +203,20 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
         std::fs::rename(tmp.join(rel), &dest).map_err(err)?;
     }
     let _ = std::fs::remove_dir_all(&tmp);
-    if !dir.join(TOLERANCES_FILE).exists() {
-        std::fs::write(dir.join(TOLERANCES_FILE), DEFAULT_TOLERANCES).map_err(err)?;
+    // Made only where there is none: `create_new` keeps an edited file, and does not
+    // write through a link planted in its place (dangling or not).
+    let tolerances = dir.join(TOLERANCES_FILE);
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tolerances)
+    {
+        Ok(mut f) => {
+            use std::io::Write;
+            f.write_all(DEFAULT_TOLERANCES.as_bytes()).map_err(err)?;
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(err(format!("{}: {e}", tolerances.display()))),
     }
     if !ctx.quiet {
         eprintln!(

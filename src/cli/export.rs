@@ -15,6 +15,7 @@
 
 use std::collections::BTreeMap;
 use std::io::Write;
+use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 
 use dragflow_engine::Artifact;
@@ -99,12 +100,18 @@ pub fn files_under(root: &Path) -> Result<Vec<String>, CliError> {
 
 /// Writes `dir` as a deterministic `.tar.gz`: sorted entries, mode 644, owner 0,
 /// time 0, and a gzip header without a time or name.
-fn write_tar_gz(dir: &Path, dest: &Path) -> Result<(), CliError> {
-    let top = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "bundle".into());
-    let file = std::fs::File::create(dest).map_err(|e| io_err(dest, e))?;
+/// The archive is written to a new file beside `dest` and renamed over it, so that a
+/// link planted at `dest` is replaced, not written through.
+fn write_tar_gz(dir: &Path, top: &str, dest: &Path) -> Result<(), CliError> {
+    let beside = match dest.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let tmp = tempfile::Builder::new()
+        .prefix(".dragflow-tar-")
+        .tempfile_in(beside)
+        .map_err(|e| io_err(beside, e))?;
+    let file = tmp.as_file().try_clone().map_err(|e| io_err(dest, e))?;
     let gz = flate2::GzBuilder::new()
         .mtime(0)
         .write(file, flate2::Compression::default());
@@ -124,6 +131,14 @@ fn write_tar_gz(dir: &Path, dest: &Path) -> Result<(), CliError> {
     let gz = tar.into_inner().map_err(|e| io_err(dest, e))?;
     let mut file = gz.finish().map_err(|e| io_err(dest, e))?;
     file.flush().map_err(|e| io_err(dest, e))?;
+    drop(file);
+    // The mode a file made now would have (the temporary one is 0600).
+    std::fs::set_permissions(
+        tmp.path(),
+        std::fs::Permissions::from_mode(0o666 & !super::umask()),
+    )
+    .map_err(|e| io_err(dest, e))?;
+    tmp.persist(dest).map_err(|e| io_err(dest, e.error))?;
     Ok(())
 }
 
@@ -142,10 +157,26 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
             dir.display()
         )));
     }
-    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    // Built in a private folder beside DIR (mode 0700, a random name made exclusively),
+    // then renamed to DIR: DIR is often in a folder a group shares, and no one can plant
+    // a link in the bundle while it is written.
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&parent).map_err(|e| io_err(&parent, e))?;
+    let staging = tempfile::Builder::new()
+        .prefix(".dragflow-export-")
+        .tempdir_in(&parent)
+        .map_err(|e| io_err(&parent, e))?;
+    let top = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_else(|| "bundle".into());
+    let stage = staging.path();
     let lock = Lockfile::of(&l, &store, &records)?;
     let base = &l.pipeline.base_dir;
-    let pdir = dir.join(PIPELINE_DIR);
+    let pdir = stage.join(PIPELINE_DIR);
     let mut not_copied: Vec<String> = Vec::new();
     // The pipeline's files and manifests, as the lockfile lists them.
     // A file outside the pipeline's folder (absolute, or `../…`) has no place in the
@@ -199,7 +230,7 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
                 ));
                 continue;
             }
-            let dest = dir
+            let dest = stage
                 .join(RESULTS_DIR)
                 .join(instance_dir(&inst.id))
                 .join(port);
@@ -218,16 +249,14 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
         lockfile: format!("{PIPELINE_DIR}/{lock_name}"),
         outputs,
     };
-    super::write_json(&dir.join(BUNDLE_FILE), &info)?;
-    std::fs::write(
-        dir.join("README.md"),
-        readme(&lock, &info, &exported, &not_copied),
-    )
-    .map_err(|e| io_err(dir, e))?;
+    super::write_json(&stage.join(BUNDLE_FILE), &info)?;
+    let readme_path = stage.join("README.md");
+    std::fs::write(&readme_path, readme(&lock, &info, &exported, &not_copied))
+        .map_err(|e| io_err(&readme_path, e))?;
     // The manifest covers every other file.
     let mut manifest = BTreeMap::new();
-    for rel in files_under(dir)? {
-        let bytes = std::fs::read(dir.join(&rel)).map_err(|e| io_err(&dir.join(&rel), e))?;
+    for rel in files_under(stage)? {
+        let bytes = std::fs::read(stage.join(&rel)).map_err(|e| io_err(&stage.join(&rel), e))?;
         manifest.insert(
             rel,
             FileHash {
@@ -236,14 +265,24 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
             },
         );
     }
-    super::write_json(&dir.join("manifest.json"), &manifest)?;
+    super::write_json(&stage.join("manifest.json"), &manifest)?;
     // Beside the folder, also when it is given as `out/`.
-    let tar_name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_else(|| "bundle".into());
-    let tar_path = dir.with_file_name(format!("{tar_name}.tar.gz"));
-    write_tar_gz(dir, &tar_path)?;
+    let tar_path = parent.join(format!("{top}.tar.gz"));
+    write_tar_gz(stage, &top, &tar_path)?;
+    // Into place, with the mode a folder made now would have. A DIR that is an empty
+    // folder is replaced; a link there is an error, not followed.
+    // The set-group-id bit a group folder passes on is kept.
+    let inherited = std::fs::metadata(stage)
+        .map(|m| m.permissions().mode() & 0o2000)
+        .unwrap_or(0);
+    let dir_mode = inherited | (0o777 & !super::umask());
+    std::fs::set_permissions(stage, std::fs::Permissions::from_mode(dir_mode))
+        .map_err(|e| io_err(stage, e))?;
+    let stage = staging.keep();
+    if let Err(e) = std::fs::rename(&stage, dir) {
+        let _ = std::fs::remove_dir_all(&stage);
+        return Err(io_err(dir, e));
+    }
     if !ctx.quiet {
         eprintln!(
             "exported {} result(s) of `{}` to {} and {}",

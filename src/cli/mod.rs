@@ -142,25 +142,27 @@ pub fn open_store(ctx: &Ctx, pipeline: Option<&Path>) -> Result<Store, CliError>
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), CliError> {
     let mut bytes = serde_json::to_vec_pretty(value).unwrap_or_default();
     bytes.push(b'\n');
-    let failed =
-        |e: std::io::Error| CliError::failed(format!("error: writing {}: {e}", path.display()));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    let written = (|| {
-        use std::io::Write;
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(&bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(failed(e));
-    }
-    Ok(())
+    // A random name created exclusively, synced, renamed over `path`: a link planted at
+    // `path` or at a temporary name is replaced, never written through.
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    dragflow_cache::write_atomic(dir, path, &bytes)
+        .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))
+}
+
+/// The process's umask, read from `/proc/self/status` (setting it is the only other way
+/// to learn it); 0o022 where it cannot be read.
+pub fn umask() -> u32 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("Umask:"))
+                .and_then(|m| u32::from_str_radix(m.trim(), 8).ok())
+        })
+        .unwrap_or(0o022)
 }
 
 /// Takes the cache for a run (shared with other runs), saying so on stderr when it has to

@@ -568,7 +568,8 @@ fn write_results(
                 file_name_of(&m.name),
                 if relative { "_relative" } else { "" }
             );
-            std::fs::write(dir.join(&file), &svg).map_err(|e| io(e.to_string()))?;
+            dragflow_cache::write_new(&dir.join(&file), svg.as_bytes())
+                .map_err(|e| io(e.to_string()))?;
             plots.push(PagePlot {
                 caption: if relative {
                     format!("{}: change from the reference point ({file})", m.name)
@@ -584,7 +585,8 @@ fn write_results(
     write_csv(&mut table, &dir.join("sensitivity.csv")).map_err(|e| io(e.message))?;
     let title = format!("Sweep of {}", prep.base.pipeline.path.display());
     let page = sweep_page(&title, &results, &summary, args.converged_rtol, &plots);
-    std::fs::write(dir.join("report.html"), page).map_err(|e| io(e.to_string()))?;
+    dragflow_cache::write_new(&dir.join("report.html"), page.as_bytes())
+        .map_err(|e| io(e.to_string()))?;
     let text = summary_text(&results, &summary);
     let sweep = &prep.sweep;
     let points: Vec<PointJson> = sweep

@@ -143,11 +143,14 @@ pub fn read_table(bytes: Vec<u8>, origin: &str) -> Result<DataFrame, NodeError> 
 /// Writes a table as CSV (for `show --out`).
 pub fn write_csv(df: &mut DataFrame, path: &Path) -> Result<(), NodeError> {
     let what = path.display().to_string();
-    let mut f = File::create(path).map_err(|e| NodeError::new(format!("writing {what}: {e}")))?;
-    CsvWriter::new(&mut f)
+    let mut bytes = Vec::new();
+    CsvWriter::new(&mut bytes)
         .include_header(true)
         .finish(df)
-        .map_err(polars_err(&what))
+        .map_err(polars_err(&what))?;
+    // Through a new file renamed into place: a link planted at `path` (in a folder
+    // others may write to) is replaced, not written through.
+    dragflow_cache::write_new(path, &bytes).map_err(|e| NodeError::new(e.to_string()))
 }
 
 /// Stacks tables with the same column names. Integer and float columns of one name
