@@ -20,6 +20,11 @@ if [ "$(id -u)" -eq 0 ] && [ -z "${SLURM_CONF:-}" ]; then
     echo "test: no local Slurm; tests/slurm.rs will skip" >&2
   fi
 fi
+# tests/cotenant.rs plays a hostile colleague with two real users of one group: add them
+# where we can (root). Elsewhere those tests say they skip.
+if [ "$(id -u)" -eq 0 ]; then
+  bash scripts/cotenant-users.sh || echo "test: no co-tenant users; tests/cotenant.rs will skip" >&2
+fi
 # bindfs: tests/slurm.rs puts a cache on a FUSE mount (a network-like file system).
 if [ "$(id -u)" -eq 0 ] && ! command -v bindfs >/dev/null 2>&1; then
   apt-get install -y -qq --no-install-recommends bindfs >/dev/null 2>&1 \
