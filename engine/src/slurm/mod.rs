@@ -315,7 +315,10 @@ impl Shared {
             format!("--output={}", wave.join("%a.log").display()),
         ];
         args.extend(resources.sbatch_args());
-        args.extend(exporting_key(&self.config.sbatch_args));
+        args.extend(exporting_key(
+            &self.config.sbatch_args,
+            std::env::var("SBATCH_EXPORT").ok().as_deref(),
+        ));
         // The key travels in sbatch's environment, which Slurm hands to the job; never
         // on its command line (others may list it) or in a file.
         let env = [(KEY_ENV.to_string(), self.key.to_hex())];
@@ -374,9 +377,17 @@ impl Shared {
 
 /// The user's `sbatch_args`, with [`KEY_ENV`] added to an `--export` list that would
 /// keep it from the job (`--export=NONE` or a list of names without `ALL`). Without
-/// `--export`, Slurm hands the job all of sbatch's environment.
-fn exporting_key(args: &[String]) -> Vec<String> {
-    let mut out: Vec<String> = Vec::with_capacity(args.len());
+/// `--export`, Slurm hands the job all of sbatch's environment, unless the site sets
+/// `SBATCH_EXPORT` (`env_export`): then an `--export` of that list with the key is added
+/// (the command line wins over the variable).
+fn exporting_key(args: &[String], env_export: Option<&str>) -> Vec<String> {
+    let mut out: Vec<String> = Vec::with_capacity(args.len() + 1);
+    let given = args
+        .iter()
+        .any(|a| a == "--export" || a.starts_with("--export="));
+    if let Some(list) = env_export.filter(|_| !given) {
+        out.push(format!("--export={}", with_key(list)));
+    }
     let mut value_next = false;
     for a in args {
         let (prefix, list) = if value_next {
@@ -388,21 +399,23 @@ fn exporting_key(args: &[String]) -> Vec<String> {
         };
         value_next = a == "--export";
         match list {
-            Some(list) => {
-                let names: Vec<&str> = list.split(',').collect();
-                let list = if names.iter().any(|n| *n == "ALL" || *n == KEY_ENV) {
-                    list.to_string()
-                } else if list == "NONE" || list.is_empty() {
-                    KEY_ENV.to_string()
-                } else {
-                    format!("{list},{KEY_ENV}")
-                };
-                out.push(format!("{prefix}{list}"));
-            }
+            Some(list) => out.push(format!("{prefix}{}", with_key(list))),
             None => out.push(a.clone()),
         }
     }
     out
+}
+
+/// An `--export` list that lets [`KEY_ENV`] through.
+fn with_key(list: &str) -> String {
+    let names: Vec<&str> = list.split(',').collect();
+    if names.iter().any(|n| *n == "ALL" || *n == KEY_ENV) {
+        list.to_string()
+    } else if list == "NONE" || list.is_empty() {
+        KEY_ENV.to_string()
+    } else {
+        format!("{list},{KEY_ENV}")
+    }
 }
 
 /// `'text'` for sh, with single quotes inside escaped.

@@ -461,26 +461,40 @@ fn a_forged_outcome_and_an_altered_ticket_are_refused_by_name() {
 fn the_key_is_exported_to_the_job_whatever_sbatch_args_say() {
     let args = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let k = KEY_ENV;
-    assert_eq!(exporting_key(&args(&["--qos=x"])), args(&["--qos=x"]));
+    assert_eq!(exporting_key(&args(&["--qos=x"]), None), args(&["--qos=x"]));
     assert_eq!(
-        exporting_key(&args(&["--export=ALL"])),
+        exporting_key(&args(&["--export=ALL"]), None),
         args(&["--export=ALL"])
     );
     assert_eq!(
-        exporting_key(&args(&["--export=ALL,A=1"])),
+        exporting_key(&args(&["--export=ALL,A=1"]), None),
         args(&["--export=ALL,A=1"])
     );
     assert_eq!(
-        exporting_key(&args(&["--export=NONE"])),
+        exporting_key(&args(&["--export=NONE"]), None),
         args(&[&format!("--export={k}")])
     );
     assert_eq!(
-        exporting_key(&args(&["--export=PATH,HOME"])),
+        exporting_key(&args(&["--export=PATH,HOME"]), None),
         args(&[&format!("--export=PATH,HOME,{k}")])
     );
     assert_eq!(
-        exporting_key(&args(&["--export", "NONE", "--qos=x"])),
+        exporting_key(&args(&["--export", "NONE", "--qos=x"]), None),
         args(&["--export", k, "--qos=x"])
+    );
+    // A site's SBATCH_EXPORT: overridden with the key added, unless the arguments
+    // say --export themselves.
+    assert_eq!(
+        exporting_key(&args(&["--qos=x"]), Some("NONE")),
+        args(&[&format!("--export={k}"), "--qos=x"])
+    );
+    assert_eq!(
+        exporting_key(&args(&["--qos=x"]), Some("ALL")),
+        args(&["--export=ALL", "--qos=x"])
+    );
+    assert_eq!(
+        exporting_key(&args(&["--export=ALL"]), Some("NONE")),
+        args(&["--export=ALL"])
     );
 }
 
