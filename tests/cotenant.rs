@@ -372,13 +372,7 @@ fn a_colleagues_links_fifos_and_edits_in_a_group_cache_change_nothing_and_result
         ],
     );
     ok(&sweep, "sweep");
-    let v: serde_json::Value = serde_json::from_str(sweep.stdout.trim()).unwrap();
-    let status: Vec<&str> = v["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["status"].as_str().unwrap())
-        .collect();
+    let status = sweep.point_statuses();
     assert_eq!(status, ["ok", "ok"]);
     let computed = s.dragflow(alice, &proj, &run);
     ok(&computed, "run after the sweep");
@@ -498,19 +492,11 @@ fn bundles_and_baselines_a_colleague_edits_in_a_group_folder_are_refused_or_left
         "baseline save",
     );
     let bjson = gold.join("baseline.json");
-    let mut b: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&bjson).unwrap()).unwrap();
-    let one = b["files"]
-        .as_object()
-        .unwrap()
-        .values()
-        .next()
-        .unwrap()
-        .clone();
-    let files = b["files"].as_object_mut().unwrap();
-    files.insert("../../dfalice/thesis.tex".into(), one.clone());
-    files.insert(t.into(), one);
-    s.write_as(bob, &bjson, serde_json::to_string(&b).unwrap().as_bytes());
+    let edited = common::baseline_naming(
+        &std::fs::read_to_string(&bjson).unwrap(),
+        &["../../dfalice/thesis.tex", t],
+    );
+    s.write_as(bob, &bjson, edited.as_bytes());
     // And replaces the tolerances file by a link to a file that does not exist yet.
     let planted_target = s.path("dfalice/created-by-dragflow.txt");
     succeeded(
@@ -542,11 +528,25 @@ fn bundles_and_baselines_a_colleague_edits_in_a_group_folder_are_refused_or_left
         "nothing made through the planted link"
     );
     untouched("after baseline save");
+    // `check` does not read the tolerances through Bob's link.
+    let check = s.dragflow(
+        alice,
+        &proj,
+        &["baseline", "check", "example.toml", gold.to_str().unwrap()],
+    );
+    assert_eq!(check.code, 2, "{}\n{}", check.stdout, check.stderr);
+    assert!(
+        check
+            .stderr
+            .contains("tolerances.toml: is a symbolic link: refused"),
+        "{}",
+        check.stderr
+    );
     succeeded(
         &s.sh(bob, &format!("rm {}/tolerances.toml", gold.display())),
         "bob removes his link",
     );
-    s.write_as(bob, &bjson, serde_json::to_string(&b).unwrap().as_bytes());
+    s.write_as(bob, &bjson, edited.as_bytes());
     let check = s.dragflow(
         alice,
         &proj,

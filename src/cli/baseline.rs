@@ -180,7 +180,7 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
     // Replace the previous baseline's files, keep an edited tolerances file. The old
     // baseline.json is someone's input (edited in pull requests): only the files it
     // names inside DIR, not through a link, are removed.
-    if let Ok(old) = std::fs::read_to_string(dir.join(BASELINE_FILE))
+    if let Ok(old) = super::read_shared_text(&dir.join(BASELINE_FILE))
         && let Ok(old) = serde_json::from_str::<Baseline>(&old)
     {
         for rel in old.files.keys() {
@@ -242,7 +242,7 @@ pub fn check(
     dir: &Path,
     args: &BaselineArgs,
 ) -> CmdResult {
-    let text = std::fs::read_to_string(dir.join(BASELINE_FILE)).map_err(|e| {
+    let text = super::read_shared_text(&dir.join(BASELINE_FILE)).map_err(|e| {
         CliError::bad_input(format!(
             "error: {}: {e} (save one with `dragflow baseline save {} {}`)",
             dir.join(BASELINE_FILE).display(),

@@ -152,6 +152,24 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), CliE
         .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))
 }
 
+/// The text of a file inside a folder others may write (a baseline's, a bundle's): not
+/// through a link, not from a FIFO or device, at most 64 MiB. A link planted there is an
+/// error, not a way to make the user read another of their files.
+pub fn read_shared_text(path: &Path) -> std::io::Result<String> {
+    let bytes = dragflow_cache::read_no_follow(path, dragflow_engine::bounded::RECORD_LIMIT)
+        .map_err(|e| {
+            if e.raw_os_error() == Some(libc::ELOOP) {
+                std::io::Error::other(
+                    "is a symbolic link: refused (a file in a folder others may write must not be a link)",
+                )
+            } else {
+                e
+            }
+        })?;
+    String::from_utf8(bytes)
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "is not UTF-8"))
+}
+
 /// The process's umask, read from `/proc/self/status` (setting it is the only other way
 /// to learn it); 0o022 where it cannot be read.
 pub fn umask() -> u32 {

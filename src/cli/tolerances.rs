@@ -57,7 +57,20 @@ impl Tolerances {
     pub fn read(path: &Path) -> Result<Tolerances, CliError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| CliError::bad_input(format!("error: {}: {e}", path.display())))?;
-        let f: File = toml::from_str(&text)
+        Tolerances::parse(&text, path)
+    }
+
+    /// The baseline folder's own tolerances file (someone else's: read as
+    /// [`super::read_shared_text`] reads).
+    fn read_shared(path: &Path) -> Result<Tolerances, CliError> {
+        let text = super::read_shared_text(path)
+            .map_err(|e| CliError::bad_input(format!("error: {}: {e}", path.display())))?;
+        Tolerances::parse(&text, path)
+    }
+
+    /// A tolerances file's text, read from `path`.
+    fn parse(text: &str, path: &Path) -> Result<Tolerances, CliError> {
+        let f: File = toml::from_str(text)
             .map_err(|e| CliError::bad_input(format!("error: {}: {e}", path.display())))?;
         let default = Tolerance {
             rtol: f.rtol.unwrap_or(0.0),
@@ -92,7 +105,7 @@ impl Tolerances {
         let given = checked(rtol, atol)?;
         let mut t = match (file, fallback) {
             (Some(f), _) => Tolerances::read(f)?,
-            (None, Some(f)) if f.is_file() => Tolerances::read(f)?,
+            (None, Some(f)) if f.symlink_metadata().is_ok() => Tolerances::read_shared(f)?,
             _ => Tolerances::default(),
         };
         t.default = t.default.max(given);

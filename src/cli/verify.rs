@@ -47,7 +47,7 @@ pub struct Target {
 pub fn resolve(target: &Path) -> Result<Target, CliError> {
     if target.is_dir() {
         let info = target.join(super::export::BUNDLE_FILE);
-        let text = std::fs::read_to_string(&info).map_err(|_| {
+        let text = super::read_shared_text(&info).map_err(|_| {
             CliError::bad_input(format!(
                 "error: {} is a directory but not a dragflow bundle (no {})",
                 target.display(),
@@ -163,7 +163,7 @@ impl Originals {
     pub fn at(bundle: Option<PathBuf>, cache: Option<&Path>) -> Originals {
         let bundle_files = bundle
             .as_ref()
-            .and_then(|b| std::fs::read_to_string(b.join(super::export::BUNDLE_FILE)).ok())
+            .and_then(|b| super::read_shared_text(&b.join(super::export::BUNDLE_FILE)).ok())
             .and_then(|t| serde_json::from_str::<super::export::BundleInfo>(&t).ok())
             .map(|info| info.outputs)
             .unwrap_or_default();
