@@ -11,7 +11,7 @@ mod common;
 use std::os::unix::fs::{PermissionsExt, symlink};
 use std::path::Path;
 
-use common::{Project, example, ok};
+use common::{Project, baseline_naming, example, ok};
 
 #[test]
 fn a_cache_whose_tmp_is_swapped_for_a_link_is_refused_and_nothing_is_deleted_through_it() {
@@ -72,18 +72,11 @@ fn baseline_save_leaves_alone_what_an_edited_baseline_names_outside_its_folder()
     // An edited baseline.json names a file beside the folder and one by absolute path.
     p.write("ci/keep.txt", "keep me");
     let abs = p.write("elsewhere/abs.txt", "keep me too");
-    let mut b: serde_json::Value = serde_json::from_str(&p.read("ci/gold/baseline.json")).unwrap();
-    let one = b["files"]
-        .as_object()
-        .unwrap()
-        .values()
-        .next()
-        .unwrap()
-        .clone();
-    let files = b["files"].as_object_mut().unwrap();
-    files.insert("../keep.txt".into(), one.clone());
-    files.insert(abs.display().to_string(), one);
-    p.write("ci/gold/baseline.json", &serde_json::to_string(&b).unwrap());
+    let edited = baseline_naming(
+        &p.read("ci/gold/baseline.json"),
+        &["../keep.txt", abs.to_str().unwrap()],
+    );
+    p.write("ci/gold/baseline.json", &edited);
     let r = p.dragflow(&["baseline", "save", "example.toml", "ci/gold"]);
     ok(&r, "save over the edited baseline");
     assert_eq!(p.read("ci/keep.txt"), "keep me");
@@ -100,19 +93,8 @@ fn baseline_save_leaves_alone_what_an_edited_baseline_names_outside_its_folder()
         r.stderr
     );
     // `check` refuses to read such a path.
-    let mut b: serde_json::Value = serde_json::from_str(&p.read("ci/gold/baseline.json")).unwrap();
-    let one = b["files"]
-        .as_object()
-        .unwrap()
-        .values()
-        .next()
-        .unwrap()
-        .clone();
-    b["files"]
-        .as_object_mut()
-        .unwrap()
-        .insert("../keep.txt".into(), one);
-    p.write("ci/gold/baseline.json", &serde_json::to_string(&b).unwrap());
+    let edited = baseline_naming(&p.read("ci/gold/baseline.json"), &["../keep.txt"]);
+    p.write("ci/gold/baseline.json", &edited);
     let r = p.dragflow(&["baseline", "check", "example.toml", "ci/gold"]);
     assert_eq!(r.code, 2, "{}\n{}", r.stdout, r.stderr);
     assert!(

@@ -327,13 +327,7 @@ fn a_failing_point_does_not_stop_the_others() {
         "--json",
     ]);
     assert_eq!(r.code, 1, "{}", r.stderr);
-    let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).unwrap();
-    let status: Vec<&str> = v["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["status"].as_str().unwrap())
-        .collect();
+    let status = r.point_statuses();
     assert_eq!(status, ["ok", "failed: double@params.factor=3", "ok"]);
     let st = r.statuses();
     assert_eq!(st["report@params.factor=3"], "skipped");

@@ -136,25 +136,19 @@ pub fn ensure_dir(dir: &Path) -> std::io::Result<()> {
 
 /// See [`NodeContext::materialize`].
 pub fn materialize(store: &Store, artifact: &Artifact, dest: &Path) -> Result<(), NodeError> {
-    ensure_dir(dest).map_err(|e| NodeError::new(format!("creating {}: {e}", dest.display())))?;
-    for (rel, entry) in &artifact.tree.files {
-        let target = dest.join(rel);
-        if let Some(parent) = target.parent() {
-            ensure_dir(parent)
-                .map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
-        }
+    each_target(artifact, dest, |rel, hash, target| {
         match artifact.externals.get(rel) {
-            Some(src) => std::os::unix::fs::symlink(src, &target).map_err(|e| {
+            Some(src) => std::os::unix::fs::symlink(src, target).map_err(|e| {
                 NodeError::new(format!(
                     "linking {} to {}: {e}",
                     src.display(),
                     target.display()
                 ))
             })?,
-            None => store.copy_object(&entry.hash, &target)?,
+            None => store.copy_object(&hash, target)?,
         }
-    }
-    Ok(())
+        Ok(())
+    })
 }
 
 /// See [`NodeContext::materialize_copies`].
@@ -164,6 +158,23 @@ pub fn materialize_copies(
     dest: &Path,
 ) -> Result<(), NodeError> {
     use std::os::unix::fs::PermissionsExt;
+    each_target(artifact, dest, |rel, hash, target| {
+        match artifact.externals.get(rel) {
+            Some(src) => copy_external(src, hash, target)?,
+            None => store.copy_object(&hash, target)?,
+        }
+        std::fs::set_permissions(target, std::fs::Permissions::from_mode(0o444))
+            .map_err(|e| NodeError::new(format!("making {} read-only: {e}", target.display())))
+    })
+}
+
+/// Calls `place` with each file of `artifact` (its name, hash and path below `dest`),
+/// once the folders of that path exist.
+fn each_target(
+    artifact: &Artifact,
+    dest: &Path,
+    mut place: impl FnMut(&str, dragflow_cache::Hash, &Path) -> Result<(), NodeError>,
+) -> Result<(), NodeError> {
     ensure_dir(dest).map_err(|e| NodeError::new(format!("creating {}: {e}", dest.display())))?;
     for (rel, entry) in &artifact.tree.files {
         let target = dest.join(rel);
@@ -171,12 +182,7 @@ pub fn materialize_copies(
             ensure_dir(parent)
                 .map_err(|e| NodeError::new(format!("creating {}: {e}", parent.display())))?;
         }
-        match artifact.externals.get(rel) {
-            Some(src) => copy_external(src, entry.hash, &target)?,
-            None => store.copy_object(&entry.hash, &target)?,
-        }
-        std::fs::set_permissions(&target, std::fs::Permissions::from_mode(0o444))
-            .map_err(|e| NodeError::new(format!("making {} read-only: {e}", target.display())))?;
+        place(rel, entry.hash, &target)?;
     }
     Ok(())
 }

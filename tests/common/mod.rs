@@ -79,6 +79,17 @@ impl Run {
             .collect()
     }
 
+    /// The status of each point of a `sweep --json`, in order.
+    pub fn point_statuses(&self) -> Vec<String> {
+        let v: serde_json::Value = serde_json::from_str(self.stdout.trim()).unwrap();
+        v["points"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p["status"].as_str().unwrap().to_string())
+            .collect()
+    }
+
     /// The JSON report of one instance.
     pub fn node(&self, id: &str) -> serde_json::Value {
         let v: serde_json::Value = serde_json::from_str(self.stdout.trim()).unwrap();
@@ -105,6 +116,18 @@ pub fn example() -> Project {
         &std::fs::read_to_string(dir.join("data/particles.csv")).unwrap(),
     );
     p
+}
+
+/// The text of a `baseline.json` with `extra` paths added to its files, each a copy of
+/// its first file's record: what a colleague's edit in a pull request could add.
+pub fn baseline_naming(text: &str, extra: &[&str]) -> String {
+    let mut b: serde_json::Value = serde_json::from_str(text).unwrap();
+    let files = b["files"].as_object_mut().unwrap();
+    let one = files.values().next().unwrap().clone();
+    for path in extra {
+        files.insert(path.to_string(), one.clone());
+    }
+    serde_json::to_string(&b).unwrap()
 }
 
 /// Asserts that a command exited 0, showing its output otherwise.
