@@ -428,11 +428,19 @@ fn a_restarted_controller_submits_only_what_is_not_finished() {
             .output()
             .unwrap();
         let text = String::from_utf8_lossy(&o.stdout).to_string();
+        let arrays = slurm_arrays();
         let later_running = text.lines().any(|l| {
             let (job, state) = l.split_once('|').unwrap_or(("", ""));
-            state == "RUNNING" && !before.contains(job) && slurm_arrays()[job] < 8
+            state == "RUNNING" && !before.contains(job) && arrays.get(job).is_some_and(|n| *n < 8)
         });
-        if later_running && slurm_jobs().difference(&before).count() >= 2 {
+        // Every `per` finished: the array of eight has no task pending or running (a
+        // group becomes ready when its own fraction's `per` are done, which may be
+        // before the other fraction's).
+        let per_active = text.lines().any(|l| {
+            let job = l.split_once('|').map_or("", |(j, _)| j);
+            !before.contains(job) && arrays.get(job) == Some(&8)
+        });
+        if later_running && !per_active && slurm_jobs().difference(&before).count() >= 2 {
             break;
         }
         assert!(
@@ -571,13 +579,7 @@ fn a_sweep_runs_its_merged_graph_through_slurm_and_plain_runs_find_its_results()
         ],
     );
     assert_eq!(r.code, 0, "{}\n{}", r.stdout, r.stderr);
-    let v: serde_json::Value = serde_json::from_str(r.stdout.trim()).unwrap();
-    let status: Vec<&str> = v["points"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|p| p["status"].as_str().unwrap())
-        .collect();
+    let status = r.point_statuses();
     assert_eq!(status, ["ok", "ok", "ok"]);
     // `count` and `label` once, `double` and `report` per factor; `words` (a source) is
     // scanned by the controller.
