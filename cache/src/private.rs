@@ -139,7 +139,9 @@ fn not_a_file() -> std::io::Error {
 /// Whether `e`, from [`open_no_follow`], says the path is a link or no regular file
 /// (something planted, to be removed), rather than missing or unreadable.
 pub(crate) fn is_planted(e: &std::io::Error) -> bool {
-    e.raw_os_error() == Some(libc::ELOOP) || e.kind() == std::io::ErrorKind::InvalidInput
+    // ELOOP: a link; ENXIO: a socket; InvalidInput: a directory, FIFO or device.
+    matches!(e.raw_os_error(), Some(libc::ELOOP | libc::ENXIO))
+        || e.kind() == std::io::ErrorKind::InvalidInput
 }
 
 /// The bytes of the file at `path` (see [`open_no_follow`]), refused past `limit` bytes.
@@ -155,6 +157,21 @@ pub fn read_no_follow(path: &Path, limit: u64) -> std::io::Result<Vec<u8>> {
         ));
     }
     Ok(bytes)
+}
+
+/// A new file only its owner may read or write (mode 0600 whatever the umask) holding
+/// `bytes`: created exclusively (an existing file or link at `path` is an error), not
+/// synced. For files in a directory just made private, read by another process once
+/// this one has closed them (a Slurm wave's tickets and script).
+pub fn create_private_file(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let mut f = fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)?;
+    f.write_all(bytes)
 }
 
 /// A directory only its owner may enter (mode 0700 whatever the umask), made anew: an
@@ -303,6 +320,34 @@ mod tests {
             Err(CacheError::Missing(_))
         ));
         assert!(fs::symlink_metadata(&path).is_err(), "the FIFO is removed");
+        // A directory, then a socket, in the object's place: removed too.
+        fs::create_dir_all(path.join("deep")).unwrap();
+        assert!(matches!(store.read_object(&h), Err(CacheError::Missing(_))));
+        assert!(
+            fs::symlink_metadata(&path).is_err(),
+            "the directory is removed"
+        );
+        let socket = std::os::unix::net::UnixListener::bind(&path).unwrap();
+        assert!(matches!(store.read_object(&h), Err(CacheError::Missing(_))));
+        assert!(
+            fs::symlink_metadata(&path).is_err(),
+            "the socket is removed"
+        );
+        drop(socket);
+        // Stored again, it is copied out over a link planted at the destination, which
+        // is replaced (the victim keeps its bytes).
+        store.put_bytes(b"result").unwrap();
+        let victim = d.path().join("victim");
+        fs::write(&victim, b"keep").unwrap();
+        symlink(&victim, d.path().join("out")).unwrap();
+        store.copy_object_new(&h, &d.path().join("out")).unwrap();
+        assert_eq!(fs::read(&victim).unwrap(), b"keep");
+        assert_eq!(fs::read(d.path().join("out")).unwrap(), b"result");
+        assert!(
+            fs::symlink_metadata(d.path().join("out"))
+                .unwrap()
+                .is_file()
+        );
         // An action entry that is a link: no entry, and the link goes.
         let key = crate::hash_bytes(b"key");
         let entry = store.action_path(&key);

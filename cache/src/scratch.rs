@@ -238,15 +238,6 @@ fn prune(
             found.insert(child);
         } else if ty.is_file() && layout.files.contains(&child) && keepable(&entry.metadata()?) {
             // Kept as it is, for the next job to overwrite.
-        } else if ty.is_file()
-            && layout.files.contains(&child)
-            && read_only_input(&entry.metadata()?)
-        {
-            // A read-only copy handed to a command (see `materialize_copies`): writable
-            // again, then kept like any other.
-            if let Some(mode) = new_file_mode() {
-                fs::set_permissions(&path, fs::Permissions::from_mode(mode))?;
-            }
         } else if ty.is_dir() {
             fs::remove_dir_all(&path)?;
         } else {
@@ -283,17 +274,6 @@ fn keepable(meta: &fs::Metadata) -> bool {
         && meta.len() <= MAX_KEPT_FILE
         && meta.nlink() == 1
         && new_file_mode().is_some_and(|m| meta.permissions().mode() & 0o7777 == m)
-}
-
-/// Whether a file is a read-only input copy that [`keepable`] would keep but for its
-/// mode (0444).
-fn read_only_input(meta: &fs::Metadata) -> bool {
-    use std::os::unix::fs::MetadataExt;
-    meta.is_file()
-        && meta.len() <= MAX_KEPT_FILE
-        && meta.nlink() == 1
-        && meta.permissions().mode() & 0o7777 == 0o444
-        && new_file_mode().is_some()
 }
 
 /// The mode `create` gives a new file: 0o666 less the umask, read from
@@ -452,7 +432,6 @@ mod tests {
             "work/in/a.txt",
             "work/in/b.txt",
             "work/in/c.txt",
-            "work/in/ro.txt",
             "work/in/big.bin",
             "out/log/stdout.txt",
         ]);
@@ -471,13 +450,6 @@ mod tests {
             fs::Permissions::from_mode(0o600),
         )
         .unwrap();
-        // A read-only input copy (as `exec` is handed): kept, and writable again.
-        fs::set_permissions(
-            root.join("work/in/ro.txt"),
-            fs::Permissions::from_mode(0o444),
-        )
-        .unwrap();
-        let ro = ino("work/in/ro.txt");
         fs::write(root.join("work/in/extra.txt"), b"x").unwrap();
         fs::File::create(root.join("work/in/big.bin"))
             .unwrap()
@@ -494,23 +466,13 @@ mod tests {
                 "out/log/stdout.txt",
                 "work/",
                 "work/in/",
-                "work/in/a.txt",
-                "work/in/ro.txt"
+                "work/in/a.txt"
             ]
         );
         assert_eq!(
-            (
-                ino("work/in/a.txt"),
-                ino("out/log/stdout.txt"),
-                ino("work/in/ro.txt")
-            ),
-            (a, stdout, ro)
+            (ino("work/in/a.txt"), ino("out/log/stdout.txt")),
+            (a, stdout)
         );
-        let mode = fs::metadata(root.join("work/in/ro.txt"))
-            .unwrap()
-            .permissions()
-            .mode();
-        assert_eq!(Some(mode & 0o7777), new_file_mode());
         assert_eq!(fs::read(d.path().join("b-elsewhere")).unwrap(), b"content");
         // Without the files in its layout, a job gets none of them.
         drop(again);

@@ -366,18 +366,7 @@ impl Store {
     /// while copying; on a mismatch `dest` and the object are deleted and
     /// [`CacheError::Corrupt`] is returned.
     pub fn copy_object(&self, h: &Hash, dest: &Path) -> Result<()> {
-        let path = self.object_path(h);
-        let mut src = match crate::private::open_no_follow(&path) {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Err(CacheError::Missing(*h));
-            }
-            Err(e) if crate::private::is_planted(&e) => {
-                self.discard_object(h);
-                return Err(CacheError::Missing(*h));
-            }
-            Err(e) => return Err(CacheError::io("opening", &path)(e)),
-        };
+        let src = self.open_object(h)?;
         if let Some(parent) = dest.parent()
             && !parent.is_dir()
         {
@@ -396,6 +385,63 @@ impl Store {
             .metadata()
             .map_err(CacheError::io("reading metadata of", dest))?
             .len();
+        let copied = self.copy_checked(h, src, &mut out, dest);
+        if let Err(e) = copied {
+            drop(out);
+            let _ = fs::remove_file(dest);
+            return Err(e);
+        }
+        let written = copied?;
+        if old_len > written {
+            out.set_len(written)
+                .map_err(CacheError::io("writing", dest))?;
+        }
+        Ok(())
+    }
+
+    /// [`Store::copy_object`] into a new file renamed over `dest` (see
+    /// [`crate::write_new`]): for folders people name (`show --out`), where a link
+    /// planted at `dest` must be replaced, not written through. The new file is written
+    /// through the handle that created it, never reopened by name.
+    pub fn copy_object_new(&self, h: &Hash, dest: &Path) -> Result<()> {
+        let src = self.open_object(h)?;
+        let dir = match dest.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p,
+            _ => Path::new("."),
+        };
+        let tmp = dir.join(crate::atomic::unique_name(".new"));
+        let result = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)
+            .map_err(CacheError::io("creating", &tmp))
+            .and_then(|mut out| self.copy_checked(h, src, &mut out, &tmp))
+            .and_then(|_| fs::rename(&tmp, dest).map_err(CacheError::io("renaming into", dest)));
+        if result.is_err() {
+            let _ = fs::remove_file(&tmp);
+        }
+        result
+    }
+
+    /// The object's file, opened for reading: [`CacheError::Missing`] where there is
+    /// none, or where something else was planted in its place (then removed).
+    fn open_object(&self, h: &Hash) -> Result<File> {
+        let path = self.object_path(h);
+        match crate::private::open_no_follow(&path) {
+            Ok(f) => Ok(f),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(CacheError::Missing(*h)),
+            Err(e) if crate::private::is_planted(&e) => {
+                self.discard_object(h);
+                Err(CacheError::Missing(*h))
+            }
+            Err(e) => Err(CacheError::io("opening", &path)(e)),
+        }
+    }
+
+    /// Copies the open object `src` into `out` (named `dest` in messages), hashing on the
+    /// way; the bytes written, or [`CacheError::Corrupt`] (the object is then deleted).
+    fn copy_checked(&self, h: &Hash, mut src: File, out: &mut File, dest: &Path) -> Result<u64> {
+        let path = self.object_path(h);
         let mut hasher = blake3::Hasher::new();
         let mut buf = vec![0u8; 1 << 16];
         let mut written = 0u64;
@@ -411,46 +457,18 @@ impl Store {
                 .map_err(CacheError::io("writing", dest))?;
             written += n as u64;
         }
-        if old_len > written {
-            out.set_len(written)
-                .map_err(CacheError::io("writing", dest))?;
-        }
         let actual: Hash = hasher.finalize().into();
         if actual != *h {
-            drop(out);
-            let _ = fs::remove_file(dest);
             self.discard_object(h);
             return Err(CacheError::Corrupt { hash: *h, actual });
         }
-        Ok(())
-    }
-
-    /// [`Store::copy_object`] into a new file renamed over `dest` (see
-    /// [`crate::write_new`]): for folders people name (`show --out`), where a link
-    /// planted at `dest` must be replaced, not written through.
-    pub fn copy_object_new(&self, h: &Hash, dest: &Path) -> Result<()> {
-        let dir = match dest.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p,
-            _ => Path::new("."),
-        };
-        let tmp = dir.join(crate::atomic::unique_name(".new"));
-        let made = fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)
-            .map_err(CacheError::io("creating", &tmp));
-        let result = made
-            .and_then(|_| self.copy_object(h, &tmp))
-            .and_then(|()| fs::rename(&tmp, dest).map_err(CacheError::io("renaming into", dest)));
-        if result.is_err() {
-            let _ = fs::remove_file(&tmp);
-        }
-        result
+        Ok(written)
     }
 
     /// Deletes an object (used for corrupt ones).
     pub fn discard_object(&self, h: &Hash) {
-        let _ = fs::remove_file(self.object_path(h));
+        // A directory someone made in an object's place goes too (never through a link).
+        crate::private::remove_entry(&self.object_path(h));
     }
 
     /// Stores a tree (as an object) and returns its hash and stamp.
@@ -481,9 +499,18 @@ impl Store {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) if crate::private::is_planted(&e) => {
-                // Not an entry (a planted link or FIFO): removed, never followed.
-                let _ = fs::remove_file(&path);
+                // Not an entry (a planted link, FIFO, socket or directory): removed,
+                // never followed.
+                crate::private::remove_entry(&path);
                 return Ok(None);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+                // Larger than any entry dragflow writes: damaged, like an undecodable one.
+                let _ = fs::remove_file(&path);
+                return Err(CacheError::Damaged {
+                    path,
+                    reason: format!("{e}"),
+                });
             }
             Err(e) => return Err(CacheError::io("reading", &path)(e)),
         };
@@ -508,7 +535,7 @@ impl Store {
 
     /// Removes an action entry (e.g. after one of its objects turned out corrupt).
     pub fn remove_action(&self, key: &Hash) {
-        let _ = fs::remove_file(self.action_path(key));
+        crate::private::remove_entry(&self.action_path(key));
     }
 
     /// Blocks until this process holds the lock for `key`.
