@@ -219,9 +219,9 @@ fn each_command_starts_from_a_clean_scratch_though_scratch_space_is_reused() {
 }
 
 #[test]
-fn inputs_are_read_only_copies_and_a_file_changed_after_the_scan_is_named() {
-    // The command writes into its inputs (as root it may: the mode does not stop it):
-    // the user's file and the cached object stay as they were.
+fn inputs_are_copies_and_a_file_changed_after_the_scan_is_named() {
+    // The command writes into its input, a copy that is its own: the user's file and
+    // the cached object stay as they were.
     let p = Project::new();
     p.write("data.txt", "original\n");
     let data = p.path().join("data.txt");
@@ -236,8 +236,8 @@ paths = ["data.txt"]
 [nodes.scribble]
 kind = "exec"
 inputs = {{ d = "src" }}
-argv = ["sh", "-c", "stat -c %a {{in.d}}/data.txt > {{out}}/mode.txt; test -L {{in.d}}/data.txt && echo link > {{out}}/kind.txt || echo file > {{out}}/kind.txt; echo scribbled >> {{in.d}}/data.txt 2>/dev/null; cat {{in.d}}/data.txt > {{out}}/seen.txt"]
-outputs = ["mode.txt", "kind.txt", "seen.txt"]
+argv = ["sh", "-c", "test -L {{in.d}}/data.txt && echo link > {{out}}/kind.txt || echo file > {{out}}/kind.txt; echo scribbled >> {{in.d}}/data.txt; cat {{in.d}}/data.txt > {{out}}/seen.txt"]
+outputs = ["kind.txt", "seen.txt"]
 
 [nodes.again]
 kind = "exec"
@@ -282,8 +282,12 @@ outputs = ["seen.txt"]
     assert_eq!(r.with_status("failed"), ["late"], "{:?}", r.statuses());
     // Put back as it was scanned: the results of the run are current again.
     p.write("data.txt", "original\n");
-    assert_eq!(show("scribble", "mode.txt"), "444\n", "handed read-only");
     assert_eq!(show("scribble", "kind.txt"), "file\n", "a copy, not a link");
+    assert_eq!(
+        show("scribble", "seen.txt"),
+        "original\nscribbled\n",
+        "its own copy"
+    );
     // `again` ran after the scribbling and saw the file as it was scanned.
     assert_eq!(show("again", "seen.txt"), "original\n");
     // The next run computes only what failed (`meddle` is cached and leaves the file).

@@ -102,10 +102,12 @@ impl NodeContext<'_> {
         materialize(self.store, artifact, dest)
     }
 
-    /// Writes read-only copies of the files of `artifact` into `dest` (created), each
-    /// verified against its hash: what a program outside dragflow is handed (`exec`),
-    /// which through a link could change the user's originals. An input file outside the
-    /// cache that changed since the pipeline scanned it is an error naming it.
+    /// Writes copies of the files of `artifact` into `dest` (created), each verified
+    /// against its hash: what a program outside dragflow is handed (`exec`), which
+    /// through a link could change the user's originals. The copies are the program's
+    /// to change (tools open inputs read-write, COLMAP's database for one). An input file
+    /// outside the cache that changed since the pipeline scanned it is an error naming
+    /// it.
     pub fn materialize_copies(&self, artifact: &Artifact, dest: &Path) -> Result<(), NodeError> {
         materialize_copies(self.store, artifact, dest)
     }
@@ -157,14 +159,11 @@ pub fn materialize_copies(
     artifact: &Artifact,
     dest: &Path,
 ) -> Result<(), NodeError> {
-    use std::os::unix::fs::PermissionsExt;
     each_target(artifact, dest, |rel, hash, target| {
         match artifact.externals.get(rel) {
-            Some(src) => copy_external(src, hash, target)?,
-            None => store.copy_object(&hash, target)?,
+            Some(src) => copy_external(src, hash, target),
+            None => Ok(store.copy_object(&hash, target)?),
         }
-        std::fs::set_permissions(target, std::fs::Permissions::from_mode(0o444))
-            .map_err(|e| NodeError::new(format!("making {} read-only: {e}", target.display())))
     })
 }
 
@@ -192,7 +191,8 @@ fn each_target(
 /// (`copy_file_range`: on btrfs or XFS a reflink, no data moved), and the copy is hashed
 /// afterwards, so what is checked is exactly what the command will read.
 fn copy_external(src: &Path, hash: dragflow_cache::Hash, target: &Path) -> Result<(), NodeError> {
-    // A kept scratch file of the same name may be read-only from the job before.
+    // A kept scratch file of the same name: replaced (`copy` would write into it, and
+    // a command may have made it read-only).
     let _ = std::fs::remove_file(target);
     std::fs::copy(src, target).map_err(|e| {
         NodeError::new(format!(

@@ -1,7 +1,7 @@
 //! `exec`: runs an external command (COLMAP, MeshLab, a script) as a pipeline node.
 //!
 //! `argv` is executed as given, never through a shell. `{in.PORT}` expands to a directory
-//! holding read-only copies of the files of that input (one subdirectory per item when the port gathers a
+//! holding copies of the files of that input (one subdirectory per item when the port gathers a
 //! fanned-out node), `{out}` to the output directory. The command runs in a private
 //! scratch directory; afterwards every path listed in `outputs` must exist under `{out}`
 //! and must not resolve outside it. The output is exactly the declared files.
@@ -233,8 +233,8 @@ impl NodeKind for Exec {
             let dir = cwd.join(input_dir(port, None));
             for item in items {
                 let dest = cwd.join(input_dir(port, item.item.as_deref()));
-                // Copies, read-only: the command cannot change a cached object or the
-                // user's own file through its input.
+                // Copies, never links: the command cannot change a cached object or
+                // the user's own file through its input.
                 ctx.materialize_copies(&item.artifact, &dest)?;
             }
             dragflow_engine::context::ensure_dir(&dir)
