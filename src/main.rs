@@ -315,6 +315,28 @@ enum DagFormat {
     Mermaid,
 }
 
+/// Overwrites the run key's value where the process's environment holds it, then
+/// removes the variable. Removing alone (`unsetenv`) leaves the bytes in the initial
+/// environment block, which `/proc/PID/environ` shows to every process of the user: a
+/// program a node starts could read the key there.
+fn scrub_key() {
+    let Ok(name) = std::ffi::CString::new(dragflow_engine::seal::KEY_ENV) else {
+        return;
+    };
+    // SAFETY: called first thing in `main`, before any thread starts, so nothing else
+    // reads or changes the environment meanwhile. `getenv` returns a pointer to the
+    // value's NUL-terminated bytes in writable memory (the initial environment or a
+    // `setenv` copy), and exactly those bytes are overwritten, the NUL kept.
+    unsafe {
+        let value = libc::getenv(name.as_ptr());
+        if !value.is_null() {
+            let len = libc::strlen(value);
+            std::ptr::write_bytes(value, b'0', len);
+        }
+        std::env::remove_var(dragflow_engine::seal::KEY_ENV);
+    }
+}
+
 fn main() -> ExitCode {
     // Output into a closed pipe (`dragflow log P | head`) ends the process quietly, as for
     // other command-line tools, instead of a panic in `println!`. Everything dragflow
@@ -327,9 +349,8 @@ fn main() -> ExitCode {
     // of the environment, so that no program a node starts (ffmpeg, an `exec` command)
     // can read it and forge outcomes.
     let run_key = std::env::var_os(dragflow_engine::seal::KEY_ENV);
-    // SAFETY: no other thread has started yet, so none reads the environment meanwhile.
-    unsafe {
-        std::env::remove_var(dragflow_engine::seal::KEY_ENV);
+    if run_key.is_some() {
+        scrub_key();
     }
     let cli = Cli::parse();
     cli::init_logging(cli.verbose, cli.quiet);

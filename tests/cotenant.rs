@@ -698,7 +698,13 @@ fn slurm_waves_in_a_group_cache_are_private_and_a_forged_outcome_or_altered_tick
         pipeline("1", "\"--begin=now+4\""),
     )
     .unwrap();
-    std::fs::write(proj.join("clean.toml"), pipeline("0", "")).unwrap();
+    // The clean run's command also looks for the key in its worker's environment, where
+    // /proc shows it to every process of the user.
+    std::fs::write(
+        proj.join("clean.toml"),
+        "[nodes.slow]\nkind = \"exec\"\nargv = [\"sh\", \"-c\", \"echo ok > {out}/ok.txt; tr '\\\\0' '\\\\n' < /proc/$PPID/environ | grep DRAGFLOW_RUN_KEY > {out}/key.txt; true\"]\noutputs = [\"ok.txt\", \"key.txt\"]\n\n[executor]\npoll_seconds = 0.2\n",
+    )
+    .unwrap();
     s.give(&proj, alice);
     let private = cache.join(format!("tmp/u{}", alice.uid));
     let bin = s.bin.to_str().unwrap().to_string();
@@ -781,4 +787,11 @@ fn slurm_waves_in_a_group_cache_are_private_and_a_forged_outcome_or_altered_tick
     );
     ok(&show, "show");
     assert_eq!(std::fs::read_to_string(out.join("ok.txt")).unwrap(), "ok\n");
+    // What a program a node starts can read of the key: zeros at most.
+    let seen = std::fs::read_to_string(out.join("key.txt")).unwrap();
+    let value = seen.trim().trim_start_matches("DRAGFLOW_RUN_KEY=");
+    assert!(
+        value.bytes().all(|b| b == b'0'),
+        "the key is readable: {seen:?}"
+    );
 }
