@@ -42,7 +42,7 @@ pub use error::{CacheError, Result};
 pub use hash::{Hash, hash_bytes, hash_file};
 pub use lock::{KeyLock, Locking, StoreGuard};
 pub use maintenance::{DuReport, GcReport, VerifyReport};
-pub use private::{create_private_dir, open_no_follow, read_no_follow};
+pub use private::{create_private_dir, create_private_file, open_no_follow, read_no_follow};
 pub use scratch::Scratch;
 pub use stat::FileSignature;
 pub use store::{ActionEntry, ObjectStamp, Store};

@@ -72,7 +72,7 @@ impl RunKey {
     pub fn from_hex(text: &str) -> Result<RunKey, String> {
         let text = text.trim();
         let bad = || format!("{KEY_ENV} is not 64 hex digits");
-        if text.len() != 64 || !text.is_ascii() {
+        if text.len() != 64 || !text.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(bad());
         }
         let mut key = [0u8; 32];
@@ -135,8 +135,9 @@ impl RunKey {
             return Err("is not sealed by dragflow (no seal line): refused".into());
         };
         if said != purpose.as_str() {
+            // What it says is not echoed: it is unchecked text from someone else.
             return Err(format!(
-                "is sealed as a {said}, not as a {}: refused",
+                "is sealed for another purpose, not as the {} expected here: refused",
                 purpose.as_str()
             ));
         }
@@ -202,7 +203,7 @@ mod tests {
         let e = k.open(Purpose::Ticket, "w00001/4", &file).unwrap_err();
         assert!(e.contains("fails its seal"), "{e}");
         let e = k.open(Purpose::Outcome, "w00001/3", &file).unwrap_err();
-        assert!(e.contains("sealed as a ticket, not as a outcome"), "{e}");
+        assert!(e.contains("not as the outcome expected here"), "{e}");
     }
 
     #[test]
@@ -239,7 +240,7 @@ mod tests {
         );
         assert_ne!(key().to_hex(), hex, "two keys drawn alike");
         assert!(!format!("{k:?}").contains(&hex[..8]));
-        for bad in ["", "00", &"g".repeat(64), &"é".repeat(32)] {
+        for bad in ["", "00", &"g".repeat(64), &"é".repeat(32), &"+0".repeat(32)] {
             assert!(RunKey::from_hex(bad).is_err(), "{bad:?}");
         }
     }

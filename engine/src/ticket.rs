@@ -267,6 +267,20 @@ pub fn write_sealed_bytes(
     dragflow_cache::write_private(dir, path, &bytes).map_err(|e| e.to_string())
 }
 
+/// Creates the sealed file at `path` (it must not exist), readable by its owner only and
+/// not synced: a ticket, written once into its wave's new private directory before the
+/// job that reads it is submitted.
+pub fn create_sealed_bytes(
+    path: &Path,
+    key: &RunKey,
+    purpose: Purpose,
+    body: &[u8],
+) -> Result<(), String> {
+    let bytes = key.seal(purpose, &place_of(path), body);
+    dragflow_cache::create_private_file(path, &bytes)
+        .map_err(|e| format!("writing {}: {e}", path.display()))
+}
+
 /// Where the outcome of the ticket at `ticket` goes.
 pub fn outcome_path(ticket: &Path) -> PathBuf {
     ticket.with_extension("outcome.json")

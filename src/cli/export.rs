@@ -100,9 +100,10 @@ pub fn files_under(root: &Path) -> Result<Vec<String>, CliError> {
 
 /// Writes `dir` as a deterministic `.tar.gz`: sorted entries, mode 644, owner 0,
 /// time 0, and a gzip header without a time or name.
-/// The archive is written to a new file beside `dest` and renamed over it, so that a
-/// link planted at `dest` is replaced, not written through.
-fn write_tar_gz(dir: &Path, top: &str, dest: &Path) -> Result<(), CliError> {
+/// The archive is written to a new file beside `dest`, returned for the caller to rename
+/// over `dest` (`persist`), so that a link planted at `dest` is replaced, not written
+/// through.
+fn write_tar_gz(dir: &Path, top: &str, dest: &Path) -> Result<tempfile::NamedTempFile, CliError> {
     let beside = match dest.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
@@ -138,15 +139,31 @@ fn write_tar_gz(dir: &Path, top: &str, dest: &Path) -> Result<(), CliError> {
         std::fs::Permissions::from_mode(0o666 & !super::umask()),
     )
     .map_err(|e| io_err(dest, e))?;
-    tmp.persist(dest).map_err(|e| io_err(dest, e.error))?;
-    Ok(())
+    Ok(tmp)
+}
+
+/// DIR as given, without `.` parts (`out/.` is `out`; `.` is the current folder's own
+/// path), so that it can be renamed into; refused when it is a symbolic link (a folder
+/// someone prepared as a link to elsewhere is not exported into).
+fn bundle_dir(given: &Path) -> Result<PathBuf, CliError> {
+    let mut dir: PathBuf = given.components().collect();
+    if dir.file_name().is_none() {
+        dir = std::fs::canonicalize(given).map_err(|e| io_err(given, e))?;
+    }
+    if std::fs::symlink_metadata(&dir).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(CliError::bad_input(format!(
+            "error: {} is a symbolic link; export into a folder of your own",
+            dir.display()
+        )));
+    }
+    Ok(dir)
 }
 
 /// `dragflow export`.
 pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdResult {
     let l = load(path, sets)?;
     let (store, records) = super::run::computed(ctx, &l, path)?;
-    let dir = &args.to;
+    let dir = &bundle_dir(&args.to)?;
     if dir.exists()
         && std::fs::read_dir(dir)
             .map(|mut d| d.next().is_some())
@@ -268,7 +285,8 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
     super::write_json(&stage.join("manifest.json"), &manifest)?;
     // Beside the folder, also when it is given as `out/`.
     let tar_path = parent.join(format!("{top}.tar.gz"));
-    write_tar_gz(stage, &top, &tar_path)?;
+    // Written now, put in place after the folder: a failed rename leaves neither.
+    let tar = write_tar_gz(stage, &top, &tar_path)?;
     // Into place, with the mode a folder made now would have. A DIR that is an empty
     // folder is replaced; a link there is an error, not followed.
     // The set-group-id bit a group folder passes on is kept.
@@ -283,6 +301,8 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
         let _ = std::fs::remove_dir_all(&stage);
         return Err(io_err(dir, e));
     }
+    tar.persist(&tar_path)
+        .map_err(|e| io_err(&tar_path, e.error))?;
     if !ctx.quiet {
         eprintln!(
             "exported {} result(s) of `{}` to {} and {}",

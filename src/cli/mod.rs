@@ -171,7 +171,7 @@ pub fn read_shared_text(path: &Path) -> std::io::Result<String> {
 }
 
 /// The process's umask, read from `/proc/self/status` (setting it is the only other way
-/// to learn it); 0o022 where it cannot be read.
+/// to learn it); 0o077 where it cannot be read (nothing is opened wider than asked).
 pub fn umask() -> u32 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
@@ -180,7 +180,7 @@ pub fn umask() -> u32 {
                 .find_map(|l| l.strip_prefix("Umask:"))
                 .and_then(|m| u32::from_str_radix(m.trim(), 8).ok())
         })
-        .unwrap_or(0o022)
+        .unwrap_or(0o077)
 }
 
 /// Takes the cache for a run (shared with other runs), saying so on stderr when it has to

@@ -30,8 +30,8 @@ use crate::run::{Executor, Job, JobResult, Observer, failed, settle};
 use crate::seal::{KEY_ENV, Purpose, RunKey};
 use crate::spec::NodeError;
 use crate::ticket::{
-    Outcome, Ticket, outcome_path, read_sealed, read_worker_error, worker_error_path,
-    write_sealed_bytes,
+    Outcome, Ticket, create_sealed_bytes, outcome_path, read_sealed, read_worker_error,
+    worker_error_path,
 };
 
 /// Counts of what the executor asked of Slurm.
@@ -290,17 +290,19 @@ impl Shared {
         // A wave's directory and files are the user's alone (0700, 0600), whatever the
         // umask of a group cache; the seals make a forgery fail even where modes are not
         // honoured. `sbatch` copies the script when it submits, so it cannot be swapped
-        // afterwards.
+        // afterwards. Not synced (a sync per ticket is a round trip each on NFS, under
+        // the state lock): the compute node opens a ticket after we closed it, which is
+        // all NFS's close-to-open consistency needs.
         let written = dragflow_cache::create_private_dir(&wave)
             .map_err(|e| format!("creating {}: {e}", wave.display()))
             .and_then(|()| {
                 for (t, w) in chunk.iter().enumerate() {
                     let p = wave.join(format!("{t}.json"));
-                    write_sealed_bytes(&p, &self.key, Purpose::Ticket, &w.ticket)?;
+                    create_sealed_bytes(&p, &self.key, Purpose::Ticket, &w.ticket)?;
                 }
                 let script = wave.join("job.sh");
-                dragflow_cache::write_private(&wave, &script, self.script(&wave).as_bytes())
-                    .map_err(|e| e.to_string())?;
+                dragflow_cache::create_private_file(&script, self.script(&wave).as_bytes())
+                    .map_err(|e| format!("writing {}: {e}", script.display()))?;
                 Ok(script)
             });
         let kinds: BTreeSet<&str> = chunk.iter().map(|w| w.kind.as_str()).collect();
