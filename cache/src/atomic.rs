@@ -42,6 +42,26 @@ fn process_token() -> u64 {
     })
 }
 
+/// The process's umask, read once from `/proc/self/status` (setting the umask is the
+/// only other way to learn it, and not safe with other threads about); `None` where it
+/// cannot be read.
+pub fn umask() -> Option<u32> {
+    static MASK: std::sync::OnceLock<Option<u32>> = std::sync::OnceLock::new();
+    *MASK.get_or_init(|| {
+        let status = fs::read_to_string("/proc/self/status").ok()?;
+        let mask = status.lines().find_map(|l| l.strip_prefix("Umask:"))?;
+        u32::from_str_radix(mask.trim(), 8).ok()
+    })
+}
+
+/// The folder `path` is in: its parent, or `.` for a bare name (whose parent is "").
+pub fn folder_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
 /// Fsyncs a directory so that a rename inside it is durable.
 pub fn fsync_dir(dir: &Path) -> Result<()> {
     let f = File::open(dir).map_err(CacheError::io("opening directory", dir))?;
@@ -113,11 +133,7 @@ pub(crate) fn replace_with(
     dest: &Path,
     fill: impl FnOnce(&mut File) -> std::io::Result<()>,
 ) -> Result<()> {
-    let dir = match dest.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let tmp = dir.join(unique_name(".new"));
+    let tmp = folder_of(dest).join(unique_name(".new"));
     let result = (|| {
         let mut f = fs::OpenOptions::new()
             .write(true)

@@ -37,7 +37,7 @@ mod store;
 mod stripe;
 mod tree;
 
-pub use atomic::{copy_new, fsync_dir, write_atomic, write_new, write_private};
+pub use atomic::{copy_new, folder_of, fsync_dir, umask, write_atomic, write_new, write_private};
 pub use error::{CacheError, Result};
 pub use hash::{Hash, hash_bytes, hash_file};
 pub use lock::{KeyLock, Locking, StoreGuard};

@@ -280,13 +280,7 @@ fn keepable(meta: &fs::Metadata) -> bool {
 /// `/proc/self/status` (setting the umask is the only other way to read it, and not
 /// safe with other threads about). `None` where it cannot be read: then no file is kept.
 fn new_file_mode() -> Option<u32> {
-    static MODE: std::sync::OnceLock<Option<u32>> = std::sync::OnceLock::new();
-    *MODE.get_or_init(|| {
-        let status = fs::read_to_string("/proc/self/status").ok()?;
-        let mask = status.lines().find_map(|l| l.strip_prefix("Umask:"))?;
-        let mask = u32::from_str_radix(mask.trim(), 8).ok()?;
-        Some(0o666 & !mask)
-    })
+    crate::umask().map(|mask| 0o666 & !mask)
 }
 
 fn set_mode(dir: &Path) -> Result<()> {

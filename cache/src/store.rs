@@ -405,11 +405,7 @@ impl Store {
     /// through the handle that created it, never reopened by name.
     pub fn copy_object_new(&self, h: &Hash, dest: &Path) -> Result<()> {
         let src = self.open_object(h)?;
-        let dir = match dest.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p,
-            _ => Path::new("."),
-        };
-        let tmp = dir.join(crate::atomic::unique_name(".new"));
+        let tmp = crate::folder_of(dest).join(crate::atomic::unique_name(".new"));
         let result = fs::OpenOptions::new()
             .write(true)
             .create_new(true)

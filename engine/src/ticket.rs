@@ -234,12 +234,18 @@ pub fn read_sealed<T: serde::de::DeserializeOwned>(
     key: &RunKey,
     purpose: Purpose,
 ) -> Result<T, String> {
+    let body = read_sealed_bytes(path, key, purpose)?;
+    serde_json::from_slice(&body).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The body of the sealed file at `path`: not through a link, at most [`SEALED_LIMIT`]
+/// bytes, its seal checked. Errors name the file.
+fn read_sealed_bytes(path: &Path, key: &RunKey, purpose: Purpose) -> Result<Vec<u8>, String> {
     let bytes = dragflow_cache::read_no_follow(path, SEALED_LIMIT)
         .map_err(|e| format!("reading {}: {e}", path.display()))?;
-    let body = key
-        .open(purpose, &place_of(path), &bytes)
-        .map_err(|e| format!("{} {e}", path.display()))?;
-    serde_json::from_slice(body).map_err(|e| format!("{}: {e}", path.display()))
+    key.open(purpose, &place_of(path), &bytes)
+        .map(<[u8]>::to_vec)
+        .map_err(|e| format!("{} {e}", path.display()))
 }
 
 /// Writes `value` as sealed JSON to `path`, atomically (a temporary file in the same
@@ -263,8 +269,8 @@ pub fn write_sealed_bytes(
     body: &[u8],
 ) -> Result<(), String> {
     let bytes = key.seal(purpose, &place_of(path), body);
-    let dir = path.parent().unwrap_or(Path::new("."));
-    dragflow_cache::write_private(dir, path, &bytes).map_err(|e| e.to_string())
+    dragflow_cache::write_private(dragflow_cache::folder_of(path), path, &bytes)
+        .map_err(|e| e.to_string())
 }
 
 /// Creates the sealed file at `path` (it must not exist), readable by its owner only and
@@ -305,13 +311,8 @@ pub fn write_worker_error(ticket: &Path, key: &RunKey, message: &str) -> Result<
 /// The message of the worker's error file beside `ticket`, if its seal holds; otherwise
 /// why not.
 pub fn read_worker_error(ticket: &Path, key: &RunKey) -> Result<String, String> {
-    let path = worker_error_path(ticket);
-    let bytes = dragflow_cache::read_no_follow(&path, SEALED_LIMIT)
-        .map_err(|e| format!("reading {}: {e}", path.display()))?;
-    let body = key
-        .open(Purpose::WorkerError, &place_of(&path), &bytes)
-        .map_err(|e| format!("{} {e}", path.display()))?;
-    Ok(String::from_utf8_lossy(body).trim().to_string())
+    let body = read_sealed_bytes(&worker_error_path(ticket), key, Purpose::WorkerError)?;
+    Ok(String::from_utf8_lossy(&body).trim().to_string())
 }
 
 /// Runs the ticket at `path` against `store` and writes its outcome beside it, sealed

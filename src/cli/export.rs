@@ -104,10 +104,7 @@ pub fn files_under(root: &Path) -> Result<Vec<String>, CliError> {
 /// over `dest` (`persist`), so that a link planted at `dest` is replaced, not written
 /// through.
 fn write_tar_gz(dir: &Path, top: &str, dest: &Path) -> Result<tempfile::NamedTempFile, CliError> {
-    let beside = match dest.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
+    let beside = dragflow_cache::folder_of(dest);
     let tmp = tempfile::Builder::new()
         .prefix(".dragflow-tar-")
         .tempfile_in(beside)
@@ -177,10 +174,7 @@ pub fn export(ctx: &Ctx, path: &Path, sets: &[String], args: ExportArgs) -> CmdR
     // Built in a private folder beside DIR (mode 0700, a random name made exclusively),
     // then renamed to DIR: DIR is often in a folder a group shares, and no one can plant
     // a link in the bundle while it is written.
-    let parent = match dir.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
+    let parent = dragflow_cache::folder_of(dir).to_path_buf();
     std::fs::create_dir_all(&parent).map_err(|e| io_err(&parent, e))?;
     let staging = tempfile::Builder::new()
         .prefix(".dragflow-export-")

@@ -144,11 +144,7 @@ pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), CliE
     bytes.push(b'\n');
     // A random name created exclusively, synced, renamed over `path`: a link planted at
     // `path` or at a temporary name is replaced, never written through.
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    dragflow_cache::write_atomic(dir, path, &bytes)
+    dragflow_cache::write_atomic(dragflow_cache::folder_of(path), path, &bytes)
         .map_err(|e| CliError::failed(format!("error: writing {}: {e}", path.display())))
 }
 
@@ -170,17 +166,10 @@ pub fn read_shared_text(path: &Path) -> std::io::Result<String> {
         .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidData, "is not UTF-8"))
 }
 
-/// The process's umask, read from `/proc/self/status` (setting it is the only other way
-/// to learn it); 0o077 where it cannot be read (nothing is opened wider than asked).
+/// The process's umask (the cache reads it); 0o077 where it cannot be read (nothing is
+/// opened wider than asked).
 pub fn umask() -> u32 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find_map(|l| l.strip_prefix("Umask:"))
-                .and_then(|m| u32::from_str_radix(m.trim(), 8).ok())
-        })
-        .unwrap_or(0o077)
+    dragflow_cache::umask().unwrap_or(0o077)
 }
 
 /// Takes the cache for a run (shared with other runs), saying so on stderr when it has to
