@@ -20,9 +20,7 @@
 //!                          # this (byte) name
 //! ```
 //!
-//! `BAD_INPUTS_TABLE=1 cargo test --test bad_inputs -- --nocapture` prints the docs table.
-
-mod common;
+//! `BAD_INPUTS_TABLE=1 cargo test --test integration bad_inputs:: -- --nocapture` prints the docs table.
 
 use std::collections::BTreeMap;
 use std::ffi::OsString;
@@ -34,7 +32,7 @@ use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use common::bin;
+use crate::common::bin;
 
 /// The fewest cases the corpus may hold (issue 14, item 4).
 const MIN_CASES: usize = 85;
@@ -443,7 +441,7 @@ fn the_docs_list_every_case_with_its_message() {
     assert!(
         problems.is_empty() && rows.len() == cases.len(),
         "docs/reliability.md and tests/bad-inputs/ disagree ({} rows, {} cases; regenerate \
-         the table with BAD_INPUTS_TABLE=1 cargo test --test bad_inputs -- --nocapture):\n{}",
+         the table with BAD_INPUTS_TABLE=1 cargo test --test integration bad_inputs:: -- --nocapture):\n{}",
         rows.len(),
         cases.len(),
         problems.join("\n")

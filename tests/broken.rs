@@ -4,11 +4,9 @@
 //!
 //! Header lines of each file: `# expect: MESSAGE` and optionally `# expect-hint: HINT`.
 
-mod common;
-
 use std::path::Path;
 
-use common::bin;
+use crate::common::bin;
 
 #[test]
 fn every_broken_pipeline_is_refused_with_its_message_and_line() {

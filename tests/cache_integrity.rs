@@ -1,13 +1,11 @@
 //! The cache under abuse: corrupted objects, concurrent runs, `kill -9` mid-run.
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::{Project, bin, sorted};
+use crate::common::{Project, bin, sorted};
 
 const CHAIN: &str = include_str!("pipelines/chain.toml");
 

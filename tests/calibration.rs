@@ -3,13 +3,13 @@
 //! a second rig), the FileStorage YAML round trip (and `cv2` reading it), images from
 //! disk in several formats, and bad input.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;
 
-use common::Project;
-use common::images::{read_gray, write_gray};
+use crate::common::Project;
+use crate::common::images::{read_gray, write_gray};
 use dragflow_nodes::calib::{RejectedView, StereoCalibration};
 use dragflow_nodes::camera::Rig;
 use nalgebra::{Matrix3, Rotation3};

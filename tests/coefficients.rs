@@ -3,12 +3,12 @@
 //! model; the arithmetic recomputed here from the exported tables, the figures against
 //! the truth's c_D and c_L, and bad input.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 
-use common::orientation::{median, num, rows};
-use common::{CALIBRATION, Project};
+use crate::common::orientation::{median, num, rows};
+use crate::common::{CALIBRATION, Project};
 
 const PIPELINE: &str = r#"
 

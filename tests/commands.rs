@@ -1,8 +1,8 @@
 //! `show`, `dag`, `nodes`, `cache gc|du`, lockfiles, and the example pipeline.
 
-mod common;
+use crate::common;
 
-use common::{Project, sorted};
+use crate::common::{Project, sorted};
 
 const CHAIN: &str = include_str!("pipelines/chain.toml");
 

@@ -2,14 +2,12 @@
 //! `cache gc` is started while they run. Every command appends what it computes to a side
 //! log (outside the cache), so an instance computed twice would show there.
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use common::{Project, Run, bin};
+use crate::common::{Project, Run, bin};
 
 /// The part every pipeline shares: 8 parts fanned out, and their gathering.
 const SHARED: &str = r#"

@@ -11,7 +11,7 @@
 //! Needs root (to add the users and switch to them). Elsewhere the tests say they skip,
 //! unless `DRAGFLOW_REQUIRE_COTENANT=1` (CI), where a skip is a failure.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
@@ -19,7 +19,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Run, bin};
+use crate::common::slurm::slurm_turn;
+use crate::common::{Run, bin};
 
 /// A user of the group.
 struct User {
@@ -638,22 +639,6 @@ fn bundles_and_baselines_a_colleague_edits_in_a_group_folder_are_refused_or_left
     untouched("after verify");
 }
 
-/// Whether a Slurm controller answers (the local one of `scripts/slurm-local.sh`).
-fn slurm_up() -> bool {
-    let up = Command::new("sinfo")
-        .args(["-h", "-o", "%T"])
-        .output()
-        .is_ok_and(|o| o.status.success() && !o.stdout.is_empty());
-    if !up {
-        assert!(
-            std::env::var_os("DRAGFLOW_REQUIRE_SLURM").is_none(),
-            "DRAGFLOW_REQUIRE_SLURM is set but no Slurm answers"
-        );
-        eprintln!("skipping: no Slurm here");
-    }
-    up
-}
-
 /// Waits up to a minute for the first ticket of a run to appear (one not in `seen`);
 /// its path.
 fn first_ticket(private: &Path, seen: &[PathBuf]) -> PathBuf {
@@ -679,9 +664,9 @@ fn slurm_waves_in_a_group_cache_are_private_and_a_forged_outcome_or_altered_tick
     let Some(s) = site() else {
         return;
     };
-    if !slurm_up() {
+    let Some(_turn) = slurm_turn() else {
         return;
-    }
+    };
     let (alice, bob) = (&s.alice, &s.bob);
     let cache = s.path("group/cache");
     let c = cache.to_str().unwrap();

@@ -3,7 +3,7 @@
 //! jobs on the default pool, in separate caches, gives the same key and the same bytes
 //! for every artifact.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

@@ -1,8 +1,8 @@
 //! The `exec` kind: literal argv, scratch directories, declared outputs, logs.
 
-mod common;
+use crate::common;
 
-use common::Project;
+use crate::common::Project;
 
 #[test]
 fn argv_with_spaces_and_shell_metacharacters_is_passed_literally() {

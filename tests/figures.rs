@@ -3,12 +3,10 @@
 //! is what the script generates, a figure edited by hand is found (file and line), so is
 //! a figure whose source moved, and a marker naming no figure is an error.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::copy_dir;
+use crate::common::copy_dir;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

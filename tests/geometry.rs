@@ -4,11 +4,9 @@
 //! independence of SfM's arbitrary scale, determinism, and refusals. The validation
 //! pipeline's Table 1 targets are asserted in tests/tracking.rs with the rest of it.
 
-mod common;
-
 use std::process::Command;
 
-use common::Project;
+use crate::common::Project;
 use serde_json::Value;
 
 /// A small station (36 images, 20 k dense points) around the 20 mm cube.

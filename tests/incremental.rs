@@ -1,9 +1,7 @@
 //! Incremental runs: exactly the affected nodes rerun, identical reruns do nothing,
 //! early cutoff stops ripples, changed input files are noticed.
 
-mod common;
-
-use common::{Project, sorted};
+use crate::common::{Project, sorted};
 
 const CHAIN: &str = include_str!("pipelines/chain.toml");
 

@@ -9,13 +9,11 @@
 //! and so are the meshes and clouds (COLMAP's text export prints every digit), so the
 //! tables are asserted equal to the last digits (the tolerance below says how far).
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use common::Project;
-use common::images::write_ffv1;
+use crate::common::Project;
+use crate::common::images::write_ffv1;
 
 type Row = BTreeMap<String, String>;
 

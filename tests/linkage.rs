@@ -4,7 +4,7 @@
 //! libraries; images are now decoded by Rust crates and videos by an `ffmpeg` child.
 //! Not a timing test: it reads the ELF's NEEDED entries and the loader's full list.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

@@ -4,14 +4,14 @@
 //! exported tables), what a change of the bank size reruns, the view bank's areas
 //! against closed forms, and bad input.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 
-use common::orientation::{
+use crate::common::orientation::{
     flow_errors, flow_from_tables, median, num, orientation_from_tables, rows,
 };
-use common::{CALIBRATION, Project, sorted};
+use crate::common::{CALIBRATION, Project, sorted};
 use serde_json::Value;
 
 /// The bounds.

@@ -2,9 +2,9 @@
 //! checked first), `export` bundles verified elsewhere, tolerances declared by kinds,
 //! `baseline save|check`, `diff` of runs, `log` and `why --run`.
 
-mod common;
+use crate::common;
 
-use common::{Project, example, ok};
+use crate::common::{Project, example, ok};
 
 const CHAIN: &str = include_str!("pipelines/chain.toml");
 

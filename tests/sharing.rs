@@ -6,12 +6,10 @@
 //! One user plays both parts here; the permissions that keep a second user out of
 //! another's temporary space (mode 0700) are asserted, not exercised across users.
 
-mod common;
-
 use std::os::unix::fs::{PermissionsExt, symlink};
 use std::path::Path;
 
-use common::{Project, baseline_naming, example, ok};
+use crate::common::{Project, baseline_naming, example, ok};
 
 #[test]
 fn a_cache_whose_tmp_is_swapped_for_a_link_is_refused_and_nothing_is_deleted_through_it() {

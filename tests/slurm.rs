@@ -8,39 +8,12 @@
 //!
 //! Without Slurm the tests say so and pass, unless `DRAGFLOW_REQUIRE_SLURM=1` (CI).
 
-mod common;
-
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Project, Run, bin};
-
-/// The tests take turns: each counts the job arrays that appear in Slurm meanwhile.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// Whether a Slurm controller answers and has a usable node.
-fn slurm_up() -> bool {
-    let up = Command::new("sinfo")
-        .args(["-h", "-o", "%T"])
-        .output()
-        .is_ok_and(|o| {
-            o.status.success()
-                && String::from_utf8_lossy(&o.stdout)
-                    .lines()
-                    .any(|l| ["idle", "mixed", "allocated"].contains(&l.trim()))
-        });
-    if !up {
-        assert!(
-            std::env::var_os("DRAGFLOW_REQUIRE_SLURM").is_none(),
-            "DRAGFLOW_REQUIRE_SLURM is set but no Slurm answers (sinfo); see scripts/slurm-local.sh"
-        );
-        eprintln!(
-            "skipping: no Slurm here (start one with `source scripts/slurm-local.sh`, as root)"
-        );
-    }
-    up
-}
+use crate::common::slurm::slurm_turn;
+use crate::common::{Project, Run, bin};
 
 /// Array job id -> number of its tasks, for every job Slurm knows of (all states).
 fn slurm_arrays() -> BTreeMap<String, usize> {
@@ -55,12 +28,6 @@ fn slurm_arrays() -> BTreeMap<String, usize> {
         }
     }
     arrays
-}
-
-/// Takes this test's turn with Slurm; `None` (the test skips) where no Slurm answers.
-fn slurm_turn() -> Option<std::sync::MutexGuard<'static, ()>> {
-    let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
-    slurm_up().then_some(turn)
 }
 
 /// The executor's `slurm: …` summary line of a run ("" if there is none).

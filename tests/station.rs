@@ -10,9 +10,9 @@
 //! resolution is depth 8, as before; the noisy stations are where the rule acts. Bounds: area 2 %, volume 1 % (issue of the honest
 //! validation; the paper's own cube is 4.58 % off in area).
 
-mod common;
+use crate::common;
 
-use common::Project;
+use crate::common::Project;
 use serde_json::Value;
 
 /// One station: what differs from the defaults.

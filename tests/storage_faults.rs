@@ -6,13 +6,11 @@
 //! The read-only and full-disk cases mount a small tmpfs and need root; elsewhere they
 //! say they skip, and with `DRAGFLOW_REQUIRE_MOUNTS=1` (CI) they fail instead.
 
-mod common;
-
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{Project, Run, bin};
+use crate::common::{Project, Run, bin};
 
 /// A chain of six steps, each writing about 150 kB, and a small final step.
 fn chain() -> String {

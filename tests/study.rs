@@ -7,15 +7,15 @@
 //! and the reruns after a parameter or a manifest change are checked to touch only what
 //! depends on the change.
 
-mod common;
+use crate::common;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use common::validation::{
+use crate::common::validation::{
     TrackingBounds, assert_geometry, assert_orientation, assert_sphere_drag, assert_targets, report,
 };
-use common::{Project, copy_dir};
+use crate::common::{Project, copy_dir};
 
 type Row = BTreeMap<String, String>;
 

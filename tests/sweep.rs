@@ -2,11 +2,11 @@
 //! closed forms and with plain runs of the same points, zip/grid from the command line,
 //! failures stay within their point, and `plan --sweep` says what would run.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 
-use common::Project;
+use crate::common::Project;
 
 const SWEEP: &str = include_str!("pipelines/sweep.toml");
 const CHAIN: &str = include_str!("pipelines/chain.toml");

@@ -3,17 +3,15 @@
 //! and at the end every key and every output must equal a clean run's in a fresh cache.
 //!
 //! The short form runs in CI (20 kills of runs, 10 of gc, 10 of lock). The long form:
-//! `DRAGFLOW_TORTURE_KILLS=100 cargo test --test torture -- --nocapture` (the kills of gc
+//! `DRAGFLOW_TORTURE_KILLS=100 cargo test --test integration torture:: -- --nocapture` (the kills of gc
 //! and lock scale with it); `DRAGFLOW_TORTURE_SEED` picks other moments.
-
-mod common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Project, Run, bin};
+use crate::common::{Project, Run, bin};
 
 /// 12 parts, each written by `gen`, transformed by `proc`, and gathered by `gather`
 /// and `final`. `salt` makes a new epoch of work.

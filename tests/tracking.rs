@@ -4,13 +4,13 @@
 //! validation pipeline includes the study and runs in tests/study.rs), frames from disk
 //! and from video, determinism, and bad input.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 
-use common::Project;
-use common::images::{read_gray, write_ffv1, write_gray};
-use common::validation::{
+use crate::common::Project;
+use crate::common::images::{read_gray, write_ffv1, write_gray};
+use crate::common::validation::{
     POSITION_DEV_PCT, TrackingBounds, assert_targets, position_from_tables, validation,
 };
 use opencv::core::{Mat, Point, Scalar};

@@ -11,15 +11,13 @@
 //! - CI: a few seconds per target (`DRAGFLOW_FUZZ_SECONDS`, default 3), after replaying
 //!   the stored corpus in `nodes/tests/fuzz-corpus/TARGET/`.
 //! - A campaign: `DRAGFLOW_FUZZ_SECONDS=600 DRAGFLOW_FUZZ_TARGET=colmap_bin
-//!   DRAGFLOW_FUZZ_GROW=1 cargo test -p dragflow-nodes --test fuzz -- --nocapture`
+//!   DRAGFLOW_FUZZ_GROW=1 cargo test -p dragflow-nodes --test integration fuzz:: -- --nocapture`
 //!   (GROW adds inputs with new answers to the stored corpus). Findings land in
 //!   `target/fuzz-findings/TARGET/`; each fixed one becomes a corpus file and a case in
 //!   `tests/bad-inputs/`. `DRAGFLOW_FUZZ_REPLAY=DIR` runs the files in DIR through the
 //!   target(s) and nothing else (to reproduce a finding, or check its fix).
 
-#[path = "fuzz/engine.rs"]
 mod engine;
-#[path = "fuzz/guard.rs"]
 mod guard;
 
 use std::path::{Path, PathBuf};

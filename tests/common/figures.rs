@@ -5,7 +5,7 @@
 //! `scripts/figures.py` makes the docs' text from those files, so the docs cannot print a
 //! figure the code no longer produces.
 //!
-//! After a change that is meant to move them: `DRAGFLOW_BLESS=1 cargo test --test NAME`
+//! After a change that is meant to move them: `DRAGFLOW_BLESS=1 cargo test --test integration NAME::`
 //! writes the files anew; then `python3 scripts/figures.py`, review and commit together.
 //!
 //! The comparison is `baseline check`'s for a JSON file (dragflow_nodes::compare): numbers

@@ -1,11 +1,11 @@
 //! Helpers for the integration tests: run the real `dragflow` binary on pipeline files in
 //! a temporary directory and read its `--json` reports.
-#![allow(dead_code)]
 
 pub mod browser;
 pub mod figures;
 pub mod images;
 pub mod orientation;
+pub mod slurm;
 pub mod validation;
 
 /// The calibration the matching and coefficient tests share: 14 simulated checkerboard
