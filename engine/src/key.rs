@@ -80,14 +80,58 @@ impl KeyFields {
         self
     }
 
-    /// The key.
+    /// The key: blake3 over a domain tag and [`KeyFields::canonical`].
     pub fn key(&self) -> Hash {
-        // serde_json writes maps sorted (BTreeMap) and floats in shortest round-trip form,
-        // so this encoding is canonical.
-        let bytes = serde_json::to_vec(self).unwrap_or_default();
         let mut domain = b"dragflow-key-v1\0".to_vec();
-        domain.extend_from_slice(&bytes);
+        domain.extend_from_slice(self.canonical().as_bytes());
         hash_bytes(&domain)
+    }
+
+    /// The canonical encoding the key hashes: the fields as compact JSON, in declaration
+    /// order, maps sorted (BTreeMap), floats in shortest round-trip form, `env` and an
+    /// input's `item` left out where empty. These are exactly the bytes serde_json writes
+    /// for the struct (a test holds them equal), so keys made before this function
+    /// existed still match; it is written out because serialising through serde can
+    /// fail in principle, and a failure must not become one empty key shared by all.
+    pub fn canonical(&self) -> String {
+        use std::fmt::Write;
+        let string = |s: &str| serde_json::Value::from(s).to_string();
+        let mut out = String::with_capacity(256);
+        // `write!` into a String cannot fail.
+        let _ = write!(
+            out,
+            "{{\"kind\":{},\"version\":{},\"params\":{{",
+            string(&self.kind),
+            self.version
+        );
+        for (i, (name, value)) in self.params.iter().enumerate() {
+            let sep = if i == 0 { "" } else { "," };
+            let _ = write!(out, "{sep}{}:{value}", string(name));
+        }
+        out.push_str("},\"inputs\":{");
+        for (i, (port, hashes)) in self.inputs.iter().enumerate() {
+            let sep = if i == 0 { "" } else { "," };
+            let _ = write!(out, "{sep}{}:[", string(port));
+            for (j, h) in hashes.iter().enumerate() {
+                out.push_str(if j == 0 { "{" } else { ",{" });
+                if let Some(item) = &h.item {
+                    let _ = write!(out, "\"item\":{},", string(item));
+                }
+                let _ = write!(out, "\"hash\":\"{}\"}}", h.hash.to_hex());
+            }
+            out.push(']');
+        }
+        out.push('}');
+        if !self.env.is_empty() {
+            out.push_str(",\"env\":{");
+            for (i, (var, hashed)) in self.env.iter().enumerate() {
+                let sep = if i == 0 { "" } else { "," };
+                let _ = write!(out, "{sep}{}:{}", string(var), string(hashed));
+            }
+            out.push('}');
+        }
+        out.push('}');
+        out
     }
 
     /// Human-readable differences from an earlier version of the same node, one per line
@@ -239,5 +283,41 @@ mod tests {
         let mut other_input = fields(40);
         other_input.inputs.get_mut("text").unwrap()[0].hash = hash_bytes(b"y");
         assert_eq!(other_input.diff(&fields(40)), vec!["input text changed"]);
+    }
+
+    #[test]
+    fn the_canonical_encoding_is_serde_jsons_so_existing_keys_still_match() {
+        let mut many = fields(40);
+        many.params.insert("ratio".into(), json!(0.1 + 0.2));
+        many.params.insert("tiny".into(), json!(1e-300));
+        many.params
+            .insert("name \"quoted\" é\n".into(), json!("a\\b\u{1}"));
+        many.params.insert(
+            "nested".into(),
+            json!({"z": [1, 2.5, null, true], "a": {"b": "c"}}),
+        );
+        many.inputs.insert(
+            "gathered".into(),
+            vec![
+                InputHash {
+                    item: Some("p-01".into()),
+                    hash: hash_bytes(b"1"),
+                },
+                InputHash {
+                    item: None,
+                    hash: hash_bytes(b"2"),
+                },
+            ],
+        );
+        many.inputs.insert("empty".into(), vec![]);
+        let with_env = many
+            .clone()
+            .with_environment([("PATH".into(), "/bin".into()), ("A".into(), "".into())].into());
+        let mut bare = fields(1);
+        bare.params.clear();
+        bare.inputs.clear();
+        for f in [fields(40), many, with_env, bare] {
+            assert_eq!(f.canonical(), serde_json::to_string(&f).unwrap());
+        }
     }
 }

@@ -17,6 +17,7 @@ pub mod commit;
 pub mod confine;
 pub mod context;
 pub mod diag;
+pub mod executor_config;
 pub mod graph;
 pub mod key;
 pub mod pipeline;

@@ -103,7 +103,7 @@ impl Ticket {
             force: job.force,
             base_dir: job.base_dir.clone(),
             previous: job.previous.clone(),
-            key_fields: key_fields(job),
+            key_fields: job.key_fields(),
         }
     }
 
@@ -157,12 +157,6 @@ impl Ticket {
             previous: self.previous,
         })
     }
-}
-
-/// The key fields of a job, as `run_job` computes them.
-fn key_fields(job: &Job) -> KeyFields {
-    KeyFields::new(job.kind.spec(), &job.params, &job.inputs)
-        .with_environment(job.kind.environment(&job.params))
 }
 
 /// What a worker writes back: the record, the output trees, the failure.
@@ -331,7 +325,7 @@ pub fn work(
     let expected = ticket.key_fields.clone();
     let job = ticket.into_job(registry)?;
     let (index, id, kind) = (job.index, job.id.clone(), job.kind.spec().name.clone());
-    let here = key_fields(&job);
+    let here = job.key_fields();
     if here.key() != expected.key() {
         let mut why = here.diff(&expected);
         if why.is_empty() {

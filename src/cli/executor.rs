@@ -7,8 +7,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use dragflow_cache::{Locking, Store};
+use dragflow_engine::executor_config::{ExecutorConfig, ExecutorKind};
 use dragflow_engine::run::{Executor, LocalExecutor, Observer};
-use dragflow_engine::slurm::{ExecutorConfig, ExecutorKind, SlurmCommands, SlurmExecutor};
+use dragflow_engine::slurm::{SlurmCommands, SlurmExecutor};
 
 use super::{CliError, CmdResult, Ctx, Loaded, open_store};
 

@@ -94,7 +94,7 @@ pub struct Pipeline {
     /// The overrides applied.
     pub overrides: Vec<Override>,
     /// The `[executor]` table (where instances run), checked at load time.
-    pub executor: Option<crate::slurm::ExecutorConfig>,
+    pub executor: Option<crate::executor_config::ExecutorConfig>,
 }
 
 /// Where `--set` diagnostics point.
@@ -316,7 +316,7 @@ pub fn load(
             "executor" => {
                 if as_table("executor", &mut errors).is_some() {
                     let known = |k: &str| registry.get(k).is_some();
-                    match crate::slurm::ExecutorConfig::from_json(&value.to_json(), &known) {
+                    match crate::executor_config::ExecutorConfig::from_json(&value.to_json(), &known) {
                         Ok(c) => p.executor = Some(c),
                         Err(m) => errors.push(source.error(*kspan, m)),
                     }

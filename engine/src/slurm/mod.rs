@@ -10,7 +10,6 @@
 //! and the tail of its log.
 
 mod commands;
-mod config;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -23,9 +22,9 @@ use std::time::{Duration, Instant};
 use dragflow_cache::{Scratch, Store};
 
 pub use commands::{Phase, Scheduler, SlurmCommands, TaskId, TaskState, parse_states};
-pub use config::{ExecutorConfig, ExecutorKind, ResourceTable, Resources};
 
 use crate::commit::Committer;
+use crate::executor_config::{ExecutorConfig, Resources};
 use crate::run::{Executor, Job, JobResult, Observer, failed, settle};
 use crate::seal::{KEY_ENV, Purpose, RunKey};
 use crate::spec::NodeError;

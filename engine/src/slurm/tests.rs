@@ -11,6 +11,7 @@ use serde_json::json;
 
 use super::*;
 use crate::NodeContext;
+use crate::executor_config::ExecutorKind;
 use crate::graph::build;
 use crate::pipeline::load;
 use crate::record::{LatestIndex, Status};
