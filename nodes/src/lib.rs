@@ -25,6 +25,7 @@ pub mod render;
 pub mod report;
 pub mod sfm;
 pub mod source;
+pub(crate) mod stats;
 pub mod sweep;
 pub mod synth;
 pub mod table;

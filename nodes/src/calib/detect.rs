@@ -66,8 +66,9 @@ pub fn find_corners(
     }
 }
 
+/// OpenCV's errors while finding corners, as messages.
 fn cv(e: opencv::Error) -> String {
-    e.message
+    crate::image::cv_msg("OpenCV")(e)
 }
 
 fn not_found(cols: u32, rows: u32) -> String {

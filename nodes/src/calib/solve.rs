@@ -40,9 +40,7 @@ impl SolveFlags {
     }
 }
 
-fn cv(what: &'static str) -> impl Fn(opencv::Error) -> String {
-    move |e| format!("{what}: {}", e.message)
-}
+use crate::image::cv_msg as cv;
 
 fn criteria() -> Result<TermCriteria, String> {
     TermCriteria::new(

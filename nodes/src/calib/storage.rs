@@ -14,9 +14,7 @@ use opencv::prelude::*;
 use super::model::{MonoCalibration, StereoCalibration};
 use super::solve::{array_mat, column_mat, vector_mat};
 
-fn cv(what: String) -> impl Fn(opencv::Error) -> String {
-    move |e| format!("{what}: {}", e.message)
-}
+use crate::image::cv_msg as cv;
 
 /// A FileStorage writer into memory; `finish` returns the text.
 struct Writer {
@@ -27,7 +25,7 @@ impl Writer {
     fn new() -> Result<Writer, String> {
         let flags =
             core::FileStorage_WRITE | core::FileStorage_MEMORY | core::FileStorage_FORMAT_YAML;
-        let fs = FileStorage::new(".yml", flags, "").map_err(cv("opening FileStorage".into()))?;
+        let fs = FileStorage::new(".yml", flags, "").map_err(cv("opening FileStorage"))?;
         Ok(Writer { fs })
     }
 
@@ -51,7 +49,7 @@ impl Writer {
     fn finish(mut self) -> Result<String, String> {
         self.fs
             .release_and_get_string()
-            .map_err(cv("closing FileStorage".into()))
+            .map_err(cv("closing FileStorage"))
     }
 }
 

@@ -138,25 +138,12 @@ pub fn mean_lengthwise_area(
 
 /// The median of the finite values (NaN when there are none).
 fn median(values: impl Iterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    crate::stats::median(values).unwrap_or(f64::NAN)
 }
 
 /// The mean of the finite values (NaN when there are none).
 fn mean(values: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = values
-        .filter(|x| x.is_finite())
-        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 { f64::NAN } else { s / n as f64 }
+    crate::stats::mean(values).unwrap_or(f64::NAN)
 }
 
 /// The `coeffs.correlations` kind.

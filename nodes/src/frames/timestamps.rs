@@ -154,7 +154,8 @@ impl Timestamps {
                 stamps[k].time_s
             ));
         }
-        let typical = median(&dts);
+        // At least one interval (two stamps or more), every one finite.
+        let typical = crate::stats::median(dts.iter().copied()).unwrap_or(f64::NAN);
         if let Some(k) = dts
             .iter()
             .position(|&dt| (dt - typical).abs() > INTERVAL_RTOL * typical)
@@ -175,20 +176,8 @@ impl Timestamps {
         let exposures: Vec<f64> = stamps.iter().filter_map(|s| s.exposure_ms).collect();
         Ok(Timing {
             fps,
-            exposure_ms: (!exposures.is_empty()).then(|| median(&exposures)),
+            exposure_ms: crate::stats::median(exposures),
         })
-    }
-}
-
-/// The median of a non-empty slice of finite numbers.
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(f64::total_cmp);
-    let m = s.len() / 2;
-    if s.len() % 2 == 1 {
-        s[m]
-    } else {
-        0.5 * (s[m - 1] + s[m])
     }
 }
 

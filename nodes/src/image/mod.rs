@@ -24,7 +24,14 @@ pub const IMAGE_EXTENSIONS: [&str; 7] = ["png", "jpg", "jpeg", "tif", "tiff", "b
 
 /// Turns an OpenCV error into a node error that says what was being done.
 pub fn cv_err(what: impl std::fmt::Display) -> impl FnOnce(opencv::Error) -> NodeError {
-    move |e| NodeError::new(format!("{what}: {}", e.message))
+    let msg = cv_msg(what);
+    move |e| NodeError::new(msg(e))
+}
+
+/// Turns an OpenCV error into a message that says what was being done ("WHAT: OpenCV's
+/// message"): the one mapping of OpenCV's errors in the crate.
+pub fn cv_msg(what: impl std::fmt::Display) -> impl Fn(opencv::Error) -> String {
+    move |e| format!("{what}: {}", e.message)
 }
 
 /// Whether a file name has an image extension.

@@ -9,6 +9,7 @@ use serde_json::{Value, json};
 
 use dragflow_engine::NodeError;
 
+use crate::stats::median;
 use crate::table::Columns;
 
 /// Rotational symmetry of a validation shape.
@@ -75,21 +76,6 @@ pub fn error_deg(
                 .fold(f64::INFINITY, f64::min)
         }
     }
-}
-
-/// Median of finite values (`None` when there are none).
-pub fn median(v: &[f64]) -> Option<f64> {
-    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
 }
 
 fn quats(c: &Columns) -> Result<Vec<Option<UnitQuaternion<f64>>>, NodeError> {
@@ -164,7 +150,7 @@ pub fn orientation_figures(
     Ok(OrientationFigures {
         method: first_string(o, "method"),
         views: first_i64(o, "bank_views"),
-        median_deg: median(&errs),
+        median_deg: median(errs.iter().copied()),
         matched: errs.len(),
         frames: total,
         ambiguous: amb,
@@ -213,8 +199,8 @@ pub fn flow_figures(truth: &Columns, f: &Columns) -> Result<FlowFigures, NodeErr
         method: first_string(f, "method"),
         views: first_i64(f, "bank_views"),
         mesh: first_string(f, "mesh"),
-        median_pct: median(&e),
-        median_pct_eq8: median(&e8),
+        median_pct: median(e.iter().copied()),
+        median_pct_eq8: median(e8.iter().copied()),
         frames: e.len(),
     })
 }
@@ -334,9 +320,6 @@ mod tests {
         let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
         assert!(error_deg(Symmetry::Axis, &t, &(t * spin * flip)) < 1e-4);
         assert!((error_deg(Symmetry::Axis, &t, &(t * ten)) - 10.0).abs() < 1e-6);
-        assert_eq!(median(&[3.0, f64::NAN, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(&[4.0, 1.0]), Some(2.5));
-        assert_eq!(median(&[f64::NAN]), None);
     }
 
     #[test]

@@ -28,8 +28,9 @@ fn depth_key(y_m: f64) -> i64 {
     (y_m * 1e6).round() as i64
 }
 
+/// The mean of the finite values of a non-empty list (NaN when none is finite).
 fn mean(v: &[f64]) -> f64 {
-    v.iter().sum::<f64>() / v.len() as f64
+    crate::stats::mean(v.iter().copied()).unwrap_or(f64::NAN)
 }
 
 /// `position_*` keys: per true depth of the static sphere (the truth's depths, whether

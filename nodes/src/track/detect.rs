@@ -77,8 +77,9 @@ pub struct Search {
     pub threshold: f64,
 }
 
+/// OpenCV's errors while detecting, as messages.
 fn cv(e: opencv::Error) -> String {
-    format!("OpenCV: {e}")
+    crate::image::cv_msg("OpenCV")(e)
 }
 
 /// Thresholds `region` of a `width` × `height` grey image and returns its outer
