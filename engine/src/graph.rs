@@ -8,12 +8,12 @@ use std::sync::Arc;
 use petgraph::algo::{tarjan_scc, toposort};
 use petgraph::graph::{DiGraph, NodeIndex};
 
-use crate::artifact::types_compatible;
 use crate::diag::{Diagnostic, did_you_mean};
 use crate::pipeline::items::Item;
 use crate::pipeline::resolve::{Env, resolve_param};
 use crate::pipeline::{NodeDecl, Pipeline};
 use crate::spec::{NodeKind, Params, Registry};
+use crate::types::TypeTable;
 
 /// Where one input artifact comes from.
 #[derive(Clone, Debug)]
@@ -286,6 +286,7 @@ pub fn build(p: &Pipeline, registry: &Registry) -> Result<Graph, Vec<Diagnostic>
         }
         wire_inputs(
             p,
+            registry.types(),
             &conditional,
             n,
             kind.as_ref(),
@@ -659,8 +660,10 @@ fn cell_error(
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn wire_inputs(
     p: &Pipeline,
+    types: &TypeTable,
     conditional: &BTreeSet<String>,
     n: &NodeDecl,
     kind: &dyn NodeKind,
@@ -744,13 +747,29 @@ fn wire_inputs(
             }
         };
         let produced = &out_types[&out_port];
-        if !types_compatible(produced, &port.ty) {
+        if !types.compatible(produced, &port.ty) {
             errors.push(
                 src.error(r.span, format!(
                     "type mismatch: `{}.{out_port}` produces {produced}, but input `{port_name}` of `{}` ({}) takes {}",
                     r.node, n.id, n.kind, port.ty
                 ))
                 .with_hint(format!("connect a node that produces {}", port.ty)),
+            );
+            continue;
+        }
+        if let Some(missing) = types.missing_columns(produced, &port.columns)
+            && !missing.is_empty()
+        {
+            errors.push(
+                src.error(r.span, format!(
+                    "`{}.{out_port}` produces a {produced} without column{} {}, which input `{port_name}` of `{}` ({}) reads",
+                    r.node,
+                    if missing.len() == 1 { "" } else { "s" },
+                    missing.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", "),
+                    n.id,
+                    n.kind
+                ))
+                .with_hint(format!("`dragflow nodes {}` lists the columns each port needs", n.kind)),
             );
             continue;
         }

@@ -28,6 +28,7 @@ pub mod slurm;
 pub mod spec;
 pub mod sweep;
 pub mod ticket;
+pub mod types;
 
 pub use artifact::{Artifact, InputItem};
 pub use context::{NodeContext, ScanContext};

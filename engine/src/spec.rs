@@ -11,6 +11,7 @@ use serde_json::Value;
 
 use crate::artifact::{Artifact, InputItem};
 use crate::context::{NodeContext, ScanContext};
+use crate::types::{TypeSpec, TypeTable};
 
 /// Resolved parameters of one node instance: name -> canonical JSON value.
 pub type Params = BTreeMap<String, Value>;
@@ -147,6 +148,11 @@ pub struct PortSpec {
     pub optional: bool,
     /// What flows through it.
     pub doc: String,
+    /// Input ports only: columns the kind reads from the table it receives. Checked when
+    /// the pipeline is loaded against the producer's declared columns (where its type
+    /// declares them, [`crate::types::TypeSpec::columns`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub columns: Vec<String>,
 }
 
 impl PortSpec {
@@ -158,7 +164,14 @@ impl PortSpec {
             many: false,
             optional: false,
             doc: doc.into(),
+            columns: Vec::new(),
         }
+    }
+
+    /// Says which columns an input port's kind reads from the table it receives.
+    pub fn needs_columns(mut self, columns: &[&str]) -> PortSpec {
+        self.columns = columns.iter().map(|c| c.to_string()).collect();
+        self
     }
 
     /// Marks an input port as taking a list (fan-in).
@@ -415,10 +428,11 @@ impl Tolerance {
     }
 }
 
-/// All known kinds, by name.
+/// All known kinds, by name, and the artifact types they declare.
 #[derive(Clone, Default)]
 pub struct Registry {
     kinds: BTreeMap<String, Arc<dyn NodeKind>>,
+    types: TypeTable,
 }
 
 impl Registry {
@@ -446,5 +460,15 @@ impl Registry {
     /// All kinds, sorted by name.
     pub fn kinds(&self) -> impl Iterator<Item = &Arc<dyn NodeKind>> {
         self.kinds.values()
+    }
+
+    /// Declares an artifact type (replacing one of the same name).
+    pub fn declare_type(&mut self, spec: TypeSpec) {
+        self.types.declare(spec);
+    }
+
+    /// The declared artifact types.
+    pub fn types(&self) -> &TypeTable {
+        &self.types
     }
 }

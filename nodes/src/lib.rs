@@ -32,12 +32,14 @@ pub mod table;
 #[cfg(test)]
 mod test_random;
 pub mod track;
+pub mod types;
 
 use dragflow_engine::Registry;
 
 /// The registry of every kind this build knows.
 pub fn registry() -> Registry {
     let mut r = Registry::new();
+    types::declare(&mut r);
     r.register(source::Files::new());
     r.register(exec::Exec::new());
     r.register(choose::Choose::new());

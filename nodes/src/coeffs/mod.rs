@@ -16,7 +16,7 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 
 use crate::flow::FLOW_AREAS;
 use crate::mesh::{GEOMETRY, load_geometry};
-use crate::table::{Columns, TABLE_FILE, frame_status_columns, write_table};
+use crate::table::{Columns, TABLE_FILE, frame_status_columns};
 use crate::track::TRACK;
 use balance::{Air, FrameCoefficients, FrameInput, Model, Particle, fitted_acceleration, frame};
 
@@ -61,8 +61,11 @@ impl ForceBalance {
                       Mass, volume and d_v come from the geometry (mesh.properties)."
                     .into(),
                 inputs: vec![
-                    PortSpec::new("track", TRACK, "velocities and σ of v_y (track.stereo)"),
-                    PortSpec::new("flow", FLOW_AREAS, "flow areas (flow.area)"),
+                    PortSpec::new("track", TRACK, "velocities and σ of v_y (track.stereo)").needs_columns(&[
+                        "frame", "valid", "t_s", "vx_mps", "vy_mps", "vz_mps", "sigma_vy_mps",
+                    ]),
+                    PortSpec::new("flow", FLOW_AREAS, "flow areas (flow.area)")
+                        .needs_columns(&["frame", "valid", "flow_area_m2", "ex", "ey", "ez"]),
                     PortSpec::new("geometry", GEOMETRY, "mass, volume, d_v (mesh.properties)"),
                 ],
                 any_inputs: None,
@@ -272,6 +275,10 @@ impl NodeKind for ForceBalance {
         ]);
         let mut table = DataFrame::new_infer_height(columns)
             .map_err(|e| NodeError::new(format!("coefficients table: {e}")))?;
-        write_table(&mut table, &ctx.out_dir("coefficients")?.join(TABLE_FILE))
+        crate::types::write_typed_table(
+            COEFFICIENTS,
+            &mut table,
+            &ctx.out_dir("coefficients")?.join(TABLE_FILE),
+        )
     }
 }

@@ -14,7 +14,7 @@ use dragflow_engine::{
 use crate::matching::{ORIENTATIONS, load_bank, load_body};
 use crate::mesh::MESH;
 use crate::render::{AreaBuffers, VIEW_BANK};
-use crate::table::{Columns, TABLE_FILE, frame_status_columns, write_table};
+use crate::table::{Columns, TABLE_FILE, frame_status_columns};
 use crate::track::TRACK;
 
 /// Artifact type of per-frame flow areas (a table).
@@ -46,8 +46,10 @@ impl FlowArea {
                       (flow_view) and its angle from e (flow_view_angle_deg)."
                     .into(),
                 inputs: vec![
-                    PortSpec::new("track", TRACK, "velocities (track.stereo)"),
-                    PortSpec::new("orientations", ORIENTATIONS, "orientations (match.orientation)"),
+                    PortSpec::new("track", TRACK, "velocities (track.stereo)")
+                        .needs_columns(&["frame", "valid", "vx_mps", "vy_mps", "vz_mps"]),
+                    PortSpec::new("orientations", ORIENTATIONS, "orientations (match.orientation)")
+                        .needs_columns(&["frame", "valid", "reason", "qw", "qx", "qy", "qz"]),
                     PortSpec::new("mesh", MESH, "the mesh the orientations refer to"),
                     PortSpec::new("views", VIEW_BANK, "its view bank"),
                 ],
@@ -214,6 +216,10 @@ impl NodeKind for FlowArea {
         ]);
         let mut table = DataFrame::new_infer_height(columns)
             .map_err(|e| NodeError::new(format!("flow table: {e}")))?;
-        write_table(&mut table, &ctx.out_dir("flow")?.join(TABLE_FILE))
+        crate::types::write_typed_table(
+            FLOW_AREAS,
+            &mut table,
+            &ctx.out_dir("flow")?.join(TABLE_FILE),
+        )
     }
 }

@@ -20,7 +20,7 @@ use crate::camera::world_to_left;
 use crate::frames::STEREO_FRAMES;
 use crate::mesh::MESH;
 use crate::render::{AreaBuffers, SilhouetteBody, VIEW_BANK, ViewBank};
-use crate::table::{Columns, TABLE_FILE, frame_status_columns, write_table};
+use crate::table::{Columns, TABLE_FILE, frame_status_columns};
 use crate::track::{TRACK, threshold_param_specs};
 
 /// The `match.orientation` kind.
@@ -73,7 +73,9 @@ impl MatchOrientation {
                       the track."
                     .into(),
                 inputs: vec![
-                    PortSpec::new("track", TRACK, "the particle's track (track.stereo)"),
+                    PortSpec::new("track", TRACK, "the particle's track (track.stereo)").needs_columns(&[
+                        "frame", "valid", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+                    ]),
                     PortSpec::new("frames", STEREO_FRAMES, "the frames it was tracked in (or `silhouettes`)").optional(),
                     PortSpec::new(
                         "silhouettes",
@@ -626,5 +628,9 @@ fn write_orientations(
     ]);
     let mut table = DataFrame::new_infer_height(columns)
         .map_err(|e| NodeError::new(format!("orientations table: {e}")))?;
-    write_table(&mut table, &ctx.out_dir("orientations")?.join(TABLE_FILE))
+    crate::types::write_typed_table(
+        ORIENTATIONS,
+        &mut table,
+        &ctx.out_dir("orientations")?.join(TABLE_FILE),
+    )
 }

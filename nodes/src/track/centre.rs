@@ -21,7 +21,7 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 use super::TRACK;
 use super::velocity::row_velocities;
 use crate::matching::ORIENTATIONS;
-use crate::table::{Columns, TABLE_FILE, write_table};
+use crate::table::{Columns, TABLE_FILE};
 
 /// The `track.centre` kind.
 pub struct TrackCentre {
@@ -53,8 +53,11 @@ impl TrackCentre {
                       (reason says why): mixing the two would put steps into the track."
                     .into(),
                 inputs: vec![
-                    PortSpec::new("track", TRACK, "the centroid track (track.stereo)"),
-                    PortSpec::new("orientations", ORIENTATIONS, "its matched poses (match.orientation)"),
+                    PortSpec::new("track", TRACK, "the centroid track (track.stereo)").needs_columns(&[
+                        "frame", "valid", "t_s", "reason", "x_m", "y_m", "z_m", "sigma_y_m",
+                    ]),
+                    PortSpec::new("orientations", ORIENTATIONS, "its matched poses (match.orientation)")
+                        .needs_columns(&["frame", "centre_x_m", "centre_y_m", "centre_z_m"]),
                 ],
                 any_inputs: None,
                 outputs: vec![PortSpec::new("track", TRACK, "one row per frame, the track's columns")],
@@ -193,7 +196,7 @@ impl NodeKind for TrackCentre {
             ),
         )?;
         set("reason", Column::new("".into(), reason))?;
-        write_table(&mut df, &ctx.out_dir("track")?.join(TABLE_FILE))
+        crate::types::write_typed_table(TRACK, &mut df, &ctx.out_dir("track")?.join(TABLE_FILE))
     }
 }
 

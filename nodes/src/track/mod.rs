@@ -33,7 +33,7 @@ use crate::camera::left_to_world;
 use crate::frames::{PairSource, STEREO_FRAMES};
 use crate::image::Gray;
 use crate::image::IMAGE_SET;
-use crate::table::{TABLE_FILE, write_table};
+use crate::table::TABLE_FILE;
 
 /// Artifact type of a particle track (a table in `table.parquet`).
 pub const TRACK: &str = "Track";
@@ -504,7 +504,7 @@ impl NodeKind for TrackStereo {
             &mut rows,
         );
         let mut table = table?;
-        write_table(&mut table, &ctx.out_dir("track")?.join(TABLE_FILE))
+        crate::types::write_typed_table(TRACK, &mut table, &ctx.out_dir("track")?.join(TABLE_FILE))
     }
 }
 
