@@ -19,6 +19,7 @@ use dragflow_nodes::compare::{FileComparison, compare_tables};
 use dragflow_nodes::table::{read_csv, read_table, write_csv};
 use serde::{Deserialize, Serialize};
 
+use super::args::{PipelineArgs, TolArgs};
 use super::lock::{FileHash, Program};
 use super::tolerances::Tolerances;
 use super::{CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load};
@@ -51,6 +52,69 @@ rtol = 1e-9\n\
 atol = 0.0\n\
 \n\
 [columns]\n";
+
+/// `dragflow baseline`.
+#[derive(clap::Subcommand)]
+pub enum BaselineCmd {
+    /// Store the pipeline's small outputs (tables as CSV, JSON) as golden files.
+    Save {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// The baseline folder.
+        dir: PathBuf,
+        /// Only these nodes or instances. Repeatable.
+        #[arg(long = "node", value_name = "ID")]
+        nodes: Vec<String>,
+        /// Leave out files larger than this.
+        #[arg(long, default_value_t = 1024)]
+        max_file_kb: u64,
+    },
+    /// Compare the pipeline's outputs with the golden files: exit 1 on drift.
+    Check {
+        #[command(flatten)]
+        p: PipelineArgs,
+        /// The baseline folder.
+        dir: PathBuf,
+        /// Only these nodes or instances. Repeatable.
+        #[arg(long = "node", value_name = "ID")]
+        nodes: Vec<String>,
+        #[command(flatten)]
+        tol: TolArgs,
+    },
+}
+
+impl BaselineCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        match self {
+            BaselineCmd::Save {
+                p,
+                dir,
+                nodes,
+                max_file_kb,
+            } => {
+                let args = BaselineArgs {
+                    nodes,
+                    max_file_kb,
+                    tolerances: None,
+                    rtol: 0.0,
+                    atol: 0.0,
+                };
+                save(ctx, &p.pipeline, &p.set, &dir, &args)
+            }
+            BaselineCmd::Check { p, dir, nodes, tol } => {
+                let args = BaselineArgs {
+                    nodes,
+                    max_file_kb: 0,
+                    tolerances: tol.tolerances,
+                    rtol: tol.rtol,
+                    atol: tol.atol,
+                };
+                check(ctx, &p.pipeline, &p.set, &dir, &args)
+            }
+        }
+    }
+}
 
 /// Options of both commands.
 pub struct BaselineArgs {

@@ -10,6 +10,47 @@ use dragflow_nodes::artifacts::human;
 
 use super::{CliError, CmdResult, Ctx, open_store};
 
+/// `dragflow cache`.
+#[derive(clap::Subcommand)]
+pub enum CacheCmd {
+    /// Rehash every object; remove corrupt ones and the entries that need them.
+    Verify {
+        /// Use the cache beside this pipeline file.
+        pipeline: Option<std::path::PathBuf>,
+    },
+    /// Remove everything the last N runs and the registered lockfiles do not reference.
+    Gc {
+        /// Use the cache beside this pipeline file.
+        pipeline: Option<std::path::PathBuf>,
+        /// How many recent runs to keep.
+        #[arg(long, default_value_t = 10)]
+        keep_runs: usize,
+        /// Only report what would be removed.
+        #[arg(long)]
+        dry_run: bool,
+    },
+    /// Disk usage of the cache.
+    Du {
+        /// Use the cache beside this pipeline file.
+        pipeline: Option<std::path::PathBuf>,
+    },
+}
+
+impl CacheCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        match self {
+            CacheCmd::Verify { pipeline } => verify(ctx, pipeline.as_deref()),
+            CacheCmd::Gc {
+                pipeline,
+                keep_runs,
+                dry_run,
+            } => gc(ctx, pipeline.as_deref(), keep_runs, dry_run),
+            CacheCmd::Du { pipeline } => du(ctx, pipeline.as_deref()),
+        }
+    }
+}
+
 /// `dragflow cache verify`.
 pub fn verify(ctx: &Ctx, pipeline: Option<&Path>) -> CmdResult {
     let store = open_store(ctx, pipeline)?;

@@ -9,6 +9,36 @@ fn esc(s: &str) -> String {
 }
 
 /// `dragflow dag`.
+#[derive(clap::Args)]
+pub struct DagCmd {
+    #[command(flatten)]
+    p: super::args::PipelineArgs,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "dot")]
+    format: DagFormat,
+}
+
+/// `dag --format`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum DagFormat {
+    /// Graphviz.
+    Dot,
+    /// Mermaid flowchart.
+    Mermaid,
+}
+
+impl DagCmd {
+    /// Runs the command.
+    pub fn exec(self) -> CmdResult {
+        dag(
+            &self.p.pipeline,
+            &self.p.set,
+            matches!(self.format, DagFormat::Mermaid),
+        )
+    }
+}
+
+/// Prints the graph of `path` as Graphviz, or Mermaid.
 pub fn dag(path: &Path, sets: &[String], mermaid: bool) -> CmdResult {
     let l = load(path, sets)?;
     let p = &l.pipeline;

@@ -211,6 +211,30 @@ fn compare_output(
 }
 
 /// `dragflow diff`.
+#[derive(clap::Args)]
+pub struct DiffCmd {
+    /// First (A): a lockfile, run record, bundle folder or PIPELINE@N.
+    a: String,
+    /// Second (B).
+    b: String,
+    #[command(flatten)]
+    tol: super::args::TolArgs,
+}
+
+impl DiffCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        let t = Tolerances::from_args(
+            self.tol.tolerances.as_deref(),
+            None,
+            self.tol.rtol,
+            self.tol.atol,
+        )?;
+        diff(ctx, &self.a, &self.b, &t)
+    }
+}
+
+/// Compares two snapshots (see [`DiffCmd`]) with tolerances `tol`.
 pub fn diff(ctx: &Ctx, a: &str, b: &str, tol: &Tolerances) -> CmdResult {
     let (a, b) = (snapshot(ctx, a)?, snapshot(ctx, b)?);
     println!("A: {}\nB: {}", a.label, b.label);

@@ -183,6 +183,20 @@ pub fn choose(
     }
 }
 
+/// `dragflow exec-node`.
+#[derive(clap::Args)]
+pub struct ExecNodeCmd {
+    /// The ticket (written by the controller).
+    ticket: std::path::PathBuf,
+}
+
+impl ExecNodeCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        exec_node(ctx, &self.ticket)
+    }
+}
+
 /// `dragflow exec-node TICKET`: runs one instance from a ticket against the cache (what a
 /// Slurm task runs). Exit 0 when the outcome is written, whether the node failed or not.
 pub fn exec_node(ctx: &Ctx, ticket: &Path) -> CmdResult {

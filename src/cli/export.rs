@@ -52,13 +52,33 @@ pub fn output_key(instance: &str, port: &str) -> String {
     format!("{}/{port}", instance_dir(instance))
 }
 
+/// `dragflow export`.
+#[derive(clap::Args)]
+pub struct ExportCmd {
+    #[command(flatten)]
+    p: super::args::PipelineArgs,
+    #[command(flatten)]
+    args: ExportArgs,
+}
+
+impl ExportCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        export(ctx, &self.p.pipeline, &self.p.set, self.args)
+    }
+}
+
 /// Options of `export`.
+#[derive(clap::Args)]
 pub struct ExportArgs {
-    /// `--to`.
+    /// The bundle folder to create (and DIR.tar.gz beside it).
+    #[arg(long, value_name = "DIR")]
     pub to: PathBuf,
-    /// `--node`: instances or nodes to export besides the final ones.
+    /// Also export this node's or instance's outputs. Repeatable.
+    #[arg(long = "node", value_name = "ID")]
     pub nodes: Vec<String>,
-    /// `--max-artifact-mb`: larger outputs are listed but not copied.
+    /// Outputs larger than this are listed in the README but not copied.
+    #[arg(long, default_value_t = 64.0)]
     pub max_artifact_mb: f64,
 }
 

@@ -31,6 +31,22 @@ pub enum Template {
 }
 
 /// `dragflow init TEMPLATE DIR`.
+#[derive(clap::Args)]
+pub struct InitCmd {
+    /// What to make.
+    template: Template,
+    /// The folder (new, or empty).
+    dir: std::path::PathBuf,
+}
+
+impl InitCmd {
+    /// Runs the command.
+    pub fn exec(self) -> CmdResult {
+        init(self.template, &self.dir)
+    }
+}
+
+/// Makes a project from `template` in `dir`.
 pub fn init(template: Template, dir: &Path) -> CmdResult {
     match template {
         Template::Lab => init_lab(dir),

@@ -48,6 +48,23 @@ struct JsonRun {
 }
 
 /// `dragflow log`.
+#[derive(clap::Args)]
+pub struct LogCmd {
+    /// The pipeline file.
+    pipeline: std::path::PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+impl LogCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        log(ctx, &self.pipeline, self.json)
+    }
+}
+
+/// Lists the recorded runs of the pipeline at `path`.
 pub fn log(ctx: &Ctx, path: &Path, json: bool) -> CmdResult {
     let pipeline = path
         .canonicalize()

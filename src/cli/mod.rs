@@ -1,5 +1,6 @@
 //! Command implementations and what they share: loading, error reporting, the cache.
 
+pub mod args;
 pub mod baseline;
 pub mod cache;
 pub mod dag;

@@ -1,6 +1,25 @@
 //! `dragflow nodes`: the node-kind registry.
 
+use dragflow_engine::types::TypeSpec;
+
 use super::{CliError, CmdResult};
+
+/// `dragflow nodes`.
+#[derive(clap::Args)]
+pub struct NodesCmd {
+    /// A kind name.
+    kind: Option<String>,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+impl NodesCmd {
+    /// Runs the command.
+    pub fn exec(self) -> CmdResult {
+        nodes(self.kind.as_deref(), self.json)
+    }
+}
 
 /// `dragflow nodes [KIND]`.
 pub fn nodes(kind: Option<&str>, json: bool) -> CmdResult {
@@ -26,8 +45,24 @@ pub fn nodes(kind: Option<&str>, json: bool) -> CmdResult {
         )));
     };
     let s = k.spec();
+    // The declared types of the kind's ports, once each, in port order.
+    let mut types: Vec<&TypeSpec> = Vec::new();
+    for p in s.inputs.iter().chain(&s.outputs) {
+        if let Some(t) = reg.types().get(&p.ty)
+            && !types.iter().any(|u| u.name == t.name)
+        {
+            types.push(t);
+        }
+    }
     if json {
-        println!("{}", serde_json::to_string_pretty(s).unwrap_or_default());
+        let mut v = serde_json::to_value(s).unwrap_or_default();
+        if let Some(o) = v.as_object_mut() {
+            o.insert(
+                "types".into(),
+                serde_json::to_value(&types).unwrap_or_default(),
+            );
+        }
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
         return Ok(0);
     }
     println!("{} (version {})\n  {}\n", s.name, s.version, s.summary);
@@ -46,6 +81,9 @@ pub fn nodes(kind: Option<&str>, json: bool) -> CmdResult {
             _ => "",
         };
         println!("  {:<14} {:<18} {}{extra}", p.name, p.ty, p.doc);
+        if !p.columns.is_empty() {
+            println!("                 reads columns {}", p.columns.join(", "));
+        }
     }
     if let Some(t) = &s.any_inputs {
         println!("  <any name>     {t:<18} any number of named inputs");
@@ -81,5 +119,36 @@ pub fn nodes(kind: Option<&str>, json: bool) -> CmdResult {
             p.name, p.ty, p.doc
         );
     }
+    print_types(&types);
     Ok(0)
+}
+
+/// The declarations of the types a kind's ports carry, with the columns of tables.
+fn print_types(types: &[&TypeSpec]) {
+    if types.is_empty() {
+        return;
+    }
+    println!("types:");
+    for t in types {
+        let refines = t
+            .refines
+            .as_deref()
+            .map(|b| format!(" (a {b})"))
+            .unwrap_or_default();
+        println!("  {}{refines}: {}", t.name, t.doc);
+        for c in &t.columns {
+            let unit = if c.unit.is_empty() {
+                String::new()
+            } else {
+                format!(" [{}]", c.unit)
+            };
+            let optional = if c.optional { ", optional" } else { "" };
+            println!(
+                "    {:<20} {}{unit}{optional}  {}",
+                c.name,
+                c.dtype.name(),
+                c.meaning
+            );
+        }
+    }
 }

@@ -12,27 +12,109 @@ use serde::Serialize;
 
 use super::lock::{Lockfile, lockfile_path};
 
+use super::args::{PipelineArgs, SweepDims};
 use super::observer::CliObserver;
 use super::{
     CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load, open_store, pipeline_hash, select,
 };
 
+/// `dragflow run`.
+#[derive(clap::Args)]
+pub struct RunCmd {
+    #[command(flatten)]
+    p: PipelineArgs,
+    #[command(flatten)]
+    args: RunArgs,
+}
+
+impl RunCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        run(ctx, &self.p.pipeline, &self.p.set, self.args)
+    }
+}
+
 /// Options of `run`.
+#[derive(clap::Args)]
 pub struct RunArgs {
-    /// `-j`.
+    /// Parallel jobs (default: all cores).
+    #[arg(short = 'j', long = "jobs")]
     pub jobs: Option<usize>,
-    /// `--force`.
+    /// Recompute this node (all its instances) or instance even if cached. Repeatable.
+    #[arg(long, value_name = "ID")]
     pub force: Vec<String>,
-    /// `--keep-going`.
+    /// After a failure, keep running everything that does not depend on it.
+    #[arg(long)]
     pub keep_going: bool,
-    /// `--json`.
+    /// Print one JSON object describing the run on stdout.
+    #[arg(long)]
     pub json: bool,
-    /// `--lock`.
+    /// Write a lockfile (`<pipeline>.lock.json`) with every key and output hash.
+    #[arg(long)]
     pub lock: bool,
-    /// `--locked`.
+    /// Fail unless every output equals the lockfile's (bit-for-bit reproduction).
+    #[arg(long, conflicts_with = "lock")]
     pub locked: bool,
-    /// `--executor`, `--executor-config`, `--retries`.
+    #[command(flatten)]
     pub executor: super::executor::ExecutorArgs,
+}
+
+/// `dragflow plan`.
+#[derive(clap::Args)]
+pub struct PlanCmd {
+    #[command(flatten)]
+    p: PipelineArgs,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Plan the sweep (the file's `[sweep]`, or --grid/--zip), point by point.
+    #[arg(long)]
+    sweep: bool,
+    #[command(flatten)]
+    dims: SweepDims,
+}
+
+impl PlanCmd {
+    /// Runs the command: a sweep's plan where one is asked for, else the pipeline's.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        if self.sweep || !self.dims.is_empty() {
+            let args = super::sweep::SweepArgs {
+                dims: self.dims,
+                json: self.json,
+                plan: true,
+                ..Default::default()
+            };
+            super::sweep::sweep(ctx, &self.p.pipeline, &self.p.set, args)
+        } else {
+            plan(ctx, &self.p.pipeline, &self.p.set, self.json)
+        }
+    }
+}
+
+/// `dragflow why`.
+#[derive(clap::Args)]
+pub struct WhyCmd {
+    #[command(flatten)]
+    p: PipelineArgs,
+    /// Node or instance id.
+    id: String,
+    /// Compare with this run of `dragflow log` (N, latest, or -K for K runs back)
+    /// instead of each instance's last successful run.
+    #[arg(long, value_name = "N")]
+    run: Option<String>,
+}
+
+impl WhyCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        why(
+            ctx,
+            &self.p.pipeline,
+            &self.p.set,
+            &self.id,
+            self.run.as_deref(),
+        )
+    }
 }
 
 /// The `--json` report of `run` and `plan` (field order as documented).

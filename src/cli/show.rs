@@ -25,6 +25,31 @@ fn split_target(l: &Loaded, target: &str) -> Result<(Vec<usize>, Option<String>)
 }
 
 /// `dragflow show`.
+#[derive(clap::Args)]
+pub struct ShowCmd {
+    #[command(flatten)]
+    p: super::args::PipelineArgs,
+    /// ID or ID.PORT (instances: `track[particle=p017].out`).
+    target: String,
+    /// Write the files into this directory.
+    #[arg(long)]
+    out: Option<std::path::PathBuf>,
+}
+
+impl ShowCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        show(
+            ctx,
+            &self.p.pipeline,
+            &self.p.set,
+            &self.target,
+            self.out.as_deref(),
+        )
+    }
+}
+
+/// `dragflow show`: a summary of the target, or its files written into `out`.
 pub fn show(
     ctx: &Ctx,
     path: &Path,

@@ -24,31 +24,53 @@ use dragflow_nodes::sweep::{Dimension, Metric, NamedTable, PointRow, SweepResult
 use dragflow_nodes::table::{read_table, write_csv, write_table};
 use serde::Serialize;
 
+use super::args::{PipelineArgs, SweepDims};
 use super::observer::CliObserver;
 use super::{CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load, open_store, render};
 
-/// Options of `sweep`.
-#[derive(Default)]
+/// `dragflow sweep`.
+#[derive(clap::Args)]
+pub struct SweepCmd {
+    #[command(flatten)]
+    p: PipelineArgs,
+    #[command(flatten)]
+    args: SweepArgs,
+}
+
+impl SweepCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        sweep(ctx, &self.p.pipeline, &self.p.set, self.args)
+    }
+}
+
+/// Options of `sweep` (and of `plan --sweep`).
+#[derive(clap::Args, Default)]
 pub struct SweepArgs {
-    /// `--grid NODE.PARAM=v1,v2`: crossed dimensions (replace the file's).
-    pub grid: Vec<String>,
-    /// `--zip NODE.PARAM=v1,v2`: dimensions read side by side (replace the file's).
-    pub zip: Vec<String>,
-    /// `--metric NODE.COLUMN` (replace the file's `metrics`).
+    #[command(flatten)]
+    pub dims: SweepDims,
+    /// A metric to tabulate: NODE.COLUMN or NODE.TABLE.COLUMN, optionally
+    /// :mean|sum|min|max|count (replaces the file's `metrics`). Repeatable.
+    #[arg(long = "metric", value_name = "NODE.COLUMN")]
     pub metrics: Vec<String>,
-    /// `-j`.
+    /// Parallel jobs (default: all cores).
+    #[arg(short = 'j', long = "jobs")]
     pub jobs: Option<usize>,
-    /// `--out`.
+    /// Results folder (default: `<pipeline>.sweep/` beside the pipeline file).
+    #[arg(long)]
     pub out: Option<PathBuf>,
-    /// `--fail-fast`: stop the whole sweep at the first failure.
+    /// Stop the whole sweep at the first failure (default: the other points go on).
+    #[arg(long)]
     pub fail_fast: bool,
-    /// `--json`.
+    /// Print one JSON object on stdout.
+    #[arg(long)]
     pub json: bool,
-    /// `--plan`: what would run, per point.
+    /// Only show what would run, per point.
+    #[arg(long)]
     pub plan: bool,
-    /// `--executor`, `--executor-config`, `--retries`.
+    #[command(flatten)]
     pub executor: super::executor::ExecutorArgs,
-    /// How the results are summarised and drawn.
+    #[command(flatten)]
     pub summary: SummaryArgs,
 }
 
@@ -139,7 +161,7 @@ struct Prepared {
 
 fn dims_of(base: &Loaded, args: &SweepArgs) -> Result<(Vec<SweepDim>, Vec<SweepDim>), CliError> {
     let p = &base.pipeline;
-    if args.grid.is_empty() && args.zip.is_empty() {
+    if args.dims.is_empty() {
         return Ok(if p.sweep_settings.zip {
             (Vec::new(), p.sweep.clone())
         } else {
@@ -159,8 +181,8 @@ fn dims_of(base: &Loaded, args: &SweepArgs) -> Result<(Vec<SweepDim>, Vec<SweepD
             })
             .collect()
     };
-    let grid = parse(&args.grid);
-    let zip = parse(&args.zip);
+    let grid = parse(&args.dims.grid);
+    let zip = parse(&args.dims.zip);
     if !diags.is_empty() {
         return Err(CliError::bad_input(render(&diags)));
     }

@@ -23,6 +23,38 @@ use super::lock::{Lockfile, lockfile_path};
 use super::observer::CliObserver;
 use super::{CliError, CmdResult, Ctx, EXIT_FAILED, cache_dir};
 
+/// `dragflow verify`.
+#[derive(clap::Args)]
+pub struct VerifyCmd {
+    /// Pipeline file, lockfile or bundle folder.
+    target: PathBuf,
+    /// Parallel jobs (default: all cores).
+    #[arg(short = 'j', long = "jobs")]
+    jobs: Option<usize>,
+    /// Also accept outputs within this relative tolerance (besides the kinds' own).
+    #[arg(long, default_value_t = 0.0)]
+    rtol: f64,
+    /// Also accept outputs within this absolute tolerance.
+    #[arg(long, default_value_t = 0.0)]
+    atol: f64,
+    /// Recompute into this folder and keep it (default: a temporary one, removed).
+    #[arg(long, value_name = "DIR")]
+    keep_cache: Option<PathBuf>,
+}
+
+impl VerifyCmd {
+    /// Runs the command.
+    pub fn exec(self, ctx: &Ctx) -> CmdResult {
+        let tolerance = super::tolerances::checked(self.rtol, self.atol)?;
+        let args = VerifyArgs {
+            jobs: self.jobs,
+            tolerance,
+            keep_cache: self.keep_cache,
+        };
+        verify(ctx, &self.target, args)
+    }
+}
+
 /// Options of `verify`.
 pub struct VerifyArgs {
     /// `-j`.

@@ -472,8 +472,11 @@ extern "C" fn forward_and_die(signal: libc::c_int) {
 }
 
 /// Installs [`forward_and_die`] for SIGINT and SIGTERM once, where no other handler is
-/// installed.
-fn install_forwarding() {
+/// installed. A process-wide policy, so the program decides it (the `dragflow` binary
+/// calls this at its start), not the library behind its back; without it, a Ctrl-C
+/// stops dragflow but not the commands of running `exec` nodes, which sit in process
+/// groups of their own.
+pub fn install_signal_forwarding() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         for signal in [libc::SIGINT, libc::SIGTERM] {
@@ -498,7 +501,6 @@ struct LiveGroup(Option<usize>);
 
 impl LiveGroup {
     fn register(pgid: u32) -> LiveGroup {
-        install_forwarding();
         let g = i32::try_from(pgid).unwrap_or(0);
         LiveGroup(LIVE_GROUPS.iter().position(|slot| {
             slot.compare_exchange(
