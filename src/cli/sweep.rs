@@ -62,12 +62,12 @@ pub struct SweepArgs {
     /// Stop the whole sweep at the first failure (default: the other points go on).
     #[arg(long)]
     pub fail_fast: bool,
-    /// Print one JSON object on stdout.
-    #[arg(long)]
-    pub json: bool,
     /// Only show what would run, per point.
     #[arg(long)]
     pub plan: bool,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
     #[command(flatten)]
     pub executor: super::executor::ExecutorArgs,
     #[command(flatten)]
