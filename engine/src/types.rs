@@ -169,6 +169,22 @@ impl TypeTable {
         out
     }
 
+    /// The columns of a table of type `name`: its own, then those of the types it
+    /// refines (a refinement inherits its base's columns and may add to them); empty
+    /// where none declares any.
+    pub fn columns(&self, name: &str) -> Vec<&ColumnSpec> {
+        let mut out: Vec<&ColumnSpec> = Vec::new();
+        let chain = std::iter::once(name).chain(self.ancestors(name));
+        for t in chain.filter_map(|n| self.types.get(n)) {
+            for c in &t.columns {
+                if !out.iter().any(|o| o.name == c.name) {
+                    out.push(c);
+                }
+            }
+        }
+        out
+    }
+
     /// Whether `sub` reaches `base` through types that are each fed by their base.
     fn fed_from(&self, sub: &str, base: &str) -> bool {
         let mut at = sub;
@@ -207,14 +223,14 @@ impl TypeTable {
         produced: &str,
         needed: &'a [String],
     ) -> Option<Vec<&'a str>> {
-        let t = self.types.get(produced)?;
-        if t.columns.is_empty() {
+        let columns = self.columns(produced);
+        if columns.is_empty() {
             return None;
         }
         Some(
             needed
                 .iter()
-                .filter(|n| t.column_named(n).is_none_or(|c| c.optional))
+                .filter(|n| !columns.iter().any(|c| c.name == **n && !c.optional))
                 .map(String::as_str)
                 .collect(),
         )
@@ -270,6 +286,22 @@ mod tests {
             Some(vec!["vy_mps", "z_m"])
         );
         assert_eq!(t.missing_columns("Table", &need(&["anything"])), None);
+        // A refinement inherits its base's columns.
+        assert_eq!(
+            t.missing_columns("SmoothPath", &need(&["t_s"])),
+            Some(vec![])
+        );
+        assert_eq!(
+            t.missing_columns("SmoothPath", &need(&["t_s", "omega"])),
+            Some(vec!["omega"])
+        );
+        let names = |ty: &str| {
+            t.columns(ty)
+                .iter()
+                .map(|c| c.name.clone())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(names("SmoothPath"), ["t_s", "z_m"]);
         assert_eq!(t.missing_columns("Undeclared", &need(&["x"])), None);
     }
 

@@ -371,11 +371,12 @@ fn dtype_of(d: &DataType) -> Option<DType> {
 /// How `df`'s columns differ from the declaration of `ty` (empty: they agree; also
 /// where `ty` declares no columns).
 pub fn schema_differences(ty: &str, df: &DataFrame) -> Vec<String> {
-    let Some(spec) = table().get(ty).filter(|s| !s.columns.is_empty()) else {
+    let columns = table().columns(ty);
+    if columns.is_empty() {
         return Vec::new();
-    };
+    }
     let mut out = Vec::new();
-    for c in &spec.columns {
+    for c in &columns {
         match df.column(&c.name) {
             Err(_) if c.optional => {}
             Err(_) => out.push(format!("column `{}` is missing", c.name)),
@@ -392,7 +393,7 @@ pub fn schema_differences(ty: &str, df: &DataFrame) -> Vec<String> {
         }
     }
     for name in df.get_column_names() {
-        if spec.column_named(name).is_none() {
+        if !columns.iter().any(|c| c.name == name.as_str()) {
             out.push(format!("column `{name}` is not declared"));
         }
     }

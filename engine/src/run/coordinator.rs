@@ -45,14 +45,16 @@ pub fn execute(
     executor: &dyn Executor,
     observer: &dyn Observer,
 ) -> RunOutcome {
-    let mut walk = Walk::new(graph, observer);
+    let mut walk = Walk::new(graph, observer, executor.computes_nothing());
     let (tx, rx) = mpsc::channel();
     let mut running = 0usize;
     let mut stop = false;
     loop {
         while let Some(i) = (!stop).then(|| walk.ready.pop_first()).flatten() {
             let Some(inputs) = walk.inputs_of(i) else {
-                walk.record_waiting(i);
+                if walk.record_waiting(i) && !opts.keep_going {
+                    stop = true;
+                }
                 continue;
             };
             let inst = &graph.instances[i];
@@ -105,10 +107,12 @@ struct Walk<'a> {
     records: Vec<Option<NodeRecord>>,
     outputs: Vec<Option<BTreeMap<String, Artifact>>>,
     errors: BTreeMap<usize, NodeError>,
+    /// A dry run: nothing is computed, outputs are known only where cached or scanned.
+    dry: bool,
 }
 
 impl<'a> Walk<'a> {
-    fn new(graph: &'a Graph, observer: &'a dyn Observer) -> Walk<'a> {
+    fn new(graph: &'a Graph, observer: &'a dyn Observer, dry: bool) -> Walk<'a> {
         let n = graph.instances.len();
         let pending: Vec<usize> = graph
             .instances
@@ -129,6 +133,7 @@ impl<'a> Walk<'a> {
             records: vec![None; n],
             outputs: vec![None; n],
             errors: BTreeMap::new(),
+            dry,
         }
     }
 
@@ -156,9 +161,11 @@ impl<'a> Walk<'a> {
         Some(inputs)
     }
 
-    /// Records instance `i` as waiting on an upstream that finished without outputs (in
-    /// a dry run: one that would run), and releases its dependents, which wait on it.
-    fn record_waiting(&mut self, i: usize) {
+    /// Records instance `i`, whose upstream finished without the output it needs. In a
+    /// dry run the upstream would run: `i` waits on it, and so do its dependents. In a
+    /// real run the upstream's result lacks a port its kind declares (a cache entry of
+    /// another version of the kind, say): `i` fails, naming it. Whether it is a failure.
+    fn record_waiting(&mut self, i: usize) -> bool {
         let upstream = self.graph.instances[i]
             .inputs
             .iter()
@@ -170,11 +177,25 @@ impl<'a> Walk<'a> {
             })
             .map(|s| self.graph.instances[s.instance].id.clone())
             .unwrap_or_default();
+        if !self.dry {
+            let e = NodeError::new(format!(
+                "upstream {upstream} finished without the output this node reads; rerun it with --force {upstream}"
+            ));
+            let mut rec = blank_record(self.graph, i, Status::Failed);
+            rec.reason = e.message.clone();
+            return self.accept(JobResult {
+                index: i,
+                record: rec,
+                outputs: BTreeMap::new(),
+                error: Some(e),
+            });
+        }
         let mut rec = blank_record(self.graph, i, Status::WouldRun);
         rec.reason = format!("upstream {upstream} will run");
         self.observer.finished(&rec, None);
         self.records[i] = Some(rec);
         self.release_dependents(i);
+        false
     }
 
     /// Takes a result in; whether it is a failure.

@@ -35,4 +35,10 @@ pub trait Executor {
     fn runs_inline(&self) -> bool {
         false
     }
+
+    /// Whether this executor computes nothing (a plan): an instance whose upstream comes
+    /// back without outputs is then waiting on it ("would run"), not a failure.
+    fn computes_nothing(&self) -> bool {
+        false
+    }
 }

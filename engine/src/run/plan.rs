@@ -49,6 +49,10 @@ impl Executor for DryRun<'_> {
     fn runs_inline(&self) -> bool {
         true
     }
+
+    fn computes_nothing(&self) -> bool {
+        true
+    }
 }
 
 /// What a run would do with `job`.

@@ -28,9 +28,12 @@ fn depth_key(y_m: f64) -> i64 {
     (y_m * 1e6).round() as i64
 }
 
-/// The mean of the finite values of a non-empty list (NaN when none is finite).
+/// The mean of every value, NaN included: unlike [`crate::stats::mean`], a frame
+/// without a truth value (c_D is NaN where the silhouette area is 0) must make the figure
+/// NaN rather than drop out, so that the measured and the true means stay over the same
+/// frames.
 fn mean(v: &[f64]) -> f64 {
-    crate::stats::mean(v.iter().copied()).unwrap_or(f64::NAN)
+    v.iter().sum::<f64>() / v.len() as f64
 }
 
 /// `position_*` keys: per true depth of the static sphere (the truth's depths, whether

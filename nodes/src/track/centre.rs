@@ -21,7 +21,7 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 use super::TRACK;
 use super::velocity::row_velocities;
 use crate::matching::ORIENTATIONS;
-use crate::table::{Columns, TABLE_FILE};
+use crate::table::{Columns, TABLE_FILE, write_table};
 
 /// The `track.centre` kind.
 pub struct TrackCentre {
@@ -168,6 +168,9 @@ impl NodeKind for TrackCentre {
         let col = |v: &[Option<Vector3<f64>>], axis: usize| -> Vec<f64> {
             v.iter().map(|x| x.map_or(f64::NAN, |x| x[axis])).collect()
         };
+        // A track that already differs from the declared columns (an `exec` node's, say)
+        // is passed on with its own columns; one that conforms must still conform.
+        let conforming = crate::types::schema_differences(TRACK, &track.df).is_empty();
         let mut df: DataFrame = track.df.clone();
         let mut set = |name: &str, c: Column| -> Result<(), NodeError> {
             df.with_column(c.with_name(name.into()))
@@ -196,7 +199,12 @@ impl NodeKind for TrackCentre {
             ),
         )?;
         set("reason", Column::new("".into(), reason))?;
-        crate::types::write_typed_table(TRACK, &mut df, &ctx.out_dir("track")?.join(TABLE_FILE))
+        let path = ctx.out_dir("track")?.join(TABLE_FILE);
+        if conforming {
+            crate::types::write_typed_table(TRACK, &mut df, &path)
+        } else {
+            write_table(&mut df, &path)
+        }
     }
 }
 
