@@ -122,11 +122,6 @@ impl TypeSpec {
         }
         self
     }
-
-    /// The column called `name`.
-    pub fn column_named(&self, name: &str) -> Option<&ColumnSpec> {
-        self.columns.iter().find(|c| c.name == name)
-    }
 }
 
 /// The declared types, by name.
