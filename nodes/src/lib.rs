@@ -18,8 +18,8 @@ pub mod frames;
 pub mod image;
 pub mod matching;
 pub mod mesh;
-pub mod plot;
-mod ply;
+#[cfg(test)]
+mod ply_readers;
 pub mod pointcloud;
 pub mod render;
 pub mod report;
@@ -29,8 +29,6 @@ pub(crate) mod stats;
 pub mod sweep;
 pub mod synth;
 pub mod table;
-#[cfg(test)]
-mod test_random;
 pub mod track;
 pub mod types;
 

@@ -453,7 +453,7 @@ fn clip(r: &Rect, w: u32, h: u32) -> Rect {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_random::Lcg;
+    use dragflow_geometry::test_random::Lcg;
 
     /// A noisy dark image with bright discs of several grey levels, a lone bright
     /// pixel and a one-pixel line: outlines at every sub-pixel offset.

@@ -151,7 +151,7 @@ mod tests {
     use super::*;
     use crate::mesh::shapes;
     use crate::render::descriptors::Moments;
-    use crate::test_random::Lcg;
+    use dragflow_geometry::test_random::Lcg;
     use rand_core::SeedableRng;
 
     #[test]

@@ -364,7 +364,7 @@ pub fn refine(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_random::Lcg;
+    use dragflow_geometry::test_random::Lcg;
 
     #[test]
     fn coarse_pixels_are_the_largest_power_of_two_within_the_spacing() {

@@ -553,7 +553,7 @@ pub fn load(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::test_random::Lcg;
+    use dragflow_geometry::test_random::Lcg;
     use nalgebra::UnitQuaternion;
 
     fn random_mask(rng: &mut Lcg, w: usize, h: usize) -> Mask {

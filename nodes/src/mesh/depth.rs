@@ -22,11 +22,11 @@
 
 use serde_json::{Map, Value, json};
 
-use super::poisson::{
+use dragflow_geometry::cloud::clean::{estimate_noise, median_spacing};
+use dragflow_geometry::cloud::kdtree::KdTree;
+use dragflow_geometry::mesh::poisson::{
     FILTER_PASSES, MAX_FILTER_PASSES, PASS_VARIANCE, SPLAT_VARIANCE, cell_of, largest_extent,
 };
-use crate::pointcloud::clean::{estimate_noise, median_spacing};
-use crate::pointcloud::kdtree::KdTree;
 
 /// Neighbours of the noise estimate (enough to span a noisy layer as thick as the
 /// spacing; see [`estimate_noise`]).
@@ -141,12 +141,12 @@ pub fn filter_passes(cell: f64, noise: f64, spacing: f64, factor: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mesh::poisson::cell_size;
+    use dragflow_geometry::mesh::poisson::cell_size;
     use nalgebra::Vector3;
 
     /// A unit-sphere cloud with normal noise `sigma`.
     fn sphere(n: usize, sigma: f64) -> Vec<Vector3<f64>> {
-        let mut rng = crate::test_random::Lcg(17);
+        let mut rng = dragflow_geometry::test_random::Lcg(17);
         (0..n)
             .map(|_| {
                 let d = loop {

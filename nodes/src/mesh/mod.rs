@@ -1,28 +1,25 @@
-//! Particle meshes: the triangle mesh and its integrals (`trimesh`), mesh files (`ply`,
-//! `formats`), the simulator's shapes (`shapes`), the `Mesh` artifact (`particle`),
-//! surface reconstruction (`poisson` with `isosurface`, `pivot` with `sheet`), and the
-//! kinds `synth.shape` (`kind`), `mesh.reconstruct`, `mesh.scale`, `mesh.import` and
-//! `mesh.properties`.
+//! Particle meshes: mesh files (`ply`, `formats`), the simulator's shapes (`shapes`),
+//! the `Mesh` artifact (`particle`), the choice of reconstruction depth (`depth`), and
+//! the kinds `synth.shape` (`kind`), `mesh.reconstruct`, `mesh.scale`, `mesh.import` and
+//! `mesh.properties`. The triangle mesh and the reconstruction algorithms are
+//! `dragflow_geometry::mesh`; the mesh type is re-exported here, where the artifacts
+//! that hold it are.
 
-pub mod collapse;
 mod depth;
 pub mod formats;
 mod import;
-pub mod isosurface;
 mod kind;
-mod lattice;
 mod particle;
-pub mod pivot;
 mod ply;
-pub mod poisson;
 mod properties;
 mod reconstruct;
 mod scale;
 pub mod shapes;
-pub mod sheet;
 pub mod targets;
-mod trimesh;
 
+pub use dragflow_geometry::mesh::{
+    Topology, TriMesh, VolumeIntegrals, cauchy_area, fill_triangle, silhouette_area,
+};
 pub use import::MeshImport;
 pub use kind::SynthShape;
 pub use particle::{
@@ -34,6 +31,3 @@ pub use properties::{GEOMETRY, GEOMETRY_FILE, Geometry, MeshProperties, geometry
 pub use reconstruct::{MeshReconstruct, largest_component};
 pub use scale::MeshScale;
 pub use targets::{SphereFit, Target, find_target, find_targets_by_colour, fit_sphere};
-pub use trimesh::{
-    Topology, TriMesh, VolumeIntegrals, cauchy_area, fill_triangle, silhouette_area,
-};

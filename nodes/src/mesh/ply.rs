@@ -5,7 +5,7 @@
 use nalgebra::Vector3;
 
 use super::TriMesh;
-use crate::ply::{
+use dragflow_geometry::ply::{
     Body, BodyError, BodyProblem, Element, Header, HeaderError, HeaderProblem, Kind, Place, Record,
     RoomError, scalar_index,
 };

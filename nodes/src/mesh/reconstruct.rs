@@ -11,14 +11,14 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 use super::TriMesh;
 use super::depth::{choose_resolution, filter_passes, noise_and_spacing};
 use super::particle::{MESH, MeshInfo, write_mesh_artifact};
-use super::pivot::ball_pivot;
-use super::poisson::{
+use crate::pointcloud::{POINT_CLOUD, Units, load_cloud};
+use dragflow_geometry::cloud::clean::median_spacing;
+use dragflow_geometry::cloud::kdtree::KdTree;
+use dragflow_geometry::mesh::pivot::ball_pivot;
+use dragflow_geometry::mesh::poisson::{
     FILTER_PASSES, MAX_FILTER_PASSES, PoissonSettings, cell_size, reconstruct_with,
 };
-use super::sheet::{repair_sheet, thicken};
-use crate::pointcloud::clean::median_spacing;
-use crate::pointcloud::kdtree::KdTree;
-use crate::pointcloud::{POINT_CLOUD, Units, load_cloud};
+use dragflow_geometry::mesh::sheet::{repair_sheet, thicken};
 
 /// The default of `depth_factor`: the Poisson cell in units of √(noise × spacing).
 /// Chosen on the validation's cube (seed 21) across 0.02 … 0.15 mm of noise, where

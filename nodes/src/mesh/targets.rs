@@ -9,8 +9,8 @@ use nalgebra::{DMatrix, DVector, Vector3};
 use serde_json::{Value, json};
 
 use crate::pointcloud::PointCloud;
-use crate::pointcloud::clean::{cluster_roots, largest_cluster, median_spacing};
-use crate::pointcloud::kdtree::KdTree;
+use dragflow_geometry::cloud::clean::{cluster_roots, largest_cluster, median_spacing};
+use dragflow_geometry::cloud::kdtree::KdTree;
 
 /// Fewest points a target may have.
 pub const MIN_TARGET_POINTS: usize = 20;
@@ -321,7 +321,7 @@ mod tests {
 
     /// Uniform draws in (−0.5, 0.5) from the shared test generator.
     fn lcg(seed: u64) -> impl FnMut() -> f64 {
-        let mut g = crate::test_random::Lcg(seed);
+        let mut g = dragflow_geometry::test_random::Lcg(seed);
         move || g.uniform() - 0.5
     }
 

@@ -9,12 +9,12 @@ use serde_json::{Map, Value, json};
 
 use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
 
-use super::clean::{
+use super::cloud::{POINT_CLOUD, PointCloud, StepRecord, load_cloud, write_cloud_artifact};
+use dragflow_geometry::cloud::clean::{
     Orientation, estimate_dark_threshold, estimate_normals, largest_cluster, median_spacing,
     remove_dark, remove_statistical_outliers, voxel_downsample,
 };
-use super::cloud::{POINT_CLOUD, PointCloud, StepRecord, load_cloud, write_cloud_artifact};
-use super::kdtree::KdTree;
+use dragflow_geometry::cloud::kdtree::KdTree;
 
 /// The `pointcloud.clean` kind.
 pub struct PointcloudClean {
@@ -207,7 +207,7 @@ fn clean(p: &Params, mut cloud: PointCloud) -> Result<(PointCloud, Vec<StepRecor
             corner(&p.crop_max, "crop_max")?,
         );
         let before = cloud.len();
-        cloud = super::clean::crop(&cloud, &lo, &hi);
+        cloud = dragflow_geometry::cloud::clean::crop(&cloud, &lo, &hi);
         rec.record("crop", before, &cloud, Map::new());
     }
     let empty = |c: &PointCloud, after: &str| {
@@ -269,7 +269,8 @@ fn clean(p: &Params, mut cloud: PointCloud) -> Result<(PointCloud, Vec<StepRecor
     }
     if p.smooth_k > 0 {
         let n = cloud.len();
-        cloud = super::clean::project_to_planes(&cloud, &tree, p.smooth_k as usize);
+        cloud =
+            dragflow_geometry::cloud::clean::project_to_planes(&cloud, &tree, p.smooth_k as usize);
         rec.record("smooth", n, &cloud, detail(&[("k", json!(p.smooth_k))]));
         tree = KdTree::new(&cloud.positions);
     }

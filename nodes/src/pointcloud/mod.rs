@@ -1,9 +1,8 @@
-//! Point clouds: the `PointCloud` artifact (`cloud`), the neighbour index (`kdtree`),
-//! the cleanup steps (`clean`) and the `pointcloud.clean` kind (`kind`).
+//! Point clouds: the `PointCloud` artifact (`cloud`) and the `pointcloud.clean` kind
+//! (`kind`). The cloud in memory, its cleanup steps and the k-d tree are
+//! `dragflow_geometry::cloud`.
 
-pub mod clean;
 pub mod cloud;
-pub mod kdtree;
 mod kind;
 
 pub use cloud::{

@@ -474,7 +474,7 @@ mod tests {
 
     #[test]
     fn the_quick_ceiling_is_the_ceiling() {
-        let mut rng = crate::test_random::Lcg(2);
+        let mut rng = dragflow_geometry::test_random::Lcg(2);
         let mut values = vec![
             0.0,
             -0.0,

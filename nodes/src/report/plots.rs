@@ -8,9 +8,9 @@ use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, Par
 
 use crate::coeffs::COEFFICIENTS;
 use crate::coeffs::distributions::DISTRIBUTIONS;
-use crate::plot::charts::{self, Bar, BoxStat, HistPanel, Series};
-use crate::plot::png::svg_to_png;
 use crate::table::Columns;
+use dragflow_plot::charts::{self, Bar, BoxStat, HistPanel, Series};
+use dragflow_plot::png::svg_to_png;
 
 /// Artifact type of a set of plots.
 pub const PLOTS: &str = "Plots";

@@ -8,10 +8,10 @@
 //! COLMAP writes: binary little endian, `float` position and normal, `uchar` colour,
 //! leaving out the normals or colours the cloud does not have, as COLMAP does.
 
-use crate::ply::{
+use crate::sfm::error::ColmapError;
+use dragflow_geometry::ply::{
     Body, BodyError, Element, Format, Header, HeaderError, Place, PointLayout, Record,
 };
-use crate::sfm::error::ColmapError;
 
 /// A dense point cloud: positions, with normals and colours if the file has them.
 #[derive(Clone, Debug, PartialEq, Default)]

@@ -7,7 +7,7 @@
 
 use super::labels::metric_label;
 use super::results::{SweepResults, value_of, value_text};
-use crate::plot::multiples::{Multiples, Panel, small_multiples, wants_log_x};
+use dragflow_plot::multiples::{Multiples, Panel, small_multiples, wants_log_x};
 
 /// The x dimension (the first numeric one) of a sweep, if any.
 pub fn x_dimension(r: &SweepResults<'_>) -> Option<usize> {

@@ -1,6 +1,6 @@
-//! The one PLY reader of the project: the mesh reader (`mesh::ply`), the dense-cloud
-//! reader (`sfm::fused_ply`) and the point-cloud artifact reader (`pointcloud::cloud`)
-//! all parse through it, so they accept the same files.
+//! The one PLY parser of the project: dragflow-nodes' mesh reader, dense-cloud reader
+//! (COLMAP's `fused.ply`) and point-cloud artifact reader all parse through it, so they
+//! accept the same files (their agreement is tested there, in `ply_readers`).
 //!
 //! It takes any PLY 1.0 file: LF or CRLF header lines, comments and `obj_info`, elements
 //! in any order, ASCII, binary little-endian or binary big-endian bodies, scalar and
@@ -19,16 +19,14 @@
 mod body;
 mod header;
 mod points;
-#[cfg(test)]
-mod tests;
 
-pub(crate) use body::{Body, BodyError, BodyProblem, Place, Record, RoomError};
-pub(crate) use header::{Element, Format, Header, HeaderError, HeaderProblem, Kind};
-pub(crate) use points::{PointLayout, scalar_index};
+pub use body::{Body, BodyError, BodyProblem, Place, Record, RoomError};
+pub use header::{Element, Format, Header, HeaderError, HeaderProblem, Kind};
+pub use points::{PointLayout, scalar_index};
 
 /// A PLY scalar type.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Scalar {
+pub enum Scalar {
     /// `char` / `int8`.
     I8,
     /// `uchar` / `uint8`.
@@ -49,7 +47,7 @@ pub(crate) enum Scalar {
 
 impl Scalar {
     /// The type named `name` in a PLY header (both spellings).
-    pub(crate) fn from_name(name: &str) -> Option<Self> {
+    pub fn from_name(name: &str) -> Option<Self> {
         Some(match name {
             "char" | "int8" => Scalar::I8,
             "uchar" | "uint8" => Scalar::U8,
@@ -64,7 +62,7 @@ impl Scalar {
     }
 
     /// Bytes of one value.
-    pub(crate) fn size(self) -> usize {
+    pub fn size(self) -> usize {
         match self {
             Scalar::I8 | Scalar::U8 => 1,
             Scalar::I16 | Scalar::U16 => 2,
@@ -74,13 +72,13 @@ impl Scalar {
     }
 
     /// Whether the type is floating point.
-    pub(crate) fn is_float(self) -> bool {
+    pub fn is_float(self) -> bool {
         matches!(self, Scalar::F32 | Scalar::F64)
     }
 
     /// Decodes the first `self.size()` bytes of `b` (missing bytes read as zero; the
     /// body reader never passes fewer).
-    pub(crate) fn decode(self, b: &[u8], endian: Endian) -> f64 {
+    pub fn decode(self, b: &[u8], endian: Endian) -> f64 {
         fn arr<const N: usize>(b: &[u8], endian: Endian) -> [u8; N] {
             let mut a = [0u8; N];
             for (dst, src) in a.iter_mut().zip(b) {
@@ -106,7 +104,7 @@ impl Scalar {
 
 /// Byte order of a binary PLY body.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Endian {
+pub enum Endian {
     /// `binary_little_endian`.
     Little,
     /// `binary_big_endian`.

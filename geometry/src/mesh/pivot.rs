@@ -24,8 +24,8 @@ use std::f64::consts::TAU;
 
 use nalgebra::Vector3;
 
+use crate::cloud::kdtree::KdTree;
 use crate::mesh::TriMesh;
-use crate::pointcloud::kdtree::KdTree;
 
 /// Relative tolerance of the empty-ball test: a point is inside a ball of radius r only
 /// when it is closer than r·√(1 − EMPTY_TOL) to the centre, so that co-circular points

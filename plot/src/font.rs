@@ -8,7 +8,7 @@ use std::sync::OnceLock;
 use ttf_parser::{Face, OutlineBuilder};
 
 /// DejaVu Sans, cut down to the characters the plots use (assets/fonts/README.md).
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans-subset.ttf");
+static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans-subset.ttf");
 
 fn face() -> Option<&'static Face<'static>> {
     static FACE: OnceLock<Option<Face<'static>>> = OnceLock::new();

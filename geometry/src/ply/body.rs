@@ -8,7 +8,7 @@ use super::{Endian, Scalar};
 /// A place in the file, for messages: a byte offset from the start of the file (binary
 /// bodies) or a 1-based line of the file (ASCII bodies).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Place {
+pub enum Place {
     /// A 0-based byte offset.
     Byte(usize),
     /// A 1-based line.
@@ -26,7 +26,7 @@ impl fmt::Display for Place {
 
 /// An element whose declared count the rest of the body cannot hold.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct RoomError {
+pub struct RoomError {
     /// The fewest bytes one item takes (`Element::min_size`).
     pub min_size: usize,
     /// The bytes left in the body where the element starts.
@@ -35,7 +35,7 @@ pub(crate) struct RoomError {
 
 /// What went wrong inside the body.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) enum BodyProblem {
+pub enum BodyProblem {
     /// The body ends before the value.
     Truncated,
     /// An ASCII value (given) is not a number.
@@ -48,7 +48,7 @@ pub(crate) enum BodyProblem {
 
 /// A body error: which value of which item, where, and what is wrong.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct BodyError {
+pub struct BodyError {
     /// The element's name.
     pub element: String,
     /// The element's declared count.
@@ -69,7 +69,7 @@ pub(crate) struct BodyError {
 
 impl BodyError {
     /// "3 vertices declared but the file holds only 2", or the same for another element.
-    pub(crate) fn shortfall(&self) -> String {
+    pub fn shortfall(&self) -> String {
         if self.element == "vertex" {
             format!(
                 "{} vertices declared but the file holds only {}",
@@ -84,7 +84,7 @@ impl BodyError {
     }
 
     /// The problem in words, without its place.
-    pub(crate) fn message(&self) -> String {
+    pub fn message(&self) -> String {
         let what = format!(
             "property '{}' of {} {}",
             self.property, self.element, self.item
@@ -105,7 +105,7 @@ impl BodyError {
 /// One item's values, reused from item to item so that a body of millions of items
 /// allocates once.
 #[derive(Clone, Debug)]
-pub(crate) struct Record {
+pub struct Record {
     /// Per property: a scalar's value, or a list's length.
     pub values: Vec<f64>,
     /// Per property: the items of a list the caller keeps (empty otherwise).
@@ -120,7 +120,7 @@ pub(crate) struct Record {
 impl Record {
     /// A record for items of `el`, keeping the items of the lists `keep` picks (the
     /// others are skipped without decoding).
-    pub(crate) fn new(el: &Element, keep: impl Fn(&Property) -> bool) -> Record {
+    pub fn new(el: &Element, keep: impl Fn(&Property) -> bool) -> Record {
         let n = el.properties.len();
         Record {
             values: vec![0.0; n],
@@ -132,21 +132,21 @@ impl Record {
     }
 
     /// The value of property `i`, NaN when the element has no such property.
-    pub(crate) fn value(&self, i: Option<usize>) -> f64 {
+    pub fn value(&self, i: Option<usize>) -> f64 {
         i.and_then(|i| self.values.get(i))
             .copied()
             .unwrap_or(f64::NAN)
     }
 
     /// The kept items of list property `i` (empty when there is none).
-    pub(crate) fn list(&self, i: Option<usize>) -> &[f64] {
+    pub fn list(&self, i: Option<usize>) -> &[f64] {
         i.and_then(|i| self.lists.get(i)).map_or(&[], Vec::as_slice)
     }
 }
 
 /// A cursor over the body: elements are read or skipped in file order.
 #[derive(Clone, Debug)]
-pub(crate) struct Body<'a> {
+pub struct Body<'a> {
     /// The whole file, so that offsets count from its start.
     bytes: &'a [u8],
     body_start: usize,
@@ -161,7 +161,7 @@ pub(crate) struct Body<'a> {
 
 impl<'a> Body<'a> {
     /// A cursor at the start of the body of `bytes`, whose header is `header`.
-    pub(crate) fn new(bytes: &'a [u8], header: &Header) -> Body<'a> {
+    pub fn new(bytes: &'a [u8], header: &Header) -> Body<'a> {
         let body_start = header.body_start.min(bytes.len());
         Body {
             bytes,
@@ -174,7 +174,7 @@ impl<'a> Body<'a> {
     }
 
     /// Where the cursor is: the next byte, or the line of the last token read.
-    pub(crate) fn place(&self) -> Place {
+    pub fn place(&self) -> Place {
         match self.format {
             Format::Binary(_) => Place::Byte(self.pos),
             Format::Ascii => Place::Line(self.last_line),
@@ -182,7 +182,7 @@ impl<'a> Body<'a> {
     }
 
     /// The unread bytes.
-    pub(crate) fn remaining(&self) -> usize {
+    pub fn remaining(&self) -> usize {
         self.bytes.len().saturating_sub(self.pos)
     }
 
@@ -190,7 +190,7 @@ impl<'a> Body<'a> {
     /// `el.min_size` bytes. Callers call it before they reserve memory for the items,
     /// so a corrupt count fails here, at once; an element without properties takes no
     /// bytes whatever its count.
-    pub(crate) fn check_room(&self, el: &Element) -> Result<(), RoomError> {
+    pub fn check_room(&self, el: &Element) -> Result<(), RoomError> {
         let min_size = el.min_size(self.format);
         let left = self.remaining();
         // In ASCII the last value of the body needs no separator after it.
@@ -207,12 +207,12 @@ impl<'a> Body<'a> {
     /// The error that reading `el` from here ends with, found by skipping (which
     /// allocates nothing and stops where the body runs out); `None` if it fits. For
     /// callers that word a failed `check_room` as "declared N but the file holds k".
-    pub(crate) fn locate_end(&self, el: &Element) -> Option<Box<BodyError>> {
+    pub fn locate_end(&self, el: &Element) -> Option<Box<BodyError>> {
         self.clone().skip(el).err()
     }
 
     /// Skips every item of `el`, decoding only list counts.
-    pub(crate) fn skip(&mut self, el: &Element) -> Result<(), Box<BodyError>> {
+    pub fn skip(&mut self, el: &Element) -> Result<(), Box<BodyError>> {
         let Some(first) = el.properties.first() else {
             return Ok(()); // No properties: no bytes, however large the count.
         };
@@ -239,7 +239,7 @@ impl<'a> Body<'a> {
     }
 
     /// Reads item `item` of `el` into `rec`.
-    pub(crate) fn read(
+    pub fn read(
         &mut self,
         el: &Element,
         item: u64,

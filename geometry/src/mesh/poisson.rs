@@ -30,7 +30,7 @@ use super::TriMesh;
 use super::collapse::collapse_short_edges;
 use super::isosurface::{Grid, extract};
 use super::lattice::{Lattice, NONE, cube_corners};
-use crate::pointcloud::kdtree::KdTree;
+use crate::cloud::kdtree::KdTree;
 
 /// Settings of a reconstruction.
 #[derive(Clone, Debug, PartialEq)]

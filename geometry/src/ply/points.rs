@@ -7,7 +7,7 @@ use super::header::{Element, Header, Kind};
 
 /// The index of the first property of `el` named one of `names` (aliases, preferred
 /// first), if it is a scalar; an error if it is a list.
-pub(crate) fn scalar_index(el: &Element, names: &[&str]) -> Result<Option<usize>, String> {
+pub fn scalar_index(el: &Element, names: &[&str]) -> Result<Option<usize>, String> {
     let Some(i) = names
         .iter()
         .find_map(|n| el.properties.iter().position(|p| p.name == *n))
@@ -35,7 +35,7 @@ const COLOR: [&[&str]; 3] = [
 
 /// Where a point's values sit among the properties of the (first) `vertex` element.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct PointLayout {
+pub struct PointLayout {
     /// Index of the vertex element among the header's elements.
     pub element: usize,
     position: [usize; 3],
@@ -49,7 +49,7 @@ impl PointLayout {
     /// Finds the vertex element and its `x y z`, and `nx ny nz` and `red green blue`
     /// (or `diffuse_red`…, or `r g b`) if it has all three of them; the message says
     /// what is missing.
-    pub(crate) fn find(header: &Header) -> Result<PointLayout, String> {
+    pub fn find(header: &Header) -> Result<PointLayout, String> {
         let element = header
             .elements
             .iter()
@@ -71,28 +71,28 @@ impl PointLayout {
     }
 
     /// Whether the points have normals.
-    pub(crate) fn has_normals(&self) -> bool {
+    pub fn has_normals(&self) -> bool {
         self.normal.is_some()
     }
 
     /// Whether the points have colours.
-    pub(crate) fn has_colors(&self) -> bool {
+    pub fn has_colors(&self) -> bool {
         self.color.is_some()
     }
 
     /// The position in a vertex record.
-    pub(crate) fn position(&self, r: &Record) -> [f64; 3] {
+    pub fn position(&self, r: &Record) -> [f64; 3] {
         self.position.map(|i| r.value(Some(i)))
     }
 
     /// The normal in a vertex record, if the points have normals.
-    pub(crate) fn normal(&self, r: &Record) -> Option<[f64; 3]> {
+    pub fn normal(&self, r: &Record) -> Option<[f64; 3]> {
         self.normal.map(|n| n.map(|i| r.value(Some(i))))
     }
 
     /// The colour in a vertex record, if the points have colours: integer colours are
     /// taken as 0–255 and float colours as 0–1, both clamped.
-    pub(crate) fn color(&self, r: &Record) -> Option<[u8; 3]> {
+    pub fn color(&self, r: &Record) -> Option<[u8; 3]> {
         let c = self.color?;
         let f = self.color_is_float;
         Some([0, 1, 2].map(|k| to_u8(r.value(Some(c[k])), f[k])))

@@ -11,7 +11,7 @@ use std::collections::BinaryHeap;
 use nalgebra::{Matrix3, SymmetricEigen, Vector3};
 use rayon::prelude::*;
 
-use super::cloud::PointCloud;
+use super::PointCloud;
 use super::kdtree::KdTree;
 
 /// Rec. 601 luma of a colour, 0 … 255.

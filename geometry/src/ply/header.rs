@@ -7,7 +7,7 @@ use super::{Endian, Scalar};
 
 /// How the body is encoded.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Format {
+pub enum Format {
     /// Whitespace-separated numbers.
     Ascii,
     /// Packed values in the given byte order.
@@ -16,7 +16,7 @@ pub(crate) enum Format {
 
 /// What one property holds.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Kind {
+pub enum Kind {
     /// One value.
     Scalar(Scalar),
     /// A count, then that many items.
@@ -30,7 +30,7 @@ pub(crate) enum Kind {
 
 /// One property of an element.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Property {
+pub struct Property {
     /// Its name (`x`, `vertex_indices`, …).
     pub name: String,
     /// Scalar or list, and of which types.
@@ -39,7 +39,7 @@ pub(crate) struct Property {
 
 /// One element of the header.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Element {
+pub struct Element {
     /// Its name (`vertex`, `face`, …).
     pub name: String,
     /// How many items the header declares (not trusted: see `Body::check_room`).
@@ -53,7 +53,7 @@ pub(crate) struct Element {
 impl Element {
     /// The fewest bytes one item can take: in binary its scalars and list counts (every
     /// list empty); in ASCII one character and one separator per value.
-    pub(crate) fn min_size(&self, format: Format) -> usize {
+    pub fn min_size(&self, format: Format) -> usize {
         self.properties
             .iter()
             .map(|p| match (format, p.kind) {
@@ -64,7 +64,7 @@ impl Element {
     }
 
     /// The size of every item in a binary body, when all its properties are scalars.
-    pub(crate) fn fixed_size(&self) -> Option<usize> {
+    pub fn fixed_size(&self) -> Option<usize> {
         self.properties
             .iter()
             .map(|p| match p.kind {
@@ -77,7 +77,7 @@ impl Element {
 
 /// A parsed header.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct Header {
+pub struct Header {
     /// The body's encoding.
     pub format: Format,
     /// The elements, in file order.
@@ -91,7 +91,7 @@ pub(crate) struct Header {
 
 /// What is wrong with a header.
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) enum HeaderProblem {
+pub enum HeaderProblem {
     /// The file ends before an `end_header` line.
     NoEndHeader,
     /// A header line is not UTF-8.
@@ -145,7 +145,7 @@ impl fmt::Display for HeaderProblem {
 
 /// A header error: what, and on which line (`None` when the file has no header end).
 #[derive(Clone, Debug, PartialEq)]
-pub(crate) struct HeaderError {
+pub struct HeaderError {
     /// The 1-based header line, if the problem is on one.
     pub line: Option<usize>,
     /// What is wrong.
@@ -155,7 +155,7 @@ pub(crate) struct HeaderError {
 impl Header {
     /// Parses the header at the start of `bytes`. Lines end in LF or CRLF; words are
     /// separated by any ASCII whitespace.
-    pub(crate) fn parse(bytes: &[u8]) -> Result<Header, HeaderError> {
+    pub fn parse(bytes: &[u8]) -> Result<Header, HeaderError> {
         let mut draft = Draft::default();
         let mut pos = 0;
         let mut number = 0;

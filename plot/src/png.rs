@@ -42,7 +42,7 @@ pub fn svg_to_png(svg: &str, scale: f32) -> Result<Vec<u8>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plot::{Anchor, Canvas, Stroke};
+    use crate::{Anchor, Canvas, Stroke};
 
     #[test]
     fn the_png_shows_what_the_svg_draws() {
