@@ -1,9 +1,10 @@
 //! Artifact codecs for `show`: a short human summary, and export as ordinary files.
 //!
-//! Every artifact already is a directory of ordinary files (tables as Parquet, later images
-//! as PNG, meshes as PLY, structs as JSON), so export writes them out as they are; the
-//! summary knows the types it can say more about (tables, calibrations). Tables are
-//! exported as CSV as well; calibrations already hold their FileStorage YAML and JSON.
+//! Every artifact already is a directory of ordinary files (tables as Parquet, images as
+//! PNG, meshes as PLY, structs as JSON), so export writes them out as they are. A table
+//! (one `table.parquet`) is previewed and exported as CSV as well, whatever its type;
+//! what a type says or writes beyond that is its declaration's hook (`types::TypeDecl`:
+//! a calibration's summary, a view bank's masks as PNG), so this module names no type.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -11,9 +12,6 @@ use std::path::Path;
 use dragflow_cache::Store;
 use dragflow_engine::{Artifact, NodeError, context};
 
-use crate::calib;
-use crate::image::encode_gray_png;
-use crate::render;
 use crate::table::{TABLE_FILE, read_table, write_csv};
 
 /// Rows shown in a table summary.
@@ -56,7 +54,10 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
         let _ = writeln!(s, "{}", t.head(Some(PREVIEW_ROWS)));
         return Ok(s);
     }
-    if let Some(text) = calibration_summary(store, a) {
+    if let Some(text) = crate::types::decl_of(a.ty())
+        .and_then(|d| d.summary)
+        .and_then(|summary| summary(store, a))
+    {
         let _ = write!(s, "{text}");
         return Ok(s);
     }
@@ -91,20 +92,6 @@ pub fn summarize(store: &Store, a: &Artifact) -> Result<String, NodeError> {
     Ok(s)
 }
 
-/// The summary of a calibration artifact, from its JSON.
-fn calibration_summary(store: &Store, a: &Artifact) -> Option<String> {
-    let json = context::read_file(store, a, calib::JSON_FILE).ok()?;
-    match a.ty() {
-        calib::STEREO_CALIBRATION => serde_json::from_slice::<calib::StereoCalibration>(&json)
-            .ok()
-            .map(|c| c.summary()),
-        calib::CALIBRATION => serde_json::from_slice::<calib::MonoCalibration>(&json)
-            .ok()
-            .map(|c| c.summary()),
-        _ => None,
-    }
-}
-
 /// Writes an artifact's files into `dir` as ordinary files (copies, never links). Each
 /// file is a new one renamed into place, and no link is followed on the way into `dir`:
 /// a link someone planted in an output folder is replaced or refused, never written
@@ -120,9 +107,9 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
         }
         written.push(name.clone());
     }
-    // View banks also as one PNG per mask, and their descriptors as CSV.
-    if a.ty() == render::VIEW_BANK {
-        written.extend(export_view_masks(store, a, dir)?);
+    // What the type adds (a view bank's masks as PNG, ...).
+    if let Some(export) = crate::types::decl_of(a.ty()).and_then(|d| d.export) {
+        written.extend(export(store, a, dir)?);
     }
     // Tables also as CSV, for spreadsheets and scripts.
     if a.tree.files.len() == 1 && a.tree.files.contains_key(TABLE_FILE) {
@@ -137,7 +124,7 @@ pub fn export(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, No
 /// Where file `rel` of an artifact goes in `dir`: its folders made, none of them a link
 /// (checked before anything is made; a tree's names are relative and plain, see the
 /// cache's tree checks). A link at the file's own name is replaced by the writer.
-fn out_path(dir: &Path, rel: &str) -> Result<std::path::PathBuf, NodeError> {
+pub(crate) fn out_path(dir: &Path, rel: &str) -> Result<std::path::PathBuf, NodeError> {
     let rel_path = Path::new(rel);
     let (Some(parent), Some(name)) = (rel_path.parent(), rel_path.file_name()) else {
         return Err(NodeError::new(format!("`{rel}` is not a file name")));
@@ -153,27 +140,4 @@ fn out_path(dir: &Path, rel: &str) -> Result<std::path::PathBuf, NodeError> {
     std::fs::create_dir_all(&folder)
         .map_err(|e| NodeError::new(format!("creating {}: {e}", folder.display())))?;
     Ok(folder.join(name))
-}
-
-/// The masks of a view bank as `masks/NNNNNN.png` and its table as `views.csv`.
-fn export_view_masks(store: &Store, a: &Artifact, dir: &Path) -> Result<Vec<String>, NodeError> {
-    let info = context::read_file(store, a, render::BANK_FILE)?;
-    let masks = context::read_file(store, a, render::MASKS_FILE)?;
-    let (_, masks) = render::ViewBank::decode_masks(&info, &masks).map_err(NodeError::new)?;
-    let mut written = Vec::new();
-    for (k, m) in masks.iter().enumerate() {
-        let name = format!("masks/{k:06}.png");
-        let png = encode_gray_png(&m.to_gray(), m.width as u32, m.height as u32)
-            .map_err(NodeError::new)?;
-        let path = out_path(dir, &name)?;
-        dragflow_cache::write_new(&path, &png).map_err(|e| NodeError::new(e.to_string()))?;
-        written.push(name);
-    }
-    let mut t = read_table(
-        context::read_file(store, a, render::VIEWS_FILE)?,
-        render::VIEWS_FILE,
-    )?;
-    write_csv(&mut t, &dir.join("views.csv"))?;
-    written.push("views.csv".into());
-    Ok(written)
 }

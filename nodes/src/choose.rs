@@ -89,7 +89,7 @@ impl NodeKind for Choose {
     }
 
     fn check(&self, params: &Params, wired_inputs: &[String]) -> Vec<ParamIssue> {
-        let mut out = Vec::new();
+        let mut out = crate::params::decode_issues::<ChooseParams>(&self.spec, params);
         if wired_inputs.is_empty() {
             out.push(ParamIssue {
                 param: "type".into(),

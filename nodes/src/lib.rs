@@ -18,6 +18,7 @@ pub mod frames;
 pub mod image;
 pub mod matching;
 pub mod mesh;
+mod params;
 #[cfg(test)]
 mod ply_readers;
 pub mod pointcloud;

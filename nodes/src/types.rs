@@ -4,6 +4,10 @@
 //! unit and meaning. [`declare`] hands them to the registry, which checks connections
 //! with them when a pipeline is loaded; `dragflow nodes KIND` prints them.
 //!
+//! A type may also carry hooks for `show` and `export` ([`TypeDecl`]): what a summary
+//! says beyond the file list (a calibration's cameras and RMS) and what an export
+//! writes beside the files (a view bank's masks as PNG), so those commands name no type.
+//!
 //! The declared columns are what the kinds write, not a description beside the code:
 //! [`write_typed_table`] refuses a table of a declared type whose columns differ from the
 //! declaration (a missing, extra or differently typed column), so a kind cannot drift
@@ -12,16 +16,61 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
+use dragflow_cache::Store;
 use dragflow_engine::types::{DType, TypeSpec, TypeTable};
-use dragflow_engine::{NodeError, Registry};
+use dragflow_engine::{Artifact, NodeError, Registry};
 use polars::prelude::{DataFrame, DataType};
 
 use crate::table::write_table;
 
+/// `show`'s lines about an artifact beyond its file list, read from its files (`None`
+/// where they cannot be read: `show` lists the files instead).
+pub type SummaryHook = fn(&Store, &Artifact) -> Option<String>;
+
+/// Files `export` writes into the folder beside an artifact's own; returns their names
+/// relative to it.
+pub type ExportHook = fn(&Store, &Artifact, &Path) -> Result<Vec<String>, NodeError>;
+
+/// An artifact type as the nodes declare it: the spec the engine checks connections
+/// with, and the hooks of `show` and `export`.
+pub struct TypeDecl {
+    /// Name, refinement, meaning and columns.
+    pub spec: TypeSpec,
+    /// `show`'s summary, where the type has more to say than its files.
+    pub summary: Option<SummaryHook>,
+    /// `export`'s additional files.
+    pub export: Option<ExportHook>,
+}
+
+impl From<TypeSpec> for TypeDecl {
+    fn from(spec: TypeSpec) -> TypeDecl {
+        TypeDecl {
+            spec,
+            summary: None,
+            export: None,
+        }
+    }
+}
+
+impl TypeDecl {
+    /// With `show`'s summary.
+    fn summary(mut self, hook: SummaryHook) -> TypeDecl {
+        self.summary = Some(hook);
+        self
+    }
+
+    /// With `export`'s additional files.
+    fn export(mut self, hook: ExportHook) -> TypeDecl {
+        self.export = Some(hook);
+        self
+    }
+}
+
 /// Every type, as [`declare`] registers them.
-pub fn all() -> Vec<TypeSpec> {
-    let mut types = vec![
-        TypeSpec::new(
+pub fn all() -> Vec<TypeDecl> {
+    let plain = |name: &str, doc: &str| TypeDecl::from(TypeSpec::new(name, doc));
+    vec![
+        plain(
             "FileSet",
             "files of any kind (from disk, or a command's output)",
         ),
@@ -30,60 +79,75 @@ pub fn all() -> Vec<TypeSpec> {
             "images, one file each (PNG, JPEG, TIFF, BMP, PNM)",
         )
         .refines("FileSet")
-        .fed_by_base(),
-        TypeSpec::new("Table", "a table: one Parquet file, table.parquet"),
-    ];
-    types.extend([track(), orientations(), flow_areas(), coefficients()]);
-    types.extend([
-        TypeSpec::new(
+        .fed_by_base()
+        .into(),
+        plain("Table", "a table: one Parquet file, table.parquet"),
+        track().into(),
+        orientations().into(),
+        flow_areas().into(),
+        coefficients().into(),
+        plain(
             crate::frames::STEREO_FRAMES,
             "a stereo frame sequence, decoded once",
         ),
-        TypeSpec::new(
+        plain(
             crate::calib::model::STEREO_CALIBRATION,
             "a stereo calibration",
-        ),
-        TypeSpec::new(
+        )
+        .summary(crate::calib::stereo_summary),
+        plain(
             crate::calib::model::CALIBRATION,
             "a single camera's calibration",
-        ),
-        TypeSpec::new(
+        )
+        .summary(crate::calib::mono_summary),
+        plain(
             crate::synth::RIG,
             "a simulated rig's true cameras (rig.json)",
         ),
-        TypeSpec::new(crate::mesh::MESH, "a closed triangle mesh (PLY)"),
-        TypeSpec::new(
+        plain(crate::mesh::MESH, "a closed triangle mesh (PLY)"),
+        plain(
             crate::mesh::GEOMETRY,
             "a mesh's volume, area, inertia and sphericity",
         ),
-        TypeSpec::new(
+        plain(
             crate::pointcloud::POINT_CLOUD,
             "a point cloud with normals (PLY)",
         ),
-        TypeSpec::new(
+        plain(
             crate::render::VIEW_BANK,
             "silhouettes of a mesh from a sphere of views",
-        ),
-        TypeSpec::new(
+        )
+        .export(crate::render::export_masks),
+        plain(
             crate::matching::silhouettes::SILHOUETTES,
             "silhouettes cut along a track",
         ),
-        TypeSpec::new(
+        plain(
             crate::coeffs::distributions::DISTRIBUTIONS,
             "per-fraction distributions of c_D and c_L (rows, particles, fractions, histograms)",
         ),
-        TypeSpec::new(
+        plain(
             crate::coeffs::correlations::CORRELATIONS,
             "c_D against published correlations (frames and summary)",
         ),
-        TypeSpec::new(crate::report::REPORT, "a validation report (report.json)"),
-        TypeSpec::new(
+        plain(crate::report::REPORT, "a validation report (report.json)"),
+        plain(
             crate::report::plots::PLOTS,
             "plots (SVG and PNG) with an index",
         ),
-        TypeSpec::new(crate::report::html::HTML_REPORT, "the HTML report"),
-    ]);
-    types
+        plain(crate::report::html::HTML_REPORT, "the HTML report"),
+    ]
+}
+
+/// The declarations, built once.
+fn decls() -> &'static [TypeDecl] {
+    static DECLS: OnceLock<Vec<TypeDecl>> = OnceLock::new();
+    DECLS.get_or_init(all)
+}
+
+/// The declaration of type `ty`, if the nodes declare it.
+pub fn decl_of(ty: &str) -> Option<&'static TypeDecl> {
+    decls().iter().find(|d| d.spec.name == ty)
 }
 
 /// The columns every per-frame result starts with.
@@ -340,8 +404,8 @@ fn coefficients() -> TypeSpec {
 
 /// Registers every type with `registry`.
 pub fn declare(registry: &mut Registry) {
-    for t in all() {
-        registry.declare_type(t);
+    for d in decls() {
+        registry.declare_type(d.spec.clone());
     }
 }
 
@@ -350,8 +414,8 @@ fn table() -> &'static TypeTable {
     static TYPES: OnceLock<TypeTable> = OnceLock::new();
     TYPES.get_or_init(|| {
         let mut t = TypeTable::default();
-        for spec in all() {
-            t.declare(spec);
+        for d in decls() {
+            t.declare(d.spec.clone());
         }
         t
     })
@@ -421,7 +485,7 @@ mod tests {
     #[test]
     fn every_port_type_of_every_kind_is_declared_once() {
         let r = crate::registry();
-        let names: Vec<String> = all().into_iter().map(|t| t.name).collect();
+        let names: Vec<String> = all().into_iter().map(|t| t.spec.name).collect();
         let mut sorted = names.clone();
         sorted.sort();
         sorted.dedup();

@@ -28,6 +28,29 @@ pub use model::{
 };
 pub use solve::SolveFlags;
 
+/// `show`'s summary of a `StereoCalibration` artifact, from its JSON (none where that
+/// cannot be read: `show` lists the files instead).
+pub(crate) fn stereo_summary(
+    store: &dragflow_cache::Store,
+    a: &dragflow_engine::Artifact,
+) -> Option<String> {
+    let json = dragflow_engine::context::read_file(store, a, JSON_FILE).ok()?;
+    serde_json::from_slice::<StereoCalibration>(&json)
+        .ok()
+        .map(|c| c.summary())
+}
+
+/// `show`'s summary of a `Calibration` artifact (one camera), from its JSON.
+pub(crate) fn mono_summary(
+    store: &dragflow_cache::Store,
+    a: &dragflow_engine::Artifact,
+) -> Option<String> {
+    let json = dragflow_engine::context::read_file(store, a, JSON_FILE).ok()?;
+    serde_json::from_slice::<MonoCalibration>(&json)
+        .ok()
+        .map(|c| c.summary())
+}
+
 use crate::image::{IMAGE_SET, decode_gray8, image_names, origin};
 
 /// Parameters shared by both calibration kinds.
@@ -338,7 +361,9 @@ impl NodeKind for CalibrateStereo {
     }
 
     fn check(&self, params: &Params, _wired: &[String]) -> Vec<ParamIssue> {
-        check_board(params)
+        let mut issues = crate::params::decode_issues::<StereoParams>(&self.spec, params);
+        issues.extend(check_board(params));
+        issues
     }
 
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
@@ -595,7 +620,9 @@ impl NodeKind for CalibrateMono {
     }
 
     fn check(&self, params: &Params, _wired: &[String]) -> Vec<ParamIssue> {
-        check_board(params)
+        let mut issues = crate::params::decode_issues::<BoardParams>(&self.spec, params);
+        issues.extend(check_board(params));
+        issues
     }
 
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {

@@ -390,6 +390,14 @@ impl NodeKind for Distributions {
         &self.spec
     }
 
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<Params>(&self.spec, params)
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: Params = ctx.params_as()?;
         for (name, edges) in [("cd_bins", &p.cd_bins), ("cl_bins", &p.cl_bins)] {

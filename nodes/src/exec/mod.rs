@@ -51,6 +51,8 @@ struct ExecParams {
     timeout_s: f64,
     kill_grace_s: f64,
     max_output_mb: f64,
+    /// The type of the `out` artifact (read by `output_types`).
+    output_type: String,
 }
 
 /// How often the size of `{out}` is measured while the command runs (a directory walk).
@@ -137,11 +139,10 @@ impl NodeKind for Exec {
     }
 
     fn output_types(&self, params: &Params) -> BTreeMap<String, String> {
-        let ty = params
-            .get("output_type")
-            .and_then(|v| v.as_str())
-            .unwrap_or("FileSet")
-            .to_string();
+        // Parameters that do not decode are refused by `check` before this is used.
+        let ty = dragflow_engine::context::params_as::<ExecParams>(params)
+            .map(|p| p.output_type)
+            .unwrap_or_else(|_| "FileSet".into());
         [
             ("out".to_string(), ty),
             ("log".to_string(), "FileSet".to_string()),
@@ -162,7 +163,7 @@ impl NodeKind for Exec {
     }
 
     fn check(&self, params: &Params, wired: &[String]) -> Vec<ParamIssue> {
-        let mut issues = Vec::new();
+        let mut issues = crate::params::decode_issues::<ExecParams>(&self.spec, params);
         let Ok(p) = dragflow_engine::context::params_as::<ExecParams>(params) else {
             return issues;
         };

@@ -141,6 +141,14 @@ impl NodeKind for ImageFrames {
         &self.spec
     }
 
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<Params>(&self.spec, params)
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let ctx: &NodeContext<'_> = ctx;
         let p: Params = ctx.params_as()?;

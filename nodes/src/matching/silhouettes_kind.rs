@@ -172,6 +172,14 @@ impl NodeKind for MatchSilhouettes {
         &self.spec
     }
 
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<CutParams>(&self.spec, params)
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: CutParams = ctx.params_as()?;
         let extent = load_extent(ctx, ctx.input("mesh")?)?;

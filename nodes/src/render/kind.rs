@@ -113,6 +113,14 @@ impl NodeKind for RenderViews {
         &self.spec
     }
 
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<Params>(&self.spec, params)
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: Params = ctx.params_as()?;
         let loaded = load_mesh(ctx, ctx.input("mesh")?)?;

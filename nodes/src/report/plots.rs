@@ -159,6 +159,14 @@ impl NodeKind for ReportPlots {
         &self.spec
     }
 
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<Params>(&self.spec, params)
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: Params = ctx.params_as()?;
         let literature = parse_literature(&p.literature_cd)?;

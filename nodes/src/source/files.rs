@@ -88,7 +88,7 @@ impl NodeKind for Files {
     }
 
     fn check(&self, params: &Params, _wired: &[String]) -> Vec<ParamIssue> {
-        let mut issues = Vec::new();
+        let mut issues = crate::params::decode_issues::<FilesParams>(&self.spec, params);
         let Ok(p) = dragflow_engine::context::params_as::<FilesParams>(params) else {
             return issues;
         };

@@ -76,14 +76,17 @@ impl NodeKind for TableCsv {
         params: &dragflow_engine::Params,
         _wired: &[String],
     ) -> Vec<dragflow_engine::ParamIssue> {
-        match params.get("delimiter").and_then(|v| v.as_str()) {
-            Some(d) if d.len() != 1 => vec![dragflow_engine::ParamIssue {
+        let mut issues = crate::params::decode_issues::<TableCsvParams>(&self.spec, params);
+        if let Some(d) = params.get("delimiter").and_then(|v| v.as_str())
+            && d.len() != 1
+        {
+            issues.push(dragflow_engine::ParamIssue {
                 param: "delimiter".into(),
                 message: format!("delimiter `{d}` must be a single byte"),
                 hint: Some("e.g. `delimiter = \";\"`".into()),
-            }],
-            _ => vec![],
+            });
         }
+        issues
     }
 
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
@@ -191,6 +194,14 @@ impl Default for TableConcat {
 impl NodeKind for TableConcat {
     fn spec(&self) -> &KindSpec {
         &self.spec
+    }
+
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<ConcatParams>(&self.spec, params)
     }
 
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {

@@ -108,6 +108,14 @@ impl NodeKind for TrackCentre {
         &self.spec
     }
 
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<Params>(&self.spec, params)
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: Params = ctx.params_as()?;
         let track = Columns::load(ctx, ctx.input("track")?, "track")?;

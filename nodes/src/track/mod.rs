@@ -398,17 +398,18 @@ impl NodeKind for TrackStereo {
         &self.spec
     }
 
-    fn check(&self, _params: &RawParams, wired: &[String]) -> Vec<ParamIssue> {
+    fn check(&self, params: &RawParams, wired: &[String]) -> Vec<ParamIssue> {
+        let mut issues = crate::params::decode_issues::<Params>(&self.spec, params);
         let has = |n: &str| wired.iter().any(|w| w == n);
         let ok = has("frames") != (has("left") || has("right")) && has("left") == has("right");
-        if ok {
-            return Vec::new();
+        if !ok {
+            issues.push(ParamIssue {
+                param: "inputs".into(),
+                message: "connect either `frames`, or both `left` and `right`".into(),
+                hint: Some("inputs = { frames = \"drop.frames\", calibration = \"calib\" }".into()),
+            });
         }
-        vec![ParamIssue {
-            param: "inputs".into(),
-            message: "connect either `frames`, or both `left` and `right`".into(),
-            hint: Some("inputs = { frames = \"drop.frames\", calibration = \"calib\" }".into()),
-        }]
+        issues
     }
 
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {

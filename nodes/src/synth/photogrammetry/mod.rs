@@ -207,6 +207,14 @@ impl NodeKind for SynthPhotogrammetry {
         &self.spec
     }
 
+    fn check(
+        &self,
+        params: &dragflow_engine::Params,
+        _wired: &[String],
+    ) -> Vec<dragflow_engine::ParamIssue> {
+        crate::params::decode_issues::<Params>(&self.spec, params)
+    }
+
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: Params = ctx.params_as()?;
         let (mesh, particle) = load_particle(ctx, ctx.input("mesh")?)?;
