@@ -22,6 +22,7 @@ mod params;
 #[cfg(test)]
 mod ply_readers;
 pub mod pointcloud;
+pub mod reference;
 pub mod render;
 pub mod report;
 pub mod sfm;

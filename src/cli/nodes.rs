@@ -12,11 +12,21 @@ pub struct NodesCmd {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Print the reference of every kind and artifact type as Markdown (docs/reference.md).
+    #[arg(long, conflicts_with_all = ["kind", "json"])]
+    markdown: bool,
 }
 
 impl NodesCmd {
     /// Runs the command.
     pub fn exec(self) -> CmdResult {
+        if self.markdown {
+            print!(
+                "{}",
+                dragflow_nodes::reference::markdown(&dragflow_nodes::registry())
+            );
+            return Ok(0);
+        }
         nodes(self.kind.as_deref(), self.json)
     }
 }
