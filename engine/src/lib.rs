@@ -13,6 +13,7 @@
 
 pub mod artifact;
 pub mod bounded;
+pub mod bundle;
 pub mod commit;
 pub mod confine;
 pub mod context;
@@ -20,6 +21,7 @@ pub mod diag;
 pub mod executor_config;
 pub mod graph;
 pub mod key;
+pub mod lockfile;
 pub mod pipeline;
 pub mod record;
 pub mod run;
@@ -27,6 +29,8 @@ pub mod seal;
 pub mod slurm;
 pub mod spec;
 pub mod sweep;
+#[cfg(test)]
+mod test_kinds;
 pub mod ticket;
 pub mod types;
 

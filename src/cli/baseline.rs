@@ -20,7 +20,7 @@ use dragflow_nodes::table::{read_csv, read_table, write_csv};
 use serde::{Deserialize, Serialize};
 
 use super::args::{PipelineArgs, TolArgs};
-use super::lock::{FileHash, Program};
+use super::lock::{FileHash, Program, program};
 use super::tolerances::Tolerances;
 use super::{CliError, CmdResult, Ctx, EXIT_FAILED, Loaded, load};
 
@@ -191,7 +191,7 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
                 }
                 let rel = format!(
                     "{}/{port}/{}",
-                    super::export::instance_dir(id),
+                    dragflow_engine::bundle::instance_dir(id),
                     stored_name(file)
                 );
                 let dest = confined(&tmp, &rel).map_err(err)?;
@@ -218,10 +218,7 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
                         instance: id.clone(),
                         port: port.clone(),
                         file: file.clone(),
-                        stored: FileHash {
-                            hash: dragflow_cache::hash_bytes(&written),
-                            size: written.len() as u64,
-                        },
+                        stored: FileHash::of(&written),
                     },
                 );
             }
@@ -237,7 +234,7 @@ pub fn save(ctx: &Ctx, path: &Path, sets: &[String], dir: &Path, args: &Baseline
     let b = Baseline {
         format: 1,
         pipeline: l.pipeline.name.clone(),
-        program: Program::current(),
+        program: program(),
         files,
     };
     super::write_json(&tmp.join(BASELINE_FILE), &b)?;

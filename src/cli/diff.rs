@@ -11,7 +11,7 @@ use dragflow_cache::Hash;
 use dragflow_engine::record::{self, RunRecord};
 use dragflow_nodes::compare::compare_file;
 
-use super::lock::{LockedNode, Lockfile};
+use super::lock::{LockedNode, read_lock};
 use super::tolerances::Tolerances;
 use super::verify::Originals;
 use super::{CliError, CmdResult, Ctx, EXIT_FAILED, cache_dir};
@@ -106,7 +106,7 @@ pub fn snapshot(ctx: &Ctx, arg: &str) -> Result<Snapshot, CliError> {
     }
     if path.is_dir() {
         let t = super::verify::resolve(path)?;
-        let lock = Lockfile::read(&t.lockfile)?;
+        let lock = read_lock(&t.lockfile)?;
         return Ok(Snapshot {
             label: format!("bundle {arg}"),
             nodes: lock.nodes,
@@ -115,7 +115,7 @@ pub fn snapshot(ctx: &Ctx, arg: &str) -> Result<Snapshot, CliError> {
     }
     if arg.ends_with(".lock.json") {
         let t = super::verify::resolve(path)?;
-        let lock = Lockfile::read(&t.lockfile)?;
+        let lock = read_lock(&t.lockfile)?;
         return Ok(Snapshot {
             label: arg.to_string(),
             nodes: lock.nodes,

@@ -10,7 +10,7 @@ use dragflow_engine::record::{self, NodeRecord, RunCommand, RunRecord, Status};
 use dragflow_engine::run::{RunOptions, execute};
 use serde::Serialize;
 
-use super::lock::{Lockfile, lockfile_path};
+use super::lock::{Lockfile, lock_of, lockfile_path, read_lock, write_lock};
 
 use super::args::{PipelineArgs, SweepDims};
 use super::observer::CliObserver;
@@ -215,9 +215,9 @@ fn forced(l: &Loaded, ids: &[String]) -> Result<BTreeSet<usize>, CliError> {
 }
 
 fn write_lockfile(store: &Store, l: &Loaded, records: &[NodeRecord]) -> Result<PathBuf, CliError> {
-    let lock = Lockfile::of(l, store, records)?;
+    let lock = lock_of(l, store, records)?;
     let path = lockfile_path(&l.pipeline.abs_path);
-    lock.write(&path)?;
+    write_lock(&lock, &path)?;
     // Registered so that `cache gc` keeps what it references.
     super::lock::register(store, &path);
     Ok(path)
@@ -255,7 +255,7 @@ pub fn lock_differences(lock: &Lockfile, records: &[NodeRecord]) -> Vec<String> 
 
 fn check_locked(l: &Loaded, records: &[NodeRecord]) -> Result<Vec<String>, CliError> {
     let path = lockfile_path(&l.pipeline.abs_path);
-    let lock = Lockfile::read(&path)
+    let lock = read_lock(&path)
         .map_err(|e| CliError::bad_input(e.message.replacen("error: ", "error: --locked: ", 1)))?;
     Ok(lock_differences(&lock, records))
 }

@@ -19,7 +19,7 @@ use dragflow_engine::run::{LocalExecutor, RunOptions, execute};
 use dragflow_engine::{Artifact, Tolerance};
 use dragflow_nodes::compare::{FileComparison, compare_file};
 
-use super::lock::{Lockfile, lockfile_path};
+use super::lock::{lockfile_path, read_lock};
 use super::observer::CliObserver;
 use super::{CliError, CmdResult, Ctx, EXIT_FAILED, cache_dir};
 
@@ -78,15 +78,15 @@ pub struct Target {
 /// Resolves a pipeline file, a lockfile or a bundle directory.
 pub fn resolve(target: &Path) -> Result<Target, CliError> {
     if target.is_dir() {
-        let info = target.join(super::export::BUNDLE_FILE);
+        let info = target.join(dragflow_engine::bundle::BUNDLE_FILE);
         let text = super::read_shared_text(&info).map_err(|_| {
             CliError::bad_input(format!(
                 "error: {} is a directory but not a dragflow bundle (no {})",
                 target.display(),
-                super::export::BUNDLE_FILE
+                dragflow_engine::bundle::BUNDLE_FILE
             ))
         })?;
-        let b: super::export::BundleInfo = serde_json::from_str(&text)
+        let b: dragflow_engine::bundle::BundleInfo = serde_json::from_str(&text)
             .map_err(|e| CliError::bad_input(format!("error: {}: {e}", info.display())))?;
         // A bundle is someone else's: the files it names must be inside it.
         let inside = |rel: &str| {
@@ -101,7 +101,7 @@ pub fn resolve(target: &Path) -> Result<Target, CliError> {
     }
     let name = target.to_string_lossy();
     if let Some(pipeline) = name.strip_suffix(".lock.json") {
-        let lock = Lockfile::read(target)?;
+        let lock = read_lock(target)?;
         let pipeline = if lock.file.is_empty() {
             PathBuf::from(pipeline)
         } else {
@@ -118,61 +118,6 @@ pub fn resolve(target: &Path) -> Result<Target, CliError> {
         lockfile: lockfile_path(target),
         bundle: None,
     })
-}
-
-/// Checks the pipeline's files and every input file against the lockfile; one line per
-/// difference. With `confine` (a bundle's lockfile, someone else's) every path must lie
-/// inside `base`; one that does not is refused, not read.
-pub fn check_inputs(lock: &Lockfile, base: &Path, confine: bool) -> Vec<String> {
-    let mut problems = Vec::new();
-    let hash_file = |p: &Path| std::fs::read(p).map(|b| dragflow_cache::hash_bytes(&b));
-    let path_of = |rel: &str| -> Result<PathBuf, String> {
-        if confine {
-            confined(base, rel)
-        } else {
-            Ok(base.join(rel))
-        }
-    };
-    for (rel, want) in &lock.sources {
-        let path = match path_of(rel) {
-            Ok(p) => p,
-            Err(e) => {
-                problems.push(format!("pipeline file {e}"));
-                continue;
-            }
-        };
-        match hash_file(&path) {
-            Ok(h) if h == want.hash => {}
-            Ok(h) => problems.push(format!(
-                "pipeline file {rel} changed since the lockfile ({} then, {} now)",
-                want.hash.short(),
-                h.short()
-            )),
-            Err(e) => problems.push(format!("pipeline file {rel}: {e}")),
-        }
-    }
-    for (node, files) in &lock.inputs {
-        for (name, f) in files {
-            let path = match path_of(&f.path) {
-                Ok(p) => p,
-                Err(e) => {
-                    problems.push(format!("input of `{node}`: {e}"));
-                    continue;
-                }
-            };
-            match hash_file(&path) {
-                Ok(h) if h == f.hash => {}
-                Ok(h) => problems.push(format!(
-                    "input of `{node}` changed since the lockfile: {} ({name}: {} then, {} now)",
-                    f.path,
-                    f.hash.short(),
-                    h.short()
-                )),
-                Err(e) => problems.push(format!("input of `{node}`: {}: {e}", f.path)),
-            }
-        }
-    }
-    problems
 }
 
 /// Where the original outputs can be read for a numeric comparison: the bundle's
@@ -195,8 +140,10 @@ impl Originals {
     pub fn at(bundle: Option<PathBuf>, cache: Option<&Path>) -> Originals {
         let bundle_files = bundle
             .as_ref()
-            .and_then(|b| super::read_shared_text(&b.join(super::export::BUNDLE_FILE)).ok())
-            .and_then(|t| serde_json::from_str::<super::export::BundleInfo>(&t).ok())
+            .and_then(|b| {
+                super::read_shared_text(&b.join(dragflow_engine::bundle::BUNDLE_FILE)).ok()
+            })
+            .and_then(|t| serde_json::from_str::<dragflow_engine::bundle::BundleInfo>(&t).ok())
             .map(|info| info.outputs)
             .unwrap_or_default();
         Originals {
@@ -219,7 +166,7 @@ impl Originals {
             return Some(t.files.keys().cloned().collect());
         }
         self.bundle_files
-            .get(&super::export::output_key(instance, port))
+            .get(&dragflow_engine::bundle::output_key(instance, port))
             .cloned()
     }
 
@@ -227,8 +174,11 @@ impl Originals {
     pub fn file(&self, instance: &str, port: &str, tree: &Hash, rel: &str) -> Option<Vec<u8>> {
         if let Some(b) = &self.bundle {
             // Names from the bundle's own files: inside its results, or not read.
-            let inside = format!("{}/{port}/{rel}", super::export::instance_dir(instance));
-            if let Ok(p) = confined(&b.join(super::export::RESULTS_DIR), &inside)
+            let inside = format!(
+                "{}/{port}/{rel}",
+                dragflow_engine::bundle::instance_dir(instance)
+            );
+            if let Ok(p) = confined(&b.join(dragflow_engine::bundle::RESULTS_DIR), &inside)
                 && let Ok(bytes) = std::fs::read(p)
             {
                 return Some(bytes);
@@ -345,7 +295,7 @@ fn max_rel(c: &[FileComparison]) -> f64 {
 /// `dragflow verify`.
 pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
     let t = resolve(target)?;
-    let lock = Lockfile::read(&t.lockfile)?;
+    let lock = read_lock(&t.lockfile)?;
     let base = t
         .pipeline
         .canonicalize()
@@ -364,7 +314,7 @@ pub fn verify(ctx: &Ctx, target: &Path, args: VerifyArgs) -> CmdResult {
         lock.pipeline,
         lock.program.describe()
     ));
-    let problems = check_inputs(&lock, &base, t.bundle.is_some());
+    let problems = lock.input_problems(&base, t.bundle.is_some());
     if !problems.is_empty() {
         return Err(CliError::failed(format!(
             "error: the inputs differ from the lockfile; nothing was recomputed:\n  {}",

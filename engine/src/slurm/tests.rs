@@ -1,5 +1,6 @@
 //! The executor's bookkeeping against a stand-in Slurm that runs each task's ticket in a
-//! thread (the real Slurm is exercised by the integration test `tests/slurm.rs`).
+//! thread (the real Slurm is exercised by the integration test `tests/slurm.rs`), on the
+//! engine's test kinds (`test_kinds`).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,76 +11,13 @@ use dragflow_cache::Store;
 use serde_json::json;
 
 use super::*;
-use crate::NodeContext;
 use crate::executor_config::ExecutorKind;
 use crate::graph::build;
 use crate::pipeline::load;
 use crate::record::{LatestIndex, Status};
 use crate::run::{RunOptions, Silent, execute};
-use crate::spec::{KindSpec, NodeKind, ParamSpec, ParamType, PortSpec, Registry};
-
-struct Emit(KindSpec);
-impl NodeKind for Emit {
-    fn spec(&self) -> &KindSpec {
-        &self.0
-    }
-    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
-        let v = ctx.params["value"].as_i64().unwrap_or(0);
-        std::fs::write(ctx.out_dir("value")?.join("v.txt"), v.to_string())
-            .map_err(|e| NodeError::new(e.to_string()))
-    }
-}
-
-struct Total(KindSpec);
-impl NodeKind for Total {
-    fn spec(&self) -> &KindSpec {
-        &self.0
-    }
-    fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
-        let mut sum = 0i64;
-        for it in ctx.inputs_at("values") {
-            let b = ctx.read_file(&it.artifact, "v.txt")?;
-            sum += String::from_utf8_lossy(&b).parse::<i64>().unwrap_or(0);
-        }
-        std::fs::write(ctx.out_dir("total")?.join("v.txt"), sum.to_string())
-            .map_err(|e| NodeError::new(e.to_string()))
-    }
-}
-
-fn spec(
-    name: &str,
-    inputs: Vec<PortSpec>,
-    outputs: Vec<PortSpec>,
-    params: Vec<ParamSpec>,
-) -> KindSpec {
-    KindSpec {
-        name: name.into(),
-        version: 1,
-        summary: String::new(),
-        doc: String::new(),
-        inputs,
-        any_inputs: None,
-        outputs,
-        params,
-    }
-}
-
-fn registry() -> Registry {
-    let mut r = Registry::new();
-    r.register(Emit(spec(
-        "emit",
-        vec![],
-        vec![PortSpec::new("value", "FileSet", "")],
-        vec![ParamSpec::optional("value", ParamType::Int, json!(0), "")],
-    )));
-    r.register(Total(spec(
-        "total",
-        vec![PortSpec::new("values", "FileSet", "").many()],
-        vec![PortSpec::new("total", "FileSet", "")],
-        vec![],
-    )));
-    r
-}
+use crate::spec::Registry;
+use crate::test_kinds::registry;
 
 /// How the stand-in treats a task on its first try.
 #[derive(Clone, Copy, PartialEq)]
