@@ -270,23 +270,24 @@ impl NodeKind for Exec {
             grace: seconds(p.kill_grace_s, "kill_grace_s")?.unwrap_or_default(),
             max_bytes: (p.max_output_mb > 0.0).then_some((p.max_output_mb * 1e6) as u64),
         };
-        let child = Command::new(resolve_program(
+        let mut command = Command::new(resolve_program(
             program,
             env.get("PATH").map(String::as_str),
-        ))
+        ));
         // The program sees the name it was given as argv[0], not the resolved path.
-        .arg0(program)
-        .args(args)
-        .current_dir(&cwd)
-        .env_clear()
-        .envs(&env)
-        .process_group(0)
-        .stdin(Stdio::null())
-        .stdout(open(&stdout_path)?)
-        .stderr(open(&stderr_path)?)
-        .spawn()
-        .map_err(|e| NodeError::new(format!("cannot start `{program}`: {e}")))?;
-        let status = supervise(child, &limits, &[&out, &log]).map_err(|stop| {
+        command
+            .arg0(program)
+            .args(args)
+            .current_dir(&cwd)
+            .env_clear()
+            .envs(&env)
+            .process_group(0)
+            .stdin(Stdio::null())
+            .stdout(open(&stdout_path)?)
+            .stderr(open(&stderr_path)?);
+        let (child, live) = spawn_registered(&mut command)
+            .map_err(|e| NodeError::new(format!("cannot start `{program}`: {e}")))?;
+        let status = supervise(child, live, &limits, &[&out, &log]).map_err(|stop| {
             let what = match stop {
                 Stop::TimedOut => format!("`{program}` timed out after {} s", p.timeout_s),
                 Stop::TooMuchOutput(n) => format!(
@@ -452,10 +453,27 @@ fn wait_exited(pid: u32) -> std::io::Result<()> {
 static LIVE_GROUPS: [std::sync::atomic::AtomicI32; 64] =
     [const { std::sync::atomic::AtomicI32::new(0) }; 64];
 
+/// Commands being started now, between `spawn` and the registration of their group.
+static STARTING: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// The signal that came while a command was being started (0: none), for the thread
+/// that starts it to pass on once its group is registered.
+static HELD: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
 /// On SIGINT or SIGTERM to dragflow: pass it on to every running command's group (they
 /// are in groups of their own, so the terminal's Ctrl-C does not reach them), then die
 /// of it as before. Only async-signal-safe calls.
+///
+/// A command just spawned is not registered yet, and would outlive dragflow: while one
+/// is being started the signal is held instead, and [`spawn_registered`] passes it on
+/// once the group is known. The order of the two atomics makes that exact: the handler
+/// holds the signal before it looks for starting commands, a starter stops counting
+/// itself before it looks for a held signal, so one of the two always sees the other.
 extern "C" fn forward_and_die(signal: libc::c_int) {
+    HELD.store(signal, std::sync::atomic::Ordering::SeqCst);
+    if STARTING.load(std::sync::atomic::Ordering::SeqCst) > 0 {
+        return;
+    }
     for slot in &LIVE_GROUPS {
         let g = slot.load(std::sync::atomic::Ordering::SeqCst);
         if g > 0 {
@@ -497,6 +515,25 @@ pub fn install_signal_forwarding() {
     });
 }
 
+/// Spawns `command` (in a process group of its own) and registers its group for the
+/// interrupt handler, passing on a signal that came in between (see
+/// [`forward_and_die`]).
+fn spawn_registered(command: &mut Command) -> std::io::Result<(Child, LiveGroup)> {
+    use std::sync::atomic::Ordering::SeqCst;
+    STARTING.fetch_add(1, SeqCst);
+    let spawned = command.spawn();
+    let live = spawned.as_ref().ok().map(|c| LiveGroup::register(c.id()));
+    STARTING.fetch_sub(1, SeqCst);
+    let held = HELD.load(SeqCst);
+    if held != 0 {
+        // Registered now: the handler's work, done here (it returns where another
+        // command is still starting, whose thread does it then).
+        forward_and_die(held);
+    }
+    let child = spawned?;
+    Ok((child, live.unwrap_or(LiveGroup(None))))
+}
+
 /// A running command's group, registered for the interrupt handler while it lives.
 struct LiveGroup(Option<usize>);
 
@@ -536,9 +573,13 @@ fn stop_group(pgid: u32, exit: &ExitWatch, grace: Duration) {
 
 /// Waits for the command within the limits; whatever it leaves running in its group
 /// afterwards is killed, and only then is the command reaped.
-fn supervise(mut child: Child, limits: &Limits, written: &[&Path]) -> Result<ExitStatus, Stop> {
+fn supervise(
+    mut child: Child,
+    _live: LiveGroup,
+    limits: &Limits,
+    written: &[&Path],
+) -> Result<ExitStatus, Stop> {
     let pgid = child.id();
-    let _live = LiveGroup::register(pgid);
     let exit = ExitWatch::new(pgid);
     let start = Instant::now();
     let outcome = loop {
