@@ -9,30 +9,30 @@
 pub mod artifacts;
 pub mod calib;
 pub mod camera;
-pub mod choose;
+pub(crate) mod choose;
 pub mod coeffs;
 pub mod compare;
 pub mod exec;
-pub mod flow;
-pub mod frames;
+pub(crate) mod flow;
+pub(crate) mod frames;
 pub mod image;
 pub mod matching;
 pub mod mesh;
 mod params;
 #[cfg(test)]
 mod ply_readers;
-pub mod pointcloud;
+pub(crate) mod pointcloud;
 pub mod reference;
 pub mod render;
-pub mod report;
+pub(crate) mod report;
 pub mod sfm;
-pub mod source;
+pub(crate) mod source;
 pub(crate) mod stats;
 pub mod sweep;
 pub mod synth;
 pub mod table;
-pub mod track;
-pub mod types;
+pub(crate) mod track;
+pub(crate) mod types;
 
 use dragflow_engine::Registry;
 

@@ -3,7 +3,7 @@
 
 mod detect;
 mod import;
-pub mod model;
+pub(crate) mod model;
 mod solve;
 pub mod storage;
 

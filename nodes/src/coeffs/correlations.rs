@@ -37,7 +37,9 @@ pub struct Shape {
 }
 
 impl Shape {
-    /// The shape of a sphere (every sphericity 1).
+    /// The shape of a sphere (every sphericity 1), for the tests against the spheres'
+    /// published values.
+    #[cfg(test)]
     pub const SPHERE: Shape = Shape {
         sphericity: 1.0,
         crosswise: 1.0,

@@ -2,8 +2,8 @@
 //! (`balance`), the `coeffs.force_balance` kind, one row per frame of the track, and
 //! their per-particle and per-fraction statistics (`distributions`).
 
-pub mod balance;
-pub mod correlations;
+pub(crate) mod balance;
+pub(crate) mod correlations;
 pub mod distributions;
 
 use std::collections::BTreeMap;

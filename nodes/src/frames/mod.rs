@@ -12,7 +12,7 @@ pub mod timestamps;
 mod video;
 
 pub use images::ImageFrames;
-pub use source::{DecodedPair, FrameSource, PairSource};
+pub use source::{DecodedPair, PairSource};
 pub use video::Video;
 
 use serde::{Deserialize, Serialize};

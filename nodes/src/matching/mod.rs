@@ -6,9 +6,9 @@
 
 mod kind;
 pub mod observe;
-pub mod paper;
-pub mod render_eval;
-pub mod search;
+pub(crate) mod paper;
+pub(crate) mod render_eval;
+pub(crate) mod search;
 pub mod silhouettes;
 mod silhouettes_kind;
 

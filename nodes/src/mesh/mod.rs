@@ -14,8 +14,8 @@ mod ply;
 mod properties;
 mod reconstruct;
 mod scale;
-pub mod shapes;
-pub mod targets;
+pub(crate) mod shapes;
+pub(crate) mod targets;
 
 pub use dragflow_geometry::mesh::{
     Topology, TriMesh, VolumeIntegrals, cauchy_area, fill_triangle, silhouette_area,

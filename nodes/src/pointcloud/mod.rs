@@ -5,8 +5,5 @@
 pub mod cloud;
 mod kind;
 
-pub use cloud::{
-    CLOUD_FILE, CloudManifest, POINT_CLOUD, POINTS_FILE, PointCloud, StepRecord, Units, load_cloud,
-    write_cloud_artifact,
-};
+pub use cloud::{POINT_CLOUD, PointCloud, StepRecord, Units, load_cloud, write_cloud_artifact};
 pub use kind::PointcloudClean;

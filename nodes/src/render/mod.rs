@@ -3,14 +3,14 @@
 //! for silhouettes (`body`), its simplification for large meshes (`simplify`), shape descriptors (`descriptors`), the view bank artifact
 //! (`bank`) and the `render.views` kind (`kind`).
 
-pub mod bank;
-pub mod body;
-pub mod descriptors;
+pub(crate) mod bank;
+pub(crate) mod body;
+pub(crate) mod descriptors;
 mod kind;
-pub mod mask;
-pub mod raster;
-pub mod simplify;
-pub mod sphere;
+pub(crate) mod mask;
+pub(crate) mod raster;
+pub(crate) mod simplify;
+pub(crate) mod sphere;
 
 pub use bank::{BANK_FILE, BankInfo, MASKS_FILE, Projection, VIEW_BANK, VIEWS_FILE, ViewBank};
 pub use body::{AreaBuffers, Extent, SilhouetteBody};

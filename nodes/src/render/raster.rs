@@ -93,16 +93,6 @@ impl EdgeTable {
                     == 0
             })
     }
-
-    /// Number of undirected edges.
-    pub fn len(&self) -> usize {
-        self.edges.len()
-    }
-
-    /// Whether the mesh has no edge.
-    pub fn is_empty(&self) -> bool {
-        self.edges.is_empty()
-    }
 }
 
 /// Reusable buffers of [`rasterize`].
@@ -436,7 +426,7 @@ mod tests {
         assert!(table.is_cycle());
         let general = table.pairs.iter().filter(|p| p[0] == GENERAL).count();
         assert_eq!(general, 1, "the shared edge only");
-        assert_eq!(table.len(), 11);
+        assert_eq!(table.edges.len(), 11);
         for (k, d) in fibonacci(60).iter().enumerate() {
             let (a, b) = both(&mesh, d, 64, 2.2 * mesh.radius() / 64.0);
             assert_eq!(a, b, "view {k}");

@@ -15,8 +15,6 @@ use crate::table::Columns;
 /// Rotational symmetry of a validation shape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Symmetry {
-    /// None: the plain angle between rotations.
-    None,
     /// The cube's 24 proper rotations.
     Cube,
     /// A cylinder along body z: only the axis counts, either way round.
@@ -55,7 +53,6 @@ pub fn error_deg(
     measured: &UnitQuaternion<f64>,
 ) -> f64 {
     match sym {
-        Symmetry::None => truth.angle_to(measured).to_degrees(),
         Symmetry::Axis => {
             let (a, b) = (truth * Vector3::z(), measured * Vector3::z());
             a.dot(&b).abs().clamp(0.0, 1.0).acos().to_degrees()
@@ -314,7 +311,10 @@ mod tests {
         let ten = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 10f64.to_radians());
         assert!(error_deg(Symmetry::Cube, &t, &(t * quarter)) < 1e-4);
         assert!((error_deg(Symmetry::Cube, &t, &(t * quarter * ten)) - 10.0).abs() < 1e-6);
-        assert!((error_deg(Symmetry::None, &t, &(t * quarter)) - 90.0).abs() < 1e-6);
+        assert!(
+            (t.angle_to(&(t * quarter)).to_degrees() - 90.0).abs() < 1e-6,
+            "without the group"
+        );
         // A cylinder: spin about its axis and a half turn across it are no error.
         let spin = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.0);
         let flip = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);

@@ -4,9 +4,9 @@
 //! camera poses (`kind`).
 
 pub mod binary;
-pub mod error;
+pub(crate) mod error;
 pub mod fused_ply;
-pub mod io;
+pub(crate) mod io;
 mod kind;
 pub mod model;
 pub mod text;

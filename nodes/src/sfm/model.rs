@@ -269,7 +269,7 @@ impl Reconstruction {
     /// hold; each point2D's 3D point exists and lists that point2D in its track; each
     /// track element names an existing image and point2D index, and that point2D
     /// refers back to the point. The readers check nothing across files, since each
-    /// file can be read alone; [`crate::sfm::io::read_model`] calls this.
+    /// file can be read alone; [`crate::sfm::io::parse_model`] calls this.
     pub fn validate_as(&self, origins: [&str; 3]) -> Result<(), ColmapError> {
         let [cams, imgs, pts] = origins;
         let cameras = self.check_cameras(cams)?;

@@ -7,12 +7,12 @@
 //! tables.
 
 pub mod labels;
-pub mod metric;
+pub(crate) mod metric;
 pub mod plot;
 pub mod report;
 pub mod results;
 pub mod sensitivity;
-pub mod table;
+pub(crate) mod table;
 
 pub use metric::{Aggregate, Metric, MetricValues, NamedTable};
 pub use results::{Dimension, SweepResults};

@@ -3,10 +3,10 @@
 //! `synth.drop` the drop shaft (particles from `mesh`'s `synth.shape`).
 
 pub mod board;
-pub mod checkerboard;
-pub mod drop;
-pub mod photogrammetry;
-pub mod random;
+pub(crate) mod checkerboard;
+pub(crate) mod drop;
+pub(crate) mod photogrammetry;
+pub(crate) mod random;
 pub mod render;
 pub mod sensor;
 

@@ -5,8 +5,8 @@
 //! writes it as CSV too. Re-encoding on the way in makes equal tables byte-identical,
 //! whatever quoting or line ends the source used.
 
-pub mod codec;
-pub mod columns;
+pub(crate) mod codec;
+pub(crate) mod columns;
 
 pub use codec::{TABLE_FILE, concat, read_csv, read_table, write_csv, write_table};
 pub use columns::{Columns, frame_status_columns};

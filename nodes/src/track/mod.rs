@@ -14,9 +14,9 @@ mod rectify;
 mod velocity;
 
 pub use centre::TrackCentre;
-pub use detect::{Centroid, Search, Threshold, centroid, search, threshold_param_specs};
+pub use detect::{Centroid, Threshold, centroid, search, threshold_param_specs};
 pub use rectify::{Rect, Rectifier};
-pub use velocity::{Fitted, RowVelocities, fit, ptv, row_velocities};
+pub use velocity::row_velocities;
 
 use nalgebra::{Matrix3, Vector3};
 use polars::prelude::{Column, DataFrame};

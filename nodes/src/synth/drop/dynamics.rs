@@ -57,12 +57,6 @@ pub struct AeroForce {
     pub force: Vector3<f64>,
     /// Torque about the centre of mass, body frame, N·m.
     pub torque: Vector3<f64>,
-    /// Reference area of the model (Cauchy projected area along the flow), m².
-    pub area: f64,
-    /// Drag coefficient on `area`.
-    pub cd: f64,
-    /// Lift coefficient on `area`.
-    pub cl: f64,
 }
 
 impl Body {
@@ -108,7 +102,7 @@ impl Body {
         let mut out = AeroForce::default();
         if speed > 1e-12 {
             let e = s.q.inverse_transform_vector(&(s.v / speed));
-            let (cd, cl, area, c) = self.coefficients(&e);
+            let (_, _, area, c) = self.coefficients(&e);
             let dyn_pressure = 0.5 * air.rho * speed * speed;
             let f_body = -c * dyn_pressure * area;
             let cp = &self.aero.cp_body;
@@ -116,9 +110,6 @@ impl Body {
             out = AeroForce {
                 force: s.q.transform_vector(&f_body),
                 torque: r.cross(&f_body),
-                area,
-                cd,
-                cl,
             };
         }
         let damping = self.aero.rot_damping * 0.5 * air.rho * self.size.powi(5) * s.w.norm();

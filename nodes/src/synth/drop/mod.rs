@@ -8,7 +8,7 @@
 mod dynamics;
 mod raster;
 
-pub use dynamics::{AeroForce, Air, Body, State, Trajectory, fall};
+pub use dynamics::{Air, Body, State, Trajectory, fall};
 pub use raster::{Look, PlacedCamera, Pose, render};
 
 use std::f64::consts::PI;
