@@ -369,35 +369,7 @@ impl NodeKind for CalibrateStereo {
     fn run(&self, ctx: &mut NodeContext<'_>) -> Result<(), NodeError> {
         let p: StereoParams = ctx.params_as()?;
         let (left, right) = (ctx.input("left")?, ctx.input("right")?);
-        let (ln, rn) = (image_names(left), image_names(right));
-        if ln.is_empty() || rn.is_empty() {
-            let (side, a) = if ln.is_empty() {
-                ("left", left)
-            } else {
-                ("right", right)
-            };
-            return Err(NodeError::new(format!(
-                "the {side} input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm){}",
-                held(a)
-            )));
-        }
-        if ln.len() != rn.len() {
-            let (more, extra) = if ln.len() > rn.len() {
-                ("left", &ln[rn.len()..])
-            } else {
-                ("right", &rn[ln.len()..])
-            };
-            let extra_art = if more == "left" { left } else { right };
-            let shown: Vec<String> = extra.iter().take(5).map(|n| origin(extra_art, n)).collect();
-            return Err(NodeError::new(format!(
-                "left has {} images, right has {}: pairs are made by sorted name, so both need the same number \
-                 (unpaired {more}: {}{})",
-                ln.len(),
-                rn.len(),
-                shown.join(", "),
-                if extra.len() > 5 { ", …" } else { "" }
-            )));
-        }
+        let (ln, rn) = paired_names(left, right)?;
         let n = ln.len();
         let images: Vec<(&Artifact, String)> = ln
             .iter()
@@ -412,32 +384,7 @@ impl NodeKind for CalibrateStereo {
         let paths: Vec<Vec<String>> = (0..n)
             .map(|i| vec![origin(left, &ln[i]), origin(right, &rn[i])])
             .collect();
-        let (mut used, mut rejected) = (vec![], vec![]);
-        for i in 0..n {
-            let files = vec![ln[i].clone(), rn[i].clone()];
-            match (&lf[i], &rf[i]) {
-                (Ok((_, a)), Ok((_, b))) => used.push(UsedPair {
-                    index: i,
-                    files,
-                    left: a.clone(),
-                    right: b.clone(),
-                }),
-                (l, r) => {
-                    let mut why = vec![];
-                    if let Err(e) = l {
-                        why.push(format!("left image: {e}"));
-                    }
-                    if let Err(e) = r {
-                        why.push(format!("right image: {e}"));
-                    }
-                    rejected.push(RejectedView {
-                        index: i,
-                        files,
-                        reason: why.join("; "),
-                    });
-                }
-            }
-        }
+        let (used, rejected) = pair_views(&ln, &rn, lf, rf);
         for r in &rejected {
             tracing::warn!(
                 "{}: view {} rejected: {}",
@@ -450,39 +397,159 @@ impl NodeKind for CalibrateStereo {
             Some(s) if used.len() >= p.board.min_views => s,
             _ => return Err(too_few(used.len(), n, p.board.min_views, &rejected, &paths)),
         };
-        let object = solve::object_points(
-            p.board.board_cols,
-            p.board.board_rows,
-            p.board.square_mm * 1e-3,
+        let solved = solve_pairs(&p, size, used, rejected, &paths)?;
+        let rect = solve::rectify(
+            &solved.st.k1,
+            &solved.st.d1,
+            &solved.st.k2,
+            &solved.st.d2,
+            size,
+            &solved.st.r,
+            &solved.st.t,
+            p.alpha,
+        )
+        .map_err(NodeError::new)?;
+        tracing::info!(
+            "{}: corner detection {detect_s:.3} s for {} images on {} threads, calibration {:.3} s",
+            ctx.instance,
+            2 * n,
+            rayon::current_num_threads(),
+            started.elapsed().as_secs_f64() - detect_s
         );
-        let solve_all = |used: &[UsedPair]| {
-            let lc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.left.clone()).collect();
-            let rc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.right.clone()).collect();
-            let (ml, mr) = rayon::join(
-                || solve::calibrate_mono(&lc, &object, size, p.board.flags),
-                || solve::calibrate_mono(&rc, &object, size, p.board.flags),
-            );
-            let ml = ml.map_err(|e| NodeError::new(format!("left camera: {e}")))?;
-            let mr = mr.map_err(|e| NodeError::new(format!("right camera: {e}")))?;
-            let st = solve::calibrate_stereo(
-                &lc,
-                &rc,
-                &object,
-                size,
-                (&ml, &mr),
-                p.board.flags,
-                p.refine_intrinsics,
-                p.same_focal_length,
-            )
-            .map_err(NodeError::new)?;
-            Ok::<_, NodeError>((ml, mr, st))
+        let cal = stereo_calibration(&p, size, solved, rect);
+        write_outputs(ctx, &cal, storage::stereo_yaml(&cal))
+    }
+}
+
+/// The image names of the two inputs, paired by sorted name: refused where a side holds
+/// none, or the two hold different numbers.
+fn paired_names(
+    left: &Artifact,
+    right: &Artifact,
+) -> Result<(Vec<String>, Vec<String>), NodeError> {
+    let (ln, rn) = (image_names(left), image_names(right));
+    if ln.is_empty() || rn.is_empty() {
+        let (side, a) = if ln.is_empty() {
+            ("left", left)
+        } else {
+            ("right", right)
         };
-        let (mut ml, mut mr, mut st) = solve_all(&used)?;
-        let unsynced = out_of_sync(&ml, &mr);
-        if !unsynced.is_empty() {
-            for &(k, angle, offset) in unsynced.iter().rev() {
-                let UsedPair { index, files, .. } = used.remove(k);
+        return Err(NodeError::new(format!(
+            "the {side} input holds no images (.png, .jpg, .jpeg, .tif, .tiff, .bmp, .pgm){}",
+            held(a)
+        )));
+    }
+    if ln.len() != rn.len() {
+        let (more, extra) = if ln.len() > rn.len() {
+            ("left", &ln[rn.len()..])
+        } else {
+            ("right", &rn[ln.len()..])
+        };
+        let extra_art = if more == "left" { left } else { right };
+        let shown: Vec<String> = extra.iter().take(5).map(|n| origin(extra_art, n)).collect();
+        return Err(NodeError::new(format!(
+            "left has {} images, right has {}: pairs are made by sorted name, so both need the same number \
+                 (unpaired {more}: {}{})",
+            ln.len(),
+            rn.len(),
+            shown.join(", "),
+            if extra.len() > 5 { ", …" } else { "" }
+        )));
+    }
+    Ok((ln, rn))
+}
+
+/// The pairs whose board was found in both images, and the others with the reasons.
+fn pair_views(
+    ln: &[String],
+    rn: &[String],
+    lf: &[Found],
+    rf: &[Found],
+) -> (Vec<UsedPair>, Vec<RejectedView>) {
+    let n = ln.len();
+    let (mut used, mut rejected) = (vec![], vec![]);
+    for i in 0..n {
+        let files = vec![ln[i].clone(), rn[i].clone()];
+        match (&lf[i], &rf[i]) {
+            (Ok((_, a)), Ok((_, b))) => used.push(UsedPair {
+                index: i,
+                files,
+                left: a.clone(),
+                right: b.clone(),
+            }),
+            (l, r) => {
+                let mut why = vec![];
+                if let Err(e) = l {
+                    why.push(format!("left image: {e}"));
+                }
+                if let Err(e) = r {
+                    why.push(format!("right image: {e}"));
+                }
                 rejected.push(RejectedView {
+                    index: i,
+                    files,
+                    reason: why.join("; "),
+                });
+            }
+        }
+    }
+    (used, rejected)
+}
+
+/// A stereo rig solved from the pairs it kept: both cameras, the stereo solution, and
+/// the pairs used and rejected.
+struct SolvedPairs {
+    ml: solve::MonoSolution,
+    mr: solve::MonoSolution,
+    st: solve::StereoSolution,
+    used: Vec<UsedPair>,
+    rejected: Vec<RejectedView>,
+}
+
+/// Both cameras and the rig from the `used` pairs, solved again without the pairs out
+/// of sync with the others and, with `max_view_rms_px`, without those reprojecting
+/// worse; refused where fewer than `min_views` remain.
+fn solve_pairs(
+    p: &StereoParams,
+    size: Size,
+    mut used: Vec<UsedPair>,
+    mut rejected: Vec<RejectedView>,
+    paths: &[Vec<String>],
+) -> Result<SolvedPairs, NodeError> {
+    let n = paths.len();
+    let object = solve::object_points(
+        p.board.board_cols,
+        p.board.board_rows,
+        p.board.square_mm * 1e-3,
+    );
+    let solve_all = |used: &[UsedPair]| {
+        let lc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.left.clone()).collect();
+        let rc: Vec<Vec<[f32; 2]>> = used.iter().map(|u| u.right.clone()).collect();
+        let (ml, mr) = rayon::join(
+            || solve::calibrate_mono(&lc, &object, size, p.board.flags),
+            || solve::calibrate_mono(&rc, &object, size, p.board.flags),
+        );
+        let ml = ml.map_err(|e| NodeError::new(format!("left camera: {e}")))?;
+        let mr = mr.map_err(|e| NodeError::new(format!("right camera: {e}")))?;
+        let st = solve::calibrate_stereo(
+            &lc,
+            &rc,
+            &object,
+            size,
+            (&ml, &mr),
+            p.board.flags,
+            p.refine_intrinsics,
+            p.same_focal_length,
+        )
+        .map_err(NodeError::new)?;
+        Ok::<_, NodeError>((ml, mr, st))
+    };
+    let (mut ml, mut mr, mut st) = solve_all(&used)?;
+    let unsynced = out_of_sync(&ml, &mr);
+    if !unsynced.is_empty() {
+        for &(k, angle, offset) in unsynced.iter().rev() {
+            let UsedPair { index, files, .. } = used.remove(k);
+            rejected.push(RejectedView {
                     index,
                     files,
                     reason: format!(
@@ -491,29 +558,29 @@ impl NodeKind for CalibrateStereo {
                         offset * 100.0
                     ),
                 });
-            }
-            rejected.sort_by_key(|r| r.index);
-            if used.len() < p.board.min_views {
-                return Err(too_few(used.len(), n, p.board.min_views, &rejected, &paths));
-            }
-            (ml, mr, st) = solve_all(&used)?;
         }
-        // One round of outlier removal by reprojection error (a board that moved during
-        // the exposure, a bad detection), if asked for.
-        let limit = p.board.max_view_rms_px;
-        if limit > 0.0 {
-            let bad: Vec<usize> = st
-                .per_view
-                .iter()
-                .enumerate()
-                .filter(|(_, e)| e[0].max(e[1]) > limit)
-                .map(|(k, _)| k)
-                .collect();
-            if !bad.is_empty() {
-                for &k in bad.iter().rev() {
-                    let UsedPair { index, files, .. } = used.remove(k);
-                    let e = st.per_view[k];
-                    rejected.push(RejectedView {
+        rejected.sort_by_key(|r| r.index);
+        if used.len() < p.board.min_views {
+            return Err(too_few(used.len(), n, p.board.min_views, &rejected, paths));
+        }
+        (ml, mr, st) = solve_all(&used)?;
+    }
+    // One round of outlier removal by reprojection error (a board that moved during
+    // the exposure, a bad detection), if asked for.
+    let limit = p.board.max_view_rms_px;
+    if limit > 0.0 {
+        let bad: Vec<usize> = st
+            .per_view
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e[0].max(e[1]) > limit)
+            .map(|(k, _)| k)
+            .collect();
+        if !bad.is_empty() {
+            for &k in bad.iter().rev() {
+                let UsedPair { index, files, .. } = used.remove(k);
+                let e = st.per_view[k];
+                rejected.push(RejectedView {
                         index,
                         files,
                         reason: format!(
@@ -521,62 +588,74 @@ impl NodeKind for CalibrateStereo {
                             e[0], e[1]
                         ),
                     });
-                }
-                rejected.sort_by_key(|r| r.index);
-                if used.len() < p.board.min_views {
-                    return Err(too_few(used.len(), n, p.board.min_views, &rejected, &paths));
-                }
-                (ml, mr, st) = solve_all(&used)?;
             }
+            rejected.sort_by_key(|r| r.index);
+            if used.len() < p.board.min_views {
+                return Err(too_few(used.len(), n, p.board.min_views, &rejected, paths));
+            }
+            (ml, mr, st) = solve_all(&used)?;
         }
-        let rect = solve::rectify(&st.k1, &st.d1, &st.k2, &st.d2, size, &st.r, &st.t, p.alpha)
-            .map_err(NodeError::new)?;
-        tracing::info!(
-            "{}: corner detection {detect_s:.3} s for {} images on {} threads, calibration {:.3} s",
-            ctx.instance,
-            2 * n,
-            rayon::current_num_threads(),
-            started.elapsed().as_secs_f64() - detect_s
-        );
-        let cal = StereoCalibration {
-            image_width: size.width as u32,
-            image_height: size.height as u32,
-            k1: st.k1,
-            d1: st.d1,
-            k2: st.k2,
-            d2: st.d2,
-            r: st.r,
-            t: st.t,
-            e: st.e,
-            f: st.f,
-            r1: rect.r1,
-            r2: rect.r2,
-            p1: rect.p1,
-            p2: rect.p2,
-            q: rect.q,
-            alpha: p.alpha,
-            valid_roi: rect.roi,
-            rms_left_px: Some(ml.rms),
-            rms_right_px: Some(mr.rms),
-            rms_stereo_px: Some(st.rms),
-            std_intrinsics: [ml.std, mr.std],
-            board: Some(BoardInfo {
-                cols: p.board.board_cols,
-                rows: p.board.board_rows,
-                square_mm: p.board.square_mm,
-            }),
-            views: used
-                .iter()
-                .zip(&st.per_view)
-                .map(|(u, e)| ViewError {
-                    index: u.index,
-                    files: u.files.clone(),
-                    rms_px: e.to_vec(),
-                })
-                .collect(),
-            rejected,
-        };
-        write_outputs(ctx, &cal, storage::stereo_yaml(&cal))
+    }
+    Ok(SolvedPairs {
+        ml,
+        mr,
+        st,
+        used,
+        rejected,
+    })
+}
+
+/// The calibration the kind writes, from the solved rig and its rectification.
+fn stereo_calibration(
+    p: &StereoParams,
+    size: Size,
+    solved: SolvedPairs,
+    rect: solve::Rectification,
+) -> StereoCalibration {
+    let SolvedPairs {
+        ml,
+        mr,
+        st,
+        used,
+        rejected,
+    } = solved;
+    StereoCalibration {
+        image_width: size.width as u32,
+        image_height: size.height as u32,
+        k1: st.k1,
+        d1: st.d1,
+        k2: st.k2,
+        d2: st.d2,
+        r: st.r,
+        t: st.t,
+        e: st.e,
+        f: st.f,
+        r1: rect.r1,
+        r2: rect.r2,
+        p1: rect.p1,
+        p2: rect.p2,
+        q: rect.q,
+        alpha: p.alpha,
+        valid_roi: rect.roi,
+        rms_left_px: Some(ml.rms),
+        rms_right_px: Some(mr.rms),
+        rms_stereo_px: Some(st.rms),
+        std_intrinsics: [ml.std, mr.std],
+        board: Some(BoardInfo {
+            cols: p.board.board_cols,
+            rows: p.board.board_rows,
+            square_mm: p.board.square_mm,
+        }),
+        views: used
+            .iter()
+            .zip(&st.per_view)
+            .map(|(u, e)| ViewError {
+                index: u.index,
+                files: u.files.clone(),
+                rms_px: e.to_vec(),
+            })
+            .collect(),
+        rejected,
     }
 }
 

@@ -312,6 +312,50 @@ impl NodeKind for MatchOrientation {
         let rows = track_frames(&frames, &track.valid()?, &pos);
         let (cal, calibration) = read_calibration(ctx)?;
         let cams = world_cameras(&cal);
+        let observing = Observing {
+            p: &p,
+            cameras,
+            cams: &cams,
+            rows: &rows,
+            radius,
+            cal: &cal,
+            calibration,
+        };
+        let seen = observing.observe(ctx)?;
+        let matcher = Matcher::new(&body, &bank, &p, &vel, &seen);
+        let results = matcher.each_frame(&seen);
+        let mut results = matcher.refine_from_neighbours(&seen, results);
+        matcher.finish(&seen, &mut results, &cams, &pos);
+        write_orientations(ctx, &frames, &results, paper, bank.info.views)
+    }
+}
+
+/// Where the silhouettes of a track's valid frames come from, and how they are cut.
+struct Observing<'a> {
+    p: &'a Params,
+    /// Cameras matched: 1 (the paper's, left only) or 2.
+    cameras: usize,
+    cams: &'a [WorldCamera; 2],
+    rows: &'a [super::silhouettes::Wanted],
+    radius: f64,
+    cal: &'a StereoCalibration,
+    /// The calibration's hash, which match.silhouettes' cut must have used.
+    calibration: [u8; 32],
+}
+
+impl Observing<'_> {
+    /// The silhouettes of every valid frame: cut here from `frames`, or read from
+    /// match.silhouettes' `silhouettes` (exactly one of them connected).
+    fn observe(&self, ctx: &mut NodeContext<'_>) -> Result<Vec<Seen>, NodeError> {
+        let Observing {
+            p,
+            cameras,
+            cams,
+            rows,
+            radius,
+            cal,
+            calibration,
+        } = *self;
         // Observe: the silhouettes of the valid frames, cut here or by match.silhouettes.
         let clock = std::time::Instant::now();
         let cut_frames = match (
@@ -319,13 +363,13 @@ impl NodeKind for MatchOrientation {
             ctx.inputs_at("silhouettes").is_empty(),
         ) {
             (false, true) => {
-                let mut source = frame_source(ctx, &cal)?;
+                let mut source = frame_source(ctx, cal)?;
                 let total = source.count as u64 * 2;
                 cut(
                     ctx,
                     &mut source,
-                    &cams,
-                    &rows,
+                    cams,
+                    rows,
                     radius,
                     &p.cut.observe_params(),
                     cameras,
@@ -334,7 +378,7 @@ impl NodeKind for MatchOrientation {
             }
             (true, false) => {
                 let expected = Expected {
-                    wanted: &rows,
+                    wanted: rows,
                     cameras,
                     radius_m: radius,
                     calibration,
@@ -357,7 +401,7 @@ impl NodeKind for MatchOrientation {
         // Both give one entry per track frame, in the same order.
         let seen: Vec<Seen> = cut_frames
             .into_iter()
-            .zip(&rows)
+            .zip(rows)
             .filter(|(f, w)| f.frame == w.frame)
             .map(|(f, w)| Seen {
                 frame: f.frame,
@@ -365,13 +409,41 @@ impl NodeKind for MatchOrientation {
                 obs: f.into_first(cameras),
             })
             .collect();
-        let spacing = 193.0 / (bank.info.views as f64).sqrt();
-        let step0 = (spacing / 2.0).max(1.0);
         tracing::debug!(
             "{} frames observed in {:.2} s",
             seen.len(),
             clock.elapsed().as_secs_f64()
         );
+        Ok(seen)
+    }
+}
+
+/// The matching of a track's observed frames against the mesh and its bank: pure, given
+/// what `run` decoded.
+struct Matcher<'a> {
+    body: &'a SilhouetteBody,
+    bank: &'a ViewBank,
+    p: &'a Params,
+    paper: bool,
+    /// The track's velocities, by row.
+    vel: &'a [Vector3<f64>],
+    /// The first step of the refinement, degrees (half the bank's view spacing).
+    step0: f64,
+    /// The bank's masks at the coarseness of the observed samples (the refined method).
+    coarse: Option<CoarseMasks>,
+}
+
+impl<'a> Matcher<'a> {
+    fn new(
+        body: &'a SilhouetteBody,
+        bank: &'a ViewBank,
+        p: &'a Params,
+        vel: &'a [Vector3<f64>],
+        seen: &[Seen],
+    ) -> Matcher<'a> {
+        let paper = p.method == "paper";
+        let spacing = 193.0 / (bank.info.views as f64).sqrt();
+        let step0 = (spacing / 2.0).max(1.0);
         // The first ranking of the bank's poses looks up points a sample apart: in
         // masks no finer than the finest observed sample (the nearest frame's).
         let finest = seen
@@ -383,7 +455,7 @@ impl NodeKind for MatchOrientation {
         let coarse = if paper {
             None
         } else {
-            CoarseMasks::new(&bank, finest)
+            CoarseMasks::new(bank, finest)
         };
         if let Some(c) = &coarse {
             tracing::debug!(
@@ -391,9 +463,32 @@ impl NodeKind for MatchOrientation {
                 c.factor()
             );
         }
+        Matcher {
+            body,
+            bank,
+            p,
+            paper,
+            vel,
+            step0,
+            coarse,
+        }
+    }
+
+    /// Pass 1: every frame on its own.
+    fn each_frame(&self, seen: &[Seen]) -> Vec<FrameResult> {
+        let Matcher {
+            body,
+            bank,
+            p,
+            paper,
+            vel,
+            step0,
+            ..
+        } = *self;
+        let coarse = &self.coarse;
         let clock = std::time::Instant::now();
         // Pass 1: every frame on its own.
-        let mut results: Vec<FrameResult> = seen
+        let results: Vec<FrameResult> = seen
             .par_iter()
             .map_init(EvalScratch::default, |s, f| {
                 let mut r = FrameResult {
@@ -412,23 +507,23 @@ impl NodeKind for MatchOrientation {
                 };
                 let refs: Vec<&Observed> = obs.iter().collect();
                 if paper {
-                    match paper_match(&bank, &obs[0], p.blur_px) {
+                    match paper_match(bank, &obs[0], p.blur_px) {
                         Some(m) => {
                             r.q = Some(m.q);
                             r.view = m.view as i64;
                             r.score = m.score;
-                            r.iou[0] = super::render_eval::iou(&body, &obs[0], &m.q, s);
+                            r.iou[0] = super::render_eval::iou(body, &obs[0], &m.q, s);
                         }
                         None => r.reason = "no view with the same rectangle side".into(),
                     }
                     return r;
                 }
                 let (best, ambiguous) = refined(
-                    &body,
-                    &bank,
+                    body,
+                    bank,
                     coarse.as_ref(),
                     &refs,
-                    &p,
+                    p,
                     &[],
                     step0,
                     &vel[f.row],
@@ -444,6 +539,23 @@ impl NodeKind for MatchOrientation {
             "pass 1 (bank candidates, refined) in {:.2} s",
             clock.elapsed().as_secs_f64()
         );
+        results
+    }
+
+    /// Pass 2 (the refined method, with `prior`): each frame refined from its
+    /// neighbours' rotations, twice, keeping what scores better.
+    fn refine_from_neighbours(
+        &self,
+        seen: &[Seen],
+        mut results: Vec<FrameResult>,
+    ) -> Vec<FrameResult> {
+        let Matcher {
+            body,
+            p,
+            paper,
+            vel,
+            ..
+        } = *self;
         let clock = std::time::Instant::now();
         // Pass 2: refine from the neighbours' rotations, keep what scores better.
         if !paper && p.prior {
@@ -475,7 +587,7 @@ impl NodeKind for MatchOrientation {
                             let c = match known {
                                 Some(m) => m.result,
                                 None => {
-                                    let c = refine(&body, &refs, nq, 2.0, p.min_step_deg, s);
+                                    let c = refine(body, &refs, nq, 2.0, p.min_step_deg, s);
                                     fresh.push(Refined {
                                         start: nq,
                                         result: c,
@@ -488,7 +600,7 @@ impl NodeKind for MatchOrientation {
                             // ambiguous; the same pose refined a little further does not.
                             let current = r.q.unwrap_or(q);
                             if (c.score - r.score).abs() <= p.ambiguity_margin
-                                && areas_differ(&body, &current, &c.q, &vel[seen[k].row])
+                                && areas_differ(body, &current, &c.q, &vel[seen[k].row])
                             {
                                 r.ambiguous = true;
                             }
@@ -512,6 +624,20 @@ impl NodeKind for MatchOrientation {
                 clock.elapsed().as_secs_f64()
             );
         }
+        results
+    }
+
+    /// Per-camera IoU, the centre of volume and the nearest view of each matched frame.
+    fn finish(
+        &self,
+        seen: &[Seen],
+        results: &mut [FrameResult],
+        cams: &[WorldCamera; 2],
+        pos: &[Vector3<f64>],
+    ) {
+        let Matcher {
+            body, bank, paper, ..
+        } = *self;
         // Per-camera IoU and the nearest view of the left camera's direction.
         let dirs: Vec<Vector3<f64>> = bank.views.iter().map(|d| d.direction).collect();
         results.par_iter_mut().zip(seen.par_iter()).for_each_init(
@@ -521,10 +647,10 @@ impl NodeKind for MatchOrientation {
                     return;
                 };
                 for (c, o) in obs.iter().enumerate() {
-                    r.iou[c] = super::render_eval::iou(&body, o, &q, s);
+                    r.iou[c] = super::render_eval::iou(body, o, &q, s);
                 }
                 if obs.len() == 2 {
-                    r.centre = centre(&body, obs, &cams, &pos[f.row], &q, s);
+                    r.centre = centre(body, obs, cams, &pos[f.row], &q, s);
                 }
                 if !paper {
                     let m = obs[0].world_to_ray * q.to_rotation_matrix().into_inner();
@@ -533,7 +659,6 @@ impl NodeKind for MatchOrientation {
                 }
             },
         );
-        write_orientations(ctx, &frames, &results, paper, bank.info.views)
     }
 }
 

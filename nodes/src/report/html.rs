@@ -8,7 +8,9 @@ use std::fmt::Write;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use dragflow_engine::{KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec};
+use dragflow_engine::{
+    Artifact, KindSpec, NodeContext, NodeError, NodeKind, ParamSpec, ParamType, PortSpec,
+};
 
 use super::plots::{PLOTS, PLOTS_INDEX, PlotEntry};
 use super::{REPORT, VALIDATION_FILE};
@@ -242,89 +244,11 @@ impl NodeKind for ReportHtml {
 
         let corr = ctx.inputs_at("correlations").to_vec();
         if !corr.is_empty() {
-            h.push_str(
-                "<h2>Correlations</h2>\n<p class=\"note\">Medians over each particle's frames of c_D by the \
-                 correlations at the measured Re and the frame's crosswise and lengthwise sphericities, on the \
-                 flow-area basis (c_D,A = c_D,dv · φ⊥); in brackets their deviation from the measured \
-                 median.</p>\n",
-            );
-            let mut rows = Vec::new();
-            for input in &corr {
-                let t =
-                    Columns::load_file(ctx, &input.artifact, "summary.parquet", "correlations")?;
-                let (pa, fr) = (t.strs("particle")?, t.strs("fraction")?);
-                let g = |c: &str| t.f64(c);
-                let (n, psi, re, pp, pl, cd) = (
-                    g("frames")?,
-                    g("sphericity")?,
-                    g("re_median")?,
-                    g("phi_perp_median")?,
-                    g("phi_par_median")?,
-                    g("cd_median")?,
-                );
-                let pred: Vec<(Vec<f64>, Vec<f64>)> = CORRELATION_NAMES
-                    .iter()
-                    .map(|c| {
-                        Ok((
-                            g(&format!("cd_{c}_median"))?,
-                            g(&format!("cd_{c}_dev_pct"))?,
-                        ))
-                    })
-                    .collect::<Result<_, NodeError>>()?;
-                for k in 0..t.len() {
-                    let mut r = vec![
-                        fr[k].clone(),
-                        pa[k].clone(),
-                        format!("{}", n[k] as i64),
-                        num(psi[k], 3),
-                        num(re[k], 3),
-                        num(pp[k], 3),
-                        num(pl[k], 3),
-                        num(cd[k], 3),
-                    ];
-                    for (m, d) in &pred {
-                        r.push(format!("{} ({:+.0} %)", num(m[k], 3), d[k]));
-                    }
-                    rows.push(r);
-                }
-            }
-            rows.sort();
-            h.push_str(&table(
-                &[
-                    "fraction",
-                    "particle",
-                    "frames",
-                    "ψ",
-                    "Re",
-                    "φ⊥",
-                    "φ∥",
-                    "c_D measured",
-                    "Haider–Levenspiel",
-                    "Ganser",
-                    "Hölzer–Sommerfeld",
-                ],
-                &rows,
-            ));
+            correlations_section(ctx, &corr, &mut h)?;
         }
-
         if let Some(plots) = ctx.inputs_at("plots").first().map(|i| i.artifact.clone()) {
-            let index: Vec<PlotEntry> =
-                serde_json::from_slice(&ctx.read_file(&plots, PLOTS_INDEX)?)
-                    .map_err(|e| NodeError::new(format!("input `plots`, {PLOTS_INDEX}: {e}")))?;
-            h.push_str("<h2>Plots</h2>\n");
-            for e in index {
-                let png = ctx.read_file(&plots, &e.png)?;
-                let _ = write!(
-                    h,
-                    "<figure id=\"{id}\">\n<img alt=\"{t}\" src=\"data:image/png;base64,{b}\">\n<figcaption><b>{t}.</b> {c}</figcaption>\n</figure>\n",
-                    id = esc(&e.name),
-                    t = esc(&e.title),
-                    b = base64(&png),
-                    c = esc(&e.caption)
-                );
-            }
+            plots_section(ctx, &plots, &mut h)?;
         }
-
         if let Some(v) = ctx
             .inputs_at("validation")
             .first()
@@ -334,78 +258,176 @@ impl NodeKind for ReportHtml {
                 .map_err(|e| {
                     NodeError::new(format!("input `validation`, {VALIDATION_FILE}: {e}"))
                 })?;
-            h.push_str(
-                "<h2>Validation</h2>\n<p class=\"note\">Every figure below is measured on simulated data \
-                 (the drop-shaft simulator's truth), not on real recordings.</p>\n",
-            );
-            let mut rows = Vec::new();
-            if let Some(md) = json.get("paper_vs_dragflow").and_then(Value::as_str) {
-                let cells = |l: &str| -> Vec<String> {
-                    l.trim()
-                        .trim_matches('|')
-                        .split('|')
-                        .map(|c| c.trim().to_string())
-                        .collect()
-                };
-                let mut lines = md.lines();
-                if let Some(head) = lines.next() {
-                    let head = cells(head);
-                    let body: Vec<Vec<String>> = lines.skip(1).map(cells).collect();
-                    let head: Vec<&str> = head.iter().map(String::as_str).collect();
-                    h.push_str("<h3>Paper vs dragflow</h3>\n");
-                    h.push_str(&table(&head, &body));
-                }
-            }
-            if let Some(map) = json.as_object() {
-                for (k, val) in map {
-                    if k == "paper_vs_dragflow" {
-                        continue;
-                    }
-                    let cell = match val {
-                        Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |x| num(x, 4)),
-                        Value::String(s) => s.clone(),
-                        Value::Bool(b) => b.to_string(),
-                        _ => continue,
-                    };
-                    rows.push(vec![k.clone(), cell]);
-                }
-            }
-            h.push_str(&table(&["figure", "value (simulated data)"], &rows));
+            validation_section(&json, &mut h);
         }
-
-        h.push_str("<h2>Provenance</h2>\n");
-        let mut rows = Vec::new();
-        if !p.pipeline.is_empty() {
-            rows.push(vec!["pipeline".to_string(), p.pipeline.clone()]);
-        }
-        rows.extend([
-            vec![
-                "dragflow".to_string(),
-                env!("CARGO_PKG_VERSION").to_string(),
-            ],
-            vec![
-                "report.html".to_string(),
-                format!("version {}", self.spec.version),
-            ],
-        ]);
-        for port in ["distributions", "plots", "correlations", "validation"] {
-            for (k, input) in ctx.inputs_at(port).iter().enumerate() {
-                let name = match &input.item {
-                    Some(item) => format!("{port} [{item}]"),
-                    None if ctx.inputs_at(port).len() > 1 => format!("{port} [{k}]"),
-                    None => port.to_string(),
-                };
-                rows.push(vec![
-                    name,
-                    format!("blake3 {}", input.artifact.hash.to_hex()),
-                ]);
-            }
-        }
-        h.push_str(&table(&["input", "content"], &rows));
+        provenance_section(ctx, &p, self.spec.version, &mut h);
         h.push_str("</body>\n</html>\n");
         std::fs::write(ctx.out_dir("report")?.join(HTML_FILE), h.as_bytes())
             .map_err(|e| NodeError::new(format!("writing {HTML_FILE}: {e}")))
     }
+}
+
+/// The correlations' table: per particle, the measured median c_D beside each
+/// correlation's, from every `correlations` input.
+fn correlations_section(
+    ctx: &NodeContext<'_>,
+    corr: &[dragflow_engine::InputItem],
+    h: &mut String,
+) -> Result<(), NodeError> {
+    h.push_str(
+        "<h2>Correlations</h2>\n<p class=\"note\">Medians over each particle's frames of c_D by the \
+         correlations at the measured Re and the frame's crosswise and lengthwise sphericities, on the \
+         flow-area basis (c_D,A = c_D,dv · φ⊥); in brackets their deviation from the measured \
+         median.</p>\n",
+    );
+    let mut rows = Vec::new();
+    for input in corr {
+        let t = Columns::load_file(ctx, &input.artifact, "summary.parquet", "correlations")?;
+        let (pa, fr) = (t.strs("particle")?, t.strs("fraction")?);
+        let g = |c: &str| t.f64(c);
+        let (n, psi, re, pp, pl, cd) = (
+            g("frames")?,
+            g("sphericity")?,
+            g("re_median")?,
+            g("phi_perp_median")?,
+            g("phi_par_median")?,
+            g("cd_median")?,
+        );
+        let pred: Vec<(Vec<f64>, Vec<f64>)> = CORRELATION_NAMES
+            .iter()
+            .map(|c| {
+                Ok((
+                    g(&format!("cd_{c}_median"))?,
+                    g(&format!("cd_{c}_dev_pct"))?,
+                ))
+            })
+            .collect::<Result<_, NodeError>>()?;
+        for k in 0..t.len() {
+            let mut r = vec![
+                fr[k].clone(),
+                pa[k].clone(),
+                format!("{}", n[k] as i64),
+                num(psi[k], 3),
+                num(re[k], 3),
+                num(pp[k], 3),
+                num(pl[k], 3),
+                num(cd[k], 3),
+            ];
+            for (m, d) in &pred {
+                r.push(format!("{} ({:+.0} %)", num(m[k], 3), d[k]));
+            }
+            rows.push(r);
+        }
+    }
+    rows.sort();
+    h.push_str(&table(
+        &[
+            "fraction",
+            "particle",
+            "frames",
+            "ψ",
+            "Re",
+            "φ⊥",
+            "φ∥",
+            "c_D measured",
+            "Haider–Levenspiel",
+            "Ganser",
+            "Hölzer–Sommerfeld",
+        ],
+        &rows,
+    ));
+    Ok(())
+}
+
+/// The plots, each a figure with its PNG inline and its caption, in the index's order.
+fn plots_section(ctx: &NodeContext<'_>, plots: &Artifact, h: &mut String) -> Result<(), NodeError> {
+    let index: Vec<PlotEntry> = serde_json::from_slice(&ctx.read_file(plots, PLOTS_INDEX)?)
+        .map_err(|e| NodeError::new(format!("input `plots`, {PLOTS_INDEX}: {e}")))?;
+    h.push_str("<h2>Plots</h2>\n");
+    for e in index {
+        let png = ctx.read_file(plots, &e.png)?;
+        let _ = write!(
+            h,
+            "<figure id=\"{id}\">\n<img alt=\"{t}\" src=\"data:image/png;base64,{b}\">\n<figcaption><b>{t}.</b> {c}</figcaption>\n</figure>\n",
+            id = esc(&e.name),
+            t = esc(&e.title),
+            b = base64(&png),
+            c = esc(&e.caption)
+        );
+    }
+    Ok(())
+}
+
+/// The validation's figures: the paper-against-dragflow table, then every other number,
+/// string or flag of `validation.json`.
+fn validation_section(json: &Value, h: &mut String) {
+    h.push_str(
+        "<h2>Validation</h2>\n<p class=\"note\">Every figure below is measured on simulated data \
+         (the drop-shaft simulator's truth), not on real recordings.</p>\n",
+    );
+    let mut rows = Vec::new();
+    if let Some(md) = json.get("paper_vs_dragflow").and_then(Value::as_str) {
+        let cells = |l: &str| -> Vec<String> {
+            l.trim()
+                .trim_matches('|')
+                .split('|')
+                .map(|c| c.trim().to_string())
+                .collect()
+        };
+        let mut lines = md.lines();
+        if let Some(head) = lines.next() {
+            let head = cells(head);
+            let body: Vec<Vec<String>> = lines.skip(1).map(cells).collect();
+            let head: Vec<&str> = head.iter().map(String::as_str).collect();
+            h.push_str("<h3>Paper vs dragflow</h3>\n");
+            h.push_str(&table(&head, &body));
+        }
+    }
+    if let Some(map) = json.as_object() {
+        for (k, val) in map {
+            if k == "paper_vs_dragflow" {
+                continue;
+            }
+            let cell = match val {
+                Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |x| num(x, 4)),
+                Value::String(s) => s.clone(),
+                Value::Bool(b) => b.to_string(),
+                _ => continue,
+            };
+            rows.push(vec![k.clone(), cell]);
+        }
+    }
+    h.push_str(&table(&["figure", "value (simulated data)"], &rows));
+}
+
+/// Provenance: the pipeline, the program, this kind's version and every input's hash.
+fn provenance_section(ctx: &NodeContext<'_>, p: &Params, version: u32, h: &mut String) {
+    h.push_str("<h2>Provenance</h2>\n");
+    let mut rows = Vec::new();
+    if !p.pipeline.is_empty() {
+        rows.push(vec!["pipeline".to_string(), p.pipeline.clone()]);
+    }
+    rows.extend([
+        vec![
+            "dragflow".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ],
+        vec!["report.html".to_string(), format!("version {version}")],
+    ]);
+    for port in ["distributions", "plots", "correlations", "validation"] {
+        for (k, input) in ctx.inputs_at(port).iter().enumerate() {
+            let name = match &input.item {
+                Some(item) => format!("{port} [{item}]"),
+                None if ctx.inputs_at(port).len() > 1 => format!("{port} [{k}]"),
+                None => port.to_string(),
+            };
+            rows.push(vec![
+                name,
+                format!("blake3 {}", input.artifact.hash.to_hex()),
+            ]);
+        }
+    }
+    h.push_str(&table(&["input", "content"], &rows));
 }
 
 #[cfg(test)]
