@@ -466,9 +466,12 @@ static HELD: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0)
 ///
 /// A command just spawned is not registered yet, and would outlive dragflow: while one
 /// is being started the signal is held instead, and [`spawn_registered`] passes it on
-/// once the group is known. The order of the two atomics makes that exact: the handler
-/// holds the signal before it looks for starting commands, a starter stops counting
-/// itself before it looks for a held signal, so one of the two always sees the other.
+/// once the group is known. The order of the atomics makes that exact: the handler
+/// holds the signal before it looks for starting commands; a starter counts itself
+/// before it looks for a held signal (and then starts nothing), and stops counting
+/// itself before it looks again once its group is registered. Whichever comes first,
+/// one of the two sees the other. (A spawn that blocks, an `execve` on a hung mount,
+/// delays dragflow's death until it returns.)
 extern "C" fn forward_and_die(signal: libc::c_int) {
     HELD.store(signal, std::sync::atomic::Ordering::SeqCst);
     if STARTING.load(std::sync::atomic::Ordering::SeqCst) > 0 {
@@ -521,6 +524,17 @@ pub fn install_signal_forwarding() {
 fn spawn_registered(command: &mut Command) -> std::io::Result<(Child, LiveGroup)> {
     use std::sync::atomic::Ordering::SeqCst;
     STARTING.fetch_add(1, SeqCst);
+    // A signal the handler took before it could see this count: its work may be under
+    // way, so nothing more is started.
+    let held = HELD.load(SeqCst);
+    if held != 0 {
+        STARTING.fetch_sub(1, SeqCst);
+        forward_and_die(held);
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::Interrupted,
+            "interrupted before the command started",
+        ));
+    }
     let spawned = command.spawn();
     let live = spawned.as_ref().ok().map(|c| LiveGroup::register(c.id()));
     STARTING.fetch_sub(1, SeqCst);
