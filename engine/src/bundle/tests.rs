@@ -22,7 +22,7 @@ fn lock() -> Lockfile {
         },
         sources: [
             ("p.toml".to_string(), FileHash::of(b"[nodes]\n")),
-            ("../shared.csv".to_string(), FileHash::of(b"x")),
+            ("../outside.csv".to_string(), FileHash::of(b"x")),
         ]
         .into(),
         inputs: [(
@@ -64,7 +64,7 @@ fn staging_copies_what_lies_inside_and_lists_the_rest() {
     assert_eq!(
         not_copied,
         [
-            "../shared.csv (outside the pipeline's folder)",
+            "../outside.csv (outside the pipeline's folder)",
             "/elsewhere/b.txt (outside the pipeline's folder)"
         ]
     );
@@ -74,7 +74,7 @@ fn staging_copies_what_lies_inside_and_lists_the_rest() {
         "alpha"
     );
     assert!(
-        !d.path().join("stage/shared.csv").exists(),
+        !d.path().join("stage/outside.csv").exists(),
         "nothing outside the stage"
     );
     // A listed file that is gone is an error naming it.
